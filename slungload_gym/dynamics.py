@@ -1,0 +1,456 @@
+"""Quadrotor–load dynamics of Pereira & Dimarogonas, written once over a leading batch axis.
+
+State layouts (the paper's order):
+
+* ``x = (p, v, P, V)``, shape ``(..., 12)``: load position, load velocity, quad position,
+  quad velocity (1). It lives on the cable manifold Ω_x (2): ``|P - p| = L`` and
+  ``(P - p)ᵀ(V - v) = 0``.
+* ``xbar = (x, r)``, shape ``(..., 15)``: the same plus the thrust direction ``r ∈ S²`` of the
+  attitude inner loop (20)–(21).
+* ``z = (p, v, φ, θ, ω_φ, ω_θ)``, shape ``(..., 10)``: the minimal coordinates (11).
+
+Every function here is pure. Internally the vector field is a *component kernel*: it takes a
+tuple of state components and does arithmetic only (``+ - * /`` and ``** 0.5``), so the same
+code runs on Python floats (fast for one environment) and on ``(N,)`` numpy arrays (fast for
+``N`` environments). Masses, gains and forces broadcast, so each sub-environment may carry its
+own load mass or attitude gain.
+
+Errata applied (see ``docs/ERRATA.md``): the tension (6) is
+``T = m/(M+m)·(uᵀn + (M/L)·|V − v|²)`` (E1); the angle chart (8) is
+``φ = −arcsin(n_y)``, ``θ = atan2(n_x, n_z)`` on the upper hemisphere ``n_z > 0`` (E2); the
+velocity map (12) is ``V = v + L·ω̂(θ, ω_θ)``, with ω̂ of (9) being dn̂/dt (E3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = [
+    "SlungLoadParams",
+    "STATE_DIM",
+    "AUGMENTED_STATE_DIM",
+    "MINIMAL_DIM",
+    "saturation",
+    "cable_direction",
+    "relative_velocity",
+    "tension",
+    "f_x",
+    "f_xbar",
+    "cable_angles",
+    "direction_from_angles",
+    "direction_rate_matrix",
+    "x_to_z",
+    "z_to_x",
+    "hover_state",
+    "project_to_manifold",
+    "manifold_residuals",
+    "integrate",
+    "energy",
+]
+
+STATE_DIM = 12
+AUGMENTED_STATE_DIM = 15
+MINIMAL_DIM = 10
+
+
+@dataclass(frozen=True)
+class SlungLoadParams:
+    """Physical parameters of the quadrotor–load system; defaults are Section VII's."""
+
+    quad_mass: float = 1.442  # M [kg]
+    load_mass: float = 0.145  # m [kg]
+    cable_length: float = 0.9  # L [m]
+    gravity: float = 9.81  # g [m/s²]
+
+    def __post_init__(self) -> None:
+        for field in fields(self):
+            value = getattr(self, field.name)
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"SlungLoadParams.{field.name} must be a number, got {value!r}") from None
+            if not math.isfinite(number) or number <= 0.0:
+                raise ValueError(
+                    f"SlungLoadParams.{field.name} must be finite and positive, got {value!r}"
+                )
+            object.__setattr__(self, field.name, number)
+
+    # Short names, as in the paper.
+    @property
+    def M(self) -> float:  # noqa: N802
+        return self.quad_mass
+
+    @property
+    def m(self) -> float:
+        return self.load_mass
+
+    @property
+    def L(self) -> float:  # noqa: N802
+        return self.cable_length
+
+    @property
+    def g(self) -> float:
+        return self.gravity
+
+    @property
+    def total_mass(self) -> float:
+        """M + m [kg]."""
+        return self.quad_mass + self.load_mass
+
+    @property
+    def hover_force(self) -> float:
+        """(M + m)·g [N], the thrust that holds the equilibrium."""
+        return self.total_mass * self.gravity
+
+    @property
+    def hover_tension(self) -> float:
+        """m·g [N], the cable tension at the equilibrium."""
+        return self.load_mass * self.gravity
+
+    @property
+    def pendulum_frequency_squared(self) -> float:
+        """w² = (g/L)·(M + m)/M [1/s²], the swing mode of the free (u constant) system."""
+        return self.gravity / self.cable_length * self.total_mass / self.quad_mass
+
+
+def saturation(value: Any, bound: Any) -> Any:
+    """σ(x, σ̄) = σ̄·x/√(σ̄² + x²), the smooth saturation of the paper's Notation."""
+    return bound * value / (bound * bound + value * value) ** 0.5
+
+
+# ---------------------------------------------------------------------------------------------
+# Component kernel. `s` is a tuple of 12 (or 15) components; `u` and `f_load` tuples of 3.
+# Everything is plain arithmetic so that floats and arrays both work.
+# ---------------------------------------------------------------------------------------------
+
+
+def _tension_components(s: Sequence[Any], u: Sequence[Any], f_load: Sequence[Any] | None,
+                        M: Any, m: Any, L: Any) -> tuple[Any, Any, Any, Any]:
+    """Cable direction n (7) and tension T (6, corrected by E1).
+
+    With an external force ``f_load`` on the load, the same second-derivative argument on
+    ``|P − p|² = L²`` gives ``T = [m·uᵀn − M·f_loadᵀn + (M m / L)|V − v|²] / (M + m)``.
+    """
+    nx = (s[6] - s[0]) / L
+    ny = (s[7] - s[1]) / L
+    nz = (s[8] - s[2]) / L
+    wx = s[9] - s[3]
+    wy = s[10] - s[4]
+    wz = s[11] - s[5]
+    force_along = u[0] * nx + u[1] * ny + u[2] * nz
+    numerator = m * force_along + (M * m / L) * (wx * wx + wy * wy + wz * wz)
+    if f_load is not None:
+        numerator = numerator - M * (f_load[0] * nx + f_load[1] * ny + f_load[2] * nz)
+    return nx, ny, nz, numerator / (M + m)
+
+
+def _fx_components(s, u, f_load, M, m, L, g):
+    """The vector field (5): returns the 12 derivatives as a tuple."""
+    nx, ny, nz, T = _tension_components(s, u, f_load, M, m, L)
+    load_acc = T / m
+    quad_acc = T / M
+    if f_load is None:
+        lax, lay, laz = load_acc * nx, load_acc * ny, load_acc * nz - g
+    else:
+        lax = load_acc * nx + f_load[0] / m
+        lay = load_acc * ny + f_load[1] / m
+        laz = load_acc * nz + f_load[2] / m - g
+    return (
+        s[3], s[4], s[5],
+        lax, lay, laz,
+        s[9], s[10], s[11],
+        u[0] / M - quad_acc * nx, u[1] / M - quad_acc * ny, u[2] / M - quad_acc * nz - g,
+    )
+
+
+def _fxbar_components(s, u, f_load, M, m, L, g, attitude_gain):
+    """The augmented vector field (21): thrust (uᵀr)r and ṙ = k̄·Π(r)·u/|u|."""
+    rx, ry, rz = s[12], s[13], s[14]
+    along = u[0] * rx + u[1] * ry + u[2] * rz
+    thrust = (along * rx, along * ry, along * rz)
+    derivs = _fx_components(s, thrust, f_load, M, m, L, g)
+    gain_over_norm = attitude_gain / (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) ** 0.5
+    # Π(r)u = u − (rᵀu) r
+    return derivs + (
+        gain_over_norm * (u[0] - along * rx),
+        gain_over_norm * (u[1] - along * ry),
+        gain_over_norm * (u[2] - along * rz),
+    )
+
+
+def _axpy(s, h, k):
+    return tuple(a + h * b for a, b in zip(s, k))
+
+
+def _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps):
+    """Fixed-step RK4 with zero-order-hold inputs, over `substeps` steps of dt/substeps."""
+    h = dt / substeps
+    half = 0.5 * h
+    sixth = h / 6.0
+    if attitude_gain is None:
+        def rhs(state):
+            return _fx_components(state, u, f_load, M, m, L, g)
+    else:
+        def rhs(state):
+            return _fxbar_components(state, u, f_load, M, m, L, g, attitude_gain)
+    for _ in range(substeps):
+        k1 = rhs(s)
+        k2 = rhs(_axpy(s, half, k1))
+        k3 = rhs(_axpy(s, half, k2))
+        k4 = rhs(_axpy(s, h, k3))
+        s = tuple(a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
+    return s
+
+
+def _project_components(s, M, m, L):
+    """Closest return to Ω_x that keeps the centre of mass's position and momentum.
+
+    The cable vector is rescaled to length L about the centre of mass, and the radial part of
+    the relative velocity is removed while the total momentum is kept. In the augmented model r
+    is renormalised.
+    """
+    total = M + m
+    dx, dy, dz = s[6] - s[0], s[7] - s[1], s[8] - s[2]
+    length = (dx * dx + dy * dy + dz * dz) ** 0.5
+    nx, ny, nz = dx / length, dy / length, dz / length
+    cx = (M * s[6] + m * s[0]) / total
+    cy = (M * s[7] + m * s[1]) / total
+    cz = (M * s[8] + m * s[2]) / total
+    mx = (M * s[9] + m * s[3]) / total
+    my = (M * s[10] + m * s[4]) / total
+    mz = (M * s[11] + m * s[5]) / total
+    wx, wy, wz = s[9] - s[3], s[10] - s[4], s[11] - s[5]
+    radial = wx * nx + wy * ny + wz * nz
+    wx, wy, wz = wx - radial * nx, wy - radial * ny, wz - radial * nz
+    quad_share = m / total  # the quad sits m/(M+m)·L above the centre of mass
+    load_share = M / total
+    out = (
+        cx - load_share * L * nx, cy - load_share * L * ny, cz - load_share * L * nz,
+        mx - load_share * wx, my - load_share * wy, mz - load_share * wz,
+        cx + quad_share * L * nx, cy + quad_share * L * ny, cz + quad_share * L * nz,
+        mx + quad_share * wx, my + quad_share * wy, mz + quad_share * wz,
+    )
+    if len(s) > 12:
+        rx, ry, rz = s[12], s[13], s[14]
+        r_norm = (rx * rx + ry * ry + rz * rz) ** 0.5
+        out = out + (rx / r_norm, ry / r_norm, rz / r_norm)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Public batched API over (..., 12) / (..., 15) arrays.
+# ---------------------------------------------------------------------------------------------
+
+
+def _as_state(x: Any, dims: tuple[int, ...] = (STATE_DIM, AUGMENTED_STATE_DIM)) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 0 or x.shape[-1] not in dims:
+        raise ValueError(f"state must have a last axis of size {' or '.join(map(str, dims))}, got shape {x.shape}")
+    return x
+
+
+def _as_vec3(u: Any, name: str) -> np.ndarray:
+    u = np.asarray(u, dtype=np.float64)
+    if u.ndim == 0 or u.shape[-1] != 3:
+        raise ValueError(f"{name} must have a last axis of size 3, got shape {u.shape}")
+    return u
+
+
+def _split(a: np.ndarray) -> tuple[np.ndarray, ...]:
+    return tuple(np.moveaxis(a, -1, 0))
+
+
+def _join(components: Sequence[Any], batch_shape: tuple[int, ...]) -> np.ndarray:
+    return np.stack([np.broadcast_to(c, batch_shape) for c in components], axis=-1)
+
+
+def _masses(params: SlungLoadParams, load_mass: Any = None) -> tuple[Any, Any, Any, Any]:
+    m = params.load_mass if load_mass is None else np.asarray(load_mass, dtype=np.float64)
+    return params.quad_mass, m, params.cable_length, params.gravity
+
+
+def cable_direction(x: Any, params: SlungLoadParams | None = None) -> np.ndarray:
+    """n = (P − p)/|P − p| (7), shape (..., 3). Equal to (P − p)/L on Ω_x."""
+    x = _as_state(x)
+    d = x[..., 6:9] - x[..., 0:3]
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def relative_velocity(x: Any) -> np.ndarray:
+    """V − v, shape (..., 3)."""
+    x = _as_state(x)
+    return x[..., 9:12] - x[..., 3:6]
+
+
+def tension(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams(), *, load_force: Any = None,
+            load_mass: Any = None) -> np.ndarray:
+    """Cable tension T(x, u) of (6), corrected (E1), shape (...)."""
+    x = _as_state(x)
+    u = _as_vec3(u, "force")
+    shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    M, m, L, _ = _masses(params, load_mass)
+    f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
+    T = _tension_components(_split(x), _split(u), f_load, M, m, L)[3]
+    return np.broadcast_to(T, shape).copy()
+
+
+def f_x(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams(), *, load_force: Any = None,
+        load_mass: Any = None) -> np.ndarray:
+    """The vector field f_x(x, u) of (5) with T of (6) corrected (E1); shape (..., 12)."""
+    x = _as_state(x, (STATE_DIM,))
+    u = _as_vec3(u, "force")
+    shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    M, m, L, g = _masses(params, load_mass)
+    f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
+    return _join(_fx_components(_split(x), _split(u), f_load, M, m, L, g), shape)
+
+
+def f_xbar(xbar: Any, u: Any, attitude_gain: Any, params: SlungLoadParams = SlungLoadParams(), *,
+           load_force: Any = None, load_mass: Any = None) -> np.ndarray:
+    """The augmented vector field (21): f_x(x, (uᵀr)r) and ṙ = k̄·Π(r)·u/|u|; shape (..., 15)."""
+    xbar = _as_state(xbar, (AUGMENTED_STATE_DIM,))
+    u = _as_vec3(u, "force")
+    shape = np.broadcast_shapes(xbar.shape[:-1], u.shape[:-1])
+    M, m, L, g = _masses(params, load_mass)
+    f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
+    gain = np.asarray(attitude_gain, dtype=np.float64)
+    return _join(_fxbar_components(_split(xbar), _split(u), f_load, M, m, L, g, gain), shape)
+
+
+def cable_angles(n: Any) -> np.ndarray:
+    """The chart θ̂(n) of (8), corrected (E2): (φ, θ) = (−arcsin n_y, atan2(n_x, n_z)).
+
+    Valid on the open upper hemisphere n_z > 0, where θ ∈ (−π/2, π/2).
+    """
+    n = _as_vec3(n, "direction")
+    phi = -np.arcsin(np.clip(n[..., 1], -1.0, 1.0))
+    theta = np.arctan2(n[..., 0], n[..., 2])
+    return np.stack([phi, theta], axis=-1)
+
+
+def direction_from_angles(angles: Any) -> np.ndarray:
+    """n̂(φ, θ) = (cos φ sin θ, −sin φ, cos φ cos θ) of (8); shape (..., 3)."""
+    angles = np.asarray(angles, dtype=np.float64)
+    phi, theta = angles[..., 0], angles[..., 1]
+    return np.stack([np.cos(phi) * np.sin(theta), -np.sin(phi), np.cos(phi) * np.cos(theta)], axis=-1)
+
+
+def direction_rate_matrix(angles: Any) -> np.ndarray:
+    """ω̂'s matrix in (9), i.e. the Jacobian dn̂/d(φ, θ); shape (..., 3, 2)."""
+    angles = np.asarray(angles, dtype=np.float64)
+    phi, theta = angles[..., 0], angles[..., 1]
+    sp, cp, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
+    zero = np.zeros_like(phi)
+    return np.stack([
+        np.stack([-sp * st, cp * ct], axis=-1),
+        np.stack([-cp, zero], axis=-1),
+        np.stack([-sp * ct, -cp * st], axis=-1),
+    ], axis=-2)
+
+
+def _angle_rates(n: np.ndarray, n_dot: np.ndarray) -> np.ndarray:
+    """(10): (ω_φ, ω_θ) from n and dn/dt = S(ω)n."""
+    one_minus = 1.0 - n[..., 1] ** 2
+    omega_phi = -n_dot[..., 1] / np.sqrt(one_minus)
+    omega_theta = (n[..., 2] * n_dot[..., 0] - n[..., 0] * n_dot[..., 2]) / one_minus
+    return np.stack([omega_phi, omega_theta], axis=-1)
+
+
+def x_to_z(x: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:
+    """g_x^z of (12): (p, v, P, V [, r]) → (p, v, φ, θ, ω_φ, ω_θ [, φ̄, θ̄]).
+
+    For the augmented state the angles of r, by the same chart, are appended (23).
+    """
+    x = _as_state(x)
+    n = cable_direction(x)
+    n_dot = relative_velocity(x) / params.cable_length
+    parts = [x[..., 0:6], cable_angles(n), _angle_rates(n, n_dot)]
+    if x.shape[-1] == AUGMENTED_STATE_DIM:
+        r = x[..., 12:15] / np.linalg.norm(x[..., 12:15], axis=-1, keepdims=True)
+        parts.append(cable_angles(r))
+    return np.concatenate(parts, axis=-1)
+
+
+def z_to_x(z: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:
+    """g_z^x of (12), corrected (E3): P = p + L n̂(θ), V = v + L·(dn̂/dθ)·ω_θ.
+
+    A 12-vector (z plus the angles of r) maps to the augmented 15-dimensional state.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    if z.ndim == 0 or z.shape[-1] not in (MINIMAL_DIM, MINIMAL_DIM + 2):
+        raise ValueError(f"z must have a last axis of size 10 or 12, got shape {z.shape}")
+    p, v, angles, rates = z[..., 0:3], z[..., 3:6], z[..., 6:8], z[..., 8:10]
+    L = params.cable_length
+    P = p + L * direction_from_angles(angles)
+    V = v + L * np.einsum("...ij,...j->...i", direction_rate_matrix(angles), rates)
+    parts = [p, v, P, V]
+    if z.shape[-1] == MINIMAL_DIM + 2:
+        parts.append(direction_from_angles(z[..., 10:12]))
+    return np.concatenate(parts, axis=-1)
+
+
+def hover_state(load_position: Any = (0.0, 0.0, 0.0), params: SlungLoadParams = SlungLoadParams(),
+                augmented: bool = False) -> np.ndarray:
+    """The equilibrium x* with the load at `load_position` and the cable vertical (r = e3)."""
+    p = np.asarray(load_position, dtype=np.float64)
+    zeros = np.zeros_like(p)
+    parts = [p, zeros, p + params.cable_length * np.array([0.0, 0.0, 1.0]), zeros]
+    if augmented:
+        parts.append(zeros + np.array([0.0, 0.0, 1.0]))
+    return np.concatenate(parts, axis=-1)
+
+
+def manifold_residuals(x: Any, params: SlungLoadParams = SlungLoadParams()) -> dict[str, np.ndarray]:
+    """The constraints of Ω_x (2), and |r| − 1 for the augmented state, as residual arrays."""
+    x = _as_state(x)
+    d = x[..., 6:9] - x[..., 0:3]
+    out = {
+        "cable_length": np.linalg.norm(d, axis=-1) - params.cable_length,
+        "cable_velocity": np.sum(d * relative_velocity(x), axis=-1),
+    }
+    if x.shape[-1] == AUGMENTED_STATE_DIM:
+        out["thrust_direction_norm"] = np.linalg.norm(x[..., 12:15], axis=-1) - 1.0
+    return out
+
+
+def project_to_manifold(x: Any, params: SlungLoadParams = SlungLoadParams(), *,
+                        load_mass: Any = None) -> np.ndarray:
+    """Return to Ω_x keeping the centre of mass's position and momentum; r renormalised."""
+    x = _as_state(x)
+    M, m, L, _ = _masses(params, load_mass)
+    return _join(_project_components(_split(x), M, m, L), x.shape[:-1])
+
+
+def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadParams(), *,
+              substeps: int = 4, attitude_gain: Any = None, load_force: Any = None,
+              load_mass: Any = None, project: bool = True) -> np.ndarray:
+    """Advance x by dt under the held force u: `substeps` RK4 steps, then the projection.
+
+    With ``attitude_gain`` set, x must be the augmented (..., 15) state and (21) is integrated.
+    """
+    x = _as_state(x, (STATE_DIM,) if attitude_gain is None else (AUGMENTED_STATE_DIM,))
+    u = _as_vec3(u, "force")
+    if int(substeps) < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    M, m, L, g = _masses(params, load_mass)
+    f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
+    gain = None if attitude_gain is None else np.asarray(attitude_gain, dtype=np.float64)
+    s = _rk4_components(_split(x), _split(u), f_load, M, m, L, g, gain, float(dt), int(substeps))
+    if project:
+        s = _project_components(s, M, m, L)
+    return _join(s, shape)
+
+
+def energy(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:
+    """E = ½M|V|² + ½m|v|² + g(M P_z + m p_z) − uᵀP, conserved under a constant force u."""
+    x = _as_state(x)
+    u = _as_vec3(u, "force")
+    M, m, _, g = params.quad_mass, params.load_mass, params.cable_length, params.gravity
+    kinetic = 0.5 * M * np.sum(x[..., 9:12] ** 2, axis=-1) + 0.5 * m * np.sum(x[..., 3:6] ** 2, axis=-1)
+    potential = g * (M * x[..., 8] + m * x[..., 2]) - np.sum(u * x[..., 6:9], axis=-1)
+    return kinetic + potential
