@@ -1,0 +1,1 @@
+"""Baselines on top of slungload_gym: the reference policy, the benchmark suite, evaluation, SB3 adaptation."""
