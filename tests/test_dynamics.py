@@ -203,18 +203,21 @@ def test_rk4_agrees_with_dop853_and_converges_at_fourth_order():
 
 
 def test_energy_conserved_under_constant_force():
-    """E = ½M|V|² + ½m|v|² + g(M P_z + m p_z) − uᵀP is a first integral under a constant u."""
+    """E = ½M|V|² + ½m|v|² + g(M P_z + m p_z) − uᵀP is a first integral under a constant u.
+
+    The drift is measured relative to the initial kinetic energy of the swing (and |E₀|), not to the
+    kinetic energy the constant force pumps in later, so the bound is not loosened by the run itself.
+    """
     u = np.array([0.6, 0.2, PARAMS.hover_force - 1.0])
     x = swinging_state()
     e0 = D.energy(x, u, PARAMS)
-    kinetic = [0.5 * PARAMS.M * x[9:12] @ x[9:12] + 0.5 * PARAMS.m * x[3:6] @ x[3:6]]
+    initial_kinetic = 0.5 * PARAMS.M * x[9:12] @ x[9:12] + 0.5 * PARAMS.m * x[3:6] @ x[3:6]
     drift = 0.0
-    for _ in range(500):  # 10 s at the default 0.02 s period
+    for _ in range(500):  # 10 s at the default 0.02 s period and 2 substeps
         x = D.integrate(x, u, 0.02, PARAMS)
         drift = max(drift, abs(D.energy(x, u, PARAMS) - e0))
-        kinetic.append(0.5 * PARAMS.M * x[9:12] @ x[9:12] + 0.5 * PARAMS.m * x[3:6] @ x[3:6])
-    scale = max(abs(e0), max(kinetic))
-    assert scale > 0.5  # a real swing, so the bound is not met trivially
+    scale = max(abs(e0), initial_kinetic)
+    assert 0.5 < scale < 10.0  # a real swing of order joules
     assert drift / scale <= 1e-8
 
 
