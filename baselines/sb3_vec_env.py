@@ -1,0 +1,269 @@
+"""Stable-Baselines3 ``VecEnv`` adapter for Gymnasium vector environments with SAME_STEP autoreset.
+
+``SB3VecEnvAdapter(vector_env)`` lets SB3 algorithms (PPO, SAC, ...) and wrappers (``VecMonitor``,
+``VecNormalize``) drive a native batched ``gymnasium.vector.VectorEnv`` such as
+``slungload_gym.vector_env.SlungLoadVectorEnv`` without one Python env object per sub-env.
+
+Conventions (those of SB3's ``DummyVecEnv``):
+
+* ``step_wait()`` returns ``(obs, rewards float32 (N,), dones bool (N,), infos list of N dicts)`` with
+  ``dones = terminated | truncated``. Because the vector env autoresets in the SAME step, ``obs[i]`` of a
+  done sub-env is already the first observation of its next episode, exactly as in ``DummyVecEnv``.
+* Every info dict has ``"TimeLimit.truncated"`` (``truncated and not terminated``). A done sub-env's dict
+  also holds ``"terminal_observation"`` (copy of ``info["final_obs"][i]``), the entries of the final
+  step's info (``info["final_info"]`` row i, e.g. ``"termination"``, ``"reward_*"``) and ``"episode"``
+  when a Gymnasium ``RecordEpisodeStatistics`` vector wrapper supplied it; the reset info of its new
+  episode goes to ``self.reset_infos[i]``.
+* Per-step info of NON-done sub-envs is not copied by default (converting a dict of (N,) arrays into N
+  dicts costs ~N x keys Python operations per step). Pass ``info_keys=("tension", ...)`` to copy the
+  listed keys into every dict, or read ``adapter.last_vector_info`` (the raw dict of arrays).
+* ``reset()`` returns obs only and uses ``self._seeds`` / ``self._options`` once (SB3 2.x). Seeds
+  ``[s, s+1, ..., s+N-1]`` (what ``VecEnv.seed(s)`` sets) are passed as the single int ``s``; other
+  seed lists are passed as lists. Options must be the same for all sub-envs (one ``options`` dict is
+  given to the vector env); differing per-sub-env options raise ``ValueError``.
+* ``get_attr`` / ``set_attr`` / ``env_method`` act on the vector env (searching through its Gymnasium
+  vector wrappers) and broadcast: ``get_attr(name)`` gives a list with one entry per requested index;
+  a numpy array whose leading axis has length ``num_envs`` is split per sub-env (e.g. ``load_mass``),
+  anything else is repeated. ``env_method`` calls the method once. ``render()`` shows sub-env 0 only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+__all__ = ["SB3VecEnvAdapter", "make_sb3_vec_env", "vector_info_row"]
+
+_SKIP_RESET_KEYS = frozenset({"final_obs", "_final_obs", "final_info", "_final_info", "episode", "_episode"})
+
+
+def vector_info_row(info: dict[str, Any], index: int, skip: frozenset[str] = frozenset()) -> dict[str, Any]:
+    """Sub-env ``index``'s entries of a Gymnasium vector info dict (arrays + ``_key`` masks, nested dicts)."""
+    row: dict[str, Any] = {}
+    for key, value in info.items():
+        if key in skip:
+            continue
+        if key.startswith("_") and key[1:] in info:
+            continue  # a mask
+        mask = info.get("_" + key)
+        if mask is not None and not mask[index]:
+            continue
+        if isinstance(value, dict):
+            row[key] = vector_info_row(value, index)
+        elif isinstance(value, np.ndarray):
+            item = value[index]
+            row[key] = item.item() if isinstance(item, np.generic) else item
+        else:
+            try:
+                row[key] = value[index]
+            except (TypeError, IndexError, KeyError):
+                row[key] = value  # a batch-wide scalar
+    return row
+
+
+def _copy_obs(obs: VecEnvObs) -> VecEnvObs:
+    if isinstance(obs, dict):
+        return {key: np.array(value) for key, value in obs.items()}
+    if isinstance(obs, tuple):
+        return tuple(np.array(value) for value in obs)
+    return np.array(obs)
+
+
+def _obs_row(obs: Any, index: int) -> Any:
+    if isinstance(obs, dict):
+        return {key: np.array(value[index]) for key, value in obs.items()}
+    return np.array(obs[index])
+
+
+class SB3VecEnvAdapter(VecEnv):
+    """SB3 ``VecEnv`` view of a Gymnasium ``VectorEnv`` that autoresets in the SAME step (see module doc).
+
+    :param vector_env: the Gymnasium vector env, e.g. ``gym.make_vec(id, N, vectorization_mode="vector_entry_point")``.
+    :param info_keys: keys of the vector env's step info copied into every sub-env's info dict each step.
+    :param copy_obs: copy the returned observation batch (needed when the vector env reuses its buffer,
+        because SB3 stores ``obs`` only after the next ``step``); costs one (N, obs_dim) copy.
+    """
+
+    def __init__(self, vector_env: VectorEnv, info_keys: Sequence[str] = (), copy_obs: bool = True):
+        if not isinstance(vector_env, (VectorEnv, VectorWrapper)):
+            raise TypeError(f"vector_env must be a gymnasium.vector.VectorEnv, got {type(vector_env).__name__}")
+        mode = vector_env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        if isinstance(mode, str):
+            mode = AutoresetMode(mode)
+        if mode != AutoresetMode.SAME_STEP:
+            raise ValueError(
+                f"SB3VecEnvAdapter needs a vector env with autoreset_mode SAME_STEP (SB3 semantics), got {mode}; "
+                "e.g. SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)"
+            )
+        self.venv = vector_env
+        self.info_keys = tuple(info_keys)
+        self.copy_obs = bool(copy_obs)
+        self.last_vector_info: dict[str, Any] = {}
+        self._actions: np.ndarray | None = None
+        super().__init__(vector_env.num_envs, vector_env.single_observation_space, vector_env.single_action_space)
+        self.metadata = {**vector_env.metadata, **self.metadata}
+
+    # --- core API -----------------------------------------------------------------------------
+    def reset(self) -> VecEnvObs:
+        obs, info = self.venv.reset(seed=self._batch_seed(), options=self._batch_options())
+        self.last_vector_info = info
+        self.reset_infos = [vector_info_row(info, i, _SKIP_RESET_KEYS) for i in range(self.num_envs)]
+        self._reset_seeds()
+        self._reset_options()
+        return _copy_obs(obs) if self.copy_obs else obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without a preceding step_async(actions)")
+        obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
+        self._actions = None
+        self.last_vector_info = info
+        terminated = np.asarray(terminated, dtype=bool)
+        truncated = np.asarray(truncated, dtype=bool)
+        dones = terminated | truncated
+        n = self.num_envs
+        if self.info_keys:
+            columns = [(key, info[key].tolist() if isinstance(info[key], np.ndarray) else info[key]) for key in self.info_keys]
+            infos = [{"TimeLimit.truncated": False} for _ in range(n)]
+            for key, column in columns:
+                for d, value in zip(infos, column):
+                    d[key] = value
+        else:
+            infos = [{"TimeLimit.truncated": False} for _ in range(n)]
+        if dones.any():
+            self._fill_done_infos(infos, np.flatnonzero(dones).tolist(), terminated, truncated, info)
+        if self.copy_obs:
+            obs = _copy_obs(obs)
+        return obs, np.asarray(rewards, dtype=np.float32), dones, infos
+
+    def _fill_done_infos(self, infos, done_indices, terminated, truncated, info) -> None:
+        if "final_obs" not in info:
+            raise RuntimeError("vector env reported done sub-envs but no info['final_obs'] (not SAME_STEP autoreset?)")
+        final_obs = info["final_obs"]
+        final_info = info.get("final_info")
+        episode = info.get("episode")
+        episode_mask = info.get("_episode")
+        for i in done_indices:
+            d = infos[i]
+            if final_info:
+                d.update(vector_info_row(final_info, i))
+            if episode is not None and (episode_mask is None or episode_mask[i]):
+                d["episode"] = vector_info_row(episode, i)
+            d["terminal_observation"] = _obs_row(final_obs, i)
+            d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            self.reset_infos[i] = vector_info_row(info, i, _SKIP_RESET_KEYS)
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def _batch_seed(self) -> int | list[int | None] | None:
+        seeds = list(self._seeds)
+        if all(s is None for s in seeds):
+            return None
+        first = seeds[0]
+        if first is not None and seeds == [first + i for i in range(self.num_envs)]:
+            return int(first)
+        return seeds
+
+    def _batch_options(self) -> dict[str, Any] | None:
+        options = self._options
+        if all(not o for o in options):
+            return None
+        if any(o != options[0] for o in options[1:]):
+            raise ValueError(
+                "SB3VecEnvAdapter passes one options dict to the vector env; set_options() got different "
+                "options per sub-env (give batched values inside one dict instead)"
+            )
+        return dict(options[0])
+
+    # --- attributes / methods -------------------------------------------------------------------
+    def _owner_of(self, name: str) -> Any:
+        obj: Any = self.venv
+        while True:
+            try:
+                getattr(obj, name)
+                return obj
+            except AttributeError:
+                pass
+            if isinstance(obj, VectorWrapper):
+                obj = obj.env
+            else:
+                raise AttributeError(f"{type(self.venv).__name__} (and its vector wrappers) has no attribute {name!r}")
+
+    def _split(self, value: Any, indices: list[int]) -> list[Any]:
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == self.num_envs:
+            return [value[i] for i in indices]
+        return [value for _ in indices]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        indices = list(self._get_indices(indices))
+        # VecEnv.__init__ asks for render_mode before self.venv may have it through wrappers
+        return self._split(getattr(self._owner_of(attr_name), attr_name), indices)
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        indices = list(self._get_indices(indices))
+        try:
+            owner = self._owner_of(attr_name)
+            current = getattr(owner, attr_name)
+        except AttributeError:
+            owner, current = self.venv, None
+        if indices == list(range(self.num_envs)):
+            setattr(owner, attr_name, value)
+        elif isinstance(current, np.ndarray) and current.ndim >= 1 and current.shape[0] == self.num_envs:
+            current[indices] = value
+        else:
+            raise ValueError(
+                f"cannot set {attr_name!r} for a subset of sub-envs: the vector env holds one value for all of them"
+            )
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        indices = list(self._get_indices(indices))
+        result = getattr(self._owner_of(method_name), method_name)(*method_args, **method_kwargs)
+        return self._split(result, indices)
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        indices = list(self._get_indices(indices))
+        obj: Any = self.venv
+        while True:
+            if isinstance(obj, wrapper_class):
+                return [True for _ in indices]
+            if isinstance(obj, VectorWrapper):
+                obj = obj.env
+            else:
+                break
+        sub_envs = getattr(obj, "envs", None)  # SyncVectorEnv keeps real gym.Envs
+        if isinstance(sub_envs, (list, tuple)) and len(sub_envs) == self.num_envs:
+            from stable_baselines3.common.env_util import is_wrapped
+
+            return [is_wrapped(sub_envs[i], wrapper_class) for i in indices]
+        return [False for _ in indices]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        frames = self.venv.render()
+        if frames is None:
+            return [None]
+        if isinstance(frames, np.ndarray) and frames.ndim == 3:
+            return [frames]
+        return [np.asarray(frames[0])]
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """Frame of sub-env 0 (``rgb_array``), or the vector env's own ``human`` rendering."""
+        return super().render(mode=mode)
+
+    @property
+    def vector_env(self) -> VectorEnv:
+        return self.venv
+
+
+def make_sb3_vec_env(env_id: str, num_envs: int, info_keys: Iterable[str] = (), **env_kwargs: Any) -> SB3VecEnvAdapter:
+    """``SB3VecEnvAdapter(gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", **env_kwargs))``."""
+    vector_env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
+    return SB3VecEnvAdapter(vector_env, info_keys=tuple(info_keys))
