@@ -1,0 +1,265 @@
+"""Evaluate policies on the benchmark suite: ``slungload evaluate``.
+
+Every policy is driven through SB3's ``predict(observation, state, episode_start,
+deterministic=True)``: the reference controller (:class:`baselines.reference.ReferencePolicy`,
+ξ carried in ``state``) and trained SB3 models alike. An SB3 model ``X.zip`` is described by the
+sidecar ``X.json`` written at training time (algo, scenario, residual flag, wrapper kwargs); a
+residual model is evaluated inside the same :class:`~slungload_gym.wrappers.ResidualPaperControlWrapper`
+automatically. Without a sidecar the algorithm is read from the zip and a residual model is
+recognised by its observation size (base + 4).
+
+Each scenario runs its fixed seeds (``env.reset(seed=s)``, then ``episodes − 1`` unseeded resets);
+``--episodes N`` instead uses N seeds ``seeds[0], seeds[0]+1, …`` with one episode each.
+Writes ``episodes.csv`` (one row per episode), ``summary.csv`` and ``summary.json`` into ``--out``.
+Metric definitions: :mod:`baselines.metrics`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from baselines.metrics import METRIC_NAMES, EpisodeMetrics, EpisodeRecorder, summarize
+from baselines.suite import SUITE, Scenario, get_scenario
+from slungload_gym.wrappers import AUGMENTED_FEATURES, ResidualPaperControlWrapper
+
+__all__ = ["LoadedPolicy", "load_policy", "evaluate_scenario", "evaluate", "main", "sidecar_path"]
+
+ALGO_NAMES = ("ppo", "sac", "td3")
+
+
+def sidecar_path(model_path: str | os.PathLike) -> Path:
+    path = Path(model_path)
+    return path.with_suffix(".json") if path.suffix == ".zip" else Path(str(path) + ".json")
+
+
+def _algo_class(algo: str):
+    import stable_baselines3 as sb3
+
+    try:
+        return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo.lower()]
+    except KeyError:
+        raise ValueError(f"unknown algo {algo!r}; expected one of {ALGO_NAMES}") from None
+
+
+def _algo_from_zip(path: Path) -> str:
+    """Guess the algorithm from the hyperparameters stored in an SB3 zip."""
+    with zipfile.ZipFile(path) as archive:
+        data = json.loads(archive.read("data").decode())
+    if "clip_range" in data:
+        return "ppo"
+    if "policy_delay" in data:
+        return "td3"
+    if "ent_coef" in data and "target_entropy" in data:
+        return "sac"
+    raise ValueError(f"cannot tell the algorithm of {path}; write a sidecar {sidecar_path(path).name}")
+
+
+@dataclass
+class LoadedPolicy:
+    """A policy ready for evaluation: ``prepare(env)`` returns (env to step, predictor)."""
+
+    label: str
+    kind: str  # "reference" | "sb3"
+    path: str | None = None
+    model: Any = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def residual(self) -> bool:
+        return bool(self.meta.get("residual", False))
+
+    @property
+    def group(self) -> str:
+        """Label shared by the seeds of one training configuration (for mean ± std over seeds)."""
+        return str(self.meta.get("group", self.label))
+
+    def prepare(self, env):
+        if self.kind == "reference":
+            from baselines.reference import ReferencePolicy
+
+            return env, ReferencePolicy.from_env(env)
+        base_dim = int(np.prod(env.observation_space.shape))
+        model_dim = int(np.prod(self.model.observation_space.shape))
+        residual = self.meta.get("residual")
+        if residual is None:
+            residual = model_dim == base_dim + AUGMENTED_FEATURES
+        if residual:
+            env = ResidualPaperControlWrapper(env, **self.meta.get("wrapper_kwargs", {}))
+        dim = int(np.prod(env.observation_space.shape))
+        if dim != model_dim:
+            raise ValueError(f"policy {self.label} expects observations of size {model_dim}, the env gives {dim}"
+                             f" (residual={residual}); wrong scenario?")
+        return env, self.model
+
+
+def load_policy(spec: str) -> LoadedPolicy:
+    """``"reference"`` or the path of an SB3 ``.zip`` (with optional sidecar JSON)."""
+    if spec == "reference":
+        return LoadedPolicy(label="reference", kind="reference", meta={"group": "reference"})
+    path = Path(spec)
+    if not path.exists() and path.with_suffix(".zip").exists():
+        path = path.with_suffix(".zip")
+    if not path.exists():
+        raise FileNotFoundError(f"policy {spec!r}: no such model file (and not 'reference')")
+    meta: dict = {}
+    side = sidecar_path(path)
+    if side.exists():
+        meta = json.loads(side.read_text())
+    algo = meta.get("algo") or _algo_from_zip(path)
+    model = _algo_class(algo).load(str(path), device="cpu")
+    label = meta.get("label") or path.stem
+    return LoadedPolicy(label=label, kind="sb3", path=str(path), model=model, meta=meta)
+
+
+def _episode_seeds(scenario: Scenario, episodes: int | None) -> list[tuple[int, bool]]:
+    """(seed, seeded-reset?) per episode."""
+    if episodes is not None:
+        if episodes < 1:
+            raise ValueError(f"--episodes must be ≥ 1, got {episodes}")
+        return [(scenario.seeds[0] + i, True) for i in range(episodes)]
+    return [(seed, j == 0) for seed in scenario.seeds for j in range(scenario.episodes)]
+
+
+def evaluate_scenario(policy: LoadedPolicy, scenario: Scenario, episodes: int | None = None
+                      ) -> list[tuple[int, EpisodeMetrics]]:
+    """Run the scenario's fixed episodes; returns [(seed, metrics)]."""
+    env, predictor = policy.prepare(scenario.make_env())
+    base = env.unwrapped
+    results = []
+    try:
+        for seed, seeded in _episode_seeds(scenario, episodes):
+            obs, info = env.reset(seed=seed) if seeded else env.reset()
+            hover_force = (base.params.quad_mass + float(info["load_mass"])) * base.params.gravity
+            recorder = EpisodeRecorder(base.dt, hover_force, scenario.success_threshold)
+            state, start = None, np.ones(1, dtype=bool)
+            terminated = truncated = False
+            while not (terminated or truncated):
+                action, state = predictor.predict(np.asarray(obs)[None], state=state, episode_start=start,
+                                                  deterministic=True)
+                start = np.zeros(1, dtype=bool)
+                action = np.asarray(action, dtype=np.float32).reshape(3)
+                next_obs, reward, terminated, truncated, info = env.step(action)
+                if "applied_force" in info:  # residual wrapper: the base action it sent
+                    base_action = base.action_from_force(np.asarray(info["applied_force"]))
+                else:
+                    base_action = action
+                force = base.force_from_action(np.clip(base_action, -1.0, 1.0))
+                recorder.record(obs, force, float(reward))
+                obs = next_obs
+            results.append((seed, recorder.finish(obs, bool(terminated), str(info.get("termination", "")))))
+    finally:
+        env.close()
+    return results
+
+
+def evaluate(policies: Sequence[LoadedPolicy], scenarios: Sequence[Scenario], episodes: int | None = None,
+             log=print) -> dict:
+    """Evaluate every policy on every scenario. Returns a JSON-able dict with per-episode rows,
+    per-(policy, scenario) summaries, and per-(group, scenario) mean ± std over the group's members
+    (e.g. training seeds) of their per-policy means."""
+    rows, summaries = [], []
+    for policy in policies:
+        for scenario in scenarios:
+            t0 = time.perf_counter()
+            results = evaluate_scenario(policy, scenario, episodes)
+            wall = time.perf_counter() - t0
+            for k, (seed, m) in enumerate(results):
+                rows.append({"policy": policy.label, "group": policy.group, "scenario": scenario.name,
+                             "episode": k, "seed": seed, **m.as_dict()})
+            summary = summarize(m for _, m in results)
+            summaries.append({"policy": policy.label, "group": policy.group, "scenario": scenario.name,
+                              "episodes": len(results), "wall_time_s": wall, "metrics": summary})
+            log(f"  {policy.label:>28s} {scenario.name:>14s}: success {summary['success']['mean']:.2f} "
+                f"rmse {summary['rmse']['mean']:.3f} m  ({wall:.1f} s)")
+    groups = []
+    keys = sorted({(s["group"], s["scenario"]) for s in summaries}, key=lambda k: (k[1], k[0]))
+    for group, scen in keys:
+        members = [s for s in summaries if s["group"] == group and s["scenario"] == scen]
+        metrics = {}
+        for name in METRIC_NAMES:
+            values = np.array([s["metrics"][name]["mean"] for s in members])
+            metrics[name] = {"mean": float(values.mean()), "std": float(values.std())}
+        groups.append({"group": group, "scenario": scen, "members": [s["policy"] for s in members],
+                       "metrics": metrics})
+    return {"episodes": rows, "summaries": summaries, "groups": groups}
+
+
+TABLE_METRICS = (("success", "succ", 2), ("rmse", "RMSE m", 3), ("final_error", "final m", 3),
+                 ("max_swing_deg", "swing° max", 1), ("settling_time", "settle s", 2),
+                 ("effort", "effort N²", 2), ("episode_return", "return", 1))
+
+
+def format_table(entries: Sequence[dict], name_key: str) -> str:
+    header = f"| scenario | {name_key} | " + " | ".join(t for _, t, _ in TABLE_METRICS) + " |"
+    lines = [header, "|" + "---|" * (2 + len(TABLE_METRICS))]
+    for e in sorted(entries, key=lambda e: (list(SUITE).index(e["scenario"]) if e["scenario"] in SUITE else 99,
+                                            e[name_key])):
+        cells = []
+        for key, _, digits in TABLE_METRICS:
+            m = e["metrics"][key]
+            cells.append(f"{m['mean']:.{digits}f} ± {m['std']:.{digits}f}")
+        lines.append(f"| {e['scenario']} | {e[name_key]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_outputs(result: dict, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    fields = ["policy", "group", "scenario", "episode", "seed", *METRIC_NAMES, "termination"]
+    with open(out / "episodes.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(result["episodes"])
+    with open(out / "summary.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["policy", "group", "scenario", "episodes"]
+                        + [f"{n}_{s}" for n in METRIC_NAMES for s in ("mean", "std")])
+        for s in result["summaries"]:
+            writer.writerow([s["policy"], s["group"], s["scenario"], s["episodes"]]
+                            + [s["metrics"][n][k] for n in METRIC_NAMES for k in ("mean", "std")])
+    (out / "summary.json").write_text(json.dumps(result, indent=1))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="slungload evaluate", description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", action="append", default=None,
+                        help="'reference' or PATH.zip; repeatable or comma-separated (default: reference)")
+    parser.add_argument("--suite", default=",".join(SUITE),
+                        help=f"comma-separated scenario names (default: all of {','.join(SUITE)})")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="episodes per scenario (seeds[0], seeds[0]+1, …); default: the scenario's fixed set")
+    parser.add_argument("--out", default="outputs/evaluate", help="output directory for CSV/JSON")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    specs = [p for item in (args.policy or ["reference"]) for p in item.split(",") if p]
+    try:
+        scenarios = [get_scenario(name.strip()) for name in args.suite.split(",") if name.strip()]
+        policies = [load_policy(spec) for spec in specs]
+    except (ValueError, FileNotFoundError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    result = evaluate(policies, scenarios, args.episodes)
+    write_outputs(result, Path(args.out))
+    print(format_table(result["summaries"], "policy"))
+    if any(len(g["members"]) > 1 for g in result["groups"]):
+        print("\nmean ± std over the members (seeds) of each group:")
+        print(format_table(result["groups"], "group"))
+    print(f"\nwrote {args.out}/episodes.csv, summary.csv, summary.json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,147 @@
+"""The benchmark suite: every evaluation scenario, defined once.
+
+Each :class:`Scenario` names a registered env id, its constructor kwargs, the evaluation reset
+seeds and the number of consecutive episodes run after each seeded reset
+(``env.reset(seed=s)`` once, then ``episodes − 1`` further ``env.reset()``), so a scenario's
+evaluation is one fixed, deterministic set of ``len(seeds) · episodes`` episodes.
+
+``hover-lag`` uses an attitude gain 15 % above the lower end of the reference controller's
+stable window, computed from the lag quintic (E7) by
+:func:`slungload_gym.analysis.critical_attitude_gain` on first use (never hard-coded): the paper's
+controller is stable there, but barely damped.
+
+``unknown-mass`` samples the true load mass in (0.05, 0.40) kg while the controller (and the
+action box) assume m̂ = 0.145 kg. By E8 the integral can only absorb g|m − m̂|/(M + m̂) < σ_i,z,
+i.e. |m − m̂| ≲ 0.08 kg; for heavier loads the reference settles low and ξ winds up.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from slungload_gym.control import PaperGains
+from slungload_gym.dynamics import SlungLoadParams
+
+__all__ = ["Scenario", "SUITE", "get_scenario", "hover_lag_attitude_gain", "HOVER_LAG_FACTOR",
+           "scenario_names"]
+
+HOVER_LAG_FACTOR = 1.15
+UNKNOWN_MASS_RANGE = (0.05, 0.40)
+
+
+@functools.lru_cache(maxsize=None)
+def hover_lag_attitude_gain(factor: float = HOVER_LAG_FACTOR) -> float:
+    """``factor`` × the reference controller's critical attitude gain (Section VII gains) [1/s]."""
+    from slungload_gym.analysis import critical_attitude_gain
+
+    window = critical_attitude_gain(SlungLoadParams(), PaperGains())
+    return float(factor * window.lower)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One evaluation scenario.
+
+    Attributes:
+        name: suite key.
+        env_id: registered Gymnasium id.
+        env_kwargs: kwargs for ``gym.make(env_id, **env_kwargs)`` (read-only mapping).
+        seeds: evaluation reset seeds.
+        episodes: consecutive episodes after each seeded reset.
+        description: one line for tables and docs.
+        success_threshold: final load-position error below which an episode counts as a success [m].
+        lazy_kwargs: names of kwargs resolved on first use by :meth:`make_kwargs` (e.g. the hover-lag gain).
+    """
+
+    name: str
+    env_id: str
+    env_kwargs: Mapping[str, Any]
+    seeds: tuple[int, ...]
+    episodes: int
+    description: str
+    success_threshold: float = 0.1
+    lazy_kwargs: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+
+    def __post_init__(self) -> None:
+        if not self.seeds or self.episodes < 1:
+            raise ValueError(f"scenario {self.name!r} needs ≥ 1 seed and ≥ 1 episode")
+        object.__setattr__(self, "env_kwargs", MappingProxyType(dict(self.env_kwargs)))
+        object.__setattr__(self, "lazy_kwargs", MappingProxyType(dict(self.lazy_kwargs)))
+
+    def make_kwargs(self) -> dict[str, Any]:
+        """The env kwargs with the lazy entries resolved (a fresh dict)."""
+        kwargs = dict(self.env_kwargs)
+        for key, resolve in self.lazy_kwargs.items():
+            kwargs[key] = resolve()
+        return kwargs
+
+    def make_env(self, **overrides: Any):
+        import gymnasium as gym
+
+        import slungload_gym  # noqa: F401  (registers the ids)
+
+        return gym.make(self.env_id, **{**self.make_kwargs(), **overrides})
+
+    def make_vec_env(self, num_envs: int, **overrides: Any):
+        import gymnasium as gym
+
+        import slungload_gym  # noqa: F401
+
+        return gym.make_vec(self.env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                            **{**self.make_kwargs(), **overrides})
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.seeds) * self.episodes
+
+
+def _seeds(base: int, count: int) -> tuple[int, ...]:
+    return tuple(range(base, base + count))
+
+
+HOVER = "slungload_gym/SlungLoad-v0"
+SQUARE = "slungload_gym/SlungLoadSquare-v0"
+CIRCLE = "slungload_gym/SlungLoadCircle-v0"
+
+SUITE: dict[str, Scenario] = {
+    s.name: s for s in (
+        Scenario("hover", HOVER, {}, _seeds(10_000, 10), 1,
+                 "hover at (0,0,0.5) from a random 0.5 m offset and 0.3 rad swing, instant thrust (5)"),
+        Scenario("hover-lag", HOVER, {}, _seeds(20_000, 10), 1,
+                 f"hover with the attitude loop (21), k̄ = {HOVER_LAG_FACTOR}× the reference's critical gain",
+                 lazy_kwargs={"attitude_gain": hover_lag_attitude_gain}),
+        Scenario("unknown-mass", HOVER,
+                 {"load_mass": UNKNOWN_MASS_RANGE, "nominal_params": SlungLoadParams()},
+                 _seeds(30_000, 10), 1,
+                 "hover with true load mass ~ U(0.05, 0.40) kg, controller assumes 0.145 kg (E8)"),
+        Scenario("square", SQUARE, {}, _seeds(40_000, 2), 1,
+                 "Fig. 6 square of waypoints, 10 s each (60 s)", success_threshold=0.1),
+        Scenario("impulse", HOVER,
+                 {"impulses": ({"time": 8.0, "body": "load", "delta_velocity": (1.0, 0.0, 0.0)},
+                               {"time": 18.0, "body": "load", "delta_velocity": (0.0, 1.0, 0.0)},
+                               {"time": 28.0, "body": "quad", "delta_velocity": (1.0, 0.0, 0.0)}),
+                  "max_episode_steps": 2000},
+                 _seeds(50_000, 3), 1,
+                 "Fig. 5 kicks: load x at 8 s, load y at 18 s, quad x at 28 s (1 m/s each), 40 s"),
+        Scenario("battery-drain", HOVER, {"battery_drain_rate": 0.0015, "max_episode_steps": 1500},
+                 _seeds(60_000, 3), 1,
+                 "hover for 30 s while thrust efficiency decays as exp(−0.0015 t) (4.4 % at 30 s, inside the integral's reach)"),
+        Scenario("circle", CIRCLE, {}, _seeds(70_000, 2), 1,
+                 "track a 1 m radius circle at 0.5 m height (position and velocity reference)",
+                 success_threshold=0.3),
+    )
+}
+
+
+def scenario_names() -> list[str]:
+    return list(SUITE)
+
+
+def get_scenario(name: str) -> Scenario:
+    try:
+        return SUITE[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SUITE)}") from None

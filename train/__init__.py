@@ -1,0 +1,1 @@
+"""Training scripts (Stable-Baselines3) for the slungload_gym benchmark suite: ``slungload train``."""

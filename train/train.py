@@ -1,0 +1,349 @@
+"""Train an SB3 agent on a benchmark-suite scenario: ``slungload train``.
+
+    slungload train --algo ppo --residual --scenario hover-lag --seed 0 --timesteps 150000 --out runs
+
+PPO runs on the native vector env through :class:`baselines.sb3_vec_env.SB3VecEnvAdapter`
+(``n_envs`` from the yml), SAC/TD3 on a ``DummyVecEnv`` of the single env. ``--residual`` wraps
+the env(s) in the residual wrapper of :mod:`slungload_gym.wrappers` (the agent corrects the
+paper's controller). Hyperparameters come from ``train/hyperparams/{algo}.yml``: the merge of
+``default``, ``default-residual`` (residual runs), ``<scenario>`` and ``<scenario>-residual``.
+
+The run directory ``<out>/<algo>[-residual]_<scenario>_s<seed>/`` receives ``model.zip`` and its
+sidecar ``model.json`` (everything ``slungload evaluate`` needs), ``monitor.csv`` (training
+episodes), ``evaluations.npz`` + ``best/best_model.zip`` (EvalCallback), ``checkpoints/``,
+``tb/`` (tensorboard) and ``learning_curve.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+ALGOS = ("ppo", "sac", "td3")
+# yml keys that configure the run, not the SB3 constructor
+RUN_KEYS = ("n_envs", "n_timesteps", "residual_bound", "augment_observation", "eval_freq",
+            "n_eval_episodes", "checkpoint_freq")
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
+
+
+@dataclass
+class Args:
+    algo: str = "ppo"
+    """the SB3 algorithm: ppo, sac or td3"""
+    scenario: str = "hover-lag"
+    """the benchmark-suite scenario to train on (baselines.suite.SUITE key)"""
+    seed: int = 0
+    """seed of torch/numpy/python, the training env and the eval env (seed + 10_000)"""
+    residual: bool = False
+    """train a residual correction on top of the paper's controller instead of the force directly"""
+    timesteps: int | None = None
+    """total environment steps (default: n_timesteps from the yml)"""
+    out: str = "runs"
+    """parent directory of the run directory"""
+    n_envs: int | None = None
+    """number of parallel sub-envs (default: the yml's n_envs; PPO only)"""
+    eval_freq: int | None = None
+    """environment steps between EvalCallback evaluations (default: yml or 10_000)"""
+    n_eval_episodes: int | None = None
+    """episodes per EvalCallback evaluation (default: yml or 5)"""
+    checkpoint_freq: int | None = None
+    """environment steps between checkpoints (default: yml or 50_000)"""
+    torch_threads: int = 1
+    """torch.set_num_threads (CPU training of small MLPs is fastest single-threaded)"""
+    progress_bar: bool = True
+    """show SB3's tqdm/rich progress bar"""
+    tensorboard: bool = True
+    """write tensorboard logs under <run>/tb"""
+    hyperparams: str | None = None
+    """path of an alternative hyperparameter yml (default: train/hyperparams/<algo>.yml)"""
+    label: str | None = None
+    """name stored in the sidecar (default: <algo>[-residual]_<scenario>_s<seed>)"""
+    verbose: int = 0
+    """SB3 verbosity"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """An argparse parser generated from :class:`Args` (help = the field docstrings)."""
+    import ast
+    import inspect
+
+    source = inspect.getsource(Args)
+    docs: dict[str, str] = {}
+    body = ast.parse(source).body[0].body
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+            docs[node.target.id] = str(nxt.value.value)
+    parser = argparse.ArgumentParser(prog="slungload train", description=__doc__.splitlines()[0])
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        help_text = docs.get(f.name, "")
+        if f.type in ("bool", bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=help_text)
+        else:
+            kind = int if "int" in str(f.type) else str
+            parser.add_argument(flag, type=kind, default=f.default, help=help_text,
+                                choices=ALGOS if f.name == "algo" else None)
+    return parser
+
+
+def load_hyperparams(algo: str, scenario: str, residual: bool, path: str | os.PathLike | None = None) -> dict:
+    """Merge default ← default-residual ← <scenario> ← <scenario>-residual from the algo's yml."""
+    import yaml
+
+    path = Path(path) if path else HYPERPARAMS_DIR / f"{algo}.yml"
+    table = yaml.safe_load(path.read_text()) or {}
+    keys = ["default"] + (["default-residual"] if residual else []) + [scenario] + \
+        ([f"{scenario}-residual"] if residual else [])
+    merged: dict = {}
+    for key in keys:
+        entry = table.get(key) or {}
+        if not isinstance(entry, dict):
+            raise ValueError(f"{path}: entry {key!r} must be a mapping")
+        merged.update(entry)
+    return merged
+
+
+def _policy_kwargs(raw: dict | None) -> dict:
+    import torch
+
+    kwargs = dict(raw or {})
+    if "activation_fn" in kwargs:
+        name = str(kwargs["activation_fn"]).lower()
+        if name not in ACTIVATIONS:
+            raise ValueError(f"activation_fn {name!r} unknown; use one of {sorted(ACTIVATIONS)}")
+        kwargs["activation_fn"] = getattr(torch.nn, ACTIVATIONS[name])
+    return kwargs
+
+
+def run_name(args: Args) -> str:
+    return f"{args.algo}{'-residual' if args.residual else ''}_{args.scenario}_s{args.seed}"
+
+
+def _json_ready(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if hasattr(value, "quad_mass"):  # SlungLoadParams
+        return {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+    return value
+
+
+def make_train_env(args: Args, hp: dict, monitor_path: Path):
+    """The SB3 VecEnv the agent trains on."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    from baselines.suite import get_scenario
+    from slungload_gym.wrappers import ResidualPaperControlVectorWrapper, ResidualPaperControlWrapper
+
+    scenario = get_scenario(args.scenario)
+    wrapper_kwargs = _wrapper_kwargs(hp)
+    if args.algo == "ppo":
+        from baselines.sb3_vec_env import SB3VecEnvAdapter
+
+        n_envs = int(args.n_envs or hp.get("n_envs", 16))
+        vector_env = scenario.make_vec_env(n_envs)
+        if args.residual:
+            vector_env = ResidualPaperControlVectorWrapper(vector_env, **wrapper_kwargs)
+        return VecMonitor(SB3VecEnvAdapter(vector_env), filename=str(monitor_path))
+
+    def make():
+        env = scenario.make_env()
+        if args.residual:
+            env = ResidualPaperControlWrapper(env, **wrapper_kwargs)
+        return Monitor(env, filename=str(monitor_path))
+
+    return DummyVecEnv([make])
+
+
+def make_eval_env(args: Args, hp: dict):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from baselines.suite import get_scenario
+    from slungload_gym.wrappers import ResidualPaperControlWrapper
+
+    scenario = get_scenario(args.scenario)
+
+    def make():
+        env = scenario.make_env()
+        if args.residual:
+            env = ResidualPaperControlWrapper(env, **_wrapper_kwargs(hp))
+        return Monitor(env)
+
+    return DummyVecEnv([make])
+
+
+def _wrapper_kwargs(hp: dict) -> dict:
+    return {"residual_bound": float(hp.get("residual_bound", 3.0)),
+            "augment_observation": bool(hp.get("augment_observation", True))}
+
+
+def train(args: Args) -> Path:
+    """Run one training; returns the run directory."""
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.utils import set_random_seed
+
+    from baselines.evaluate import _algo_class
+    from baselines.suite import get_scenario
+
+    if args.algo not in ALGOS:
+        raise ValueError(f"--algo must be one of {ALGOS}, got {args.algo!r}")
+    scenario = get_scenario(args.scenario)
+    torch.set_num_threads(max(1, int(args.torch_threads)))
+    hp = load_hyperparams(args.algo, args.scenario, args.residual, args.hyperparams)
+    run_cfg = {k: hp.pop(k) for k in RUN_KEYS if k in hp}
+    timesteps = int(args.timesteps or run_cfg.get("n_timesteps", 100_000))
+    if timesteps < 1:
+        raise ValueError(f"--timesteps must be ≥ 1, got {timesteps}")
+    run_dir = Path(args.out) / run_name(args)
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    set_random_seed(args.seed)
+    env = make_train_env(args, run_cfg, run_dir / "monitor.csv")
+    eval_env = make_eval_env(args, run_cfg)
+    eval_env.seed(args.seed + 10_000)
+    n_envs = env.num_envs
+    eval_freq = int(args.eval_freq or run_cfg.get("eval_freq", 10_000))
+    checkpoint_freq = int(args.checkpoint_freq or run_cfg.get("checkpoint_freq", 50_000))
+    callbacks = CallbackList([
+        CheckpointCallback(save_freq=max(checkpoint_freq // n_envs, 1), save_path=str(run_dir / "checkpoints"),
+                           name_prefix="model"),
+        EvalCallback(eval_env, n_eval_episodes=int(args.n_eval_episodes or run_cfg.get("n_eval_episodes", 5)),
+                     eval_freq=max(eval_freq // n_envs, 1), log_path=str(run_dir),
+                     best_model_save_path=str(run_dir / "best"), deterministic=True, verbose=0),
+    ])
+    algo_kwargs = dict(hp)
+    algo_kwargs["policy_kwargs"] = _policy_kwargs(algo_kwargs.get("policy_kwargs"))
+    policy = algo_kwargs.pop("policy", "MlpPolicy")
+    model = _algo_class(args.algo)(policy, env, seed=args.seed, device="cpu", verbose=args.verbose,
+                                   tensorboard_log=str(run_dir / "tb") if args.tensorboard else None,
+                                   **algo_kwargs)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps, callback=callbacks, progress_bar=args.progress_bar,
+                tb_log_name=run_name(args))
+    wall = time.perf_counter() - t0
+    model.save(str(run_dir / "model.zip"))
+    env.close()
+    eval_env.close()
+
+    import stable_baselines3
+
+    label = args.label or run_name(args)
+    sidecar = {
+        "label": label, "group": f"{args.algo}{'-residual' if args.residual else ''}_{args.scenario}",
+        "algo": args.algo, "scenario": args.scenario, "env_id": scenario.env_id,
+        "env_kwargs": _json_ready(scenario.make_kwargs()), "residual": bool(args.residual),
+        "wrapper_kwargs": _wrapper_kwargs(run_cfg) if args.residual else {},
+        "seed": args.seed, "timesteps": int(model.num_timesteps), "n_envs": n_envs,
+        "hyperparams": _json_ready({**hp, **run_cfg}), "wall_time_s": wall,
+        "steps_per_s": model.num_timesteps / max(wall, 1e-9),
+        "hardware": {"cpu": _cpu_model(), "cores": os.cpu_count(), "torch_threads": torch.get_num_threads()},
+        "versions": {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
+                     "stable_baselines3": stable_baselines3.__version__},
+    }
+    (run_dir / "model.json").write_text(json.dumps(sidecar, indent=1))
+    try:
+        plot_learning_curves([run_dir], run_dir / "learning_curve.png", title=label)
+    except Exception as error:  # plotting must never lose a trained model
+        print(f"warning: learning-curve plot failed: {error}", file=sys.stderr)
+    print(f"saved {run_dir / 'model.zip'} ({model.num_timesteps} steps, {wall:.0f} s)")
+    return run_dir
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def read_monitor(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(cumulative timesteps, episode returns) from an SB3 monitor CSV (sorted by wall time)."""
+    import csv
+
+    rows = []
+    with open(path) as fh:
+        lines = [line for line in fh if not line.startswith("#")]
+    for row in csv.DictReader(lines):
+        rows.append((float(row["t"]), float(row["r"]), float(row["l"])))
+    rows.sort()
+    if not rows:
+        return np.zeros(0), np.zeros(0)
+    t, r, length = map(np.asarray, zip(*rows))
+    return np.cumsum(length), r
+
+
+def plot_learning_curves(run_dirs: Sequence[Path], png: Path, title: str = "", labels: Sequence[str] | None = None,
+                         reference_return: float | None = None) -> Path:
+    """Training-episode return (smoothed) and EvalCallback mean return vs timesteps, one colour per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for k, run_dir in enumerate(run_dirs):
+        run_dir = Path(run_dir)
+        colour = f"C{k % 10}"
+        name = labels[k] if labels else run_dir.name
+        monitor = run_dir / "monitor.csv"
+        if monitor.exists():
+            steps, returns = read_monitor(monitor)
+            if returns.size:
+                window = max(1, returns.size // 50)
+                smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
+                ax.plot(steps[window - 1:], smooth, color=colour, alpha=0.35, lw=1)
+        evals = run_dir / "evaluations.npz"
+        if evals.exists():
+            data = np.load(evals)
+            ax.plot(data["timesteps"], data["results"].mean(axis=1), color=colour, lw=2, marker="o", ms=3,
+                    label=f"{name} (eval)")
+    if reference_return is not None:
+        ax.axhline(reference_return, color="k", ls="--", lw=1, label="reference controller")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("episode return")
+    ax.set_title(title or "learning curve")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    png = Path(png)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png)
+    plt.close(fig)
+    return png
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    namespace = build_parser().parse_args(argv)
+    args = Args(**{f.name: getattr(namespace, f.name) for f in dataclasses.fields(Args)})
+    try:
+        train(args)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
