@@ -33,7 +33,7 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGOS = ("ppo", "sac", "td3")
 # yml keys that configure the run, not the SB3 constructor
 RUN_KEYS = ("n_envs", "n_timesteps", "residual_bound", "augment_observation", "eval_freq",
-            "n_eval_episodes", "checkpoint_freq")
+            "n_eval_episodes", "checkpoint_freq", "action_noise_std")
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 
 
@@ -233,6 +233,11 @@ def train(args: Args) -> Path:
     algo_kwargs = dict(hp)
     algo_kwargs["policy_kwargs"] = _policy_kwargs(algo_kwargs.get("policy_kwargs"))
     policy = algo_kwargs.pop("policy", "MlpPolicy")
+    if run_cfg.get("action_noise_std") and args.algo in ("td3", "sac"):
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        std = float(run_cfg["action_noise_std"])
+        algo_kwargs["action_noise"] = NormalActionNoise(np.zeros(3), std * np.ones(3))
     model = _algo_class(args.algo)(policy, env, seed=args.seed, device="cpu", verbose=args.verbose,
                                    tensorboard_log=str(run_dir / "tb") if args.tensorboard else None,
                                    **algo_kwargs)

@@ -2,6 +2,7 @@
 default:
   n_timesteps: 50000
   learning_rate: 0.001
+  action_noise_std: 0.1
   buffer_size: 200000
   learning_starts: 2000
   batch_size: 256
