@@ -271,3 +271,26 @@ def test_slungload_ppo_smoke_and_get_attr():
     model = PPO("MlpPolicy", VecMonitor(adapter), n_steps=64, batch_size=64, n_epochs=2, seed=0, device="cpu")
     model.learn(total_timesteps=512)
     assert model.num_timesteps >= 512
+
+
+def test_bench_quick_smoke(tmp_path):
+    """`slungload bench --quick` runs end to end and writes consistent JSON + markdown (no timing asserts)."""
+    import json
+
+    from baselines import bench
+
+    env_id = "slungload_gym/SlungLoad-v0" if _slungload_available() else "Pendulum-v1"
+    out = tmp_path / "bench"
+    copy = tmp_path / "docs" / "benchmark.md"
+    assert bench.main(["--quick", "--repeats", "1", "--target-seconds", "0.01", "--env-id", env_id,
+                       "--out", str(out), "--copy-to", str(copy)]) == 0
+    data = json.loads((out / "bench.json").read_text())
+    assert set(data["single"]) == {"ours", "Pendulum-v1", "CartPole-v1"}
+    for n in data["settings"]["vector_ns"]:
+        for name in ("ours", "sync_pendulum", "sync_ours"):
+            assert data["vector"][name][str(n)]["best"] > 0
+    assert data["ppo"]["adapter"]["learn"]["best"] > 0 and data["ppo"]["null"]["learn"]["best"] > 0
+    ratio = data["ratios"]["single_vs_pendulum"]
+    assert ratio["value"] == pytest.approx(data["single"]["ours"]["best"] / data["single"]["Pendulum-v1"]["best"])
+    table = (out / "bench.md").read_text()
+    assert copy.read_text() == table and data["machine"]["cpu"] in table and "Ratios vs targets" in table
