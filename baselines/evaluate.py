@@ -65,6 +65,10 @@ def _algo_from_zip(path: Path) -> str:
     raise ValueError(f"cannot tell the algorithm of {path}; write a sidecar {sidecar_path(path).name}")
 
 
+class ObservationMismatch(ValueError):
+    """The policy was trained on observations of another size than the scenario's env gives."""
+
+
 @dataclass
 class LoadedPolicy:
     """A policy ready for evaluation: ``prepare(env)`` returns (env to step, predictor)."""
@@ -98,7 +102,7 @@ class LoadedPolicy:
             env = ResidualPaperControlWrapper(env, **self.meta.get("wrapper_kwargs", {}))
         dim = int(np.prod(env.observation_space.shape))
         if dim != model_dim:
-            raise ValueError(f"policy {self.label} expects observations of size {model_dim}, the env gives {dim}"
+            raise ObservationMismatch(f"policy {self.label} expects observations of size {model_dim}, the env gives {dim}"
                              f" (residual={residual}); wrong scenario?")
         return env, self.model
 
@@ -168,11 +172,16 @@ def evaluate(policies: Sequence[LoadedPolicy], scenarios: Sequence[Scenario], ep
     """Evaluate every policy on every scenario. Returns a JSON-able dict with per-episode rows,
     per-(policy, scenario) summaries, and per-(group, scenario) mean ± std over the group's members
     (e.g. training seeds) of their per-policy means."""
-    rows, summaries = [], []
+    rows, summaries, skipped = [], [], []
     for policy in policies:
         for scenario in scenarios:
             t0 = time.perf_counter()
-            results = evaluate_scenario(policy, scenario, episodes)
+            try:
+                results = evaluate_scenario(policy, scenario, episodes)
+            except ObservationMismatch as error:  # e.g. a lag-trained model on an instant-thrust scenario
+                skipped.append({"policy": policy.label, "scenario": scenario.name, "reason": str(error)})
+                log(f"  {policy.label:>28s} {scenario.name:>14s}: skipped ({error})")
+                continue
             wall = time.perf_counter() - t0
             for k, (seed, m) in enumerate(results):
                 rows.append({"policy": policy.label, "group": policy.group, "scenario": scenario.name,
@@ -192,7 +201,7 @@ def evaluate(policies: Sequence[LoadedPolicy], scenarios: Sequence[Scenario], ep
             metrics[name] = {"mean": float(values.mean()), "std": float(values.std())}
         groups.append({"group": group, "scenario": scen, "members": [s["policy"] for s in members],
                        "metrics": metrics})
-    return {"episodes": rows, "summaries": summaries, "groups": groups}
+    return {"episodes": rows, "summaries": summaries, "groups": groups, "skipped": skipped}
 
 
 TABLE_METRICS = (("success", "succ", 2), ("rmse", "RMSE m", 3), ("final_error", "final m", 3),
