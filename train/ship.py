@@ -1,0 +1,80 @@
+"""Ship trained runs as baselines: copy models, evaluate them, plot learning curves, write results.
+
+    python -m train.ship RUN_DIR [RUN_DIR ...] [--dest baselines/checkpoints] [--suite-out DIR]
+
+For every run directory (``train.train`` output) the final ``model.zip`` and its sidecar are copied
+to ``<dest>/<label>.zip/.json``; each model is evaluated on its training scenario's fixed seeds
+and the per-episode means are stored in ``<dest>/results.json`` (what
+``tests/test_train_smoke.py`` re-evaluates). One learning-curve PNG per (algo, residual,
+scenario) group shows all its seeds. With ``--suite`` the reference and every model are also
+evaluated across the whole suite (where observation sizes match) into ``<dest>/suite_results.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Sequence
+
+from baselines.evaluate import evaluate, evaluate_scenario, load_policy
+from baselines.suite import SUITE, get_scenario
+from train.train import plot_learning_curves
+
+DOCUMENTED = ("rmse", "final_error", "max_swing_deg", "settling_time", "effort", "success", "episode_return")
+
+
+def ship(run_dirs: Sequence[Path], dest: Path, suite: bool = False) -> dict:
+    dest.mkdir(parents=True, exist_ok=True)
+    entries, groups = [], defaultdict(list)
+    for run in map(Path, run_dirs):
+        meta = json.loads((run / "model.json").read_text())
+        label = meta["label"]
+        shutil.copyfile(run / "model.zip", dest / f"{label}.zip")
+        (dest / f"{label}.json").write_text(json.dumps(meta, indent=1))
+        groups[meta["group"]].append(run)
+        policy = load_policy(str(dest / f"{label}.zip"))
+        results = evaluate_scenario(policy, get_scenario(meta["scenario"]))
+        metrics = {k: sum(getattr(m, k) for _, m in results) / len(results) for k in DOCUMENTED}
+        entries.append({"file": f"{label}.zip", "label": label, "group": meta["group"], "scenario": meta["scenario"],
+                        "seeds": [s for s, _ in results], "metrics": metrics,
+                        "timesteps": meta["timesteps"], "wall_time_s": meta["wall_time_s"]})
+        print(f"{label}: {metrics}")
+    for group, runs in groups.items():
+        runs = sorted(runs)
+        reference_return = None
+        scenario = json.loads((runs[0] / "model.json").read_text())["scenario"]
+        ref = evaluate_scenario(load_policy("reference"), get_scenario(scenario))
+        reference_return = sum(m.episode_return for _, m in ref) / len(ref)
+        plot_learning_curves(runs, dest / f"learning_curve_{group}.png", title=group,
+                             labels=[r.name for r in runs], reference_return=reference_return)
+    previous = json.loads((dest / "results.json").read_text())["checkpoints"] if (dest / "results.json").exists() else []
+    merged = {e["file"]: e for e in previous}
+    merged.update({e["file"]: e for e in entries})
+    (dest / "results.json").write_text(json.dumps({"checkpoints": sorted(merged.values(), key=lambda e: e["file"])},
+                                                  indent=1))
+    out = {"checkpoints": entries}
+    if suite:
+        policies = [load_policy("reference")] + [load_policy(str(dest / e["file"])) for e in merged.values()]
+        result = evaluate(policies, list(SUITE.values()))
+        result.pop("episodes")
+        (dest / "suite_results.json").write_text(json.dumps(result, indent=1))
+        out["suite"] = result
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m train.ship", description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", help="run directories written by slungload train")
+    parser.add_argument("--dest", default=str(Path(__file__).resolve().parents[1] / "baselines" / "checkpoints"))
+    parser.add_argument("--suite", action="store_true", help="also evaluate everything across the whole suite")
+    args = parser.parse_args(argv)
+    ship([Path(r) for r in args.runs], Path(args.dest), suite=args.suite)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
