@@ -1,0 +1,786 @@
+"""The paper's stability analysis (Sections V–VI) reproduced from the package's own code.
+
+Nothing here is a hand-typed matrix. The closed-loop Jacobian is obtained by differentiating
+the package's vector fields (:func:`slungload_gym.dynamics.f_x`, :func:`~slungload_gym.dynamics.f_xbar`)
+under the package's controller (:class:`slungload_gym.control.PaperController`) in the paper's
+minimal coordinates, and everything else (chain polynomials, Routh columns, the critical
+attitude gain, the root loci of Figs. 3–4) is derived from that Jacobian.
+
+Coordinates (documented order of the Jacobian's rows and columns):
+
+* no attitude loop, (16), 11 states: ``z = (p_x, p_y, p_z, v_x, v_y, v_z, φ, θ, ω_φ, ω_θ)`` then ``ξ``;
+* first-order attitude loop, Section VI, 13 states: the same ten, then the angles ``(φ̄, θ̄)`` of
+  the thrust direction r by the same chart (8) (E2), then ``ξ``.
+
+At the equilibrium the three axes decouple (the similarity transform P of Section V):
+x ↔ ``(p_x, v_x, θ, ω_θ[, θ̄])``, y ↔ ``(p_y, v_y, φ, ω_φ[, φ̄])``, z ↔ ``(p_z, v_z, ξ)``.
+
+Sign conventions follow the package (see ``docs/ERRATA.md``): the k_θ term of (14) as printed
+(E4), so the paper's (18)–(19), (26)–(27) read −k_θ; the integral as negative feedback (E6).
+
+Hand-derived reference polynomials (used only to cross-check, and by the figures' captions):
+
+* z chain (17): ``s³ + k_v,z s² + k_p,z s + k_i,z``;
+* horizontal, no lag (E4): ``s⁴ + k_v s³ + (k_p − k_θ + w²) s² + (g/L) k_v s + (g/L) k_p``;
+* horizontal, lag (E7): ``s⁵ + k̄ s⁴ + (w² + k̄ k_v) s³ + k̄ (w² + k_p − k_θ) s² + k̄ (g/L) k_v s + k̄ (g/L) k_p``.
+
+matplotlib is imported lazily, only inside the plotting functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.polynomial import Polynomial
+
+from . import dynamics
+from .control import PaperController, PaperGains
+from .dynamics import SlungLoadParams
+
+__all__ = [
+    "AXES",
+    "chain_indices",
+    "closed_loop_equilibrium_integral",
+    "closed_loop_jacobian",
+    "eigenvalues",
+    "chain_polynomials",
+    "hand_derived_polynomials",
+    "attitude_gain_pencil",
+    "routh_first_column",
+    "routh_sign_changes",
+    "hurwitz_determinants",
+    "is_hurwitz",
+    "AttitudeGainWindow",
+    "critical_attitude_gain",
+    "necessary_attitude_gain",
+    "plot_root_locus_k_theta",
+    "plot_root_locus_attitude_gain",
+    "analyze",
+    "main",
+]
+
+AXES = ("x", "y", "z")
+
+# Central-difference step in the minimal coordinates [m, m/s, rad, rad/s, m·s]. With one
+# Richardson extrapolation (steps h and h/2) the truncation error is O(h⁴) ≈ 1e-12 relative
+# (the field is analytic near the equilibrium and its derivatives are O(1)–O(10²)), while the
+# round-off is ≈ ε·|f|/h ≈ 2e-16·15 N / 1e-3 ≈ 3e-12. Both are far below what any test or
+# Routh entry needs.
+_FD_STEP = 1e-3
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed loop in minimal coordinates
+# ---------------------------------------------------------------------------------------------
+
+
+def chain_indices(attitude_gain: Any = None) -> dict[str, tuple[int, ...]]:
+    """Indices of each axis' chain in the Jacobian's state order (see module docstring).
+
+    Each tuple starts with the chain's position-like output (p_x, p_y and ξ, the paper's seeds
+    of the similarity transform P).
+    """
+    if attitude_gain is None:
+        return {"x": (0, 3, 7, 9), "y": (1, 4, 6, 8), "z": (10, 2, 5)}
+    return {"x": (0, 3, 7, 9, 11), "y": (1, 4, 6, 8, 10), "z": (12, 2, 5)}
+
+
+def _make_controller(params: SlungLoadParams, gains: PaperGains, nominal: SlungLoadParams | None,
+                     controller: PaperController | None) -> PaperController:
+    if controller is not None:
+        return controller
+    return PaperController(gains, params if nominal is None else nominal)
+
+
+def _check_attitude_gain(attitude_gain: Any) -> float | None:
+    if attitude_gain is None:
+        return None
+    try:
+        k = float(attitude_gain)
+    except (TypeError, ValueError):
+        raise ValueError(f"attitude_gain must be a positive number or None, got {attitude_gain!r}") from None
+    if not math.isfinite(k) or k <= 0.0:
+        raise ValueError(f"attitude_gain must be finite and positive, got {attitude_gain!r}")
+    return k
+
+
+def closed_loop_equilibrium_integral(params: SlungLoadParams, controller: PaperController) -> float:
+    """ξ* such that the controller holds the true hover force (M+m)g with the load at the target.
+
+    Zero when the controller's nominal masses and gravity are the true ones. Otherwise (Remark 2,
+    E8) σ(k_i,z ξ*, σ_i,z) = (M+m)g/(M̂+m̂) − ĝ, which exists only if that is below σ_i,z in
+    magnitude; a ValueError says so when it is not.
+    """
+    gains = controller.gains
+    needed = params.hover_force / controller.total_mass - controller.gravity
+    if abs(needed) >= gains.sigma_i_z:
+        raise ValueError(
+            f"no equilibrium with the load at the target: the integral must supply {needed:+.4f} m/s², "
+            f"beyond its authority σ_i,z = {gains.sigma_i_z} m/s² (E8)")
+    # Inverse of σ(x, σ̄) = σ̄ x / √(σ̄² + x²).
+    bound = gains.sigma_i_z
+    return float(bound * needed / math.sqrt(bound * bound - needed * needed) / gains.ki_z)
+
+
+def _closed_loop_x_rates(w: np.ndarray, params: SlungLoadParams, controller: PaperController,
+                         attitude_gain: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For minimal states w = (z̄, ξ) (..., n): the physical state x, ẋ and ξ̇ of the closed loop."""
+    z, xi = w[..., :-1], w[..., -1]
+    x = dynamics.z_to_x(z, params)
+    u = controller.force_from_state(x, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), xi)
+    if attitude_gain is None:
+        x_dot = dynamics.f_x(x, u, params)
+    else:
+        x_dot = dynamics.f_xbar(x, u, attitude_gain, params)
+    xi_dot = np.asarray(controller.integral_rate(x[..., 0:3], xi), dtype=np.float64)
+    return x, x_dot, np.broadcast_to(xi_dot, x.shape[:-1])
+
+
+def _central_jacobian(func, point: np.ndarray, step: float = _FD_STEP) -> np.ndarray:
+    """d func / d point by Richardson-extrapolated central differences; func is batched."""
+    n = point.shape[-1]
+    eye = np.eye(n)
+
+    def central(h: float) -> np.ndarray:
+        plus = func(point + h * eye)  # (n, m): row j is func at point + h e_j
+        minus = func(point - h * eye)
+        return ((plus - minus) / (2.0 * h)).T
+
+    coarse, fine = central(step), central(0.5 * step)
+    return (4.0 * fine - coarse) / 3.0
+
+
+def closed_loop_jacobian(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+                         attitude_gain: Any = None, *, nominal: SlungLoadParams | None = None,
+                         controller: PaperController | None = None, step: float = _FD_STEP) -> np.ndarray:
+    """The closed-loop Jacobian A of (16) (11×11) or Ā of Section VI (13×13) at the equilibrium.
+
+    Built from the package's code: z̄ → x by ``dynamics.z_to_x``, the force by
+    ``PaperController.force_from_state(x, 0, 0, ξ)`` (target at the origin), ẋ by ``f_x`` /
+    ``f_xbar`` and ξ̇ by ``controller.integral_rate``; then ż̄ = d(x_to_z)(x)·ẋ. At the
+    equilibrium ẋ = 0, so the product rule leaves A_z = d(x_to_z)(x*) · dẋ/dw exactly, and both
+    factors are taken by Richardson central differences (step ``step``, see ``_FD_STEP``).
+
+    Args:
+        params: the true physical parameters.
+        gains: the controller gains (ignored when ``controller`` is given).
+        attitude_gain: k̄ of (21); None for the model without attitude loop.
+        nominal: the controller's nominal parameters (default: ``params``). With a mass error the
+            linearization is taken at ξ* of :func:`closed_loop_equilibrium_integral`.
+        controller: a ready controller (e.g. a subclass with another integral law).
+        step: the finite-difference step.
+
+    Raises:
+        ValueError: bad attitude gain, or no equilibrium at the target (E8), or the computed
+            point is not an equilibrium of the package's closed loop.
+    """
+    k = _check_attitude_gain(attitude_gain)
+    controller = _make_controller(params, gains, nominal, controller)
+    if not (math.isfinite(step) and step > 0.0):
+        raise ValueError(f"step must be finite and positive, got {step!r}")
+    n_z = dynamics.MINIMAL_DIM + (0 if k is None else 2)
+    w_star = np.zeros(n_z + 1)
+    w_star[-1] = closed_loop_equilibrium_integral(params, controller)
+    x_star, x_dot_star, xi_dot_star = _closed_loop_x_rates(w_star, params, controller, k)
+    residual = float(max(np.max(np.abs(x_dot_star)), abs(float(xi_dot_star))))
+    if residual > 1e-9:
+        raise ValueError(f"the hover point is not an equilibrium of this closed loop (|f| = {residual:.3e})")
+
+    def rates(w: np.ndarray) -> np.ndarray:
+        _, x_dot, xi_dot = _closed_loop_x_rates(w, params, controller, k)
+        return np.concatenate([x_dot, xi_dot[..., None]], axis=-1)
+
+    d_rates = _central_jacobian(rates, w_star, step)  # (n_x + 1, n_z + 1)
+    d_chart = _central_jacobian(lambda x: dynamics.x_to_z(x, params), x_star, step)  # (n_z, n_x)
+    jac = np.empty((n_z + 1, n_z + 1))
+    jac[:n_z] = d_chart @ d_rates[:-1]
+    jac[n_z] = d_rates[-1]
+    return jac
+
+
+def eigenvalues(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+                attitude_gain: Any = None, *, nominal: SlungLoadParams | None = None,
+                controller: PaperController | None = None) -> np.ndarray:
+    """Eigenvalues of :func:`closed_loop_jacobian`, sorted by decreasing real part."""
+    lam = np.linalg.eigvals(closed_loop_jacobian(params, gains, attitude_gain, nominal=nominal,
+                                                 controller=controller))
+    return lam[np.lexsort((-lam.imag, -lam.real))]
+
+
+# ---------------------------------------------------------------------------------------------
+# Chain polynomials
+# ---------------------------------------------------------------------------------------------
+
+
+def _faddeev_leverrier(a: np.ndarray) -> np.ndarray:
+    """Characteristic polynomial coefficients (highest power first) without eigenvalues."""
+    n = a.shape[0]
+    coeffs = np.zeros(n + 1)
+    coeffs[0] = 1.0
+    m = np.zeros_like(a)
+    for k in range(1, n + 1):
+        m = a @ m + coeffs[k - 1] * np.eye(n)
+        coeffs[k] = -np.trace(a @ m) / k
+    return coeffs
+
+
+def _chain_polynomial(block: np.ndarray) -> np.ndarray:
+    """Characteristic polynomial of a chain block, via the paper's similarity transform.
+
+    With the output e = e_1 (the chain's position), the observability (Krylov) basis
+    O = [eᵀ; eᵀA; …; eᵀA^{n−1}] turns the block into the companion form of (17)/(18)/(24):
+    eᵀAⁿ = Σ a_i eᵀA^i gives p⁽ⁿ⁾ = Σ a_i p⁽ⁱ⁾ and s^n − Σ a_i s^i. Falls back to
+    Faddeev–LeVerrier if O is ill-conditioned (output not observable).
+    """
+    n = block.shape[0]
+    rows = [np.eye(n)[0]]
+    for _ in range(n):
+        rows.append(rows[-1] @ block)
+    basis = np.array(rows[:n])
+    if np.linalg.cond(basis) > 1e8:
+        return _faddeev_leverrier(block)
+    a = np.linalg.solve(basis.T, rows[n])  # eᵀAⁿ = aᵀ O
+    return np.concatenate([[1.0], -a[::-1]])
+
+
+def chain_polynomials(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+                      attitude_gain: Any = None, *, nominal: SlungLoadParams | None = None,
+                      controller: PaperController | None = None, jacobian: np.ndarray | None = None,
+                      coupling_tol: float = 1e-7) -> dict[str, np.ndarray]:
+    """Characteristic polynomials of the x, y, z chains, from the package's Jacobian.
+
+    Returns ``{"x": c_x, "y": c_y, "z": c_z}``, coefficient arrays with the highest power first
+    (monic): degree 4 / 4 / 3 without attitude loop, 5 / 5 / 3 with one.
+
+    Raises:
+        ValueError: if the Jacobian does not decouple into the three chains (entries linking
+            different axes larger than ``coupling_tol`` times its largest entry).
+    """
+    if jacobian is None:
+        jacobian = closed_loop_jacobian(params, gains, attitude_gain, nominal=nominal, controller=controller)
+    jacobian = np.asarray(jacobian, dtype=np.float64)
+    k = None if jacobian.shape[0] == dynamics.MINIMAL_DIM + 1 else 1.0
+    chains = chain_indices(k)
+    scale = float(np.max(np.abs(jacobian)))
+    out: dict[str, np.ndarray] = {}
+    for axis, idx in chains.items():
+        idx_list = list(idx)
+        others = [i for i in range(jacobian.shape[0]) if i not in idx]
+        coupling = max(float(np.max(np.abs(jacobian[np.ix_(idx_list, others)]))),
+                       float(np.max(np.abs(jacobian[np.ix_(others, idx_list)]))))
+        if coupling > coupling_tol * scale:
+            raise ValueError(f"the {axis} chain does not decouple at this point (coupling {coupling:.3e})")
+        out[axis] = _chain_polynomial(jacobian[np.ix_(idx_list, idx_list)])
+    return out
+
+
+def hand_derived_polynomials(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+                             attitude_gain: Any = None) -> dict[str, np.ndarray]:
+    """The hand-derived chain polynomials (17), E4 quartic and E7 quintic; for cross-checks."""
+    k = _check_attitude_gain(attitude_gain)
+    gl, w2 = params.g / params.L, params.pendulum_frequency_squared
+    kp, kv, kt = gains.kp_h, gains.kv_h, gains.k_theta
+    if k is None:
+        horizontal = np.array([1.0, kv, kp - kt + w2, gl * kv, gl * kp])
+    else:
+        horizontal = np.array([1.0, k, w2 + k * kv, k * (w2 + kp - kt), k * gl * kv, k * gl * kp])
+    vertical = np.array([1.0, gains.kv_z, gains.kp_z, gains.ki_z])
+    return {"x": horizontal, "y": horizontal.copy(), "z": vertical}
+
+
+def attitude_gain_pencil(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
+                         nominal: SlungLoadParams | None = None,
+                         controller: PaperController | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The horizontal chain polynomials as exact affine functions of k̄: c(k̄) = α + k̄ β.
+
+    Only the r-angle row of Ā depends on k̄, and it is proportional to k̄ (ṙ = k̄ Π(r) u/|u|),
+    so the determinant is affine in k̄. α, β come from the Jacobian at k̄ = 1 and 2; the value
+    at k̄ = 4 is checked against the affine prediction. Returns {"x": (α, β), "y": (α, β)}.
+    """
+    controller = _make_controller(params, gains, nominal, controller)
+    polys = {k: chain_polynomials(params, gains, k, controller=controller) for k in (1.0, 2.0, 4.0)}
+    out = {}
+    for axis in ("x", "y"):
+        beta = polys[2.0][axis] - polys[1.0][axis]
+        alpha = polys[1.0][axis] - beta
+        predicted = alpha + 4.0 * beta
+        if not np.allclose(predicted, polys[4.0][axis], rtol=1e-7, atol=1e-7 * np.max(np.abs(predicted))):
+            raise ValueError(f"the {axis} chain is not affine in the attitude gain (unexpected model)")
+        out[axis] = (alpha, beta)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Routh and Hurwitz
+# ---------------------------------------------------------------------------------------------
+
+
+def _as_coeffs(coeffs: Any) -> np.ndarray:
+    c = np.atleast_1d(np.asarray(coeffs, dtype=np.float64))
+    if c.ndim != 1 or c.size < 2:
+        raise ValueError(f"coefficients must be a 1-D array of at least 2 entries, got shape {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError("coefficients must be finite")
+    if c[0] == 0.0:
+        raise ValueError("the leading coefficient must be nonzero")
+    return c
+
+
+def routh_first_column(coeffs: Any, epsilon: float = 1e-9) -> np.ndarray:
+    """First column of the Routh table of a polynomial (highest power first), length degree + 1.
+
+    A zero leading entry in a row that is not all zero is replaced by ``epsilon`` times the
+    largest coefficient magnitude (the ε method, ε → 0⁺). An all-zero row (roots symmetric about
+    the origin, e.g. an imaginary pair) is replaced by the derivative of the auxiliary polynomial
+    built from the row above. The number of sign changes equals the number of roots with Re > 0.
+    """
+    c = _as_coeffs(coeffs)
+    n = c.size - 1
+    eps = epsilon * float(np.max(np.abs(c)))
+    tol = 1e-12 * float(np.max(np.abs(c)))
+    width = n // 2 + 1
+    rows = [np.zeros(width), np.zeros(width)]
+    rows[0][: len(c[0::2])] = c[0::2]
+    rows[1][: len(c[1::2])] = c[1::2]
+    for i in range(2, n + 1):
+        above, prev = rows[i - 2], rows[i - 1]
+        if np.all(np.abs(prev) <= tol):
+            # Auxiliary polynomial of degree n − i + 2 from the row above; use its derivative.
+            degree = n - i + 2
+            powers = degree - 2 * np.arange(width)
+            prev = np.where(powers > 0, above * np.maximum(powers, 0), 0.0)
+            rows[i - 1] = prev
+        if abs(prev[0]) <= tol:
+            prev = prev.copy()
+            prev[0] = eps
+            rows[i - 1] = prev
+        new = np.zeros(width)
+        for j in range(width - 1):
+            new[j] = (prev[0] * above[j + 1] - above[0] * prev[j + 1]) / prev[0]
+        rows.append(new)
+    if n >= 1 and abs(rows[n][0]) <= tol:
+        rows[n][0] = eps
+    return np.array([r[0] for r in rows[: n + 1]])
+
+
+def routh_sign_changes(coeffs: Any) -> int:
+    """Number of sign changes in the Routh first column (= roots in the open right half plane)."""
+    column = routh_first_column(coeffs)
+    signs = np.sign(column)
+    return int(np.sum(signs[1:] != signs[:-1]))
+
+
+def _hurwitz_matrix(coeffs: Sequence[Any]) -> list[list[Any]]:
+    """H_ij = a_{2j−i} (1-based), a_k = 0 outside 0..n; entries may be numbers or Polynomials."""
+    n = len(coeffs) - 1
+    zero = coeffs[0] * 0
+    return [[coeffs[2 * (j + 1) - (i + 1)] if 0 <= 2 * (j + 1) - (i + 1) <= n else zero
+             for j in range(n)] for i in range(n)]
+
+
+def _det(matrix: list[list[Any]]) -> Any:
+    """Determinant by cofactor expansion; exact for Polynomial entries (sizes ≤ 5 here)."""
+    size = len(matrix)
+    if size == 1:
+        return matrix[0][0]
+    total = matrix[0][0] * 0
+    for j in range(size):
+        entry = matrix[0][j]
+        if isinstance(entry, Polynomial) and not np.any(entry.coef):
+            continue
+        if not isinstance(entry, Polynomial) and entry == 0:
+            continue
+        minor = [row[:j] + row[j + 1:] for row in matrix[1:]]
+        term = entry * _det(minor)
+        total = total + term if j % 2 == 0 else total - term
+    return total
+
+
+def hurwitz_determinants(coeffs: Sequence[Any]) -> list[Any]:
+    """Leading principal minors Δ_1 … Δ_n of the Hurwitz matrix (numbers or Polynomials)."""
+    h = _hurwitz_matrix(list(coeffs))
+    return [_det([row[:k] for row in h[:k]]) for k in range(1, len(h) + 1)]
+
+
+def is_hurwitz(coeffs: Any) -> bool:
+    """True iff every root has negative real part (checked with numpy.roots)."""
+    c = _as_coeffs(coeffs)
+    return bool(np.all(np.roots(c).real < 0.0))
+
+
+# ---------------------------------------------------------------------------------------------
+# The critical attitude gain (Section VI, Theorem 3, (26)–(27) with E7)
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AttitudeGainWindow:
+    """The set of attitude gains k̄ > 0 for which the closed loop with lag (21) is stable.
+
+    Attributes:
+        intervals: the stable set as disjoint open intervals (lo, hi), hi may be ``math.inf``.
+            Empty when no k̄ > 0 stabilizes (or when the z chain is unstable).
+        lower: inf of the stable set (``math.inf`` when it is empty).
+        upper: sup of the stable set (``math.inf`` when unbounded, or when empty).
+        z_chain_stable: whether (17) is Hurwitz (k_i,z < k_p,z k_v,z); it does not depend on k̄.
+        horizontal_intervals: the stable set of the horizontal chains alone.
+        necessary_lower: the corrected (27), (k_p,h − k_θ)/k_v,h: necessary, not sufficient.
+    """
+
+    lower: float
+    upper: float
+    intervals: tuple[tuple[float, float], ...] = ()
+    z_chain_stable: bool = True
+    horizontal_intervals: tuple[tuple[float, float], ...] = ()
+    necessary_lower: float = 0.0
+
+    @property
+    def is_empty(self) -> bool:
+        return not self.intervals
+
+    def contains(self, attitude_gain: float) -> bool:
+        """Whether k̄ lies in the stable set (open intervals)."""
+        return any(lo < attitude_gain < hi for lo, hi in self.intervals)
+
+    def as_dict(self) -> dict[str, Any]:
+        def num(v: float) -> float | str:
+            return v if math.isfinite(v) else "inf"
+        return {
+            "lower": num(self.lower), "upper": num(self.upper),
+            "intervals": [[num(a), num(b)] for a, b in self.intervals],
+            "horizontal_intervals": [[num(a), num(b)] for a, b in self.horizontal_intervals],
+            "z_chain_stable": self.z_chain_stable, "necessary_lower": num(self.necessary_lower),
+        }
+
+
+def necessary_attitude_gain(gains: PaperGains = PaperGains()) -> float:
+    """(27) with bars restored and the (14) sign (E4, E7): k̄ > (k_p,h − k_θ)/k_v,h, from Δ_2 > 0."""
+    return (gains.kp_h - gains.k_theta) / gains.kv_h
+
+
+def _stable_set_from_pencil(alpha: np.ndarray, beta: np.ndarray, k_max: float) -> list[tuple[float, float]]:
+    """Stable k̄ > 0 for c(k̄) = α + k̄ β, from the real roots of the coefficients and Δ_k in k̄."""
+    coeffs = [Polynomial([a, b]) for a, b in zip(alpha, beta)]
+    candidates = list(coeffs[1:]) + hurwitz_determinants(coeffs)
+    breakpoints = set()
+    for poly in candidates:
+        poly = poly.trim(tol=1e-14 * max(1.0, float(np.max(np.abs(poly.coef)))))
+        if poly.degree() < 1:
+            continue
+        for root in poly.roots():
+            if abs(root.imag) <= 1e-9 * max(1.0, abs(root.real)) and root.real > 0.0:
+                breakpoints.add(float(root.real))
+    edges = [0.0] + sorted(breakpoints) + [math.inf]
+    stable: list[tuple[float, float]] = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        if hi - lo <= 1e-12 * max(1.0, lo):
+            continue
+        sample = max(k_max, 2.0 * lo, lo + 1.0) if math.isinf(hi) else 0.5 * (lo + hi)
+        if np.all(np.roots(alpha + sample * beta).real < 0.0):
+            if stable and stable[-1][1] == lo:
+                stable[-1] = (stable[-1][0], hi)
+            else:
+                stable.append((lo, hi))
+    return stable
+
+
+def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    out = []
+    for lo1, hi1 in a:
+        for lo2, hi2 in b:
+            lo, hi = max(lo1, lo2), min(hi1, hi2)
+            if lo < hi:
+                out.append((lo, hi))
+    return sorted(out)
+
+
+def critical_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
+                           k_max: float = 1e3, nominal: SlungLoadParams | None = None,
+                           controller: PaperController | None = None) -> AttitudeGainWindow:
+    """The exact stable set of attitude gains k̄ > 0 (E7: from the quintic, not from (27)).
+
+    The horizontal chains are exactly affine in k̄ (:func:`attitude_gain_pencil`), so each
+    coefficient and each Hurwitz determinant Δ_k is a polynomial in k̄; its positive real roots
+    are the only points where stability can change. Each interval between them is classified by
+    the roots of the chain polynomial at its midpoint (the unbounded tail at max(k_max, 2·last)).
+    The result is then checked on the full Jacobian's eigenvalues at every interval's sample.
+    """
+    if not (math.isfinite(k_max) and k_max > 0.0):
+        raise ValueError(f"k_max must be finite and positive, got {k_max!r}")
+    controller = _make_controller(params, gains, nominal, controller)
+    pencil = attitude_gain_pencil(params, controller.gains, controller=controller)
+    horizontal = _intersect(_stable_set_from_pencil(*pencil["x"], k_max), _stable_set_from_pencil(*pencil["y"], k_max))
+    z_poly = chain_polynomials(params, controller.gains, controller=controller)["z"]
+    z_stable = is_hurwitz(z_poly)
+    intervals = horizontal if z_stable else []
+    for lo, hi in intervals:  # independent check on the full 13×13 Jacobian
+        sample = max(k_max, 2.0 * lo, lo + 1.0) if math.isinf(hi) else 0.5 * (lo + hi)
+        lam = np.linalg.eigvals(closed_loop_jacobian(params, controller.gains, sample, controller=controller))
+        if not np.all(lam.real < 0.0):
+            raise RuntimeError(f"inconsistent stability at k̄ = {sample}: max Re λ = {lam.real.max():.3e}")
+    lower = intervals[0][0] if intervals else math.inf
+    upper = intervals[-1][1] if intervals else math.inf
+    return AttitudeGainWindow(lower=lower, upper=upper, intervals=tuple(intervals), z_chain_stable=z_stable,
+                              horizontal_intervals=tuple(horizontal),
+                              necessary_lower=necessary_attitude_gain(controller.gains))
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures 3 and 4
+# ---------------------------------------------------------------------------------------------
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _upper_half(roots: np.ndarray) -> np.ndarray:
+    return roots[roots.imag >= -1e-12]
+
+
+def plot_root_locus_k_theta(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
+                            k_theta_range: tuple[float, float] = (-10.0, 4.0), num: int = 141,
+                            out_dir: str | Path = "docs/figures",
+                            filename: str = "fig3_root_locus_k_theta.png") -> Path:
+    """Fig. 3: roots of the no-lag horizontal chain for a sweep of k_θ ((14) sign, E4).
+
+    The roots come from the Jacobian's x chain. Conjugates are omitted (as in the paper); the
+    value ``gains.k_theta`` and the stability boundary k_θ = (g/L)(m/M) (E5) are marked.
+    """
+    plt = _pyplot()
+    from dataclasses import replace
+
+    lo, hi = map(float, k_theta_range)
+    if not lo < hi or num < 2:
+        raise ValueError(f"k_theta_range must be increasing and num ≥ 2, got {k_theta_range!r}, {num!r}")
+    sweep = np.linspace(lo, hi, int(num))
+    fig, ax = plt.subplots(figsize=(7.5, 5.5), dpi=130)
+    points = []
+    for kt in sweep:
+        roots = _upper_half(np.roots(chain_polynomials(params, replace(gains, k_theta=float(kt)))["x"]))
+        points.extend((r.real, r.imag, kt) for r in roots)
+    pts = np.array(points)
+    sc = ax.scatter(pts[:, 0], pts[:, 1], c=pts[:, 2], cmap="viridis", s=9)
+    fig.colorbar(sc, ax=ax, label=r"$k_\theta$ [s$^{-2}$]  (sign of (14) as printed)")
+    boundary = params.g / params.L * params.m / params.M
+    for kt, style, label in ((gains.k_theta, dict(marker="*", s=160, c="red"), f"$k_\\theta$ = {gains.k_theta:g} (Sec. VII)"),
+                             (0.0, dict(marker="s", s=50, c="black"), r"$k_\theta$ = 0"),
+                             (boundary, dict(marker="X", s=80, c="orange"),
+                              f"$k_\\theta$ = (g/L)(m/M) = {boundary:.3f} (boundary, E5)")):
+        if lo <= kt <= hi:
+            roots = _upper_half(np.roots(chain_polynomials(params, replace(gains, k_theta=float(kt)))["x"]))
+            ax.scatter(roots.real, roots.imag, edgecolors="k", linewidths=0.6, zorder=3, label=label, **style)
+    ax.axvline(0.0, color="gray", lw=1.0, ls="--")
+    ax.set_xlabel(r"Re $s$ [s$^{-1}$]")
+    ax.set_ylabel(r"Im $s$ [s$^{-1}$]")
+    ax.set_title("Fig. 3: roots of the horizontal chain (no attitude lag)\n"
+                 rf"$k_\theta\in[{lo:g},{hi:g}]$, $k_p$={gains.kp_h:g}, $k_v$={gains.kv_h:g}, "
+                 f"M={params.M:g}, m={params.m:g}, L={params.L:g}", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    path = Path(out_dir) / filename
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
+                                  k_theta_values: Sequence[float] = (0.0, -2.0, -5.0),
+                                  gain_range: tuple[float, float] = (0.1, 10.0), num: int = 200,
+                                  out_dir: str | Path = "docs/figures",
+                                  filename: str = "fig4_root_locus_attitude_gain.png") -> Path:
+    """Fig. 4: roots of the horizontal quintic for k̄ ∈ gain_range (log sweep), a few k_θ.
+
+    Roots from the Jacobian's x chain (its exact affine dependence on k̄). Each k_θ's critical
+    k̄ (lower end of :func:`critical_attitude_gain`) is marked with its roots on the imaginary axis.
+    """
+    plt = _pyplot()
+    from dataclasses import replace
+
+    lo, hi = map(float, gain_range)
+    if not 0.0 < lo < hi or num < 2:
+        raise ValueError(f"gain_range must satisfy 0 < lo < hi and num ≥ 2, got {gain_range!r}, {num!r}")
+    sweep = np.geomspace(lo, hi, int(num))
+    fig, ax = plt.subplots(figsize=(7.5, 5.5), dpi=130)
+    markers = ["o", "^", "s", "D", "v", "P"]
+    cmaps = ["Blues", "Oranges", "Greens", "Purples", "Reds", "Greys"]
+    for i, kt in enumerate(k_theta_values):
+        g_i = replace(gains, k_theta=float(kt))
+        alpha, beta = attitude_gain_pencil(params, g_i)["x"]
+        pts = np.array([(r.real, r.imag, k) for k in sweep for r in _upper_half(np.roots(alpha + k * beta))])
+        ax.scatter(pts[:, 0], pts[:, 1], c=np.log10(pts[:, 2]), cmap=cmaps[i % len(cmaps)], vmin=np.log10(lo) - 0.6,
+                   vmax=np.log10(hi), s=7, marker=markers[i % len(markers)], label=rf"$k_\theta$ = {kt:g}")
+        window = critical_attitude_gain(params, g_i)
+        for edge in (window.lower, window.upper):
+            if math.isfinite(edge) and lo <= edge <= hi:
+                roots = _upper_half(np.roots(alpha + edge * beta))
+                crossing = roots[np.argmin(np.abs(roots.real))]
+                ax.scatter([crossing.real], [crossing.imag], marker="*", s=170, c="red", edgecolors="k", zorder=4)
+                ax.annotate(rf"$\bar k$={edge:.3f} ($k_\theta$={kt:g})", (crossing.real, crossing.imag),
+                            xytext=(8, -4 - 10 * i), textcoords="offset points", fontsize=8)
+    ax.axvline(0.0, color="gray", lw=1.0, ls="--", label="imaginary axis")
+    ax.set_xlabel(r"Re $s$ [s$^{-1}$]")
+    ax.set_ylabel(r"Im $s$ [s$^{-1}$]")
+    ax.set_title("Fig. 4: roots of the horizontal chain with attitude lag (21)\n"
+                 rf"$\bar k\in[{lo:g},{hi:g}]$ s$^{{-1}}$ (light → dark = slow → fast), stars: critical $\bar k$",
+                 fontsize=10)
+    ax.set_xlim(left=max(ax.get_xlim()[0], -6.0))
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    path = Path(out_dir) / filename
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# Report and CLI (`slungload analyze`)
+# ---------------------------------------------------------------------------------------------
+
+
+def _complex_list(values: np.ndarray) -> list[list[float]]:
+    return [[float(v.real), float(v.imag)] for v in np.asarray(values, dtype=complex)]
+
+
+def analyze(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+            attitude_gain: float = 10.0, *, nominal: SlungLoadParams | None = None) -> dict[str, Any]:
+    """Everything `slungload analyze` prints, as a JSON-ready dict."""
+    controller = _make_controller(params, gains, nominal, None)
+    report: dict[str, Any] = {
+        "params": {f.name: getattr(params, f.name) for f in fields(params)},
+        "gains": {f.name: getattr(gains, f.name) for f in fields(gains)},
+        "nominal_load_mass": controller.load_mass,
+        "pendulum_frequency_squared": params.pendulum_frequency_squared,
+    }
+    for label, k in (("no_lag", None), ("lag", attitude_gain)):
+        jac = closed_loop_jacobian(params, gains, k, controller=controller)
+        lam = np.linalg.eigvals(jac)
+        lam = lam[np.lexsort((-lam.imag, -lam.real))]
+        polys = chain_polynomials(jacobian=jac)
+        report[label] = {
+            "attitude_gain": k,
+            "eigenvalues": _complex_list(lam),
+            "max_real_part": float(lam.real.max()),
+            "stable": bool(np.all(lam.real < 0.0)),
+            "chain_polynomials": {a: polys[a].tolist() for a in AXES},
+            "chain_roots": {a: _complex_list(np.roots(polys[a])) for a in AXES},
+            "routh_first_column": {a: routh_first_column(polys[a]).tolist() for a in AXES},
+            "routh_sign_changes": {a: routh_sign_changes(polys[a]) for a in AXES},
+        }
+    report["attitude_gain_window"] = critical_attitude_gain(params, gains, controller=controller).as_dict()
+    report["no_lag_k_theta_bound"] = params.g / params.L * params.m / params.M
+    return report
+
+
+def _format_poly(coeffs: Sequence[float]) -> str:
+    n = len(coeffs) - 1
+    terms = []
+    for i, c in enumerate(coeffs):
+        power = n - i
+        var = "" if power == 0 else ("s" if power == 1 else f"s^{power}")
+        terms.append(f"{c:+.6g}{('·' + var) if var else ''}")
+    return " ".join(terms)
+
+
+def _print_report(report: dict[str, Any], out=None) -> None:
+    out = sys.stdout if out is None else out
+    p = report["params"]
+    print(f"slungload analyze — M={p['quad_mass']} kg, m={p['load_mass']} kg, L={p['cable_length']} m, "
+          f"g={p['gravity']} m/s² (controller m̂={report['nominal_load_mass']} kg)", file=out)
+    print("gains: " + ", ".join(f"{k}={v:g}" for k, v in report["gains"].items()), file=out)
+    for label, title in (("no_lag", "Without attitude lag (16), state (z, ξ), 11×11"),
+                         ("lag", f"With attitude lag (21), k̄ = {report['lag']['attitude_gain']:g} s⁻¹, "
+                                 "state (z, φ̄, θ̄, ξ), 13×13")):
+        sec = report[label]
+        print(f"\n== {title}: {'STABLE' if sec['stable'] else 'UNSTABLE'} (max Re λ = {sec['max_real_part']:+.6f})",
+              file=out)
+        print("eigenvalues: " + ", ".join(f"{re:+.4f}{im:+.4f}j" for re, im in sec["eigenvalues"]), file=out)
+        for axis in AXES:
+            print(f"  {axis} chain: {_format_poly(sec['chain_polynomials'][axis])}", file=out)
+            print(f"     roots: " + ", ".join(f"{re:+.4f}{im:+.4f}j" for re, im in sec["chain_roots"][axis]), file=out)
+            print(f"     Routh first column: [" + ", ".join(f"{v:.6g}" for v in sec["routh_first_column"][axis])
+                  + f"]  ({sec['routh_sign_changes'][axis]} sign changes)", file=out)
+    w = report["attitude_gain_window"]
+    print("\n== Critical attitude gain (exact, from the quintic; E7)", file=out)
+    if not w["intervals"]:
+        print("  no attitude gain k̄ > 0 stabilizes this closed loop"
+              + ("" if w["z_chain_stable"] else " (z chain unstable: need k_i,z < k_p,z·k_v,z)"), file=out)
+    else:
+        print("  stable for k̄ ∈ " + " ∪ ".join(f"({a if isinstance(a, str) else f'{a:.6g}'}, "
+                                               f"{b if isinstance(b, str) else f'{b:.6g}'})" for a, b in w["intervals"])
+              + " s⁻¹", file=out)
+    print(f"  (27) corrected, necessary only: k̄ > (k_p,h − k_θ)/k_v,h = {w['necessary_lower']:.6g} s⁻¹", file=out)
+    print(f"  no-lag horizontal stability needs k_θ < (g/L)(m/M) = {report['no_lag_k_theta_bound']:.6g} s⁻² (E5)",
+          file=out)
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="slungload analyze",
+        description="Linearization, chain polynomials, Routh tables and the critical attitude gain of the "
+                    "paper's closed loop, computed from the package's dynamics and controller.")
+    defaults = PaperGains()
+    for f in fields(PaperGains):
+        parser.add_argument("--" + f.name.replace("_", "-"), type=float, default=getattr(defaults, f.name),
+                            help=f"PaperGains.{f.name} (default {getattr(defaults, f.name):g})")
+    p_defaults = SlungLoadParams()
+    for f in fields(SlungLoadParams):
+        parser.add_argument("--" + f.name.replace("_", "-"), type=float, default=getattr(p_defaults, f.name),
+                            help=f"SlungLoadParams.{f.name} (default {getattr(p_defaults, f.name):g})")
+    parser.add_argument("--nominal-load-mass", type=float, default=None,
+                        help="load mass the controller assumes (default: the true one)")
+    parser.add_argument("--attitude-gain", type=float, default=10.0,
+                        help="k̄ of (21) for the lag section [1/s] (default 10)")
+    parser.add_argument("--out", default="outputs/analysis", help="output directory (default outputs/analysis)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the root-locus PNGs")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`slungload analyze`: print the analysis, write analysis.json and the Fig. 3/4 PNGs."""
+    args = _build_parser().parse_args(argv)
+    try:
+        gains = PaperGains(**{f.name: getattr(args, f.name) for f in fields(PaperGains)})
+        params = SlungLoadParams(**{f.name: getattr(args, f.name) for f in fields(SlungLoadParams)})
+        nominal = None
+        if args.nominal_load_mass is not None:
+            if not (math.isfinite(args.nominal_load_mass) and args.nominal_load_mass > 0.0):
+                raise ValueError(f"--nominal-load-mass must be positive, got {args.nominal_load_mass!r}")
+            nominal = SlungLoadParams(params.quad_mass, args.nominal_load_mass, params.cable_length, params.gravity)
+        _check_attitude_gain(args.attitude_gain)
+        report = analyze(params, gains, args.attitude_gain, nominal=nominal)
+    except ValueError as exc:
+        print(f"slungload analyze: error: {exc}", file=sys.stderr)
+        return 2
+    _print_report(report)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not args.no_plots:
+        report["figures"] = [str(plot_root_locus_k_theta(params, gains, out_dir=out)),
+                             str(plot_root_locus_attitude_gain(params, gains, out_dir=out,
+                                                               k_theta_values=sorted({0.0, gains.k_theta, -5.0},
+                                                                                     reverse=True)))]
+    with open(out / "analysis.json", "w", encoding="utf-8") as fh:
+        json.dump(report, fh, indent=2)
+    print(f"\nwrote {out / 'analysis.json'}" + ("" if args.no_plots else " and " + ", ".join(report["figures"])))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
