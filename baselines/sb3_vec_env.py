@@ -14,9 +14,13 @@ Conventions (those of SB3's ``DummyVecEnv``):
   step's info (``info["final_info"]`` row i, e.g. ``"termination"``, ``"reward_*"``) and ``"episode"``
   when a Gymnasium ``RecordEpisodeStatistics`` vector wrapper supplied it; the reset info of its new
   episode goes to ``self.reset_infos[i]``.
-* Per-step info of NON-done sub-envs is not copied by default (converting a dict of (N,) arrays into N
-  dicts costs ~N x keys Python operations per step). Pass ``info_keys=("tension", ...)`` to copy the
-  listed keys into every dict, or read ``adapter.last_vector_info`` (the raw dict of arrays).
+* Cheap per-step infos: building N fresh dicts costs ~75 ns each (~300 us per step at N=4096), so by
+  default every NON-done sub-env gets the same shared, read-only ``{"TimeLimit.truncated": False}``
+  (a dict subclass: reading, ``.copy()``, ``deepcopy`` and pickling give/behave like plain dicts;
+  writing raises ``TypeError``). SB3 only writes into done sub-envs' infos, which are fresh dicts.
+  ``writable_infos=True`` gives fresh dicts everywhere (as ``DummyVecEnv``). The vector env's per-step
+  info of non-done sub-envs is not copied: pass ``info_keys=("tension", ...)`` to copy the listed keys
+  into every dict (implies fresh dicts), or read ``adapter.last_vector_info`` (the raw dict of arrays).
 * ``reset()`` returns obs only and uses ``self._seeds`` / ``self._options`` once (SB3 2.x). Seeds
   ``[s, s+1, ..., s+N-1]`` (what ``VecEnv.seed(s)`` sets) are passed as the single int ``s``; other
   seed lists are passed as lists. Options must be the same for all sub-envs (one ``options`` dict is
@@ -37,7 +41,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-__all__ = ["SB3VecEnvAdapter", "make_sb3_vec_env", "vector_info_row"]
+__all__ = ["SB3VecEnvAdapter", "SharedStepInfo", "make_sb3_vec_env", "vector_info_row"]
 
 _SKIP_RESET_KEYS = frozenset({"final_obs", "_final_obs", "final_info", "_final_info", "episode", "_episode"})
 
@@ -66,6 +70,32 @@ def vector_info_row(info: dict[str, Any], index: int, skip: frozenset[str] = fro
     return row
 
 
+class SharedStepInfo(dict):
+    """Read-only info dict shared by all non-done sub-envs (see module doc); copies are plain dicts."""
+
+    __slots__ = ()
+
+    def _read_only(self, *args: Any, **kwargs: Any) -> None:
+        raise TypeError(
+            "this info dict is shared read-only by the sub-envs that did not finish this step; "
+            "create SB3VecEnvAdapter(..., writable_infos=True) to get one writable dict per sub-env"
+        )
+
+    __setitem__ = __delitem__ = update = pop = popitem = setdefault = clear = __ior__ = _read_only  # type: ignore[assignment]
+
+    def __reduce__(self):
+        return (dict, (dict(self),))
+
+    def __copy__(self) -> dict[str, Any]:
+        return dict(self)
+
+    def __deepcopy__(self, memo: dict) -> dict[str, Any]:
+        return dict(self)
+
+
+_NOT_DONE_INFO = SharedStepInfo({"TimeLimit.truncated": False})
+
+
 def _copy_obs(obs: VecEnvObs) -> VecEnvObs:
     if isinstance(obs, dict):
         return {key: np.array(value) for key, value in obs.items()}
@@ -85,11 +115,14 @@ class SB3VecEnvAdapter(VecEnv):
 
     :param vector_env: the Gymnasium vector env, e.g. ``gym.make_vec(id, N, vectorization_mode="vector_entry_point")``.
     :param info_keys: keys of the vector env's step info copied into every sub-env's info dict each step.
+    :param writable_infos: give every sub-env a fresh info dict each step (DummyVecEnv-like, slower)
+        instead of one shared read-only dict for the sub-envs that did not finish.
     :param copy_obs: copy the returned observation batch (needed when the vector env reuses its buffer,
         because SB3 stores ``obs`` only after the next ``step``); costs one (N, obs_dim) copy.
     """
 
-    def __init__(self, vector_env: VectorEnv, info_keys: Sequence[str] = (), copy_obs: bool = True):
+    def __init__(self, vector_env: VectorEnv, info_keys: Sequence[str] = (), copy_obs: bool = True,
+                 writable_infos: bool = False):
         if not isinstance(vector_env, (VectorEnv, VectorWrapper)):
             raise TypeError(f"vector_env must be a gymnasium.vector.VectorEnv, got {type(vector_env).__name__}")
         mode = vector_env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
@@ -103,6 +136,7 @@ class SB3VecEnvAdapter(VecEnv):
         self.venv = vector_env
         self.info_keys = tuple(info_keys)
         self.copy_obs = bool(copy_obs)
+        self.writable_infos = bool(writable_infos) or bool(self.info_keys)
         self.last_vector_info: dict[str, Any] = {}
         self._actions: np.ndarray | None = None
         super().__init__(vector_env.num_envs, vector_env.single_observation_space, vector_env.single_action_space)
@@ -136,8 +170,10 @@ class SB3VecEnvAdapter(VecEnv):
             for key, column in columns:
                 for d, value in zip(infos, column):
                     d[key] = value
-        else:
+        elif self.writable_infos:
             infos = [{"TimeLimit.truncated": False} for _ in range(n)]
+        else:
+            infos = [_NOT_DONE_INFO] * n
         if dones.any():
             self._fill_done_infos(infos, np.flatnonzero(dones).tolist(), terminated, truncated, info)
         if self.copy_obs:
@@ -151,8 +187,10 @@ class SB3VecEnvAdapter(VecEnv):
         final_info = info.get("final_info")
         episode = info.get("episode")
         episode_mask = info.get("_episode")
+        writable = self.writable_infos
         for i in done_indices:
-            d = infos[i]
+            d = infos[i] if writable else {}
+            infos[i] = d
             if final_info:
                 d.update(vector_info_row(final_info, i))
             if episode is not None and (episode_mask is None or episode_mask[i]):

@@ -53,9 +53,10 @@ def cartpole_vector_env(n: int, limit: int) -> SyncVectorEnv:
     )
 
 
-def test_matches_dummy_vec_env_across_terminations_and_truncations():
+@pytest.mark.parametrize("writable_infos", [False, True])
+def test_matches_dummy_vec_env_across_terminations_and_truncations(writable_infos):
     n, limit, steps = 6, 14, 120
-    adapter = SB3VecEnvAdapter(cartpole_vector_env(n, limit))
+    adapter = SB3VecEnvAdapter(cartpole_vector_env(n, limit), writable_infos=writable_infos)
     dummy = DummyVecEnv([lambda: gym.make("CartPole-v1", max_episode_steps=limit) for _ in range(n)])
     adapter.seed(11)
     dummy.seed(11)
@@ -116,6 +117,33 @@ def test_info_keys_copied_for_every_sub_env():
     adapter.reset()
     _, _, _, infos = adapter.step(np.zeros((3, 1), np.float32))
     assert [d["t"] for d in infos] == [1, 1, 1]
+
+
+def test_shared_not_done_info_is_read_only_and_copies_are_plain_dicts():
+    import copy
+    import pickle
+
+    adapter = SB3VecEnvAdapter(counter_vector_env(3))
+    adapter.reset()
+    action = np.array([[1.0], [0.0], [0.0]], np.float32)
+    _, _, dones, infos = adapter.step(action)
+    assert not dones.any()
+    with pytest.raises(TypeError, match="writable_infos"):
+        infos[1]["x"] = 1
+    for clone in (infos[1].copy(), copy.copy(infos[1]), copy.deepcopy(infos)[1], pickle.loads(pickle.dumps(infos))[1]):
+        assert type(clone) is dict and clone == {"TimeLimit.truncated": False}
+        clone["x"] = 1  # writable
+    writable = SB3VecEnvAdapter(counter_vector_env(3), writable_infos=True)
+    writable.reset()
+    _, _, _, infos = writable.step(action)
+    infos[0]["x"] = 1
+    assert "x" not in infos[1] and all(type(d) is dict for d in infos)
+    for _ in range(3):  # sub-env 0 terminates (total >= 3) within 4 steps; its info is a fresh dict
+        _, _, dones, infos = adapter.step(action)
+        if dones[0]:
+            infos[0]["x"] = 1
+            break
+    assert dones[0]
 
 
 def test_seed_handling_matches_vector_env_and_is_used_once():
