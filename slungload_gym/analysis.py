@@ -599,7 +599,7 @@ def plot_root_locus_k_theta(params: SlungLoadParams = SlungLoadParams(), gains: 
 
 
 def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
-                                  k_theta_values: Sequence[float] = (0.0, -2.0, -5.0),
+                                  k_theta_values: Sequence[float] = (0.0, -2.0, -5.0, 2.0),
                                   gain_range: tuple[float, float] = (0.1, 10.0), num: int = 200,
                                   out_dir: str | Path = "docs/figures",
                                   filename: str = "fig4_root_locus_attitude_gain.png") -> Path:
@@ -615,24 +615,35 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
     if not 0.0 < lo < hi or num < 2:
         raise ValueError(f"gain_range must satisfy 0 < lo < hi and num ≥ 2, got {gain_range!r}, {num!r}")
     sweep = np.geomspace(lo, hi, int(num))
-    fig, ax = plt.subplots(figsize=(7.5, 5.5), dpi=130)
+    fig, ax = plt.subplots(figsize=(8.0, 5.8), dpi=130)
     markers = ["o", "^", "s", "D", "v", "P"]
     cmaps = ["Blues", "Oranges", "Greens", "Purples", "Reds", "Greys"]
+    handles, notes = [], []
     for i, kt in enumerate(k_theta_values):
         g_i = replace(gains, k_theta=float(kt))
         alpha, beta = attitude_gain_pencil(params, g_i)["x"]
         pts = np.array([(r.real, r.imag, k) for k in sweep for r in _upper_half(np.roots(alpha + k * beta))])
-        ax.scatter(pts[:, 0], pts[:, 1], c=np.log10(pts[:, 2]), cmap=cmaps[i % len(cmaps)], vmin=np.log10(lo) - 0.6,
-                   vmax=np.log10(hi), s=7, marker=markers[i % len(markers)], label=rf"$k_\theta$ = {kt:g}")
+        cmap = plt.get_cmap(cmaps[i % len(cmaps)])
+        marker = markers[i % len(markers)]
+        ax.scatter(pts[:, 0], pts[:, 1], c=np.log10(pts[:, 2]), cmap=cmap, vmin=np.log10(lo) - 0.6,
+                   vmax=np.log10(hi), s=7, marker=marker)
+        handles.append(ax.scatter([], [], color=cmap(0.75), marker=marker, s=30, label=rf"$k_\theta$ = {kt:g}"))
         window = critical_attitude_gain(params, g_i)
+        if window.is_empty:
+            notes.append(rf"$k_\theta$ = {kt:g}: unstable for every $\bar k$")
+        else:
+            notes.append(rf"$k_\theta$ = {kt:g}: stable for " + " ∪ ".join(
+                rf"$\bar k\in$({a:.3f}, {'∞' if math.isinf(b) else f'{b:.3f}'})" for a, b in window.intervals))
         for edge in (window.lower, window.upper):
             if math.isfinite(edge) and lo <= edge <= hi:
                 roots = _upper_half(np.roots(alpha + edge * beta))
                 crossing = roots[np.argmin(np.abs(roots.real))]
-                ax.scatter([crossing.real], [crossing.imag], marker="*", s=170, c="red", edgecolors="k", zorder=4)
-                ax.annotate(rf"$\bar k$={edge:.3f} ($k_\theta$={kt:g})", (crossing.real, crossing.imag),
-                            xytext=(8, -4 - 10 * i), textcoords="offset points", fontsize=8)
-    ax.axvline(0.0, color="gray", lw=1.0, ls="--", label="imaginary axis")
+                ax.scatter([crossing.real], [crossing.imag], marker="*", s=190, color=cmap(0.75), edgecolors="red",
+                           linewidths=1.2, zorder=4)
+    ax.axvline(0.0, color="gray", lw=1.0, ls="--")
+    handles.append(ax.scatter([], [], marker="*", s=120, color="white", edgecolors="red", label=r"critical $\bar k$"))
+    ax.text(0.02, 0.02, "\n".join(notes), transform=ax.transAxes, fontsize=8, va="bottom",
+            bbox=dict(boxstyle="round", facecolor="white", alpha=0.85))
     ax.set_xlabel(r"Re $s$ [s$^{-1}$]")
     ax.set_ylabel(r"Im $s$ [s$^{-1}$]")
     ax.set_title("Fig. 4: roots of the horizontal chain with attitude lag (21)\n"
@@ -640,7 +651,7 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
                  fontsize=10)
     ax.set_xlim(left=max(ax.get_xlim()[0], -6.0))
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(handles=handles, loc="upper left", fontsize=8)
     fig.tight_layout()
     path = Path(out_dir) / filename
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -772,10 +783,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if not args.no_plots:
-        report["figures"] = [str(plot_root_locus_k_theta(params, gains, out_dir=out)),
-                             str(plot_root_locus_attitude_gain(params, gains, out_dir=out,
-                                                               k_theta_values=sorted({0.0, gains.k_theta, -5.0},
-                                                                                     reverse=True)))]
+        k_theta_values = tuple(dict.fromkeys((0.0, gains.k_theta, -5.0, 2.0)))
+        report["figures"] = [
+            str(plot_root_locus_k_theta(params, gains, out_dir=out)),
+            str(plot_root_locus_attitude_gain(params, gains, out_dir=out, k_theta_values=k_theta_values)),
+        ]
     with open(out / "analysis.json", "w", encoding="utf-8") as fh:
         json.dump(report, fh, indent=2)
     print(f"\nwrote {out / 'analysis.json'}" + ("" if args.no_plots else " and " + ", ".join(report["figures"])))
