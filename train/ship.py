@@ -78,3 +78,33 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def results_tables(suite_result: dict, checkpoints: Sequence[dict],
+                   metrics: Sequence[tuple[str, str, int]] = (("success", "success", 2), ("rmse", "RMSE [m]", 3),
+                                                              ("final_error", "final err [m]", 3),
+                                                              ("max_swing_deg", "max swing [°]", 1),
+                                                              ("episode_return", "return", 1))) -> str:
+    """Markdown: per scenario, one row per group (mean ± std over its seeds), plus training wall times."""
+    lines = []
+    by_scenario = defaultdict(list)
+    for g in suite_result["groups"]:
+        by_scenario[g["scenario"]].append(g)
+    for scenario in SUITE:
+        rows = by_scenario.get(scenario)
+        if not rows:
+            continue
+        lines.append(f"\n#### {scenario} — {SUITE[scenario].description} "
+                     f"({SUITE[scenario].num_episodes} episodes per policy)\n")
+        lines.append("| policy | seeds | " + " | ".join(t for _, t, _ in metrics) + " |")
+        lines.append("|---|---|" + "---|" * len(metrics))
+        for g in sorted(rows, key=lambda g: (g["group"] != "reference", g["group"])):
+            cells = [f"{g['metrics'][k]['mean']:.{d}f} ± {g['metrics'][k]['std']:.{d}f}" for k, _, d in metrics]
+            lines.append(f"| {g['group']} | {len(g['members'])} | " + " | ".join(cells) + " |")
+    lines.append("\n#### Training runs\n")
+    lines.append("| checkpoint | scenario | steps | wall time [s] | steps/s |")
+    lines.append("|---|---|---|---|---|")
+    for e in sorted(checkpoints, key=lambda e: e["file"]):
+        lines.append(f"| {e['file']} | {e['scenario']} | {e['timesteps']} | {e['wall_time_s']:.0f} | "
+                     f"{e['timesteps'] / max(e['wall_time_s'], 1e-9):.0f} |")
+    return "\n".join(lines) + "\n"
