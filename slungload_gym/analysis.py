@@ -60,6 +60,8 @@ __all__ = [
     "AttitudeGainWindow",
     "critical_attitude_gain",
     "necessary_attitude_gain",
+    "sampled_data_jacobian",
+    "sampled_critical_attitude_gain",
     "plot_root_locus_k_theta",
     "plot_root_locus_attitude_gain",
     "analyze",
@@ -533,6 +535,70 @@ def critical_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: P
 
 
 # ---------------------------------------------------------------------------------------------
+# Sampled-data closed loop (what an environment stepping at dt with a held force sees)
+# ---------------------------------------------------------------------------------------------
+
+
+def sampled_data_jacobian(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+                          attitude_gain: Any = None, *, dt: float = 0.02, substeps: int = 2,
+                          controller: PaperController | None = None) -> np.ndarray:
+    """Jacobian of the one-step map w_k → w_{k+1} at the equilibrium, same state order as A.
+
+    One step: the force u(x_k, ξ_k) is held over dt (zero-order hold) while
+    ``dynamics.integrate`` advances x (``substeps`` RK4 steps, then the projection), and
+    ξ_{k+1} = ξ_k + dt·ξ̇_k (forward Euler). The hold acts like a delay of about dt/2, so the
+    sampled loop's critical attitude gain is above the continuous one by O(dt).
+    """
+    k = _check_attitude_gain(attitude_gain)
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be finite and positive, got {dt!r}")
+    controller = _make_controller(params, gains, None, controller)
+    n_z = dynamics.MINIMAL_DIM + (0 if k is None else 2)
+    w_star = np.zeros(n_z + 1)
+    w_star[-1] = closed_loop_equilibrium_integral(params, controller)
+
+    def step(w: np.ndarray) -> np.ndarray:
+        z, xi = w[..., :-1], w[..., -1]
+        x = dynamics.z_to_x(z, params)
+        u = controller.force_from_state(x, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), xi)
+        xi_next = xi + dt * np.asarray(controller.integral_rate(x[..., 0:3], xi), dtype=np.float64)
+        x_next = dynamics.integrate(x, u, dt, params, substeps=substeps, attitude_gain=k)
+        return np.concatenate([dynamics.x_to_z(x_next, params), xi_next[..., None]], axis=-1)
+
+    return _central_jacobian(step, w_star)
+
+
+def sampled_critical_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+                                   *, dt: float = 0.02, substeps: int = 2, xtol: float = 1e-8) -> float:
+    """Lower edge of the stable k̄ set of the sampled loop (spectral radius 1), by bisection (brentq).
+
+    Bracketed from the continuous lower edge upwards; raises ValueError if the continuous set is
+    empty or the sampled loop is not stable anywhere in the bracket.
+    """
+    from scipy.optimize import brentq
+
+    window = critical_attitude_gain(params, gains)
+    if window.is_empty:
+        raise ValueError("no attitude gain stabilizes the continuous closed loop")
+
+    def margin(k: float) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(
+            sampled_data_jacobian(params, gains, k, dt=dt, substeps=substeps))))) - 1.0
+
+    lo = window.lower
+    hi = lo * 1.05 + 1e-3
+    for _ in range(40):
+        if margin(hi) < 0.0:
+            break
+        lo, hi = hi, hi * 1.25
+        if hi > window.upper:
+            raise ValueError(f"the sampled loop (dt = {dt}) is unstable across the continuous window")
+    else:
+        raise ValueError(f"the sampled loop (dt = {dt}) is not stable for any k̄ up to {hi:g}")
+    return float(brentq(margin, lo, hi, xtol=xtol))
+
+
+# ---------------------------------------------------------------------------------------------
 # Figures 3 and 4
 # ---------------------------------------------------------------------------------------------
 
@@ -670,8 +736,9 @@ def _complex_list(values: np.ndarray) -> list[list[float]]:
 
 
 def analyze(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
-            attitude_gain: float = 10.0, *, nominal: SlungLoadParams | None = None) -> dict[str, Any]:
-    """Everything `slungload analyze` prints, as a JSON-ready dict."""
+            attitude_gain: float = 10.0, *, nominal: SlungLoadParams | None = None,
+            dt: float | None = 0.02, substeps: int = 2) -> dict[str, Any]:
+    """Everything `slungload analyze` prints, as a JSON-ready dict (``dt=None`` skips the sampled loop)."""
     controller = _make_controller(params, gains, nominal, None)
     report: dict[str, Any] = {
         "params": {f.name: getattr(params, f.name) for f in fields(params)},
@@ -694,7 +761,14 @@ def analyze(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = Pap
             "routh_first_column": {a: routh_first_column(polys[a]).tolist() for a in AXES},
             "routh_sign_changes": {a: routh_sign_changes(polys[a]) for a in AXES},
         }
-    report["attitude_gain_window"] = critical_attitude_gain(params, gains, controller=controller).as_dict()
+    window = critical_attitude_gain(params, gains, controller=controller)
+    report["attitude_gain_window"] = window.as_dict()
+    if dt is not None and nominal is None and not window.is_empty:
+        try:
+            sampled = sampled_critical_attitude_gain(params, gains, dt=dt, substeps=substeps)
+        except ValueError:
+            sampled = None
+        report["sampled_data"] = {"dt": dt, "substeps": substeps, "critical_attitude_gain": sampled}
     report["no_lag_k_theta_bound"] = params.g / params.L * params.m / params.M
     return report
 
@@ -736,6 +810,10 @@ def _print_report(report: dict[str, Any], out=None) -> None:
         print("  stable for k̄ ∈ " + " ∪ ".join(f"({a if isinstance(a, str) else f'{a:.6g}'}, "
                                                f"{b if isinstance(b, str) else f'{b:.6g}'})" for a, b in w["intervals"])
               + " s⁻¹", file=out)
+    sd = report.get("sampled_data")
+    if sd is not None and sd["critical_attitude_gain"] is not None:
+        print(f"  sampled loop (force held over dt = {sd['dt']:g} s, {sd['substeps']} RK4 substeps): "
+              f"k̄ > {sd['critical_attitude_gain']:.6g} s⁻¹", file=out)
     print(f"  (27) corrected, necessary only: k̄ > (k_p,h − k_θ)/k_v,h = {w['necessary_lower']:.6g} s⁻¹", file=out)
     print(f"  no-lag horizontal stability needs k_θ < (g/L)(m/M) = {report['no_lag_k_theta_bound']:.6g} s⁻² (E5)",
           file=out)
@@ -758,6 +836,9 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="load mass the controller assumes (default: the true one)")
     parser.add_argument("--attitude-gain", type=float, default=10.0,
                         help="k̄ of (21) for the lag section [1/s] (default 10)")
+    parser.add_argument("--dt", type=float, default=0.02,
+                        help="control period of the sampled-data check [s] (default 0.02, the env's); 0 skips it")
+    parser.add_argument("--substeps", type=int, default=2, help="RK4 substeps per period (default 2)")
     parser.add_argument("--out", default="outputs/analysis", help="output directory (default outputs/analysis)")
     parser.add_argument("--no-plots", action="store_true", help="skip the root-locus PNGs")
     return parser
@@ -775,7 +856,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ValueError(f"--nominal-load-mass must be positive, got {args.nominal_load_mass!r}")
             nominal = SlungLoadParams(params.quad_mass, args.nominal_load_mass, params.cable_length, params.gravity)
         _check_attitude_gain(args.attitude_gain)
-        report = analyze(params, gains, args.attitude_gain, nominal=nominal)
+        if not (math.isfinite(args.dt) and args.dt >= 0.0) or args.substeps < 1:
+            raise ValueError(f"--dt must be ≥ 0 and --substeps ≥ 1, got {args.dt!r}, {args.substeps!r}")
+        report = analyze(params, gains, args.attitude_gain, nominal=nominal,
+                         dt=args.dt if args.dt > 0.0 else None, substeps=args.substeps)
     except ValueError as exc:
         print(f"slungload analyze: error: {exc}", file=sys.stderr)
         return 2

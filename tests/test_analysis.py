@@ -348,6 +348,28 @@ def test_attitude_gain_just_below_critical_diverges_just_above_converges():
         early = np.abs(history[(t > 5) & (t < 10), 0]).max()
         late = np.abs(history[t > 25, 0]).max()
         assert (late > 2 * early) if grows else (late < 0.8 * early), (factor, early, late)
+        # The rate itself is that of the sampled loop (force held over dt), not of the continuous one.
+        mu = np.linalg.eigvals(analysis.sampled_data_jacobian(PARAMS, GAINS, k, dt=0.02, substeps=2))
+        assert slope == pytest.approx(float(np.log(np.abs(mu)).max()) / 0.02, rel=0.10)
+
+
+def test_sampled_loop_needs_a_slightly_faster_attitude_loop():
+    """The zero-order hold acts like a dt/2 delay: the sampled critical k̄ exceeds the continuous one by O(dt)."""
+    continuous = critical_attitude_gain(PARAMS, GAINS).lower
+    sampled = {dt: analysis.sampled_critical_attitude_gain(PARAMS, GAINS, dt=dt, xtol=1e-9) for dt in (0.02, 0.01)}
+    assert continuous < sampled[0.01] < sampled[0.02]
+    excess_ratio = (sampled[0.02] - continuous) / (sampled[0.01] - continuous)
+    assert 1.8 < excess_ratio < 2.2  # first order in dt
+    # Between the two edges the continuous theory says stable, the dt = 0.02 loop grows, and so does the simulation.
+    k = 0.5 * (continuous + sampled[0.02])
+    assert np.all(eigenvalues(PARAMS, GAINS, k).real < 0)
+    z0 = np.zeros(13)
+    z0[0] = 0.01
+    t, history = _simulate(z0, 30.0, attitude_gain=k)
+    assert _envelope_slope(t, history[:, 0], 5.0) > 0
+    # The no-lag sampled map agrees with the continuous spectrum to O(dt): |μ| = exp(Re λ dt).
+    mu = np.linalg.eigvals(analysis.sampled_data_jacobian(PARAMS, GAINS, None, dt=0.02))
+    assert float(np.log(np.abs(mu)).max()) / 0.02 == pytest.approx(-0.2554, rel=0.05)
 
 
 def test_printed_tension_drifts_corrected_does_not():
@@ -393,17 +415,19 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
     assert report["attitude_gain_window"]["lower"] == pytest.approx(1.98037, abs=1e-4)
     assert report["attitude_gain_window"]["upper"] == "inf"
     assert report["no_lag"]["stable"] and report["lag"]["stable"]
+    assert report["sampled_data"]["critical_attitude_gain"] > report["attitude_gain_window"]["lower"]
     np.testing.assert_allclose(report["no_lag"]["chain_polynomials"]["z"], [1, 1.2, 1.0, 0.25], atol=1e-9)
     for name in ("fig3_root_locus_k_theta.png", "fig4_root_locus_attitude_gain.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_cli_options_and_errors(tmp_path, capsys):
-    assert analysis.main(["--no-plots", "--out", str(tmp_path), "--k-theta", "0", "--attitude-gain", "0.5"]) == 0
+    assert analysis.main(["--no-plots", "--out", str(tmp_path), "--k-theta", "0", "--attitude-gain", "0.5",
+                          "--dt", "0"]) == 0
     report = json.loads((tmp_path / "analysis.json").read_text())
     assert report["attitude_gain_window"]["lower"] == pytest.approx(3.5 / 5.5, rel=1e-7)
     assert not report["lag"]["stable"]  # 0.5 < k_p/k_v (Theorem 3)
-    assert not (tmp_path / "fig3_root_locus_k_theta.png").exists()
+    assert not (tmp_path / "fig3_root_locus_k_theta.png").exists() and "sampled_data" not in report
     assert analysis.main(["--no-plots", "--out", str(tmp_path), "--kv-h", "-1"]) == 2
     assert "kv_h" in capsys.readouterr().err
     assert analysis.main(["--no-plots", "--out", str(tmp_path), "--nominal-load-mass", "0.01"]) == 2
