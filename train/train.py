@@ -53,6 +53,8 @@ class Args:
     """parent directory of the run directory"""
     n_envs: int | None = None
     """number of parallel sub-envs (default: the yml's n_envs; PPO only)"""
+    vec_env: str = "native"
+    """PPO's VecEnv: native (the batched SlungLoadVectorEnv via SB3VecEnvAdapter) or dummy (DummyVecEnv of single envs; same physics)"""
     eval_freq: int | None = None
     """environment steps between EvalCallback evaluations (default: yml or 10_000)"""
     n_eval_episodes: int | None = None
@@ -146,7 +148,6 @@ def _json_ready(value: Any) -> Any:
 
 def make_train_env(args: Args, hp: dict, monitor_path: Path):
     """The SB3 VecEnv the agent trains on."""
-    from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
     from baselines.suite import get_scenario
@@ -154,10 +155,12 @@ def make_train_env(args: Args, hp: dict, monitor_path: Path):
 
     scenario = get_scenario(args.scenario)
     wrapper_kwargs = _wrapper_kwargs(hp)
-    if args.algo == "ppo":
+    n_envs = int(args.n_envs or hp.get("n_envs", 16)) if args.algo == "ppo" else 1
+    if args.vec_env not in ("native", "dummy"):
+        raise ValueError(f"--vec-env must be native or dummy, got {args.vec_env!r}")
+    if args.algo == "ppo" and args.vec_env == "native":
         from baselines.sb3_vec_env import SB3VecEnvAdapter
 
-        n_envs = int(args.n_envs or hp.get("n_envs", 16))
         vector_env = scenario.make_vec_env(n_envs)
         if args.residual:
             vector_env = ResidualPaperControlVectorWrapper(vector_env, **wrapper_kwargs)
@@ -167,14 +170,13 @@ def make_train_env(args: Args, hp: dict, monitor_path: Path):
         env = scenario.make_env()
         if args.residual:
             env = ResidualPaperControlWrapper(env, **wrapper_kwargs)
-        return Monitor(env, filename=str(monitor_path))
+        return env
 
-    return DummyVecEnv([make])
+    return VecMonitor(DummyVecEnv([make] * n_envs), filename=str(monitor_path))
 
 
 def make_eval_env(args: Args, hp: dict):
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
     from baselines.suite import get_scenario
     from slungload_gym.wrappers import ResidualPaperControlWrapper
@@ -185,9 +187,9 @@ def make_eval_env(args: Args, hp: dict):
         env = scenario.make_env()
         if args.residual:
             env = ResidualPaperControlWrapper(env, **_wrapper_kwargs(hp))
-        return Monitor(env)
+        return env
 
-    return DummyVecEnv([make])
+    return VecMonitor(DummyVecEnv([make]))
 
 
 def _wrapper_kwargs(hp: dict) -> dict:
@@ -258,6 +260,7 @@ def train(args: Args) -> Path:
         "env_kwargs": _json_ready(scenario.make_kwargs()), "residual": bool(args.residual),
         "wrapper_kwargs": _wrapper_kwargs(run_cfg) if args.residual else {},
         "seed": args.seed, "timesteps": int(model.num_timesteps), "n_envs": n_envs,
+        "vec_env": args.vec_env if args.algo == "ppo" else "dummy",
         "hyperparams": _json_ready({**hp, **run_cfg}), "wall_time_s": wall,
         "steps_per_s": model.num_timesteps / max(wall, 1e-9),
         "hardware": {"cpu": _cpu_model(), "cores": os.cpu_count(), "torch_threads": torch.get_num_threads()},
