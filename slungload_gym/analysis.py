@@ -819,9 +819,9 @@ def _print_report(report: dict[str, Any], out=None) -> None:
           file=out)
 
 
-def _build_parser() -> argparse.ArgumentParser:
+def _build_parser(prog: str = "slungload analyze") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="slungload analyze",
+        prog=prog,
         description="Linearization, chain polynomials, Routh tables and the critical attitude gain of the "
                     "paper's closed loop, computed from the package's dynamics and controller.")
     defaults = PaperGains()
@@ -844,9 +844,13 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """`slungload analyze`: print the analysis, write analysis.json and the Fig. 3/4 PNGs."""
-    args = _build_parser().parse_args(argv)
+def main(argv: Sequence[str] | None = None, prog: str = "slungload analyze") -> int:
+    """`slungload analyze`: print the analysis, write analysis.json and the Fig. 3/4 PNGs.
+
+    Returns 0 on success, 2 on bad input (message on stderr naming the problem) or when the
+    plots need matplotlib and it is missing (analysis.json is still written).
+    """
+    args = _build_parser(prog).parse_args(argv)
     try:
         gains = PaperGains(**{f.name: getattr(args, f.name) for f in fields(PaperGains)})
         params = SlungLoadParams(**{f.name: getattr(args, f.name) for f in fields(SlungLoadParams)})
@@ -866,16 +870,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     _print_report(report)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    status = 0
     if not args.no_plots:
         k_theta_values = tuple(dict.fromkeys((0.0, gains.k_theta, -5.0, 2.0)))
-        report["figures"] = [
-            str(plot_root_locus_k_theta(params, gains, out_dir=out)),
-            str(plot_root_locus_attitude_gain(params, gains, out_dir=out, k_theta_values=k_theta_values)),
-        ]
+        try:
+            report["figures"] = [
+                str(plot_root_locus_k_theta(params, gains, out_dir=out)),
+                str(plot_root_locus_attitude_gain(params, gains, out_dir=out, k_theta_values=k_theta_values)),
+            ]
+        except ImportError:
+            print(f"{prog}: the plots need matplotlib (pip install -e '.[plot]'), or pass --no-plots",
+                  file=sys.stderr)
+            status = 2
     with open(out / "analysis.json", "w", encoding="utf-8") as fh:
         json.dump(report, fh, indent=2)
-    print(f"\nwrote {out / 'analysis.json'}" + ("" if args.no_plots else " and " + ", ".join(report["figures"])))
-    return 0
+    print(f"\nwrote {out / 'analysis.json'}" + (" and " + ", ".join(report["figures"]) if "figures" in report else ""))
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -440,3 +440,15 @@ def test_import_pulls_no_plotting_or_learning_library():
             "print(','.join(bad))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == ""
+
+
+def test_e2_printed_chart_is_not_the_inverse_of_the_parametrization():
+    """θ̂(n) as printed, (−arcsin n_z, arctan(n_x/n_y)), fails to invert n̂ of (8); the package's chart does."""
+    rng = np.random.default_rng(29)
+    angles = rng.uniform(-1.2, 1.2, size=(50, 2))
+    n = dynamics.direction_from_angles(angles)
+    printed = np.stack([-np.arcsin(n[:, 2]), np.arctan(n[:, 0] / n[:, 1])], axis=-1)
+    assert np.min(np.max(np.abs(printed - angles), axis=-1)) > 1e-3
+    np.testing.assert_allclose(dynamics.cable_angles(n), angles, atol=1e-12)
+    # At the hover direction e3 the printed chart is singular: φ = −π/2 and arctan(0/0).
+    assert -np.arcsin(1.0) == pytest.approx(-math.pi / 2)
