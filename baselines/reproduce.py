@@ -210,7 +210,7 @@ def study_fig6(out: Path) -> dict[str, Any]:
     return metrics
 
 
-def study_fig7(out: Path, drain_rate: float = 1.0e-3, duration: float = 60.0) -> dict[str, Any]:
+def study_fig7(out: Path, drain_rate: float = 5.0e-4, duration: float = 60.0) -> dict[str, Any]:
     """Fig. 7(a): the integral action σ(k_i,z ξ, σ_i,z) grows as the thrust efficiency η falls.
 
     With the delivered force η·u and the nominal mass exact, the quasi-static balance

@@ -1,0 +1,128 @@
+"""Section VII in simulation against the theory: E8's unknown-mass steady state, the battery-drain
+integral, the Fig. 5 swing decay against the linearization, and the reference policy's contract."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import slungload_gym  # noqa: F401
+from baselines import reproduce
+from baselines.reference import ReferencePolicy
+from slungload_gym.control import PaperController, PaperGains
+from slungload_gym.dynamics import SlungLoadParams, hover_state, saturation
+
+pytest.importorskip("matplotlib")
+
+TARGET = reproduce.HOVER_TARGET
+
+
+def hover_rollout(duration, **env_kwargs):
+    steps = int(round(duration / 0.02))
+    nominal_mass = env_kwargs.pop("nominal_mass", None)
+    if nominal_mass is not None:
+        env_kwargs["nominal_params"] = SlungLoadParams(load_mass=nominal_mass)
+    env = gym.make("slungload_gym/SlungLoad-v0", max_episode_steps=steps, **env_kwargs)
+    policy = ReferencePolicy.from_env(env, nominal_load_mass=nominal_mass)
+    traj = reproduce.rollout(env, policy, options={"state": hover_state(TARGET), "target": TARGET})
+    return traj.arrays(), policy, traj
+
+
+def test_unknown_mass_within_authority_converges_to_analytic_integral():
+    """Within the authority the load returns to the target and σ(k_i,z ξ*) = g(m − m̂)/(M + m̂)."""
+    true_mass, nominal = 0.20, 0.145
+    # The saturation's slope at ξ* cuts the effective k_i,z to ~0.1, slowest root ~ −0.11 s⁻¹: 100 s.
+    a, policy, traj = hover_rollout(100.0, load_mass=true_mass, nominal_mass=nominal)
+    assert traj.termination == "time_limit"
+    params = SlungLoadParams()
+    delta = params.g * (true_mass - nominal) / (params.M + nominal)
+    gains = PaperGains()
+    # σ⁻¹ by hand: ξ* = σ_i y / √(σ_i² − y²) / k_i with y = Δ.
+    xi_star = gains.sigma_i_z * delta / math.sqrt(gains.sigma_i_z ** 2 - delta ** 2) / gains.ki_z
+    assert abs(a["state"][-1, 2] - TARGET[2]) < 1e-4
+    assert a["integral"][-1] == pytest.approx(xi_star, rel=1e-3)
+
+
+@pytest.mark.parametrize("true_mass", [0.25, 0.30])
+def test_unknown_mass_beyond_authority_sags_to_analytic_height(true_mass):
+    """Beyond the authority the integral saturates, ξ grows without bound (no anti-windup) and the
+    load settles where −k_p,z σ(e_z, σ_p,z) = Δ − σ_i,z (E8)."""
+    nominal = 0.145
+    a, policy, traj = hover_rollout(120.0, load_mass=true_mass, nominal_mass=nominal)
+    gains, params = PaperGains(), SlungLoadParams()
+    delta = params.g * (true_mass - nominal) / (params.M + nominal)
+    assert delta > gains.sigma_i_z  # beyond the integral's reach
+    y = -(delta - gains.sigma_i_z) / gains.kp_z
+    expected = gains.sigma_p_z * y / math.sqrt(gains.sigma_p_z ** 2 - y ** 2)
+    assert expected == pytest.approx(reproduce.unknown_mass_steady_state(true_mass, nominal)["height_error"])
+    e_z = a["state"][:, 2] - TARGET[2]
+    # σ(k ξ) approaches σ_i only like 1/ξ², so the sag is approached from below, slowly: 2% at 120 s.
+    assert e_z[-1] == pytest.approx(expected, rel=0.02)
+    xi = a["integral"]
+    assert xi[-1] > xi[len(xi) // 2] > xi[len(xi) // 4] > 0  # windup: ξ keeps growing
+
+
+def test_anti_windup_bounds_the_integral():
+    controller = PaperController(anti_windup=True)
+    gains = controller.gains
+    xi = 10.0 / gains.ki_z  # deep in saturation
+    low_load = np.array([0.0, 0.0, -0.5])
+    assert controller.integral_rate(low_load, xi) == 0.0  # would push further: clamped
+    assert controller.integral_rate(-low_load, xi) == pytest.approx(-0.5)  # unwinding is allowed
+    assert PaperController().integral_rate(low_load, xi) == pytest.approx(0.5)  # default: winds up
+
+
+def test_battery_drain_integral_tracks_quasi_static_balance():
+    """With η(t) = e^{−rt}, ηu_z = (M+m)g needs σ(k_i ξ) − k_p,z σ(e_z) − k_v,z σ(v_z) = g(1/η − 1)."""
+    a, policy, traj = hover_rollout(60.0, battery_drain_rate=5e-4)
+    gains = policy.controller.gains
+    t, eta = a["time"], a["thrust_efficiency"]
+    np.testing.assert_allclose(eta, np.exp(-5e-4 * t), rtol=1e-12)
+    x = a["state"]
+    integral_term = saturation(gains.ki_z * a["integral"], gains.sigma_i_z)
+    position_term = -gains.kp_z * saturation(x[:, 2] - TARGET[2], gains.sigma_p_z)
+    velocity_term = -gains.kv_z * saturation(x[:, 5], gains.sigma_v_z)
+    late = t > 30
+    balance = integral_term + position_term + velocity_term
+    np.testing.assert_allclose(balance[late], 9.81 * (1 / eta[late] - 1), atol=2e-3)
+    assert np.all(np.diff(integral_term[t > 5]) > 0)  # grows as the battery drains (Fig. 7a)
+
+
+def test_fig5_swing_decays_at_the_linearization_rate(tmp_path):
+    metrics = reproduce.study_fig5(tmp_path)
+    assert metrics["termination"] == "time_limit"
+    assert metrics["swing_decay_rate_measured_1_s"] == pytest.approx(metrics["swing_decay_rate_linearization_1_s"],
+                                                                     rel=0.1)
+    assert metrics["final_position_error_m"] < 0.02
+    assert (tmp_path / "fig5.png").stat().st_size > 10_000
+
+
+def test_reproduce_cli_writes_metrics(tmp_path):
+    assert reproduce.main(["fig7", "--out", str(tmp_path)]) == 0
+    metrics = json.loads((tmp_path / "fig7" / "metrics.json").read_text())
+    assert metrics["integral_action_end"] > metrics["integral_action_start"]
+    assert (tmp_path / "fig7" / "fig7.png").exists()
+
+
+def test_reference_policy_matches_controller_on_state_and_batches():
+    env = gym.make("slungload_gym/SlungLoad-v0")
+    policy = ReferencePolicy.from_env(env)
+    obs, _ = env.reset(seed=3)
+    action, state = policy.predict(obs, episode_start=True)
+    base = env.unwrapped
+    p_ref, v_ref = base.reference()
+    force = PaperController(nominal=base.nominal_params).force_from_state(base.state, p_ref, v_ref, 0.0)
+    np.testing.assert_allclose(base.force_from_action(action), force, rtol=1e-5, atol=1e-4)  # float32 action
+    assert state.shape == (1,) and state[0] == pytest.approx(-0.02 * (obs[2]))
+    batch = np.stack([obs, obs])
+    batch_action, batch_state = policy.predict(batch, state=np.array([0.0, 5.0]), episode_start=[True, False])
+    np.testing.assert_allclose(batch_action[0], action)
+    assert batch_action[1, 2] > batch_action[0, 2]  # ξ > 0 adds thrust
+    with pytest.raises(ValueError, match="observation"):
+        policy.predict(np.zeros(5))
+    with pytest.raises(ValueError, match="NaN"):
+        policy.predict(np.full(12, np.nan))
