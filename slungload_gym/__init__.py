@@ -1,0 +1,54 @@
+"""slungload_gym: Gymnasium environments for a quadrotor lifting a cable-suspended load.
+
+Importing the package registers (each with a native ``vector_entry_point``):
+
+=====================================  ========  ==================
+id                                     task      max_episode_steps
+=====================================  ========  ==================
+``slungload_gym/SlungLoad-v0``         hover     500 (10 s)
+``slungload_gym/SlungLoadSquare-v0``   square    3000 (60 s)
+``slungload_gym/SlungLoadCircle-v0``   circle    1500 (30 s)
+``slungload_gym/SlungLoadVelocity-v0`` velocity  1000 (20 s)
+=====================================  ========  ==================
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+from .control import PaperController, PaperGains
+from .dynamics import SlungLoadParams
+from .env import OBSERVATION_SLICES, OBSERVATION_SLICES_LAG, SlungLoadEnv, split_observation
+from .vector_env import SlungLoadVectorEnv
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "SlungLoadEnv",
+    "SlungLoadVectorEnv",
+    "SlungLoadParams",
+    "PaperGains",
+    "PaperController",
+    "OBSERVATION_SLICES",
+    "OBSERVATION_SLICES_LAG",
+    "split_observation",
+    "ENV_IDS",
+]
+
+# id -> (task, max_episode_steps)
+ENV_IDS = {
+    "slungload_gym/SlungLoad-v0": ("hover", 500),
+    "slungload_gym/SlungLoadSquare-v0": ("square", 3000),
+    "slungload_gym/SlungLoadCircle-v0": ("circle", 1500),
+    "slungload_gym/SlungLoadVelocity-v0": ("velocity", 1000),
+}
+
+for _env_id, (_task, _steps) in ENV_IDS.items():
+    if _env_id not in registry:
+        register(
+            id=_env_id,
+            entry_point="slungload_gym.env:SlungLoadEnv",
+            vector_entry_point="slungload_gym.vector_env:SlungLoadVectorEnv",
+            max_episode_steps=_steps,
+            kwargs={"task": _task},
+        )

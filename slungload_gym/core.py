@@ -1,0 +1,468 @@
+"""Per-step logic shared by :class:`~slungload_gym.env.SlungLoadEnv` and
+:class:`~slungload_gym.vector_env.SlungLoadVectorEnv`, written once.
+
+The step functions here are component arithmetic: a state is a tuple of 12 (or 15)
+components, each a Python float (single env) or an ``(N,)`` float64 array (vector env), and
+``ops`` is :data:`~slungload_gym.tasks.FLOAT_OPS` or :data:`~slungload_gym.tasks.ARRAY_OPS`.
+The physics is :mod:`slungload_gym.dynamics`' component kernel (RK4 of (5)/(21), then the
+projection onto Ω_x). Reset-time work (validation, sampling) is batched numpy with n rows; the
+single environment calls it with n = 1, so a vector env of one sub-env seeded like a single
+env draws the same episode.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import dynamics
+from .control import PaperController, PaperGains
+from .disturbances import IMPULSE_TIME_TOLERANCE, Disturbances
+from .dynamics import SlungLoadParams, _project_components, _rk4_components, _tension_components
+from .tasks import Task, make_task
+
+__all__ = [
+    "EnvConfig",
+    "TERMINATION_REASONS",
+    "RESET_OPTION_KEYS",
+    "OBSERVATION_SLICES",
+    "OBSERVATION_SLICES_LAG",
+    "observation_slices",
+    "split_observation",
+]
+
+# Termination codes: index into TERMINATION_REASONS (0 = not terminated). Lower codes win.
+TERMINATION_REASONS = ("", "non_finite", "out_of_chart", "slack_cable", "cable_angle", "position_error")
+_NON_FINITE, _OUT_OF_CHART, _SLACK, _ANGLE, _POSITION = 1, 2, 3, 4, 5
+
+RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
+
+OBSERVATION_SLICES = {
+    "position_error": slice(0, 3),
+    "velocity_error": slice(3, 6),
+    "cable_direction": slice(6, 9),
+    "relative_velocity": slice(9, 12),
+}
+OBSERVATION_SLICES_LAG = dict(OBSERVATION_SLICES, thrust_direction=slice(12, 15))
+
+REWARD_TERMS = ("alive", "position", "velocity", "swing", "effort")
+
+# Residual tolerance of a user-given state on Ω_x (2).
+MANIFOLD_TOLERANCE = 1e-9
+
+
+def observation_slices(lagged: bool) -> dict[str, slice]:
+    """OBSERVATION_SLICES, with ``thrust_direction`` when the attitude lag is on."""
+    return dict(OBSERVATION_SLICES_LAG if lagged else OBSERVATION_SLICES)
+
+
+def split_observation(obs: Any) -> dict[str, np.ndarray]:
+    """Name the parts of an observation (..., 12) or (..., 15); views into `obs`."""
+    obs = np.asarray(obs)
+    if obs.ndim == 0 or obs.shape[-1] not in (12, 15):
+        raise ValueError(f"observation must have a last axis of size 12 or 15, got shape {obs.shape}")
+    return {name: obs[..., s] for name, s in observation_slices(obs.shape[-1] == 15).items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Constructor validation
+# ---------------------------------------------------------------------------------------------
+
+
+def _number(value: Any, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and out <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if nonneg and out < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return out
+
+
+def _positive_or_range(value: Any, name: str) -> float | tuple[float, float]:
+    """A positive number, or a (low, high) range with 0 < low <= high."""
+    if isinstance(value, (tuple, list, np.ndarray)):
+        if len(value) != 2:
+            raise ValueError(f"{name} range must be (low, high), got {value!r}")
+        low = _number(value[0], f"{name} low", positive=True)
+        high = _number(value[1], f"{name} high", positive=True)
+        if low > high:
+            raise ValueError(f"{name} range must have low <= high, got {value!r}")
+        return (low, high)
+    return _number(value, name, positive=True)
+
+
+class EnvConfig:
+    """Every constructor option of the environments, validated, plus derived constants."""
+
+    def __init__(
+        self,
+        *,
+        params: SlungLoadParams | None = None,
+        load_mass: float | tuple[float, float] | None = None,
+        nominal_params: SlungLoadParams | None = None,
+        attitude_gain: float | tuple[float, float] | None = None,
+        task: str | Task = "hover",
+        task_kwargs: Mapping[str, Any] | None = None,
+        control_period: float = 0.02,
+        substeps: int = 2,
+        battery_drain_rate: float = 0.0,
+        min_thrust_efficiency: float = 0.0,
+        wind_force: Any = (0.0, 0.0, 0.0),
+        impulses: Sequence[Mapping[str, Any]] | None = None,
+        random_impulse_rate: float = 0.0,
+        random_impulse_scale: float = 0.5,
+        initial_position_range: float | None = None,
+        initial_swing_range: float | None = None,
+        initial_velocity_range: float | None = None,
+        position_weight: float = 1.0,
+        velocity_weight: float = 0.1,
+        swing_weight: float = 1.0,
+        effort_weight: float = 0.1,
+        alive_bonus: float = 1.0,
+        max_cable_angle: float = math.radians(60.0),
+        max_position_error: float = 3.0,
+        horizontal_force_ratio: float = 0.75,
+        vertical_force_ratio: tuple[float, float] = (0.05, 2.0),
+        observation_dtype: Any = np.float32,
+        observation_velocity_bound: float = 50.0,
+    ) -> None:
+        params = SlungLoadParams() if params is None else params
+        if not isinstance(params, SlungLoadParams):
+            raise ValueError(f"params must be a SlungLoadParams, got {type(params).__name__}")
+        self.load_mass_spec = None if load_mass is None else _positive_or_range(load_mass, "load_mass")
+        if isinstance(self.load_mass_spec, float):
+            params = SlungLoadParams(params.quad_mass, self.load_mass_spec, params.cable_length, params.gravity)
+        self.params = params
+        if nominal_params is None:
+            nominal_mass = (0.5 * sum(self.load_mass_spec) if isinstance(self.load_mass_spec, tuple)
+                            else params.load_mass)
+            nominal_params = SlungLoadParams(params.quad_mass, nominal_mass, params.cable_length, params.gravity)
+        if not isinstance(nominal_params, SlungLoadParams):
+            raise ValueError(f"nominal_params must be a SlungLoadParams, got {type(nominal_params).__name__}")
+        self.nominal_params = nominal_params
+
+        self.attitude_gain_spec = None if attitude_gain is None else _positive_or_range(attitude_gain, "attitude_gain")
+        self.lagged = self.attitude_gain_spec is not None
+        self.state_dim = dynamics.AUGMENTED_STATE_DIM if self.lagged else dynamics.STATE_DIM
+
+        self.task = make_task(task, **dict(task_kwargs or {}))
+        self.dt = _number(control_period, "control_period", positive=True)
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        self.substeps = int(substeps)
+
+        self.disturbances = Disturbances(wind_force, battery_drain_rate, min_thrust_efficiency, impulses,
+                                         random_impulse_rate, random_impulse_scale)
+        self.load_force = self.disturbances.load_force
+
+        defaults = self.task.initial_ranges
+        self.initial_position_range = _number(defaults[0] if initial_position_range is None else initial_position_range,
+                                              "initial_position_range", nonneg=True)
+        self.initial_swing_range = _number(defaults[1] if initial_swing_range is None else initial_swing_range,
+                                           "initial_swing_range", nonneg=True)
+        if self.initial_swing_range >= 0.5 * math.pi:
+            raise ValueError(f"initial_swing_range must be < pi/2 (angle chart), got {initial_swing_range!r}")
+        self.initial_velocity_range = _number(defaults[2] if initial_velocity_range is None else initial_velocity_range,
+                                              "initial_velocity_range", nonneg=True)
+
+        self.position_weight = _number(position_weight, "position_weight", nonneg=True)
+        self.velocity_weight = _number(velocity_weight, "velocity_weight", nonneg=True)
+        self.swing_weight = _number(swing_weight, "swing_weight", nonneg=True)
+        self.effort_weight = _number(effort_weight, "effort_weight", nonneg=True)
+        self.alive_bonus = _number(alive_bonus, "alive_bonus", positive=True)
+
+        self.max_cable_angle = _number(max_cable_angle, "max_cable_angle", positive=True)
+        if self.max_cable_angle > math.pi:
+            raise ValueError(f"max_cable_angle must lie in (0, pi], got {max_cable_angle!r}")
+        self.min_cable_cos = math.cos(self.max_cable_angle)
+        self.max_position_error = _number(max_position_error, "max_position_error", positive=True)
+        self.max_position_error_sq = self.max_position_error ** 2
+
+        # Force box (affine image of [-1, 1]^3), from the nominal parameters.
+        self.horizontal_force_ratio = _number(horizontal_force_ratio, "horizontal_force_ratio", positive=True)
+        if len(vertical_force_ratio) != 2:
+            raise ValueError(f"vertical_force_ratio must be (low, high), got {vertical_force_ratio!r}")
+        low_ratio = _number(vertical_force_ratio[0], "vertical_force_ratio low", positive=True)
+        high_ratio = _number(vertical_force_ratio[1], "vertical_force_ratio high", positive=True)
+        if low_ratio >= high_ratio:
+            raise ValueError(f"vertical_force_ratio must have low < high, got {vertical_force_ratio!r}")
+        self.vertical_force_ratio = (low_ratio, high_ratio)
+        self.nominal_hover_force = nominal_params.hover_force
+        F = self.nominal_hover_force
+        h = self.horizontal_force_ratio * F
+        self.force_low = (-h, -h, low_ratio * F)
+        self.force_high = (h, h, high_ratio * F)
+        self.force_offset = tuple(0.5 * (lo + hi) for lo, hi in zip(self.force_low, self.force_high))
+        self.force_scale = tuple(0.5 * (hi - lo) for lo, hi in zip(self.force_low, self.force_high))
+        ctrl_low, ctrl_high = PaperController(PaperGains(), nominal_params).force_bounds()
+        if np.any(ctrl_low < np.array(self.force_low)) or np.any(ctrl_high > np.array(self.force_high)):
+            raise ValueError(
+                f"the force box [{self.force_low}, {self.force_high}] N must contain the paper controller's "
+                f"range [{tuple(ctrl_low)}, {tuple(ctrl_high)}] N; enlarge horizontal_force_ratio/vertical_force_ratio")
+
+        dtype = np.dtype(observation_dtype)
+        if dtype not in (np.float32, np.float64):
+            raise ValueError(f"observation_dtype must be float32 or float64, got {observation_dtype!r}")
+        self.observation_dtype = dtype
+        self.obs_dim = self.state_dim  # e_p, e_v, n, w [, r]
+        # Box bounds: e_p within ±2·max_position_error (the termination limit keeps it inside
+        # except after a jump of more than max_position_error in one step), e_v and w within
+        # ±observation_velocity_bound; outside values are clipped to the box.
+        self.observation_position_bound = 2.0 * self.max_position_error
+        self.observation_velocity_bound = _number(observation_velocity_bound, "observation_velocity_bound",
+                                                  positive=True)
+        self._inside_position_sq = self.observation_position_bound ** 2
+        self._inside_velocity_sq = self.observation_velocity_bound ** 2
+
+    # -- spaces ---------------------------------------------------------------------------------
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        high = np.ones(self.obs_dim)
+        high[0:3] = self.observation_position_bound
+        high[3:6] = self.observation_velocity_bound
+        high[9:12] = self.observation_velocity_bound
+        return (-high).astype(self.observation_dtype), high.astype(self.observation_dtype)
+
+    # -- action map -----------------------------------------------------------------------------
+    def force_from_action(self, action: Any) -> np.ndarray:
+        """u = offset + scale·clip(a, −1, 1) [N], batched over (..., 3)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.ndim == 0 or a.shape[-1] != 3:
+            raise ValueError(f"action must have a last axis of size 3, got shape {a.shape}")
+        return np.asarray(self.force_offset) + np.asarray(self.force_scale) * np.clip(a, -1.0, 1.0)
+
+    def action_from_force(self, force: Any) -> np.ndarray:
+        """The inverse map a = (u − offset)/scale (float64, not clipped: forces outside the box give
+        |a| > 1, which step() clips)."""
+        u = np.asarray(force, dtype=np.float64)
+        if u.ndim == 0 or u.shape[-1] != 3:
+            raise ValueError(f"force must have a last axis of size 3, got shape {u.shape}")
+        return (u - np.asarray(self.force_offset)) / np.asarray(self.force_scale)
+
+    # -- per-step component logic ---------------------------------------------------------------
+    def command(self, a: Sequence[Any], ops: Any) -> tuple[Any, Any, Any]:
+        """Commanded force components from action components (clipped to [−1, 1])."""
+        off, sc = self.force_offset, self.force_scale
+        return (off[0] + sc[0] * ops.clip(a[0], -1.0, 1.0),
+                off[1] + sc[1] * ops.clip(a[1], -1.0, 1.0),
+                off[2] + sc[2] * ops.clip(a[2], -1.0, 1.0))
+
+    def advance(self, s: Sequence[Any], u: Sequence[Any], eta: Any, m: Any, gain: Any) -> tuple[Any, ...]:
+        """One control period: RK4 of (5) (or (21) with the lag) under the held force η·u, then
+        the projection onto Ω_x."""
+        p = self.params
+        if self.disturbances.battery_drain_rate != 0.0:
+            u = (eta * u[0], eta * u[1], eta * u[2])
+        s = _rk4_components(s, u, self.load_force, p.quad_mass, m, p.cable_length, p.gravity,
+                            gain if self.lagged else None, self.dt, self.substeps)
+        return _project_components(s, p.quad_mass, m, p.cable_length)
+
+    def kick(self, s: Sequence[Any], load_dv: Sequence[Any], quad_dv: Sequence[Any], m: Any) -> tuple[Any, ...]:
+        """Velocity kicks then the momentum-preserving projection onto Ω_x (see disturbances)."""
+        s = list(s)
+        for i in range(3):
+            s[3 + i] = s[3 + i] + load_dv[i]
+            s[9 + i] = s[9 + i] + quad_dv[i]
+        p = self.params
+        return _project_components(tuple(s), p.quad_mass, m, p.cable_length)
+
+    def evaluate(self, s: Sequence[Any], u: Sequence[Any], eta: Any, m: Any, t: Any, q: Sequence[Any],
+                 finite: Any, ops: Any) -> tuple:
+        """Observation, reward and termination at state s after the held command u.
+
+        Returns (obs components, reward, (position, velocity, swing, effort) reward terms, tension,
+        termination code, p_ref, v_ref, inside) where `inside` is False where the observation
+        may lie outside the Box and must be clipped (e_p, e_v or w beyond their bounds).
+        """
+        p = self.params
+        M, L = p.quad_mass, p.cable_length
+        p_ref, v_ref = self.task.reference(t, q, ops)
+        epx, epy, epz = s[0] - p_ref[0], s[1] - p_ref[1], s[2] - p_ref[2]
+        evx, evy, evz = s[3] - v_ref[0], s[4] - v_ref[1], s[5] - v_ref[2]
+        nx, ny, nz = (s[6] - s[0]) / L, (s[7] - s[1]) / L, (s[8] - s[2]) / L
+        wx, wy, wz = s[9] - s[3], s[10] - s[4], s[11] - s[5]
+        obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
+        if self.lagged:
+            rx, ry, rz = s[12], s[13], s[14]
+            obs = obs + (rx, ry, rz)
+            along = eta * (u[0] * rx + u[1] * ry + u[2] * rz)
+            delivered = (along * rx, along * ry, along * rz)  # (uᵀr)r of (21)
+        elif self.disturbances.battery_drain_rate != 0.0:
+            delivered = (eta * u[0], eta * u[1], eta * u[2])
+        else:
+            delivered = u
+        tension = _tension_components(s, delivered, self.load_force, M, m, L)[3]  # (6), E1
+
+        ep2 = epx * epx + epy * epy + epz * epz
+        ev2 = evx * evx + evy * evy + evz * evz
+        w2 = wx * wx + wy * wy + wz * wz
+        inside = (ep2 <= self._inside_position_sq) & (ev2 <= self._inside_velocity_sq) & (w2 <= self._inside_velocity_sq)
+        position = -self.position_weight * ep2
+        velocity = -self.velocity_weight * ev2
+        swing = -self.swing_weight * (1.0 - nz)
+        F = self.nominal_hover_force
+        dz = u[2] - F
+        effort = -self.effort_weight * (u[0] * u[0] + u[1] * u[1] + dz * dz) / (F * F)
+        reward = self.alive_bonus * ops.exp(position + velocity + swing + effort)
+
+        code = ops.select(
+            [finite == False, nz <= 0.0, tension <= 0.0, nz < self.min_cable_cos,  # noqa: E712
+             ep2 > self.max_position_error_sq],
+            [_NON_FINITE, _OUT_OF_CHART, _SLACK, _ANGLE, _POSITION])
+        reward = ops.where(finite, reward, 0.0)
+        return obs, reward, (position, velocity, swing, effort), tension, code, p_ref, v_ref, inside
+
+    @staticmethod
+    def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
+        """(φ, θ) = (−arcsin n_y, atan2(n_x, n_z)), the chart (8) as corrected by E2."""
+        return -ops.asin(ny), ops.atan2(nx, nz)
+
+    # -- reset-time work (batched numpy, n rows) -----------------------------------------------
+    def parse_options(self, options: Mapping[str, Any] | None, n: int, extra_keys: Sequence[str] = ()
+                      ) -> dict[str, np.ndarray]:
+        """Validate reset options for n environments; each value broadcast to n rows."""
+        if options is None:
+            return {}
+        if not isinstance(options, Mapping):
+            raise ValueError(f"options must be a dict, got {type(options).__name__}")
+        allowed = RESET_OPTION_KEYS + tuple(extra_keys)
+        unknown = [key for key in options if key not in allowed]
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; allowed keys are {list(allowed)}")
+        out: dict[str, np.ndarray] = {}
+        if options.get("load_mass") is not None:
+            mass = self._batch(options["load_mass"], n, (), "load_mass")
+            if not np.all(mass > 0.0):
+                raise ValueError(f"reset option load_mass must be > 0, got {options['load_mass']!r}")
+            out["load_mass"] = mass
+        if options.get("attitude_gain") is not None:
+            if not self.lagged:
+                raise ValueError("reset option attitude_gain needs an environment built with attitude_gain "
+                                 "(the observation size is fixed at construction)")
+            gain = self._batch(options["attitude_gain"], n, (), "attitude_gain")
+            if not np.all(gain > 0.0):
+                raise ValueError(f"reset option attitude_gain must be > 0, got {options['attitude_gain']!r}")
+            out["attitude_gain"] = gain
+        if options.get("target") is not None:
+            if not self.task.supports_target:
+                raise ValueError(f"reset option 'target' is not supported by the {self.task.name!r} task")
+            out["target"] = self._batch(options["target"], n, (3,), "target")
+        if options.get("state") is not None:
+            out["state"] = self.validate_state(options["state"], n)
+        return out
+
+    @staticmethod
+    def _batch(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"reset option {name} must be numeric, got {value!r}") from None
+        if arr.shape == shape:
+            arr = np.broadcast_to(arr, (n,) + shape)
+        elif arr.shape != (n,) + shape:
+            raise ValueError(f"reset option {name} must have shape {shape} or {(n,) + shape}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"reset option {name} must be finite, got {value!r}")
+        return np.array(arr)
+
+    def validate_state(self, state: Any, n: int) -> np.ndarray:
+        """A user-given physical state (dim,) or (n, dim) -> (n, state_dim), checked on Ω_x.
+
+        With the attitude lag a 12-dimensional state gets r = e3 appended.
+        """
+        try:
+            x = np.asarray(state, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"state must be numeric, got {state!r}") from None
+        allowed = (12, 15) if self.lagged else (12,)
+        if x.ndim not in (1, 2) or x.shape[-1] not in allowed or (x.ndim == 2 and x.shape[0] != n):
+            raise ValueError(f"state must have shape ({' or '.join(map(str, allowed))},) or (num_envs={n}, dim), "
+                             f"got {x.shape}")
+        x = np.array(np.broadcast_to(x, (n, x.shape[-1])))
+        if not np.all(np.isfinite(x)):
+            raise ValueError("state must be finite")
+        if self.lagged and x.shape[-1] == 12:
+            x = np.concatenate([x, np.tile([0.0, 0.0, 1.0], (n, 1))], axis=1)
+        residuals = dynamics.manifold_residuals(x, self.params)
+        length = np.abs(residuals["cable_length"])
+        if np.any(length > MANIFOLD_TOLERANCE):
+            raise ValueError(f"state violates the cable length constraint |P - p| = L = {self.params.cable_length} "
+                             f"(residual {length.max():.3g} m > {MANIFOLD_TOLERANCE})")
+        speed = np.abs(residuals["cable_velocity"])
+        if np.any(speed > MANIFOLD_TOLERANCE):
+            raise ValueError(f"state violates the cable velocity constraint (P - p)ᵀ(V - v) = 0 "
+                             f"(residual {speed.max():.3g} m²/s > {MANIFOLD_TOLERANCE})")
+        if self.lagged and np.any(np.abs(residuals["thrust_direction_norm"]) > MANIFOLD_TOLERANCE):
+            raise ValueError("state violates the thrust direction constraint |r| = 1")
+        n_z = (x[:, 8] - x[:, 2]) / self.params.cable_length
+        if np.any(n_z <= 0.0):
+            raise ValueError("state has the load at or above the quad: n_z <= 0 is outside the angle chart (E2)")
+        return x
+
+    def sample_episodes(self, rng: np.random.Generator, n: int, overrides: Mapping[str, np.ndarray]
+                        ) -> dict[str, Any]:
+        """Draw n episodes: load mass, attitude gain, task parameters and the initial state.
+
+        The draws happen in this order whatever the overrides, so options never shift the random
+        stream. Returns numpy arrays with n rows (attitude_gain None without the lag).
+        """
+        p = self.params
+        spec = self.load_mass_spec
+        mass = rng.uniform(spec[0], spec[1], size=n) if isinstance(spec, tuple) else np.full(n, p.load_mass)
+        if "load_mass" in overrides:
+            mass = overrides["load_mass"].copy()
+        gain = None
+        if self.lagged:
+            gspec = self.attitude_gain_spec
+            gain = rng.uniform(gspec[0], gspec[1], size=n) if isinstance(gspec, tuple) else np.full(n, gspec)
+            if "attitude_gain" in overrides:
+                gain = overrides["attitude_gain"].copy()
+        q = self.task.sample_params(rng, n)
+        if "target" in overrides:
+            q = self.task.with_target(q, overrides["target"])
+
+        # Random start about the reference at t = 0.
+        offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.initial_position_range
+        angles = rng.uniform(-1.0, 1.0, size=(n, 2)) * self.initial_swing_range
+        load_velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.initial_velocity_range
+        swing_velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.initial_velocity_range
+        if "state" in overrides:
+            x = overrides["state"].copy()
+        else:
+            p_ref, v_ref = self.task.reference_array(np.zeros(n), q)
+            load_pos = p_ref + offset
+            direction = dynamics.direction_from_angles(angles)
+            w = swing_velocity - np.sum(swing_velocity * direction, axis=1, keepdims=True) * direction
+            v = v_ref + load_velocity
+            parts = [load_pos, v, load_pos + p.cable_length * direction, v + w]
+            if self.lagged:
+                parts.append(np.tile([0.0, 0.0, 1.0], (n, 1)))  # r starts at e3, the hover thrust direction
+            x = dynamics.project_to_manifold(np.concatenate(parts, axis=1), p, load_mass=mass)
+        return {"load_mass": mass, "attitude_gain": gain, "task_params": q, "state": x}
+
+    def scheduled_kicks(self, pointer: Any, t: Any) -> tuple[list, list, Any, Any]:
+        """The scheduled impulses due at time t, for environments whose next unapplied impulse
+        index is `pointer` (int, or (N,) int array).
+
+        Returns (load Δv components, quad Δv components, any-due flag, advanced pointer). Works on
+        floats and arrays alike (bool·float arithmetic); Δv of several due kicks add up.
+        """
+        load = [0.0, 0.0, 0.0]
+        quad = [0.0, 0.0, 0.0]
+        any_due = False
+        for j, impulse in enumerate(self.disturbances.impulses):
+            due = (pointer <= j) & (t >= impulse.time - IMPULSE_TIME_TOLERANCE)
+            target = load if impulse.body == "load" else quad
+            for i in range(3):
+                target[i] = target[i] + due * impulse.delta_velocity[i]
+            any_due = any_due | due
+            pointer = pointer + due
+        return load, quad, any_due, pointer

@@ -1,0 +1,135 @@
+"""Disturbances: wind on the load, battery drain, scheduled and random velocity kicks.
+
+* Wind: a constant external force on the load [N], passed to the dynamics as ``load_force``.
+* Battery drain: thrust efficiency η(t) = max(exp(−rate·t), min_thrust_efficiency); the force
+  delivered over a control period is η(t_k)·u_k, t_k the period's start.
+* Impulses: velocity kicks Δv on the load or the quad, as in Fig. 5. A scheduled kick at
+  ``time`` is applied to the state at the first control instant t_k ≥ time − 1e-9 s (after the
+  integration that reaches t_k, or at reset if time ≤ 0); then the state is projected back onto
+  Ω_x, which keeps the centre of mass's momentum (so it jumps by exactly m·Δv or M·Δv) and
+  removes the radial relative velocity — the impulsive cable tension. Random kicks arrive as a
+  Poisson process of ``random_impulse_rate`` [1/s], checked once per control period
+  (probability 1 − exp(−rate·dt)), on the load or the quad with equal probability, with
+  Δv ~ N(0, random_impulse_scale² I) [m/s].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["Impulse", "parse_impulses", "Disturbances", "IMPULSE_TIME_TOLERANCE", "BODIES"]
+
+IMPULSE_TIME_TOLERANCE = 1e-9  # [s]
+BODIES = ("load", "quad")
+
+
+@dataclass(frozen=True)
+class Impulse:
+    """A scheduled velocity kick."""
+
+    time: float  # [s]
+    body: str  # "load" or "quad"
+    delta_velocity: tuple[float, float, float]  # [m/s]
+
+
+def parse_impulses(impulses: Sequence[Mapping[str, Any] | Impulse] | None) -> tuple[Impulse, ...]:
+    """Validate a schedule of dict(time=, body=, delta_velocity=) and sort it by time (stable)."""
+    if impulses is None:
+        return ()
+    if isinstance(impulses, (Mapping, Impulse)):
+        raise ValueError("impulses must be a sequence of dicts, not a single dict")
+    out = []
+    for i, item in enumerate(impulses):
+        if isinstance(item, Impulse):
+            item = {"time": item.time, "body": item.body, "delta_velocity": item.delta_velocity}
+        if not isinstance(item, Mapping):
+            raise ValueError(f"impulses[{i}] must be a dict with keys time, body, delta_velocity; got {item!r}")
+        unknown = set(item) - {"time", "body", "delta_velocity"}
+        missing = {"time", "delta_velocity"} - set(item)
+        if unknown or missing:
+            raise ValueError(f"impulses[{i}]: keys must be time, body, delta_velocity "
+                             f"(unknown {sorted(unknown)}, missing {sorted(missing)})")
+        time = float(item["time"])
+        if not math.isfinite(time):
+            raise ValueError(f"impulses[{i}]['time'] must be finite, got {item['time']!r}")
+        body = item.get("body", "load")
+        if body not in BODIES:
+            raise ValueError(f"impulses[{i}]['body'] must be 'load' or 'quad', got {body!r}")
+        dv = np.asarray(item["delta_velocity"], dtype=np.float64)
+        if dv.shape != (3,) or not np.all(np.isfinite(dv)):
+            raise ValueError(f"impulses[{i}]['delta_velocity'] must be a finite 3-vector, got {item['delta_velocity']!r}")
+        out.append(Impulse(time, body, tuple(float(c) for c in dv)))
+    out.sort(key=lambda imp: imp.time)
+    return tuple(out)
+
+
+def _vec3(value: Any, name: str) -> tuple[float, float, float]:
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(3)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a 3-vector, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return tuple(float(c) for c in arr)
+
+
+def _nonneg(value: Any, name: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(out) or out < 0.0:
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return out
+
+
+class Disturbances:
+    """All disturbance settings of one environment, validated."""
+
+    def __init__(self, wind_force: Any = (0.0, 0.0, 0.0), battery_drain_rate: float = 0.0,
+                 min_thrust_efficiency: float = 0.0, impulses: Sequence[Mapping[str, Any]] | None = None,
+                 random_impulse_rate: float = 0.0, random_impulse_scale: float = 0.5) -> None:
+        self.wind_force = _vec3(wind_force, "wind_force")
+        self.battery_drain_rate = _nonneg(battery_drain_rate, "battery_drain_rate")
+        self.min_thrust_efficiency = _nonneg(min_thrust_efficiency, "min_thrust_efficiency")
+        if self.min_thrust_efficiency > 1.0:
+            raise ValueError(f"min_thrust_efficiency must lie in [0, 1], got {min_thrust_efficiency!r}")
+        self.impulses = parse_impulses(impulses)
+        self.random_impulse_rate = _nonneg(random_impulse_rate, "random_impulse_rate")
+        self.random_impulse_scale = _nonneg(random_impulse_scale, "random_impulse_scale")
+        self.impulse_times = np.array([imp.time for imp in self.impulses], dtype=np.float64)
+
+    @property
+    def load_force(self) -> tuple[float, float, float] | None:
+        """The wind as the dynamics' ``load_force`` tuple, or None when it is zero (faster)."""
+        return None if self.wind_force == (0.0, 0.0, 0.0) else self.wind_force
+
+    def thrust_efficiency(self, t: Any, ops: Any) -> Any:
+        """η(t) = max(exp(−rate·t), min_thrust_efficiency); exactly 1 when the rate is 0."""
+        if self.battery_drain_rate == 0.0:
+            return 1.0 + 0.0 * t
+        return ops.maximum(ops.exp(-self.battery_drain_rate * t), self.min_thrust_efficiency)
+
+    def random_kick_probability(self, dt: float) -> float:
+        """Probability of a random kick in one control period of dt seconds."""
+        return -math.expm1(-self.random_impulse_rate * dt)
+
+    def sample_random_kicks(self, rng: np.random.Generator, n: int, dt: float
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Draws for one control period of n environments: (kicked (n,), load Δv (n,3), quad Δv (n,3)).
+
+        Returns None when the rate is 0 (no random numbers are drawn then).
+        """
+        if self.random_impulse_rate == 0.0:
+            return None
+        kicked = rng.random(n) < self.random_kick_probability(dt)
+        on_load = rng.random(n) < 0.5
+        dv = rng.normal(0.0, self.random_impulse_scale, size=(n, 3))
+        dv[~kicked] = 0.0
+        load_dv = np.where(on_load[:, None], dv, 0.0)
+        quad_dv = np.where(on_load[:, None], 0.0, dv)
+        return kicked, load_dv, quad_dv

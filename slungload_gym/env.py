@@ -1,0 +1,457 @@
+"""The single Gymnasium environment :class:`SlungLoadEnv`."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any, Mapping, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .core import (
+    OBSERVATION_SLICES,
+    OBSERVATION_SLICES_LAG,
+    TERMINATION_REASONS,
+    EnvConfig,
+    observation_slices,
+    split_observation,
+)
+from .dynamics import SlungLoadParams
+from .tasks import FLOAT_OPS, Task
+
+__all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
+           "observation_slices"]
+
+_TRAIL_LENGTH = 250
+
+
+class SlungLoadEnv(gym.Env):
+    r"""A quadrotor lifting a point-mass load on a rigid cable (Pereira & Dimarogonas).
+
+    ## Description
+
+    The state is the paper's ``x = (p, v, P, V)`` (load position/velocity, quad position/velocity,
+    world frame, z up) on the cable manifold Ω_x (2); with an attitude lag it is the augmented
+    ``(x, r)`` of (20)–(21), r the thrust direction. The agent commands the total non-gravity
+    force u on the quad (the paper's input of (5)), held constant over each control period of
+    ``control_period`` s and integrated with ``substeps`` RK4 steps of (5) (or (21)), then
+    projected back onto Ω_x (E1: corrected tension). The task is to make the load track a
+    reference p_ref(t), v_ref(t) (``task``): hover at a set point (the paper's problem), the
+    Fig. 6 square, a circle, or constant-velocity tracking (Remark 1). Optional disturbances:
+    unknown load mass (Remark 2), attitude-control lag (Section VI), battery drain (Fig. 7),
+    wind on the load, scheduled/random velocity kicks (Fig. 5).
+
+    ## Action Space
+
+    ``Box(-1, 1, (3,), float32)``, mapped affinely to the force box (per axis, from the nominal
+    parameters, F̂ = (M + m̂)·g): ``u_x, u_y ∈ ±horizontal_force_ratio·F̂`` (default ±0.75·F̂ =
+    ±11.68 N) and ``u_z ∈ [0.05, 2]·F̂`` (default [0.78, 31.1] N), which contains the range of the
+    paper's controller (14)–(15) (±9.08 N, [13.03, 18.11] N) with margin and keeps |u| > 0 so (21)
+    is defined. ``force_from_action(a)`` / ``action_from_force(u)`` are the map and its inverse
+    (batched, float64; step accepts float64 actions too). Actions outside [−1, 1] are clipped;
+    non-finite actions or a wrong shape raise ValueError.
+
+    ## Observation Space
+
+    ``Box`` of ``observation_dtype`` (float32 by default), 12 entries, or 15 with the attitude lag:
+
+    | index | name (``OBSERVATION_SLICES``) | quantity                    | unit | bounds                         |
+    |-------|-------------------------------|-----------------------------|------|--------------------------------|
+    | 0–2   | ``position_error``            | e_p = p − p_ref(t)          | m    | ±2·max_position_error (±6)     |
+    | 3–5   | ``velocity_error``            | e_v = v − v_ref(t)          | m/s  | ±observation_velocity_bound (±50) |
+    | 6–8   | ``cable_direction``           | n = (P − p)/L  (7)          | –    | [−1, 1]                        |
+    | 9–11  | ``relative_velocity``         | w = V − v                   | m/s  | ±observation_velocity_bound (±50) |
+    | 12–14 | ``thrust_direction`` (lag)    | r, thrust direction (21)    | –    | [−1, 1]                        |
+
+    Values are clipped to these bounds; that is only active far outside normal operation (the
+    position-error termination keeps |e_p| ≤ max_position_error until the final step).
+
+    ``split_observation(obs)`` names the parts (batched). The load mass, the attitude gain and
+    the time are never observed. The quad's position error is ``e_p + L·n`` and its velocity
+    error ``e_v + w``, so the paper's controller (14)–(15) is a function of the observation (and
+    its own integral ξ).
+
+    ## Rewards
+
+    ``reward = alive_bonus · exp(reward_position + reward_velocity + reward_swing + reward_effort)``
+    with the (non-positive) terms, all in ``info``:
+
+    * ``reward_position = −position_weight·|e_p|²``
+    * ``reward_velocity = −velocity_weight·|e_v|²``
+    * ``reward_swing = −swing_weight·(1 − n_z)`` (≈ ½·swing_weight·angle²)
+    * ``reward_effort = −effort_weight·|u − F̂ e3|²/F̂²`` (u the commanded, clipped force)
+    * ``reward_alive = alive_bonus``
+
+    So each step pays in (0, alive_bonus] and ending an episode early never pays. The step
+    that ends on a non-finite state pays 0.
+
+    ## Starting State
+
+    The load starts at p_ref(0) plus a uniform offset in ±``initial_position_range`` per axis,
+    the cable at angles (φ, θ) uniform in ±``initial_swing_range``, the load velocity v_ref(0)
+    plus a uniform ±``initial_velocity_range`` per axis and the quad with a random relative
+    velocity (uniform ±``initial_velocity_range`` per axis, its radial part removed), then
+    projected onto Ω_x. Defaults: hover and velocity 0.5 m / 0.3 rad / 0.1 m/s; square and
+    circle 0 (at rest at p_ref(0), hovering). With the attitude lag r starts at e3, the hover
+    thrust direction. The load mass (and attitude gain) is drawn per episode when given as a
+    range. Reset options: ``state`` (physical state, 12 or 15 values on Ω_x within 1e-9, n_z >
+    0), ``target`` (hover/velocity/circle: set point/origin/centre), ``load_mass``,
+    ``attitude_gain``. Scheduled impulses with time ≤ 0 are applied at reset.
+
+    ## Episode End
+
+    Termination (``info["termination"]`` names the first that holds, else ""):
+
+    * ``"non_finite"``: the integrated state is not finite; the last finite observation and
+      state are kept and the reward is 0.
+    * ``"out_of_chart"``: n_z ≤ 0, the load at or above the quad (outside the chart (8), E2).
+    * ``"slack_cable"``: the tension T(x_{k+1}, η u_k) of (6) (E1) is ≤ 0.
+    * ``"cable_angle"``: the angle of n from vertical exceeds ``max_cable_angle``.
+    * ``"position_error"``: |e_p| > ``max_position_error``.
+
+    Truncation: by ``gym.make``'s ``TimeLimit`` at the registered ``max_episode_steps``
+    (SlungLoad-v0 500 = 10 s, Square 3000 = 60 s, Circle 1500 = 30 s, Velocity 1000 = 20 s).
+    The unwrapped env never truncates.
+
+    ## Info
+
+    ``tension`` [N] (as above; at reset under the nominal hover force F̂ e3), ``cable_angles``
+    (φ, θ) of (8) [rad], ``load_mass`` [kg], ``attitude_gain`` [1/s] (0.0 = instant force, no
+    lag), ``thrust_efficiency`` η at ``time`` (it scales the next action's force),
+    ``time`` [s], ``reference_position``, ``reference_velocity``, the ``reward_*`` terms (at
+    reset with u = F̂ e3), ``termination``. Reset and step infos have the same keys.
+
+    ## Arguments
+
+    * ``params`` (SlungLoadParams): true physics (M, m, L, g); default Section VII.
+    * ``load_mass`` (float | (low, high) | None): the true load mass [kg]; a range is drawn
+      uniformly per episode; None = ``params.load_mass``.
+    * ``nominal_params`` (SlungLoadParams | None): parameters of the force box; default ``params``
+      with the load mass at the range's midpoint (or the fixed mass).
+    * ``attitude_gain`` (None | float | (low, high)): k̄ of (21) [1/s]; None = force acts at once
+      (5); a range is drawn per episode. With a gain the state and observation have 15 entries.
+    * ``task`` (str | Task): "hover", "square", "circle" or "velocity"; ``task_kwargs`` its options
+      (see :mod:`slungload_gym.tasks`, e.g. ``target``, ``radius``, ``period``, ``velocity``).
+    * ``control_period`` (float, 0.02 s), ``substeps`` (int, 2): RK4 steps per period.
+    * ``battery_drain_rate`` (float, 0 1/s) and ``min_thrust_efficiency`` (float, 0): η(t) =
+      max(exp(−rate·t), floor); the delivered force over a period is η(t_k)·u_k.
+    * ``wind_force`` (3-vector, 0 N): constant external force on the load.
+    * ``impulses`` (list of dict(time, body="load"|"quad", delta_velocity)): scheduled kicks,
+      applied at the first control instant ≥ time, then projected onto Ω_x (momentum kept,
+      radial relative velocity removed); ``random_impulse_rate`` (1/s, Poisson, 0) with
+      ``random_impulse_scale`` (m/s, per-axis std of Δv, 0.5), body load or quad at random.
+    * ``initial_position_range`` [m], ``initial_swing_range`` [rad], ``initial_velocity_range``
+      [m/s]: the random start (None = the task's default).
+    * ``position_weight`` (1.0 1/m²), ``velocity_weight`` (0.1 s²/m²), ``swing_weight`` (1.0),
+      ``effort_weight`` (0.1), ``alive_bonus`` (1.0): the reward.
+    * ``max_cable_angle`` (rad, 60°), ``max_position_error`` (m, 3.0): termination limits.
+    * ``horizontal_force_ratio`` (0.75), ``vertical_force_ratio`` ((0.05, 2.0)): the force box in
+      units of F̂; it must contain the paper controller's range.
+    * ``observation_dtype`` (float32 | float64); ``observation_velocity_bound`` (m/s, 50): the
+      observation box of e_v and w.
+    * ``render_mode`` (None | "rgb_array" | "human"), ``render_fps`` (default 1/control_period):
+      a 640×480 RGB frame, side (x–z) and top (x–y) views; needs matplotlib.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+
+    def __init__(
+        self,
+        params: SlungLoadParams | None = None,
+        load_mass: float | tuple[float, float] | None = None,
+        nominal_params: SlungLoadParams | None = None,
+        attitude_gain: float | tuple[float, float] | None = None,
+        task: str | Task = "hover",
+        task_kwargs: Mapping[str, Any] | None = None,
+        control_period: float = 0.02,
+        substeps: int = 2,
+        battery_drain_rate: float = 0.0,
+        min_thrust_efficiency: float = 0.0,
+        wind_force: Any = (0.0, 0.0, 0.0),
+        impulses: Sequence[Mapping[str, Any]] | None = None,
+        random_impulse_rate: float = 0.0,
+        random_impulse_scale: float = 0.5,
+        initial_position_range: float | None = None,
+        initial_swing_range: float | None = None,
+        initial_velocity_range: float | None = None,
+        position_weight: float = 1.0,
+        velocity_weight: float = 0.1,
+        swing_weight: float = 1.0,
+        effort_weight: float = 0.1,
+        alive_bonus: float = 1.0,
+        max_cable_angle: float = math.radians(60.0),
+        max_position_error: float = 3.0,
+        horizontal_force_ratio: float = 0.75,
+        vertical_force_ratio: tuple[float, float] = (0.05, 2.0),
+        observation_dtype: Any = np.float32,
+        observation_velocity_bound: float = 50.0,
+        render_mode: str | None = None,
+        render_fps: float | None = None,
+    ) -> None:
+        self._cfg = EnvConfig(
+            params=params, load_mass=load_mass, nominal_params=nominal_params, attitude_gain=attitude_gain,
+            task=task, task_kwargs=task_kwargs, control_period=control_period, substeps=substeps,
+            battery_drain_rate=battery_drain_rate, min_thrust_efficiency=min_thrust_efficiency,
+            wind_force=wind_force, impulses=impulses, random_impulse_rate=random_impulse_rate,
+            random_impulse_scale=random_impulse_scale, initial_position_range=initial_position_range,
+            initial_swing_range=initial_swing_range, initial_velocity_range=initial_velocity_range,
+            position_weight=position_weight, velocity_weight=velocity_weight, swing_weight=swing_weight,
+            effort_weight=effort_weight, alive_bonus=alive_bonus, max_cable_angle=max_cable_angle,
+            max_position_error=max_position_error, horizontal_force_ratio=horizontal_force_ratio,
+            vertical_force_ratio=vertical_force_ratio, observation_dtype=observation_dtype,
+            observation_velocity_bound=observation_velocity_bound,
+        )
+        cfg = self._cfg
+        low, high = cfg.observation_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        fps = 1.0 / cfg.dt if render_fps is None else float(render_fps)
+        if not math.isfinite(fps) or fps <= 0.0:
+            raise ValueError(f"render_fps must be > 0, got {render_fps!r}")
+        self.metadata = dict(self.metadata, render_fps=fps)
+        self.observation_slices = observation_slices(cfg.lagged)
+
+        # float64 observations can exceed |n_i| <= 1 by rounding; float32 casting cannot.
+        self._clip_always = cfg.observation_dtype == np.float64
+        self._has_impulses = bool(cfg.disturbances.impulses)
+        self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._s: tuple[float, ...] | None = None
+        self._renderer = None
+        self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def config(self) -> EnvConfig:
+        return self._cfg
+
+    @property
+    def task(self) -> Task:
+        return self._cfg.task
+
+    @property
+    def dt(self) -> float:
+        """The control period [s]."""
+        return self._cfg.dt
+
+    @property
+    def params(self) -> SlungLoadParams:
+        """The true physical parameters, with this episode's load mass once reset."""
+        if self._s is None:
+            return self._cfg.params
+        return self._episode_params
+
+    @property
+    def nominal_params(self) -> SlungLoadParams:
+        return self._cfg.nominal_params
+
+    @property
+    def time(self) -> float:
+        return self._k * self._cfg.dt if self._s is not None else 0.0
+
+    @property
+    def load_mass(self) -> float:
+        return self._m if self._s is not None else self._cfg.params.load_mass
+
+    @property
+    def attitude_gain(self) -> float | None:
+        """k̄ of this episode, or None without the lag."""
+        if not self._cfg.lagged:
+            return None
+        if self._s is None:
+            spec = self._cfg.attitude_gain_spec
+            return spec if isinstance(spec, float) else None
+        return self._gain
+
+    @property
+    def thrust_efficiency(self) -> float:
+        return self._cfg.disturbances.thrust_efficiency(self.time, FLOAT_OPS)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The physical state (p, v, P, V[, r]), a float64 copy."""
+        self._require_reset()
+        return np.array(self._s, dtype=np.float64)
+
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """(p_ref, v_ref) at the current time."""
+        self._require_reset()
+        p, v = self._cfg.task.reference(self.time, self._q, FLOAT_OPS)
+        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
+
+    def force_from_action(self, action: Any) -> np.ndarray:
+        return self._cfg.force_from_action(action)
+
+    def action_from_force(self, force: Any) -> np.ndarray:
+        return self._cfg.action_from_force(force)
+
+    force_from_action.__doc__ = EnvConfig.force_from_action.__doc__
+    action_from_force.__doc__ = EnvConfig.action_from_force.__doc__
+
+    def _require_reset(self) -> None:
+        if self._s is None:
+            raise RuntimeError("call reset() before using the environment's state")
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        cfg = self._cfg
+        overrides = cfg.parse_options(options, 1)
+        episode = cfg.sample_episodes(self.np_random, 1, overrides)
+        self._m = float(episode["load_mass"][0])
+        self._gain = None if episode["attitude_gain"] is None else float(episode["attitude_gain"][0])
+        self._q = tuple(float(c) for c in episode["task_params"][0])
+        p = cfg.params
+        self._episode_params = SlungLoadParams(p.quad_mass, self._m, p.cable_length, p.gravity)
+        self._k = 0
+        self._pointer = 0
+        s = tuple(episode["state"][0].tolist())
+        if self._has_impulses:
+            load_dv, quad_dv, due, self._pointer = cfg.scheduled_kicks(0, 0.0)
+            if due:
+                s = cfg.kick(s, load_dv, quad_dv, self._m)
+        self._s = s
+        return self._observe(reset=True)
+
+    def set_state(self, state: Any) -> np.ndarray:
+        """Replace the physical state (validated like reset's "state" option); time and episode
+        parameters are kept. Returns the new observation."""
+        self._require_reset()
+        self._s = tuple(self._cfg.validate_state(state, 1)[0].tolist())
+        obs, _ = self._observe(reset=True)
+        return obs
+
+    def _observe(self, reset: bool) -> tuple[np.ndarray, dict[str, Any]]:
+        """Observation and info at the current state, with the nominal hover force as the held
+        command (reset-time convention)."""
+        cfg = self._cfg
+        t = self._k * cfg.dt
+        u = (0.0, 0.0, cfg.nominal_hover_force)
+        eta = cfg.disturbances.thrust_efficiency(t, FLOAT_OPS)
+        obs_c, _, terms, tension, _, p_ref, v_ref, inside = cfg.evaluate(self._s, u, eta, self._m, t, self._q,
+                                                                         True, FLOAT_OPS)
+        obs = self._make_obs(obs_c, inside)
+        self._last_obs = obs
+        self._trail.clear()
+        if self.render_mode is not None:
+            self._trail.append(self._s[0:3])
+        info = self._info(obs_c, terms, tension, 0, p_ref, v_ref, t, eta)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def _info(self, obs_c, terms, tension, code, p_ref, v_ref, t, eta) -> dict[str, Any]:
+        phi, theta = self._cfg.cable_angles(obs_c[6], obs_c[7], obs_c[8], FLOAT_OPS)
+        return {
+            "tension": float(tension),
+            "cable_angles": np.array((phi, theta)),
+            "load_mass": self._m,
+            "attitude_gain": 0.0 if self._gain is None else self._gain,
+            "thrust_efficiency": float(eta),
+            "time": t,
+            "reference_position": np.array(p_ref, dtype=np.float64),
+            "reference_velocity": np.array(v_ref, dtype=np.float64),
+            "reward_alive": self._cfg.alive_bonus,
+            "reward_position": terms[0],
+            "reward_velocity": terms[1],
+            "reward_swing": terms[2],
+            "reward_effort": terms[3],
+            "termination": TERMINATION_REASONS[code],
+        }
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._s is None:
+            raise RuntimeError("call reset() before step()")
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be numeric with shape (3,), got {action!r}") from None
+        if a.shape != (3,):
+            raise ValueError(f"action must have shape (3,), got shape {a.shape}")
+        a = a.tolist()
+        if not (math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])):
+            raise ValueError(f"action must be finite, got {a} (NaN or inf)")
+        cfg = self._cfg
+        dt = cfg.dt
+        u = cfg.command(a, FLOAT_OPS)
+        eta = cfg.disturbances.thrust_efficiency(self._k * dt, FLOAT_OPS)
+        s = cfg.advance(self._s, u, eta, self._m, self._gain)
+        k = self._k + 1
+        t = k * dt
+        if self._has_impulses or self._has_random_kicks:
+            s = self._apply_kicks(s, t)
+        finite = FLOAT_OPS.all_finite(s)
+        if not finite:
+            s = self._s
+        obs_c, reward, terms, tension, code, p_ref, v_ref, inside = cfg.evaluate(s, u, eta, self._m, t, self._q,
+                                                                                 finite, FLOAT_OPS)
+        if finite:
+            obs = self._make_obs(obs_c, inside)
+            self._last_obs = obs
+        else:
+            obs = self._last_obs.copy()
+        self._s = s
+        self._k = k
+        info = self._info(obs_c, terms, tension, code, p_ref, v_ref, t,
+                          cfg.disturbances.thrust_efficiency(t, FLOAT_OPS))
+        if self.render_mode is not None:
+            self._trail.append(s[0:3])
+            if self.render_mode == "human":
+                self.render()
+        return obs, float(reward), code != 0, False, info
+
+    def _make_obs(self, obs_c: tuple[float, ...], inside: bool) -> np.ndarray:
+        obs = np.array(obs_c, dtype=self._cfg.observation_dtype)
+        if not inside or self._clip_always:
+            np.clip(obs, self.observation_space.low, self.observation_space.high, out=obs)
+        return obs
+
+    def _apply_kicks(self, s: tuple[float, ...], t: float) -> tuple[float, ...]:
+        cfg = self._cfg
+        load_dv, quad_dv, due = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], False
+        if self._has_impulses:
+            load_dv, quad_dv, due, self._pointer = cfg.scheduled_kicks(self._pointer, t)
+        if self._has_random_kicks:
+            kicked, load_rand, quad_rand = cfg.disturbances.sample_random_kicks(self.np_random, 1, cfg.dt)
+            if kicked[0]:
+                due = True
+                for i in range(3):
+                    load_dv[i] = load_dv[i] + float(load_rand[0, i])
+                    quad_dv[i] = quad_dv[i] + float(quad_rand[0, i])
+        return cfg.kick(s, load_dv, quad_dv, self._m) if due else s
+
+    # ------------------------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        self._require_reset()
+        if self._renderer is None:
+            from .render import SlungLoadRenderer
+
+            self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
+                                               fps=self.metadata["render_fps"])
+        p_ref, _ = self.reference()
+        r = self._s[12:15] if self._cfg.lagged else None
+        frame = self._renderer.draw(np.array(self._s[0:3]), np.array(self._s[6:9]), r, p_ref,
+                                    np.array(self._trail), self.time)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # matplotlib figures are neither needed nor picklable
+        return state

@@ -1,0 +1,336 @@
+"""Reference trajectories (p_ref(t), v_ref(t)) for the environments.
+
+A task holds its fixed options; the per-episode part (a hover target, a circle centre, a
+tracking velocity, ...) is a short parameter vector ``q`` sampled at reset. ``reference(t, q,
+ops)`` is component arithmetic that works on Python floats (one environment) and on ``(N,)``
+arrays (N environments): ``t`` is a float or an ``(N,)`` array, ``q`` a tuple of floats or of
+``(N,)`` arrays, ``ops`` one of :data:`FLOAT_OPS` / :data:`ARRAY_OPS`.
+
+Tasks (``make_task(name, **task_kwargs)``):
+
+* ``"hover"`` — the paper's set-point problem: the load held at ``target``.
+* ``"square"`` — Fig. 6: piecewise-constant waypoints, ``segment_duration`` s each, v_ref = 0.
+* ``"circle"`` — a horizontal circle of ``radius`` and ``period`` about ``center`` (position and
+  velocity reference).
+* ``"velocity"`` — Remark 1's constant-velocity tracking, p_ref(t) = p0 + v_ref·t.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = [
+    "FLOAT_OPS",
+    "ARRAY_OPS",
+    "Task",
+    "HoverTask",
+    "SquareTask",
+    "CircleTask",
+    "VelocityTask",
+    "TASKS",
+    "make_task",
+    "SQUARE_WAYPOINTS",
+]
+
+
+class _FloatOps:
+    """Elementwise helpers for Python floats (the single environment's fast path)."""
+
+    exp = staticmethod(math.exp)
+    cos = staticmethod(math.cos)
+    sin = staticmethod(math.sin)
+    atan2 = staticmethod(math.atan2)
+
+    @staticmethod
+    def asin(x: float) -> float:
+        return math.asin(-1.0 if x < -1.0 else 1.0 if x > 1.0 else x)
+
+    @staticmethod
+    def maximum(a: float, b: float) -> float:
+        return a if a > b else b
+
+    @staticmethod
+    def clip(x: float, low: float, high: float) -> float:
+        return low if x < low else high if x > high else x
+
+    @staticmethod
+    def where(condition: bool, a: Any, b: Any) -> Any:
+        return a if condition else b
+
+    @staticmethod
+    def all_finite(components: Sequence[float]) -> bool:
+        return all(map(math.isfinite, components))
+
+    @staticmethod
+    def segment_index(t: float, duration: float, count: int) -> int:
+        index = int(t // duration)
+        return index if index < count else count - 1
+
+    @staticmethod
+    def take(column: np.ndarray, index: int) -> float:
+        return float(column[index])
+
+    @staticmethod
+    def select(conditions: Sequence[bool], codes: Sequence[int]) -> int:
+        for condition, code in zip(conditions, codes):
+            if condition:
+                return code
+        return 0
+
+
+class _ArrayOps:
+    """The same helpers on ``(N,)`` numpy arrays (the vector environment)."""
+
+    exp = staticmethod(np.exp)
+    cos = staticmethod(np.cos)
+    sin = staticmethod(np.sin)
+    atan2 = staticmethod(np.arctan2)
+    maximum = staticmethod(np.maximum)
+    clip = staticmethod(np.clip)
+    where = staticmethod(np.where)
+
+    @staticmethod
+    def asin(x: np.ndarray) -> np.ndarray:
+        return np.arcsin(np.clip(x, -1.0, 1.0))
+
+    @staticmethod
+    def all_finite(components: Sequence[np.ndarray]) -> np.ndarray:
+        out = np.isfinite(components[0])
+        for c in components[1:]:
+            out &= np.isfinite(c)
+        return out
+
+    @staticmethod
+    def segment_index(t: np.ndarray, duration: float, count: int) -> np.ndarray:
+        return np.minimum((np.asarray(t) // duration).astype(np.int64), count - 1)
+
+    @staticmethod
+    def take(column: np.ndarray, index: np.ndarray) -> np.ndarray:
+        return column[index]
+
+    @staticmethod
+    def select(conditions: Sequence[np.ndarray], codes: Sequence[int]) -> np.ndarray:
+        return np.select(conditions, codes, 0)
+
+
+FLOAT_OPS = _FloatOps()
+ARRAY_OPS = _ArrayOps()
+
+
+def _vec3(value: Any, name: str) -> np.ndarray:
+    try:
+        out = np.asarray(value, dtype=np.float64).reshape(3)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}") from None
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def _nonneg(value: Any, name: str) -> float:
+    out = float(value)
+    if not math.isfinite(out) or out < 0.0:
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return out
+
+
+def _positive(value: Any, name: str) -> float:
+    out = float(value)
+    if not math.isfinite(out) or out <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return out
+
+
+class Task:
+    """Base class. Subclasses set the class attributes and implement :meth:`reference`.
+
+    Attributes:
+        name: the task's registry name.
+        num_params: length of the per-episode parameter vector q.
+        max_episode_steps: the registered episode length at the default 0.02 s period.
+        supports_target: whether reset option ``"target"`` applies (it sets q[0:3]).
+        initial_ranges: default (position [m], swing [rad], velocity [m/s]) ranges of the random start.
+    """
+
+    name = "task"
+    num_params = 0
+    max_episode_steps = 500
+    supports_target = False
+    initial_ranges = (0.0, 0.0, 0.0)
+
+    def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Per-episode parameters, shape (n, num_params)."""
+        return np.zeros((n, self.num_params))
+
+    def with_target(self, q: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """q with its target / origin / centre replaced by `target` (n, 3)."""
+        if not self.supports_target:
+            raise ValueError(f"reset option 'target' is not supported by the {self.name!r} task")
+        q = q.copy()
+        q[:, 0:3] = target
+        return q
+
+    def reference(self, t: Any, q: Sequence[Any], ops: Any) -> tuple[tuple[Any, Any, Any], tuple[Any, Any, Any]]:
+        """(p_ref(t), v_ref(t)) as two 3-tuples of components."""
+        raise NotImplementedError
+
+    def reference_array(self, t: Any, q: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Batched numpy convenience: t (...,), q (..., num_params) -> p_ref, v_ref (..., 3)."""
+        t = np.asarray(t, dtype=np.float64)
+        k = self.num_params
+        q = np.zeros(k) if q is None else np.asarray(q, dtype=np.float64)
+        if q.shape[-1:] != (k,):
+            raise ValueError(f"q must have a last axis of size {k}, got shape {q.shape}")
+        shape = np.broadcast_shapes(t.shape, q.shape[:-1])
+        tt = np.broadcast_to(t, shape).ravel()
+        qq = np.broadcast_to(q, shape + (k,)).reshape(tt.size, k)
+        p, v = self.reference(tt, tuple(qq.T), ARRAY_OPS)
+        p = np.stack([np.broadcast_to(c, tt.shape) for c in p], axis=-1).reshape(shape + (3,))
+        v = np.stack([np.broadcast_to(c, tt.shape) for c in v], axis=-1).reshape(shape + (3,))
+        return p, v
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r})"
+
+
+class HoverTask(Task):
+    """Hold the load at `target` [m]; with `target_range` > 0 the target is drawn uniformly in
+    the cube target ± target_range per episode. v_ref = 0."""
+
+    name = "hover"
+    num_params = 3
+    max_episode_steps = 500
+    supports_target = True
+    initial_ranges = (0.5, 0.3, 0.1)
+
+    def __init__(self, target: Any = (0.0, 0.0, 0.5), target_range: float = 0.0) -> None:
+        self.target = _vec3(target, "task target")
+        self.target_range = _nonneg(target_range, "target_range")
+
+    def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.target_range if self.target_range else np.zeros((n, 3))
+        return self.target + offset
+
+    def reference(self, t, q, ops):
+        return (q[0], q[1], q[2]), (0.0 * t, 0.0 * t, 0.0 * t)
+
+
+SQUARE_WAYPOINTS = np.array([
+    [0.0, 0.0, 0.5],
+    [1.2, 1.2, 0.5],
+    [1.2, -1.2, 0.5],
+    [-1.2, -1.2, 0.5],
+    [-1.2, 1.2, 0.5],
+    [0.0, 0.0, 0.5],
+])
+
+
+class SquareTask(Task):
+    """Fig. 6: p_ref(t) = waypoints[min(⌊t/segment_duration⌋, last)], v_ref = 0.
+
+    The default is the paper's square at 0.5 m height, 10 s per waypoint (60 s in all); the
+    episode starts at rest, hovering at the first waypoint.
+    """
+
+    name = "square"
+    num_params = 0
+    max_episode_steps = 3000
+    initial_ranges = (0.0, 0.0, 0.0)
+
+    def __init__(self, waypoints: Any = SQUARE_WAYPOINTS, segment_duration: float = 10.0) -> None:
+        points = np.asarray(waypoints, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] < 1 or not np.all(np.isfinite(points)):
+            raise ValueError(f"waypoints must be a finite (K, 3) array with K >= 1, got shape {points.shape}")
+        self.waypoints = points
+        self._columns = tuple(np.ascontiguousarray(points[:, i]) for i in range(3))
+        self.segment_duration = _positive(segment_duration, "segment_duration")
+
+    def reference(self, t, q, ops):
+        index = ops.segment_index(t, self.segment_duration, len(self.waypoints))
+        p = tuple(ops.take(column, index) for column in self._columns)
+        return p, (0.0 * t, 0.0 * t, 0.0 * t)
+
+
+class CircleTask(Task):
+    """p_ref(t) = center + radius·(cos ωt, sin ωt, 0), v_ref = radius·ω·(−sin ωt, cos ωt, 0),
+    ω = 2π/period. q = center (reset option "target" moves it)."""
+
+    name = "circle"
+    num_params = 3
+    max_episode_steps = 1500
+    supports_target = True
+    initial_ranges = (0.0, 0.0, 0.0)
+
+    def __init__(self, center: Any = (0.0, 0.0, 0.5), radius: float = 1.0, period: float = 10.0) -> None:
+        self.center = _vec3(center, "circle center")
+        self.radius = _nonneg(radius, "radius")
+        self.period = _positive(period, "period")
+        self.angular_rate = 2.0 * math.pi / self.period
+
+    def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return np.tile(self.center, (n, 1))
+
+    def reference(self, t, q, ops):
+        phase = self.angular_rate * t
+        c, s = ops.cos(phase), ops.sin(phase)
+        speed = self.radius * self.angular_rate
+        return ((q[0] + self.radius * c, q[1] + self.radius * s, q[2] + 0.0 * t),
+                (-speed * s, speed * c, 0.0 * t))
+
+
+class VelocityTask(Task):
+    """Remark 1: p_ref(t) = origin + v_ref·t with a constant v_ref.
+
+    ``velocity`` fixes v_ref [m/s]; if None it is drawn per episode uniformly from
+    [−max_speed, max_speed]² horizontally and [−max_vertical_speed, max_vertical_speed]
+    vertically. q = (origin, v_ref); reset option "target" sets the origin.
+    """
+
+    name = "velocity"
+    num_params = 6
+    max_episode_steps = 1000
+    supports_target = True
+    initial_ranges = (0.5, 0.3, 0.1)
+
+    def __init__(self, origin: Any = (0.0, 0.0, 0.5), velocity: Any = None, max_speed: float = 0.5,
+                 max_vertical_speed: float = 0.0) -> None:
+        self.origin = _vec3(origin, "velocity task origin")
+        self.velocity = None if velocity is None else _vec3(velocity, "velocity task velocity")
+        self.max_speed = _nonneg(max_speed, "max_speed")
+        self.max_vertical_speed = _nonneg(max_vertical_speed, "max_vertical_speed")
+
+    def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        if self.velocity is None:
+            bound = np.array([self.max_speed, self.max_speed, self.max_vertical_speed])
+            velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * bound
+        else:
+            velocity = np.tile(self.velocity, (n, 1))
+        return np.concatenate([np.tile(self.origin, (n, 1)), velocity], axis=1)
+
+    def reference(self, t, q, ops):
+        return ((q[0] + q[3] * t, q[1] + q[4] * t, q[2] + q[5] * t), (q[3] + 0.0 * t, q[4] + 0.0 * t, q[5] + 0.0 * t))
+
+
+TASKS: dict[str, type[Task]] = {
+    "hover": HoverTask,
+    "square": SquareTask,
+    "circle": CircleTask,
+    "velocity": VelocityTask,
+}
+
+
+def make_task(task: str | Task = "hover", **task_kwargs: Any) -> Task:
+    """A task instance from its name and options (or the instance itself, if given)."""
+    if isinstance(task, Task):
+        if task_kwargs:
+            raise ValueError("task_kwargs must be empty when task is a Task instance")
+        return task
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
+    try:
+        return TASKS[task](**task_kwargs)
+    except TypeError as error:
+        raise ValueError(f"bad task_kwargs for task {task!r}: {error}") from None

@@ -1,0 +1,3 @@
+"""placeholder"""
+class SlungLoadVectorEnv:  # replaced below
+    pass
