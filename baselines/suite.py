@@ -128,7 +128,9 @@ SUITE: dict[str, Scenario] = {
                  "Fig. 5 kicks: load x at 8 s, load y at 18 s, quad x at 28 s (1 m/s each), 40 s"),
         Scenario("battery-drain", HOVER, {"battery_drain_rate": 0.0015, "max_episode_steps": 1500},
                  _seeds(60_000, 3), 1,
-                 "hover for 30 s while thrust efficiency decays as exp(−0.0015 t) (4.4 % at 30 s, inside the integral's reach)"),
+                 "hover for 30 s while thrust efficiency decays as exp(−0.0015 t) (4.4 % at 30 s, inside the integral's reach)",
+                 # the integral follows the ramp-like thrust loss with a lag: e_z ≈ g·rate/k_i,z ≈ 0.06 m
+                 success_threshold=0.15),
         Scenario("circle", CIRCLE, {}, _seeds(70_000, 2), 1,
                  "track a 1 m radius circle at 0.5 m height (position and velocity reference)",
                  success_threshold=0.3),
