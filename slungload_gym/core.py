@@ -53,6 +53,14 @@ REWARD_TERMS = ("alive", "position", "velocity", "swing", "effort")
 MANIFOLD_TOLERANCE = 1e-9
 
 
+_FLOAT_MAX = float(np.finfo(np.float64).max)
+
+
+def _clamp(value: Any) -> Any:
+    out = np.nan_to_num(value, nan=0.0, posinf=_FLOAT_MAX, neginf=-_FLOAT_MAX)
+    return float(out) if np.ndim(out) == 0 else out
+
+
 def observation_slices(lagged: bool) -> dict[str, slice]:
     """OBSERVATION_SLICES, with ``thrust_direction`` when the attitude lag is on."""
     return dict(OBSERVATION_SLICES_LAG if lagged else OBSERVATION_SLICES)
@@ -318,7 +326,13 @@ class EnvConfig:
              ep2 > self.max_position_error_sq],
             [_NON_FINITE, _OUT_OF_CHART, _SLACK, _ANGLE, _POSITION])
         reward = ops.where(finite, reward, 0.0)
-        return obs, reward, (position, velocity, swing, effort), tension, code, p_ref, v_ref, inside
+        terms = (position, velocity, swing, effort)
+        if not ops.every(inside & finite):
+            # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and
+            # reward free of inf/NaN (NaN -> 0, ±inf -> ±max float).
+            reward, tension = _clamp(reward), _clamp(tension)
+            terms = tuple(_clamp(term) for term in terms)
+        return obs, reward, terms, tension, code, p_ref, v_ref, inside
 
     @staticmethod
     def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:

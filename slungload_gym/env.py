@@ -410,10 +410,11 @@ class SlungLoadEnv(gym.Env):
         return obs, float(reward), code != 0, False, info
 
     def _make_obs(self, obs_c: tuple[float, ...], inside: bool) -> np.ndarray:
-        obs = np.array(obs_c, dtype=self._cfg.observation_dtype)
-        if not inside or self._clip_always:
-            np.clip(obs, self.observation_space.low, self.observation_space.high, out=obs)
-        return obs
+        if inside and not self._clip_always:
+            return np.array(obs_c, dtype=self._cfg.observation_dtype)
+        # Clip in float64 before any float32 cast (which could overflow).
+        clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
+        return clipped.astype(self._cfg.observation_dtype)
 
     def _apply_kicks(self, s: tuple[float, ...], t: float) -> tuple[float, ...]:
         cfg = self._cfg

@@ -73,6 +73,8 @@ class _FloatOps:
     def take(column: np.ndarray, index: int) -> float:
         return float(column[index])
 
+    every = staticmethod(bool)
+
     @staticmethod
     def select(conditions: Sequence[bool], codes: Sequence[int]) -> int:
         for condition, code in zip(conditions, codes):
@@ -110,6 +112,8 @@ class _ArrayOps:
     @staticmethod
     def take(column: np.ndarray, index: np.ndarray) -> np.ndarray:
         return column[index]
+
+    every = staticmethod(np.all)
 
     @staticmethod
     def select(conditions: Sequence[np.ndarray], codes: Sequence[int]) -> np.ndarray:
