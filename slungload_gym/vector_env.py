@@ -1,3 +1,418 @@
-"""placeholder"""
-class SlungLoadVectorEnv:  # replaced below
-    pass
+"""The native vector environment :class:`SlungLoadVectorEnv`: N sub-environments stepped as
+rows of (N,) arrays through the same component code as the single environment."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any, Mapping
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .core import TERMINATION_REASONS, EnvConfig, observation_slices
+from .dynamics import SlungLoadParams
+from .tasks import ARRAY_OPS
+
+__all__ = ["SlungLoadVectorEnv"]
+
+_REASONS = np.array(TERMINATION_REASONS, dtype=object)
+_TRAIL_LENGTH = 250
+
+
+class SlungLoadVectorEnv(VectorEnv):
+    """N independent :class:`~slungload_gym.env.SlungLoadEnv` sub-environments, batched natively.
+
+    Args:
+        num_envs: N.
+        max_episode_steps: per-sub-env truncation (the single env gets it from gym.make's
+            TimeLimit); None = the task's registered length (hover 500, square 3000, circle 1500,
+            velocity 1000). ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``
+            passes the registered value, so both truncate at the same step.
+        render_mode, render_fps: as the single env; ``render()`` draws sub-env 0.
+        **env_kwargs: every keyword argument of :class:`~slungload_gym.env.SlungLoadEnv`.
+
+    Every sub-env has its own load mass, attitude gain, task parameters, start, time, impulse
+    schedule pointer and random kicks; the observation, reward, termination and info values are
+    exactly the single env's (the same code on arrays; ``tests/test_vector_env.py`` checks to
+    1e-12). Seeding: ``reset(seed=s)`` seeds ONE generator for the whole batch, so sub-env i is
+    not the single env seeded s + i; with N = 1 the draws match the single env seeded s. To
+    start from given states use ``options={"state": (N, dim)}``.
+
+    Autoreset: ``metadata["autoreset_mode"] = AutoresetMode.SAME_STEP``. When sub-env i ends
+    (terminated or truncated), step returns the first observation of its next episode in row i,
+    with ``info["final_obs"]`` (object array, row i = the final observation, None elsewhere),
+    ``info["_final_obs"]`` (bool mask), ``info["final_info"]`` (the final step's info dict of
+    arrays, with ``_key`` masks set for the ended sub-envs) and the top-level info row i = the
+    new episode's reset info — Gymnasium's SyncVectorEnv convention.
+
+    Info: a dict of (N,) arrays (``cable_angles`` (N, 2), ``reference_*`` (N, 3),
+    ``termination`` an object array of str), each with Gymnasium's ``_key`` mask.
+
+    Reset options: those of the single env, batched ((N, ...) or broadcast from one value:
+    ``state`` (N, dim) or (dim,), ``target``, ``load_mass``, ``attitude_gain``) plus
+    ``reset_mask`` ((N,) bool: reset only those sub-envs; infos' masks mark them).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50,
+                "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
+                 render_fps: float | None = None, **env_kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        self._cfg = cfg = EnvConfig(**env_kwargs)
+        if max_episode_steps is None:
+            max_episode_steps = cfg.task.max_episode_steps
+        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) \
+                or max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
+        self.max_episode_steps = int(max_episode_steps)
+        low, high = cfg.observation_bounds()
+        self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._obs_low = low.astype(np.float64)
+        self._obs_high = high.astype(np.float64)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        fps = 1.0 / cfg.dt if render_fps is None else float(render_fps)
+        if not math.isfinite(fps) or fps <= 0.0:
+            raise ValueError(f"render_fps must be > 0, got {render_fps!r}")
+        self.metadata = dict(self.metadata, render_fps=fps)
+        self.observation_slices = observation_slices(cfg.lagged)
+        self._has_impulses = bool(cfg.disturbances.impulses)
+        self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._s: tuple[np.ndarray, ...] | None = None
+        self._renderer = None
+        self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def config(self) -> EnvConfig:
+        return self._cfg
+
+    @property
+    def task(self):
+        return self._cfg.task
+
+    @property
+    def dt(self) -> float:
+        return self._cfg.dt
+
+    @property
+    def params(self) -> SlungLoadParams:
+        """The true parameters (the per-sub-env load masses are ``load_mass``)."""
+        return self._cfg.params
+
+    @property
+    def nominal_params(self) -> SlungLoadParams:
+        return self._cfg.nominal_params
+
+    def _require_reset(self) -> None:
+        if self._s is None:
+            raise RuntimeError("call reset() before using the vector environment's state")
+
+    @property
+    def time(self) -> np.ndarray:
+        self._require_reset()
+        return self._k * self._cfg.dt
+
+    @property
+    def elapsed_steps(self) -> np.ndarray:
+        self._require_reset()
+        return self._k.copy()
+
+    @property
+    def load_mass(self) -> np.ndarray:
+        self._require_reset()
+        return self._m.copy()
+
+    @property
+    def attitude_gain(self) -> np.ndarray | None:
+        self._require_reset()
+        return None if self._gain is None else self._gain.copy()
+
+    @property
+    def thrust_efficiency(self) -> np.ndarray:
+        return np.broadcast_to(self._cfg.disturbances.thrust_efficiency(self.time, ARRAY_OPS), (self.num_envs,)).copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """Physical states (N, 12 or 15), a copy."""
+        self._require_reset()
+        return np.stack(self._s, axis=1)
+
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """(p_ref, v_ref), each (N, 3), at the sub-envs' current times."""
+        self._require_reset()
+        return self._cfg.task.reference_array(self.time, self._q.T)
+
+    def force_from_action(self, action: Any) -> np.ndarray:
+        return self._cfg.force_from_action(action)
+
+    def action_from_force(self, force: Any) -> np.ndarray:
+        return self._cfg.action_from_force(force)
+
+    force_from_action.__doc__ = EnvConfig.force_from_action.__doc__
+    action_from_force.__doc__ = EnvConfig.action_from_force.__doc__
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int] | None = None, options: Mapping[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        if isinstance(seed, (list, tuple)):
+            raise ValueError("SlungLoadVectorEnv.reset seeds one generator for the batch: pass an int seed")
+        super().reset(seed=seed)
+        cfg, n = self._cfg, self.num_envs
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_:
+                raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
+            if self._s is None and not mask.all():
+                raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
+        overrides = cfg.parse_options(options, n)
+        if self._s is None:
+            self._allocate()
+        idx = np.flatnonzero(mask)
+        self._reset_rows(idx, {key: value[idx] for key, value in overrides.items()})
+        obs, info = self._observe_rows(idx)
+        self._obs[idx] = obs
+        full = self._reset_info_template(idx, info, mask)
+        return self._obs.copy(), full
+
+    def _allocate(self) -> None:
+        n, cfg = self.num_envs, self._cfg
+        self._s = tuple(np.zeros(n) for _ in range(cfg.state_dim))
+        self._m = np.full(n, cfg.params.load_mass)
+        self._gain = np.ones(n) if cfg.lagged else None
+        self._q = np.zeros((cfg.task.num_params, n))
+        self._k = np.zeros(n, dtype=np.int64)
+        self._pointer = np.zeros(n, dtype=np.int64)
+        self._obs = np.zeros((n, cfg.obs_dim), dtype=cfg.observation_dtype)
+
+    def _reset_rows(self, idx: np.ndarray, overrides: Mapping[str, np.ndarray]) -> None:
+        """Draw new episodes for the sub-envs `idx` (the single env's reset, batched)."""
+        if idx.size == 0:
+            return
+        cfg = self._cfg
+        episode = cfg.sample_episodes(self.np_random, idx.size, overrides)
+        m = episode["load_mass"]
+        s = tuple(np.ascontiguousarray(c) for c in episode["state"].T)
+        pointer = np.zeros(idx.size, dtype=np.int64)
+        if self._has_impulses:
+            load_dv, quad_dv, due, pointer = cfg.scheduled_kicks(pointer, np.zeros(idx.size))
+            if np.any(due):
+                kicked = cfg.kick(s, load_dv, quad_dv, m)
+                s = tuple(np.where(due, a, b) for a, b in zip(kicked, s))
+        for row, value in zip(self._s, s):
+            row[idx] = value
+        self._m[idx] = m
+        if cfg.lagged:
+            self._gain[idx] = episode["attitude_gain"]
+        if cfg.task.num_params:
+            self._q[:, idx] = episode["task_params"].T
+        self._k[idx] = 0
+        self._pointer[idx] = pointer
+        if self.render_mode is not None and idx.size and idx[0] == 0:
+            self._trail.clear()
+            self._trail.append(np.array([s[0][0], s[1][0], s[2][0]]))
+
+    def _observe_rows(self, idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Observation and info of the sub-envs `idx` at their current state, with the nominal
+        hover force as the held command (the reset-time convention of the single env)."""
+        cfg = self._cfg
+        s = tuple(row[idx] for row in self._s)
+        m = self._m[idx]
+        t = self._k[idx] * cfg.dt
+        q = tuple(self._q[:, idx])
+        u = (0.0, 0.0, cfg.nominal_hover_force)
+        eta = cfg.disturbances.thrust_efficiency(t, ARRAY_OPS)
+        finite = np.ones(idx.size, dtype=bool)
+        with np.errstate(over="ignore", invalid="ignore"):
+            obs_c, _, terms, tension, _, p_ref, v_ref, _ = cfg.evaluate(s, u, eta, m, t, q, finite, ARRAY_OPS)
+        obs = self._assemble(obs_c, idx.size)
+        gain = self._gain[idx] if cfg.lagged else None
+        info = self._info(obs_c, terms, tension, np.zeros(idx.size, dtype=np.int64), p_ref, v_ref, t, eta, m, gain,
+                          idx.size)
+        return obs, info
+
+    def _assemble(self, obs_c: tuple, n: int) -> np.ndarray:
+        obs = np.empty((n, len(obs_c)))
+        for i, c in enumerate(obs_c):
+            obs[:, i] = c
+        np.clip(obs, self._obs_low, self._obs_high, out=obs)  # float64 first: no overflow in the cast
+        return obs.astype(self._cfg.observation_dtype, copy=False)
+
+    def _info(self, obs_c, terms, tension, code, p_ref, v_ref, t, eta, m, gain, n) -> dict[str, np.ndarray]:
+        cfg = self._cfg
+        phi, theta = cfg.cable_angles(obs_c[6], obs_c[7], obs_c[8], ARRAY_OPS)
+        shape = (n,)
+        return {
+            "tension": np.broadcast_to(tension, shape).astype(np.float64),
+            "cable_angles": np.stack([phi, theta], axis=1),
+            "load_mass": np.array(m, dtype=np.float64),
+            "attitude_gain": np.zeros(n) if gain is None else np.array(gain, dtype=np.float64),
+            "thrust_efficiency": np.broadcast_to(eta, shape).astype(np.float64),
+            "time": np.array(t, dtype=np.float64),
+            "reference_position": np.stack([np.broadcast_to(c, shape) for c in p_ref], axis=1),
+            "reference_velocity": np.stack([np.broadcast_to(c, shape) for c in v_ref], axis=1),
+            "reward_alive": np.full(n, cfg.alive_bonus),
+            "reward_position": np.broadcast_to(terms[0], shape).astype(np.float64),
+            "reward_velocity": np.broadcast_to(terms[1], shape).astype(np.float64),
+            "reward_swing": np.broadcast_to(terms[2], shape).astype(np.float64),
+            "reward_effort": np.broadcast_to(terms[3], shape).astype(np.float64),
+            "termination": _REASONS[code],
+        }
+
+    def _reset_info_template(self, idx: np.ndarray, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
+        """Full-size info with the rows `idx` filled and Gymnasium's `_key` masks."""
+        n = self.num_envs
+        out: dict[str, Any] = {}
+        for key, value in info.items():
+            full = np.empty((n,) + value.shape[1:], dtype=value.dtype)
+            if value.dtype == object:
+                full[:] = ""
+            else:
+                full[:] = 0
+            full[idx] = value
+            out[key] = full
+            out[f"_{key}"] = mask.copy()
+        return out
+
+    # ------------------------------------------------------------------------------------------
+    def set_state(self, state: Any) -> np.ndarray:
+        """Replace the physical states ((N, dim) or one (dim,) for all, validated like the reset
+        option); times and episode parameters are kept. Returns the observations."""
+        self._require_reset()
+        x = self._cfg.validate_state(state, self.num_envs)
+        self._s = tuple(np.ascontiguousarray(c) for c in x.T)
+        idx = np.arange(self.num_envs)
+        self._obs[:] = self._observe_rows(idx)[0]
+        return self._obs.copy()
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        # A sub-env that diverges (a "non_finite" termination) overflows like Python floats do in
+        # the single env, silently; its row is then restored.
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._step(actions)
+
+    def _step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._s is None:
+            raise RuntimeError("call reset() before step()")
+        cfg, n = self._cfg, self.num_envs
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be numeric with shape ({n}, 3)") from None
+        if a.shape != (n, 3):
+            raise ValueError(f"actions must have shape ({n}, 3), got shape {a.shape}")
+        a = a.T.copy()  # three contiguous (N,) rows
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=0))
+            raise ValueError(f"actions must be finite (NaN or inf in sub-env(s) {bad.tolist()})")
+        dt = cfg.dt
+        u = cfg.command(a, ARRAY_OPS)
+        eta = cfg.disturbances.thrust_efficiency(self._k * dt, ARRAY_OPS)
+        s_old = self._s
+        s = cfg.advance(s_old, u, eta, self._m, self._gain)
+        self._k += 1
+        t = self._k * dt
+        if self._has_impulses or self._has_random_kicks:
+            s = self._apply_kicks(s, t)
+        finite = ARRAY_OPS.all_finite(s)
+        all_finite = bool(finite.all())
+        if not all_finite:
+            s = tuple(np.where(finite, new, old) for new, old in zip(s, s_old))
+        obs_c, reward, terms, tension, code, p_ref, v_ref, _ = cfg.evaluate(
+            s, u, eta, self._m, t, tuple(self._q), finite, ARRAY_OPS)
+        obs = self._assemble(obs_c, n)
+        if not all_finite:
+            obs[~finite] = self._obs[~finite]
+        self._s = s
+        terminated = code != 0
+        truncated = self._k >= self.max_episode_steps
+        info = self._info(obs_c, terms, tension, code, p_ref, v_ref, t,
+                          cfg.disturbances.thrust_efficiency(t, ARRAY_OPS), self._m, self._gain, n)
+        reward = np.broadcast_to(reward, (n,)).astype(np.float64)
+        if self.render_mode is not None:
+            self._trail.append(np.array([s[0][0], s[1][0], s[2][0]]))
+        done = terminated | truncated
+        for key in list(info):
+            info[f"_{key}"] = np.ones(n, dtype=bool)
+        if done.any():
+            idx = np.flatnonzero(done)
+            final_obs = np.full(n, None, dtype=object)
+            for i in idx:
+                final_obs[i] = obs[i].copy()
+            final_info: dict[str, Any] = {}
+            for key in list(info):
+                if key.startswith("_"):
+                    continue
+                final_info[key] = info[key].copy()
+                final_info[f"_{key}"] = done.copy()
+            self._reset_rows(idx, {})
+            reset_obs, reset_info = self._observe_rows(idx)
+            obs[idx] = reset_obs
+            for key, value in reset_info.items():
+                info[key][idx] = value
+            info["final_obs"] = final_obs
+            info["_final_obs"] = done.copy()
+            info["final_info"] = final_info
+            info["_final_info"] = done.copy()
+        self._obs = obs
+        if self.render_mode == "human":
+            self.render()
+        return obs.copy(), reward, terminated, truncated, info
+
+    def _apply_kicks(self, s: tuple[np.ndarray, ...], t: np.ndarray) -> tuple[np.ndarray, ...]:
+        cfg, n = self._cfg, self.num_envs
+        load_dv: list = [0.0, 0.0, 0.0]
+        quad_dv: list = [0.0, 0.0, 0.0]
+        due: Any = np.zeros(n, dtype=bool)
+        if self._has_impulses:
+            load_dv, quad_dv, due, self._pointer = cfg.scheduled_kicks(self._pointer, t)
+        if self._has_random_kicks:
+            kicked, load_rand, quad_rand = cfg.disturbances.sample_random_kicks(self.np_random, n, cfg.dt)
+            due = due | kicked
+            load_dv = [load_dv[i] + load_rand[:, i] for i in range(3)]
+            quad_dv = [quad_dv[i] + quad_rand[:, i] for i in range(3)]
+        if not np.any(due):
+            return s
+        kicked_state = cfg.kick(s, load_dv, quad_dv, self._m)
+        return tuple(np.where(due, new, old) for new, old in zip(kicked_state, s))
+
+    # ------------------------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        """Draw sub-env 0 (see :mod:`slungload_gym.render`)."""
+        if self.render_mode is None:
+            return None
+        self._require_reset()
+        if self._renderer is None:
+            from .render import SlungLoadRenderer
+
+            self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
+                                               fps=self.metadata["render_fps"])
+        p_ref = self.reference()[0][0]
+        x = self.state[0]
+        r = x[12:15] if self._cfg.lagged else None
+        frame = self._renderer.draw(x[0:3], x[6:9], r, p_ref, np.array(self._trail), float(self.time[0]))
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
