@@ -57,6 +57,10 @@ _FLOAT_MAX = float(np.finfo(np.float64).max)
 
 
 def _clamp(value: Any) -> Any:
+    if isinstance(value, float):
+        if math.isfinite(value):
+            return value
+        return 0.0 if math.isnan(value) else math.copysign(_FLOAT_MAX, value)
     out = np.nan_to_num(value, nan=0.0, posinf=_FLOAT_MAX, neginf=-_FLOAT_MAX)
     return float(out) if np.ndim(out) == 0 else out
 

@@ -224,6 +224,7 @@ class SlungLoadEnv(gym.Env):
         self._clip_always = cfg.observation_dtype == np.float64
         self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._drains = cfg.disturbances.battery_drain_rate > 0.0
         self._s: tuple[float, ...] | None = None
         self._renderer = None
         self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
@@ -371,25 +372,28 @@ class SlungLoadEnv(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._s is None:
             raise RuntimeError("call reset() before step()")
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"action must be numeric with shape (3,), got {action!r}") from None
-        if a.shape != (3,):
-            raise ValueError(f"action must have shape (3,), got shape {a.shape}")
-        a = a.tolist()
+        if type(action) is np.ndarray and action.shape == (3,) and action.dtype.kind == "f":
+            a = action.tolist()  # fast path; float32 -> float is exact
+        else:
+            try:
+                a = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action must be numeric with shape (3,), got {action!r}") from None
+            if a.shape != (3,):
+                raise ValueError(f"action must have shape (3,), got shape {a.shape}")
+            a = a.tolist()
         if not (math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])):
             raise ValueError(f"action must be finite, got {a} (NaN or inf)")
         cfg = self._cfg
         dt = cfg.dt
         u = cfg.command(a, FLOAT_OPS)
-        eta = cfg.disturbances.thrust_efficiency(self._k * dt, FLOAT_OPS)
+        eta = cfg.disturbances.thrust_efficiency(self._k * dt, FLOAT_OPS) if self._drains else 1.0
         s = cfg.advance(self._s, u, eta, self._m, self._gain)
         k = self._k + 1
         t = k * dt
         if self._has_impulses or self._has_random_kicks:
             s = self._apply_kicks(s, t)
-        finite = FLOAT_OPS.all_finite(s)
+        finite = math.isfinite(sum(s)) or FLOAT_OPS.all_finite(s)  # sum: fast path, exact fallback
         if not finite:
             s = self._s
         obs_c, reward, terms, tension, code, p_ref, v_ref, inside = cfg.evaluate(s, u, eta, self._m, t, self._q,
@@ -402,7 +406,7 @@ class SlungLoadEnv(gym.Env):
         self._s = s
         self._k = k
         info = self._info(obs_c, terms, tension, code, p_ref, v_ref, t,
-                          cfg.disturbances.thrust_efficiency(t, FLOAT_OPS))
+                          cfg.disturbances.thrust_efficiency(t, FLOAT_OPS) if self._drains else 1.0)
         if self.render_mode is not None:
             self._trail.append(s[0:3])
             if self.render_mode == "human":
