@@ -13,11 +13,12 @@ from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv, dynamics
 from slungload_gym.render import FRAME_HEIGHT, FRAME_WIDTH
 
 
-def test_core_env_does_not_import_matplotlib():
+def test_core_env_does_not_import_matplotlib_torch_or_sb3():
     code = ("import sys, numpy as np, slungload_gym\n"
             "env = slungload_gym.SlungLoadEnv(); env.reset(seed=0); env.step(np.zeros(3))\n"
             "venv = slungload_gym.SlungLoadVectorEnv(2); venv.reset(seed=0); venv.step(np.zeros((2, 3)))\n"
-            "assert 'matplotlib' not in sys.modules, 'matplotlib imported'\n")
+            "for name in ('matplotlib', 'torch', 'stable_baselines3'):\n"
+            "    assert name not in sys.modules, name + ' imported'\n")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

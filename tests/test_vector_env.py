@@ -87,7 +87,7 @@ def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(vari
             assert r == pytest.approx(reward[i], abs=TOL)
             if te or tr:
                 ends["terminated" if te else "truncated"] += 1
-                assert info["_final_obs"][i] and info["final_info"][f"_termination"][i]
+                assert info["_final_obs"][i] and info["final_info"]["_termination"][i]
                 np.testing.assert_allclose(info["final_obs"][i], o, atol=TOL, rtol=0)
                 assert_info_row(info["final_info"], i, inf)
                 o, inf = env.reset()
@@ -190,13 +190,11 @@ def test_autoreset_structure_and_reset_mask():
     for _ in range(2):
         obs, _, terminated, truncated, info = venv.step(actions)
         assert "final_obs" not in info and not (terminated | truncated).any()
-    before = venv.state
     obs, reward, terminated, truncated, info = venv.step(actions)
     assert truncated.all() and not terminated.any()
     assert info["final_obs"].dtype == object and info["_final_obs"].all()
     assert info["final_info"]["_time"].all() and np.allclose(info["final_info"]["time"], 0.06)
     assert np.all(info["time"] == 0.0) and np.all(venv.elapsed_steps == 0)
-    np.testing.assert_array_equal(obs, venv.step(actions)[0] * 0 + obs)  # shapes consistent
     # The returned obs after the end is the new episode's first obs, not the final one.
     assert not np.allclose(np.stack(info["final_obs"]), obs)
     # Partial reset.
