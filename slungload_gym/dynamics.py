@@ -182,27 +182,24 @@ def _fxbar_components(s, u, f_load, M, m, L, g, attitude_gain):
     )
 
 
-def _axpy(s, h, k):
-    return tuple(a + h * b for a, b in zip(s, k))
-
-
 def _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps):
-    """Fixed-step RK4 with zero-order-hold inputs, over `substeps` steps of dt/substeps."""
+    """Fixed-step RK4 with zero-order-hold inputs, over `substeps` steps of dt/substeps.
+
+    List comprehensions, no closures: this loop is the single env's hot path on Python floats.
+    """
     h = dt / substeps
     half = 0.5 * h
     sixth = h / 6.0
     if attitude_gain is None:
-        def rhs(state):
-            return _fx_components(state, u, f_load, M, m, L, g)
+        rhs, extra = _fx_components, ()
     else:
-        def rhs(state):
-            return _fxbar_components(state, u, f_load, M, m, L, g, attitude_gain)
+        rhs, extra = _fxbar_components, (attitude_gain,)
     for _ in range(substeps):
-        k1 = rhs(s)
-        k2 = rhs(_axpy(s, half, k1))
-        k3 = rhs(_axpy(s, half, k2))
-        k4 = rhs(_axpy(s, h, k3))
-        s = tuple(a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
+        k1 = rhs(s, u, f_load, M, m, L, g, *extra)
+        k2 = rhs([a + half * b for a, b in zip(s, k1)], u, f_load, M, m, L, g, *extra)
+        k3 = rhs([a + half * b for a, b in zip(s, k2)], u, f_load, M, m, L, g, *extra)
+        k4 = rhs([a + h * b for a, b in zip(s, k3)], u, f_load, M, m, L, g, *extra)
+        s = tuple([a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)])
     return s
 
 
