@@ -2,8 +2,9 @@
 
     python -m train.ship RUN_DIR [RUN_DIR ...] [--dest baselines/checkpoints] [--suite-out DIR]
 
-For every run directory (``train.train`` output) the final ``model.zip`` and its sidecar are copied
-to ``<dest>/<label>.zip/.json``; each model is evaluated on its training scenario's fixed seeds
+For every run directory (``train.train`` output) the EvalCallback's best model (``--which best``,
+chosen on the eval env's seeds 10_000 + seed, disjoint from every suite seed) or the final
+``model.zip`` and its sidecar are copied to ``<dest>/<label>.zip/.json``; each model is evaluated on its training scenario's fixed seeds
 and the per-episode means are stored in ``<dest>/results.json`` (what
 ``tests/test_train_smoke.py`` re-evaluates). One learning-curve PNG per (algo, residual,
 scenario) group shows all its seeds. With ``--suite`` the reference and every model are also
@@ -27,13 +28,21 @@ from train.train import plot_learning_curves
 DOCUMENTED = ("rmse", "final_error", "max_swing_deg", "settling_time", "effort", "success", "episode_return")
 
 
-def ship(run_dirs: Sequence[Path], dest: Path, suite: bool = False) -> dict:
+def ship(run_dirs: Sequence[Path], dest: Path, suite: bool = False, which: str = "best") -> dict:
     dest.mkdir(parents=True, exist_ok=True)
     entries, groups = [], defaultdict(list)
     for run in map(Path, run_dirs):
         meta = json.loads((run / "model.json").read_text())
         label = meta["label"]
-        shutil.copyfile(run / "model.zip", dest / f"{label}.zip")
+        source = run / "best" / "best_model.zip" if which == "best" else run / "model.zip"
+        if not source.exists():
+            raise FileNotFoundError(f"{source} missing")
+        meta["shipped_model"] = which
+        if which == "best":
+            evals = __import__("numpy").load(run / "evaluations.npz")
+            means = evals["results"].mean(axis=1)
+            meta["best_eval_timestep"] = int(evals["timesteps"][int(means.argmax())])
+        shutil.copyfile(source, dest / f"{label}.zip")
         (dest / f"{label}.json").write_text(json.dumps(meta, indent=1))
         groups[meta["group"]].append(run)
         policy = load_policy(str(dest / f"{label}.zip"))
@@ -71,8 +80,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", help="run directories written by slungload train")
     parser.add_argument("--dest", default=str(Path(__file__).resolve().parents[1] / "baselines" / "checkpoints"))
     parser.add_argument("--suite", action="store_true", help="also evaluate everything across the whole suite")
+    parser.add_argument("--which", choices=("best", "final"), default="best",
+                        help="ship EvalCallback's best model (validation seeds, disjoint from the suite's) or the final one")
     args = parser.parse_args(argv)
-    ship([Path(r) for r in args.runs], Path(args.dest), suite=args.suite)
+    ship([Path(r) for r in args.runs], Path(args.dest), suite=args.suite, which=args.which)
     return 0
 
 

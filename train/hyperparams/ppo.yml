@@ -4,7 +4,7 @@
 # augment_observation, eval_freq, n_eval_episodes, checkpoint_freq.
 default:
   n_envs: 16
-  n_timesteps: 500000
+  n_timesteps: 1000000
   n_steps: 256            # 16 x 256 = 4096 steps per rollout
   batch_size: 512
   n_epochs: 10
@@ -15,16 +15,16 @@ default:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-  eval_freq: 16384
-  n_eval_episodes: 5
-  checkpoint_freq: 50000
+  eval_freq: 32768
+  n_eval_episodes: 10
+  checkpoint_freq: 250000
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: tanh
     log_std_init: -1.0    # std 0.37 of the action half-range
 
 default-residual:
-  n_timesteps: 300000
+  n_timesteps: 1000000
   residual_bound: 3.0     # N per axis; ~0.2 of the hover force (15.6 N)
   augment_observation: true
   policy_kwargs:
