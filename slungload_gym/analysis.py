@@ -540,7 +540,7 @@ def critical_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: P
 
 
 def sampled_data_jacobian(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
-                          attitude_gain: Any = None, *, dt: float = 0.02, substeps: int = 2,
+                          attitude_gain: Any = None, *, dt: float = 0.02, substeps: int = dynamics.DEFAULT_SUBSTEPS,
                           controller: PaperController | None = None) -> np.ndarray:
     """Jacobian of the one-step map w_k → w_{k+1} at the equilibrium, same state order as A.
 
@@ -569,7 +569,7 @@ def sampled_data_jacobian(params: SlungLoadParams = SlungLoadParams(), gains: Pa
 
 
 def sampled_critical_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
-                                   *, dt: float = 0.02, substeps: int = 2, xtol: float = 1e-8) -> float:
+                                   *, dt: float = 0.02, substeps: int = dynamics.DEFAULT_SUBSTEPS, xtol: float = 1e-8) -> float:
     """Lower edge of the stable k̄ set of the sampled loop (spectral radius 1), by bisection (brentq).
 
     Bracketed from the continuous lower edge upwards; raises ValueError if the continuous set is
@@ -737,7 +737,7 @@ def _complex_list(values: np.ndarray) -> list[list[float]]:
 
 def analyze(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
             attitude_gain: float = 10.0, *, nominal: SlungLoadParams | None = None,
-            dt: float | None = 0.02, substeps: int = 2) -> dict[str, Any]:
+            dt: float | None = 0.02, substeps: int = dynamics.DEFAULT_SUBSTEPS) -> dict[str, Any]:
     """Everything `slungload analyze` prints, as a JSON-ready dict (``dt=None`` skips the sampled loop)."""
     controller = _make_controller(params, gains, nominal, None)
     report: dict[str, Any] = {
@@ -838,7 +838,7 @@ def _build_parser(prog: str = "slungload analyze") -> argparse.ArgumentParser:
                         help="k̄ of (21) for the lag section [1/s] (default 10)")
     parser.add_argument("--dt", type=float, default=0.02,
                         help="control period of the sampled-data check [s] (default 0.02, the env's); 0 skips it")
-    parser.add_argument("--substeps", type=int, default=2, help="RK4 substeps per period (default 2)")
+    parser.add_argument("--substeps", type=int, default=dynamics.DEFAULT_SUBSTEPS, help=f"RK4 substeps per period (default {dynamics.DEFAULT_SUBSTEPS}, as the env)")
     parser.add_argument("--out", default="outputs/analysis", help="output directory (default outputs/analysis)")
     parser.add_argument("--no-plots", action="store_true", help="skip the root-locus PNGs")
     return parser

@@ -20,7 +20,7 @@ import numpy as np
 from . import dynamics
 from .control import PaperController, PaperGains
 from .disturbances import IMPULSE_TIME_TOLERANCE, Disturbances
-from .dynamics import SlungLoadParams, _project_components, _rk4_components, _tension_components
+from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _advance_components, _project_components, _tension_components
 from .tasks import Task, make_task
 
 __all__ = [
@@ -125,7 +125,7 @@ class EnvConfig:
         task: str | Task = "hover",
         task_kwargs: Mapping[str, Any] | None = None,
         control_period: float = 0.02,
-        substeps: int = 2,
+        substeps: int = DEFAULT_SUBSTEPS,
         battery_drain_rate: float = 0.0,
         min_thrust_efficiency: float = 0.0,
         wind_force: Any = (0.0, 0.0, 0.0),
@@ -273,9 +273,8 @@ class EnvConfig:
         p = self.params
         if self.disturbances.battery_drain_rate != 0.0:
             u = (eta * u[0], eta * u[1], eta * u[2])
-        s = _rk4_components(s, u, self.load_force, p.quad_mass, m, p.cable_length, p.gravity,
-                            gain if self.lagged else None, self.dt, self.substeps)
-        return _project_components(s, p.quad_mass, m, p.cable_length)
+        return _advance_components(s, u, self.load_force, p.quad_mass, m, p.cable_length, p.gravity,
+                                   gain if self.lagged else None, self.dt, self.substeps)
 
     def kick(self, s: Sequence[Any], load_dv: Sequence[Any], quad_dv: Sequence[Any], m: Any) -> tuple[Any, ...]:
         """Velocity kicks then the momentum-preserving projection onto Ω_x (see disturbances)."""

@@ -53,6 +53,7 @@ __all__ = [
 ]
 
 STATE_DIM = 12
+DEFAULT_SUBSTEPS = 3  # RK4 steps per 0.02 s control period: energy drift ≤ 1e-8 over 10 s (tests)
 AUGMENTED_STATE_DIM = 15
 MINIMAL_DIM = 10
 
@@ -236,6 +237,79 @@ def _project_components(s, M, m, L):
         r_norm = (rx * rx + ry * ry + rz * rz) ** 0.5
         out = out + (rx / r_norm, ry / r_norm, rz / r_norm)
     return out
+
+
+def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True):
+    """One control period under the held force: `substeps` RK4 steps, then the projection.
+
+    Without the attitude loop the state is split, by a linear change of variables, into the
+    centre of mass c and the cable vector d = P − p. RK4 commutes with linear changes of
+    variables and integrates c̈ = (u + f_load)/(M + m) − g e3 (constant) exactly, so this is the
+    same RK4 as on (5) up to rounding, at half the cost. From (5)–(6) (E1) the cable obeys
+
+        d̈ = q − (qᵀn + |ḋ|²/L)·n,   q = u/M − f_load/m,   n = d/L.
+
+    With the attitude loop (21) the full 15-dimensional RK4 runs instead.
+    """
+    if attitude_gain is not None:
+        s = _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps)
+        return _project_components(s, M, m, L) if project else s
+    total = M + m
+    quad_share, load_share = m / total, M / total
+    ux, uy, uz = u[0], u[1], u[2]
+    if f_load is None:
+        qx, qy, qz = ux / M, uy / M, uz / M
+        ax, ay, az = ux / total, uy / total, uz / total - g
+    else:
+        qx, qy, qz = ux / M - f_load[0] / m, uy / M - f_load[1] / m, uz / M - f_load[2] / m
+        ax = (ux + f_load[0]) / total
+        ay = (uy + f_load[1]) / total
+        az = (uz + f_load[2]) / total - g
+    # Centre of mass: exact under constant acceleration.
+    cvx, cvy, cvz = load_share * s[9] + quad_share * s[3], load_share * s[10] + quad_share * s[4], \
+        load_share * s[11] + quad_share * s[5]
+    half_dt2 = 0.5 * dt * dt
+    cx = load_share * s[6] + quad_share * s[0] + cvx * dt + ax * half_dt2
+    cy = load_share * s[7] + quad_share * s[1] + cvy * dt + ay * half_dt2
+    cz = load_share * s[8] + quad_share * s[2] + cvz * dt + az * half_dt2
+    cvx, cvy, cvz = cvx + ax * dt, cvy + ay * dt, cvz + az * dt
+    # Cable vector: RK4 on (d, w).
+    dx, dy, dz = s[6] - s[0], s[7] - s[1], s[8] - s[2]
+    wx, wy, wz = s[9] - s[3], s[10] - s[4], s[11] - s[5]
+    inv_L = 1.0 / L
+    h = dt / substeps
+    half, sixth = 0.5 * h, h / 6.0
+
+    def acc(dx, dy, dz, wx, wy, wz):
+        nx, ny, nz = dx * inv_L, dy * inv_L, dz * inv_L
+        c = qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+        return qx - c * nx, qy - c * ny, qz - c * nz
+
+    for _ in range(substeps):
+        a1x, a1y, a1z = acc(dx, dy, dz, wx, wy, wz)
+        w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
+        a2x, a2y, a2z = acc(dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z)
+        w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
+        a3x, a3y, a3z = acc(dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y, w3z)
+        w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
+        a4x, a4y, a4z = acc(dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z)
+        dx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x)
+        dy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y)
+        dz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z)
+        wx = wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x)
+        wy = wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y)
+        wz = wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z)
+    if project:  # the projection of _project_components, in these coordinates
+        scale = L / (dx * dx + dy * dy + dz * dz) ** 0.5
+        dx, dy, dz = dx * scale, dy * scale, dz * scale
+        radial = (wx * dx + wy * dy + wz * dz) * (inv_L * inv_L)
+        wx, wy, wz = wx - radial * dx, wy - radial * dy, wz - radial * dz
+    return (
+        cx - load_share * dx, cy - load_share * dy, cz - load_share * dz,
+        cvx - load_share * wx, cvy - load_share * wy, cvz - load_share * wz,
+        cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz,
+        cvx + quad_share * wx, cvy + quad_share * wy, cvz + quad_share * wz,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -423,7 +497,7 @@ def project_to_manifold(x: Any, params: SlungLoadParams = SlungLoadParams(), *,
 
 
 def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadParams(), *,
-              substeps: int = 4, attitude_gain: Any = None, load_force: Any = None,
+              substeps: int = DEFAULT_SUBSTEPS, attitude_gain: Any = None, load_force: Any = None,
               load_mass: Any = None, project: bool = True) -> np.ndarray:
     """Advance x by dt under the held force u: `substeps` RK4 steps, then the projection.
 
@@ -437,9 +511,7 @@ def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadPara
     M, m, L, g = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
     gain = None if attitude_gain is None else np.asarray(attitude_gain, dtype=np.float64)
-    s = _rk4_components(_split(x), _split(u), f_load, M, m, L, g, gain, float(dt), int(substeps))
-    if project:
-        s = _project_components(s, M, m, L)
+    s = _advance_components(_split(x), _split(u), f_load, M, m, L, g, gain, float(dt), int(substeps), project)
     return _join(s, shape)
 
 

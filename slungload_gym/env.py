@@ -18,7 +18,7 @@ from .core import (
     observation_slices,
     split_observation,
 )
-from .dynamics import SlungLoadParams
+from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
 from .tasks import FLOAT_OPS, Task
 
 __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
@@ -134,7 +134,7 @@ class SlungLoadEnv(gym.Env):
       (5); a range is drawn per episode. With a gain the state and observation have 15 entries.
     * ``task`` (str | Task): "hover", "square", "circle" or "velocity"; ``task_kwargs`` its options
       (see :mod:`slungload_gym.tasks`, e.g. ``target``, ``radius``, ``period``, ``velocity``).
-    * ``control_period`` (float, 0.02 s), ``substeps`` (int, 2): RK4 steps per period.
+    * ``control_period`` (float, 0.02 s), ``substeps`` (int, 3): RK4 steps per period (energy drift ≤ 1e-8 and error vs DOP853 ~1e-7 m over 10 s).
     * ``battery_drain_rate`` (float, 0 1/s) and ``min_thrust_efficiency`` (float, 0): η(t) =
       max(exp(−rate·t), floor); the delivered force over a period is η(t_k)·u_k.
     * ``wind_force`` (3-vector, 0 N): constant external force on the load.
@@ -170,7 +170,7 @@ class SlungLoadEnv(gym.Env):
         task: str | Task = "hover",
         task_kwargs: Mapping[str, Any] | None = None,
         control_period: float = 0.02,
-        substeps: int = 2,
+        substeps: int = DEFAULT_SUBSTEPS,
         battery_drain_rate: float = 0.0,
         min_thrust_efficiency: float = 0.0,
         wind_force: Any = (0.0, 0.0, 0.0),

@@ -232,8 +232,12 @@ def test_manifold_preserved_for_60_seconds():
         raw = D.integrate(raw, us, 0.02, PARAMS, project=False)
         worst_raw = max(worst_raw, np.max(np.abs(D.manifold_residuals(raw, PARAMS)["cable_length"])))
     residuals = D.manifold_residuals(projected, PARAMS)
-    assert np.max(np.abs(residuals["cable_length"])) < 1e-13
-    assert np.max(np.abs(residuals["cable_velocity"])) < 1e-12
+    # Constant forces carry the bodies hundreds of metres in 60 s; P − p then carries the rounding
+    # of those coordinates, so the bound is a few ulps of the largest one.
+    position_ulps = 8 * np.finfo(float).eps * max(1.0, np.max(np.abs(projected[:, 0:9])))
+    velocity_ulps = 8 * np.finfo(float).eps * max(1.0, np.max(np.abs(projected[:, 3:12])))
+    assert np.max(np.abs(residuals["cable_length"])) < position_ulps
+    assert np.max(np.abs(residuals["cable_velocity"])) < PARAMS.L * velocity_ulps + position_ulps
     # Without projection RK4 alone drifts only slowly, which confirms the field is tangent.
     assert worst_raw < 1e-5
 

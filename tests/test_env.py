@@ -348,9 +348,9 @@ def test_battery_efficiency_and_delivered_force():
         x0, eta = env.state, info["thrust_efficiency"]
         assert eta == pytest.approx(math.exp(-rate * info["time"]), rel=1e-14)
         obs, _, _, _, info = env.step(action)
-        expected = dynamics.integrate(x0, eta * force, env.dt, PARAMS, substeps=2)
+        expected = dynamics.integrate(x0, eta * force, env.dt, PARAMS, substeps=dynamics.DEFAULT_SUBSTEPS)
         np.testing.assert_allclose(env.state, expected, atol=1e-12, rtol=0)
-        not_drained = dynamics.integrate(x0, force, env.dt, PARAMS, substeps=2)
+        not_drained = dynamics.integrate(x0, force, env.dt, PARAMS, substeps=dynamics.DEFAULT_SUBSTEPS)
         assert np.max(np.abs(env.state - not_drained)) > 1e-9 or info["time"] < 0.05
     floor = SlungLoadEnv(battery_drain_rate=10.0, min_thrust_efficiency=0.6)
     floor.reset(seed=0)
@@ -380,7 +380,7 @@ def test_attitude_lag_direction_converges_at_the_section_vi_rate():
     # The delivered force is (uᵀr)r of (21): the state matches an independent f_xbar integration.
     x1 = env.state
     env.step(action)
-    expected = dynamics.integrate(x1, force, env.dt, PARAMS, substeps=2, attitude_gain=gain)
+    expected = dynamics.integrate(x1, force, env.dt, PARAMS, substeps=dynamics.DEFAULT_SUBSTEPS, attitude_gain=gain)
     np.testing.assert_allclose(env.state, expected, atol=1e-12, rtol=0)
 
 
