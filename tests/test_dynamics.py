@@ -348,3 +348,29 @@ def test_lag_model_applies_thrust_along_r():
     thrust = np.sum(u * r, axis=1, keepdims=True) * r
     np.testing.assert_allclose(fbar[:, :12], D.f_x(x, thrust, PARAMS), atol=1e-13)
     np.testing.assert_allclose(np.sum(fbar[:, 12:15] * r, axis=1), 0.0, atol=1e-13)  # ṙ ⟂ r
+
+
+def test_centre_of_mass_split_is_the_same_rk4_as_on_the_full_field():
+    """integrate() runs RK4 on (centre of mass, cable vector); RK4 commutes with that linear change
+    of variables, so it must match RK4 on the 12-dimensional field (5) to rounding, wind included."""
+    rng = np.random.default_rng(12)
+    xs = random_states(rng, 8)
+    us = rng.normal(size=(8, 3)) * 3 + [0, 0, PARAMS.hover_force]
+    wind = rng.normal(size=(8, 3))
+    M, m, L, g = PARAMS.M, PARAMS.m, PARAMS.L, PARAMS.g
+    for substeps in (1, 3):
+        split = D.integrate(xs, us, 0.02, PARAMS, substeps=substeps, load_force=wind, project=False)
+        full = D._rk4_components(D._split(xs), D._split(us), D._split(wind), M, m, L, g, None, 0.02, substeps)
+        np.testing.assert_allclose(split, D._join(full, (8,)), atol=1e-13)
+
+
+def test_wind_on_the_load_agrees_with_dop853():
+    u = np.array([0.3, 0.0, PARAMS.hover_force])
+    wind = np.array([0.4, -0.2, 0.1])
+    x0 = swinging_state()
+    x = x0
+    for _ in range(250):
+        x = D.integrate(x, u, 0.02, PARAMS, load_force=wind)
+    reference = solve_ivp(lambda t, y: D.f_x(y, u, PARAMS, load_force=wind), (0.0, 5.0), x0, method="DOP853",
+                          rtol=1e-12, atol=1e-12).y[:, -1]
+    assert np.max(np.abs(x - reference)) < 1e-6
