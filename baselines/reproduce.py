@@ -187,7 +187,7 @@ def study_fig5(out: Path, kick: float = 0.8) -> dict[str, Any]:
     return metrics
 
 
-def study_fig6(out: Path) -> dict[str, Any]:
+def study_fig6(out: Path, lag_gains: tuple[float, ...] = (2.5, 5.0)) -> dict[str, Any]:
     """Fig. 6: the square of waypoints; the paper reports a larger cable-angle std of ≈ 3.2°."""
     env = gym.make("slungload_gym/SlungLoadSquare-v0")
     policy = ReferencePolicy.from_env(env)
@@ -207,6 +207,13 @@ def study_fig6(out: Path) -> dict[str, Any]:
     _standard_panels(traj, "Fig. 6 reproduced: square of side 2.4 m, 10 s per corner", out / "fig6.png",
                      events=list(range(10, 60, 10)))
     env.close()
+    # The flight in the paper had an attitude inner loop; the same square with the lag of (21).
+    for gain in lag_gains:
+        lag_env = gym.make("slungload_gym/SlungLoadSquare-v0", attitude_gain=gain)
+        lag_traj = rollout(lag_env, ReferencePolicy.from_env(lag_env), seed=0)
+        lag_std = np.degrees(lag_traj.arrays()["cable_angles"]).std(axis=0)
+        metrics.setdefault("larger_cable_angle_std_deg_with_attitude_lag", {})[f"{gain:g}"] = float(lag_std.max())
+        lag_env.close()
     return metrics
 
 
