@@ -40,6 +40,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
+import slungload_gym  # noqa: F401  (registers the slungload_gym/* ids)
+
 OUR_ID = "slungload_gym/SlungLoad-v0"
 VECTOR_NS = (1, 16, 256, 1024, 4096)
 QUICK_VECTOR_NS = (1, 16, 256, 1024)
@@ -510,8 +512,6 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     args = build_parser(prog).parse_args(argv)
     start = time.perf_counter()
-    import slungload_gym  # noqa: F401  (registers the ids)
-
     quick = args.quick
     repeats = args.repeats or (2 if quick else 5)
     target_s = args.target_seconds or (0.05 if quick else 0.3)

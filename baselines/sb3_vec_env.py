@@ -10,10 +10,11 @@ Conventions (those of SB3's ``DummyVecEnv``):
   ``dones = terminated | truncated``. Because the vector env autoresets in the SAME step, ``obs[i]`` of a
   done sub-env is already the first observation of its next episode, exactly as in ``DummyVecEnv``.
 * Every info dict has ``"TimeLimit.truncated"`` (``truncated and not terminated``). A done sub-env's dict
-  also holds ``"terminal_observation"`` (copy of ``info["final_obs"][i]``), the entries of the final
-  step's info (``info["final_info"]`` row i, e.g. ``"termination"``, ``"reward_*"``) and ``"episode"``
-  when a Gymnasium ``RecordEpisodeStatistics`` vector wrapper supplied it; the reset info of its new
-  episode goes to ``self.reset_infos[i]``.
+  also holds ``"terminal_observation"`` (``info["final_obs"][i]``), the final step's info
+  (``info["final_info"]`` row i; by default only its per-sub-env scalars such as ``"termination"``,
+  ``"reward_*"``, see ``done_info_keys``) and ``"episode"`` when a Gymnasium ``RecordEpisodeStatistics``
+  vector wrapper supplied it; the reset info of its new episode goes to ``self.reset_infos[i]``
+  (rows built lazily on access).
 * Cheap per-step infos: building N fresh dicts costs ~75 ns each (~300 us per step at N=4096), so by
   default every NON-done sub-env gets the same shared, read-only ``{"TimeLimit.truncated": False}``
   (a dict subclass: reading, ``.copy()``, ``deepcopy`` and pickling give/behave like plain dicts;
@@ -41,33 +42,83 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-__all__ = ["SB3VecEnvAdapter", "SharedStepInfo", "make_sb3_vec_env", "vector_info_row"]
+__all__ = ["SB3VecEnvAdapter", "SharedStepInfo", "make_sb3_vec_env", "vector_info_row", "vector_info_rows", "InfoColumns"]
 
 _SKIP_RESET_KEYS = frozenset({"final_obs", "_final_obs", "final_info", "_final_info", "episode", "_episode"})
 
 
-def vector_info_row(info: dict[str, Any], index: int, skip: frozenset[str] = frozenset()) -> dict[str, Any]:
-    """Sub-env ``index``'s entries of a Gymnasium vector info dict (arrays + ``_key`` masks, nested dicts)."""
-    row: dict[str, Any] = {}
-    for key, value in info.items():
-        if key in skip:
-            continue
-        if key.startswith("_") and key[1:] in info:
-            continue  # a mask
-        mask = info.get("_" + key)
-        if mask is not None and not mask[index]:
-            continue
-        if isinstance(value, dict):
-            row[key] = vector_info_row(value, index)
-        elif isinstance(value, np.ndarray):
-            item = value[index]
-            row[key] = item.item() if isinstance(item, np.generic) else item
+class InfoColumns:
+    """Sub-envs ``indices``' entries of a Gymnasium vector info dict (arrays of leading length N with
+    optional ``_key`` masks, nested dicts), copied column by column (one fancy-index per key, so the
+    cost grows with the number of keys rather than keys x indices); ``rows()`` builds the per-index
+    dicts. Numeric scalars become Python scalars; array rows are copies."""
+
+    __slots__ = ("count", "keys", "columns", "partial")
+
+    def __init__(self, info: dict[str, Any], indices: Sequence[int], skip: frozenset[str] = frozenset(),
+                 select: str | frozenset[str] = "all"):
+        """``select``: ``"all"``, ``"scalars"`` (only entries with one value per sub-env: 1-D arrays,
+        lists; no nested dicts or (N, k) arrays) or a set of key names."""
+        self.count = len(indices)
+        self.keys: list[str] = []  # present for every index
+        self.columns: list[Sequence[Any]] = []
+        self.partial: list[tuple[str, Sequence[Any], list[bool]]] = []  # masked off for some indices
+        if not self.count:
+            return
+        index_array = np.asarray(indices, dtype=np.intp)
+        for key, value in info.items():
+            if key in skip or (key[:1] == "_" and key[1:] in info):
+                continue  # skipped, or a mask
+            if select == "scalars":
+                if isinstance(value, dict) or (isinstance(value, np.ndarray) and value.ndim != 1):
+                    continue
+            elif select != "all" and key not in select:
+                continue
+            mask = info.get("_" + key)
+            present = None
+            if mask is not None:
+                present = np.asarray(mask)[index_array].tolist()
+                if all(present):
+                    present = None
+                elif not any(present):
+                    continue
+            if isinstance(value, dict):
+                column: Sequence[Any] = InfoColumns(value, indices).rows()
+            elif isinstance(value, np.ndarray) and value.ndim >= 1:
+                selected = value[index_array]
+                column = selected.tolist() if selected.ndim == 1 and selected.dtype != object else list(selected)
+            else:
+                try:
+                    column = [value[i] for i in indices]
+                except (TypeError, IndexError, KeyError):
+                    column = [value] * self.count  # a batch-wide scalar
+            if present is None:
+                self.keys.append(key)
+                self.columns.append(column)
+            else:
+                self.partial.append((key, column, present))
+
+    def rows(self) -> list[dict[str, Any]]:
+        if self.keys:
+            keys = self.keys
+            rows = [dict(zip(keys, values)) for values in zip(*self.columns)]
         else:
-            try:
-                row[key] = value[index]
-            except (TypeError, IndexError, KeyError):
-                row[key] = value  # a batch-wide scalar
-    return row
+            rows = [{} for _ in range(self.count)]
+        for key, column, present in self.partial:
+            for row, item, here in zip(rows, column, present):
+                if here:
+                    row[key] = item
+        return rows
+
+
+def vector_info_rows(info: dict[str, Any], indices: Sequence[int], skip: frozenset[str] = frozenset()) -> list[dict[str, Any]]:
+    """One dict per index in ``indices`` of a Gymnasium vector info dict (see ``InfoColumns``)."""
+    return InfoColumns(info, indices, skip).rows()
+
+
+def vector_info_row(info: dict[str, Any], index: int, skip: frozenset[str] = frozenset()) -> dict[str, Any]:
+    """Sub-env ``index``'s entries of a Gymnasium vector info dict (see ``vector_info_rows``)."""
+    return vector_info_rows(info, [index], skip)[0]
 
 
 class SharedStepInfo(dict):
@@ -107,7 +158,9 @@ def _copy_obs(obs: VecEnvObs) -> VecEnvObs:
 def _obs_row(obs: Any, index: int) -> Any:
     if isinstance(obs, dict):
         return {key: np.array(value[index]) for key, value in obs.items()}
-    return np.array(obs[index])
+    if isinstance(obs, np.ndarray) and obs.dtype == object:
+        return obs[index]  # Gymnasium's final_obs: each element is that sub-env's own array
+    return np.array(obs[index])  # a row of a batch buffer: copy
 
 
 class SB3VecEnvAdapter(VecEnv):
@@ -115,6 +168,10 @@ class SB3VecEnvAdapter(VecEnv):
 
     :param vector_env: the Gymnasium vector env, e.g. ``gym.make_vec(id, N, vectorization_mode="vector_entry_point")``.
     :param info_keys: keys of the vector env's step info copied into every sub-env's info dict each step.
+    :param done_info_keys: which entries of the vector env's final-step info (and reset info) go into a
+        done sub-env's info dict (and ``reset_infos``): ``"scalars"`` (default: one value per sub-env,
+        e.g. ``termination``, ``reward_*``, ``tension``; skips (N, k) arrays and nested dicts other than
+        ``episode``), ``"all"``, or a sequence of key names (``()`` = only SB3's own keys).
     :param writable_infos: give every sub-env a fresh info dict each step (DummyVecEnv-like, slower)
         instead of one shared read-only dict for the sub-envs that did not finish.
     :param copy_obs: copy the returned observation batch (needed when the vector env reuses its buffer,
@@ -122,7 +179,7 @@ class SB3VecEnvAdapter(VecEnv):
     """
 
     def __init__(self, vector_env: VectorEnv, info_keys: Sequence[str] = (), copy_obs: bool = True,
-                 writable_infos: bool = False):
+                 writable_infos: bool = False, done_info_keys: str | Sequence[str] = "scalars"):
         if not isinstance(vector_env, (VectorEnv, VectorWrapper)):
             raise TypeError(f"vector_env must be a gymnasium.vector.VectorEnv, got {type(vector_env).__name__}")
         mode = vector_env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
@@ -135,18 +192,40 @@ class SB3VecEnvAdapter(VecEnv):
             )
         self.venv = vector_env
         self.info_keys = tuple(info_keys)
+        if isinstance(done_info_keys, str):
+            if done_info_keys not in ("scalars", "all"):
+                raise ValueError(f"done_info_keys must be 'scalars', 'all' or a sequence of keys, got {done_info_keys!r}")
+            self.done_info_keys: str | frozenset[str] = done_info_keys
+        else:
+            self.done_info_keys = frozenset(done_info_keys)
         self.copy_obs = bool(copy_obs)
         self.writable_infos = bool(writable_infos) or bool(self.info_keys)
         self.last_vector_info: dict[str, Any] = {}
         self._actions: np.ndarray | None = None
+        self._pending_reset_infos: list[tuple[list[int], InfoColumns]] = []
         super().__init__(vector_env.num_envs, vector_env.single_observation_space, vector_env.single_action_space)
         self.metadata = {**vector_env.metadata, **self.metadata}
+
+    @property
+    def reset_infos(self) -> list[dict[str, Any]]:
+        """Reset info of each sub-env's current episode (built on first access after autoresets)."""
+        if self._pending_reset_infos:
+            for indices, columns in self._pending_reset_infos:
+                for i, row in zip(indices, columns.rows()):
+                    self._reset_infos[i] = row
+            self._pending_reset_infos.clear()
+        return self._reset_infos
+
+    @reset_infos.setter
+    def reset_infos(self, value: list[dict[str, Any]]) -> None:
+        self._pending_reset_infos = []
+        self._reset_infos = value
 
     # --- core API -----------------------------------------------------------------------------
     def reset(self) -> VecEnvObs:
         obs, info = self.venv.reset(seed=self._batch_seed(), options=self._batch_options())
         self.last_vector_info = info
-        self.reset_infos = [vector_info_row(info, i, _SKIP_RESET_KEYS) for i in range(self.num_envs)]
+        self.reset_infos = InfoColumns(info, range(self.num_envs), _SKIP_RESET_KEYS, self.done_info_keys).rows()
         self._reset_seeds()
         self._reset_options()
         return _copy_obs(obs) if self.copy_obs else obs
@@ -185,19 +264,30 @@ class SB3VecEnvAdapter(VecEnv):
             raise RuntimeError("vector env reported done sub-envs but no info['final_obs'] (not SAME_STEP autoreset?)")
         final_obs = info["final_obs"]
         final_info = info.get("final_info")
+        select = self.done_info_keys
+        final_rows = InfoColumns(final_info, done_indices, select=select).rows() if final_info and select else None
         episode = info.get("episode")
-        episode_mask = info.get("_episode")
-        writable = self.writable_infos
-        for i in done_indices:
-            d = infos[i] if writable else {}
-            infos[i] = d
-            if final_info:
-                d.update(vector_info_row(final_info, i))
-            if episode is not None and (episode_mask is None or episode_mask[i]):
-                d["episode"] = vector_info_row(episode, i)
+        episode_rows = None
+        if isinstance(episode, dict):
+            episode_rows = vector_info_rows(episode, done_indices)
+            mask = info.get("_episode")
+            present = [True] * len(done_indices) if mask is None else np.asarray(mask)[done_indices].tolist()
+        if select:
+            self._pending_reset_infos.append((done_indices, InfoColumns(info, done_indices, _SKIP_RESET_KEYS, select)))
+        if len(self._pending_reset_infos) >= 32:  # bound the memory held while nobody reads reset_infos
+            self.reset_infos  # noqa: B018  (materialises)
+        time_limit = (truncated & ~terminated)[done_indices].tolist()
+        for j, i in enumerate(done_indices):
+            d = final_rows[j] if final_rows is not None else {}
+            if self.writable_infos:
+                infos[i].update(d)
+                d = infos[i]
+            else:
+                infos[i] = d
+            if episode_rows is not None and present[j]:
+                d["episode"] = episode_rows[j]
             d["terminal_observation"] = _obs_row(final_obs, i)
-            d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            self.reset_infos[i] = vector_info_row(info, i, _SKIP_RESET_KEYS)
+            d["TimeLimit.truncated"] = time_limit[j]
 
     def close(self) -> None:
         self.venv.close()

@@ -39,7 +39,8 @@ class CounterEnv(gym.Env):
         self.t += 1
         terminated = self.total >= 3.0
         truncated = (not terminated) and self.t >= self.limit
-        return self._obs(), float(self.total), terminated, truncated, {"step_total": self.total, "t": self.t}
+        info = {"step_total": self.total, "t": self.t, "pair": np.array([self.total, self.t])}
+        return self._obs(), float(self.total), terminated, truncated, info
 
 
 def counter_vector_env(n: int, limit: int = 5) -> SyncVectorEnv:
@@ -110,6 +111,24 @@ def test_done_info_carries_final_step_info_and_reset_infos_update():
         assert info["t"] == steps and info["step_total"] == pytest.approx(starts[i] + action[i, 0] * steps)
         assert adapter.reset_infos[i]["reset_count"] == 2
         assert "final_obs" not in adapter.reset_infos[i] and "step_total" not in adapter.reset_infos[i]
+
+
+@pytest.mark.parametrize("select", ["scalars", "all", ("t",), ()])
+def test_done_info_keys_selects_final_step_entries(select):
+    adapter = SB3VecEnvAdapter(counter_vector_env(2, limit=2), done_info_keys=select)
+    adapter.reset()
+    adapter.step(np.zeros((2, 1), np.float32))
+    _, _, dones, infos = adapter.step(np.zeros((2, 1), np.float32))
+    assert dones.all()
+    expected = {"scalars": {"step_total", "t"}, "all": {"step_total", "t", "pair"}}.get(select, set(select))
+    for i, info in enumerate(infos):
+        assert set(info) == expected | {"terminal_observation", "TimeLimit.truncated"}
+        if "pair" in info:
+            np.testing.assert_allclose(info["pair"], info["terminal_observation"], rtol=1e-6)
+        reset_expected = {"scalars": {"reset_count", "start_total"}, "all": {"reset_count", "start_total"}}
+        assert set(adapter.reset_infos[i]) == reset_expected.get(select, set())
+    with pytest.raises(ValueError, match="done_info_keys"):
+        SB3VecEnvAdapter(counter_vector_env(2), done_info_keys="everything")
 
 
 def test_info_keys_copied_for_every_sub_env():
@@ -284,6 +303,9 @@ def test_slungload_terminal_observation_is_vector_final_obs():
             assert info_a[i]["TimeLimit.truncated"] == bool(trunc_r[i] and not term_r[i])
             assert isinstance(info_a[i].get("termination", ""), str)
             assert bool(info_a[i].get("termination", "")) == bool(term_r[i])
+            assert "reference_position" not in info_a[i]  # (N, 3) entries only with done_info_keys="all"
+            for key in ("tension", "reward_position"):
+                assert info_a[i][key] == info_r["final_info"][key][i]
     assert done_count >= n  # every sub-env finished at least one episode (limit 25 < 60 steps)
     assert len(adapter.reset_infos) == n
 
