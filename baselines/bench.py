@@ -48,6 +48,7 @@ QUICK_VECTOR_NS = (1, 16, 256, 1024)
 TARGETS = {  # name -> (minimum, aim)
     "single_vs_pendulum": (0.5, 1.0),
     "vector4096_vs_sync_pendulum4096": (14.0, 20.0),
+    "vector4096_vs_best_sync_pendulum": (14.0, 20.0),
     "vector4096_vs_vector1024": (1.3, None),
     "ppo_adapter_vs_null": (0.85, None),
 }
@@ -253,26 +254,34 @@ def bench_ppo(make_venvs: dict[str, Callable[[], Any]], n_steps: int, iterations
 
 
 def bench_adapter_overhead(env_id: str, num_envs: int, target_s: float, repeats: int, seed: int) -> dict[str, Any]:
-    """adapter.step vs stepping the same vector env instance directly (interleaved)."""
+    """adapter.step (default, and with ``done_info_keys=()``) vs stepping the same vector env instance
+    directly, interleaved."""
     from baselines.sb3_vec_env import SB3VecEnvAdapter
 
     vec, kind = make_native_vector(env_id, num_envs)
-    adapter = SB3VecEnvAdapter(vec)
-    adapter.seed(seed)
-    adapter.reset()
+    adapters = {"adapter": SB3VecEnvAdapter(vec), "adapter_minimal": SB3VecEnvAdapter(vec, done_info_keys=())}
+    for adapter in adapters.values():
+        adapter.seed(seed)
+        adapter.reset()
     pool = action_pool(vec.action_space, 8, seed)
 
-    def run_adapter(actions: list) -> None:
-        step = adapter.step
-        for action in actions:
-            step(action)
-    timed = measure_interleaved({"raw": Case(vector_env_run(vec), pool, num_envs),
-                                 "adapter": Case(run_adapter, pool, num_envs)}, target_s, repeats)
-    adapter.close()
-    raw, wrapped = timed["raw"], timed["adapter"]
-    overhead_us = (1.0 / wrapped["best"] - 1.0 / raw["best"]) * num_envs * 1e6
-    return {"num_envs": num_envs, "kind": kind, "raw": raw, "adapter": wrapped,
-            "overhead_us_per_batch_step": overhead_us, "ratio": wrapped["best"] / raw["best"]}
+    def stepper(adapter) -> Callable[[list], None]:
+        def run(actions: list) -> None:
+            step = adapter.step
+            for action in actions:
+                step(action)
+        return run
+    cases = {"raw": Case(vector_env_run(vec), pool, num_envs)}
+    cases.update({name: Case(stepper(adapter), pool, num_envs) for name, adapter in adapters.items()})
+    timed = measure_interleaved(cases, target_s, repeats)
+    vec.close()
+    raw = timed["raw"]
+    result = {"num_envs": num_envs, "kind": kind, "raw": raw}
+    for name in adapters:
+        result[name] = timed[name]
+        result[f"{name}_overhead_us_per_batch_step"] = (1.0 / timed[name]["best"] - 1.0 / raw["best"]) * num_envs * 1e6
+        result[f"{name}_ratio"] = timed[name]["best"] / raw["best"]
+    return result
 
 
 # --- memory -----------------------------------------------------------------------------------------
@@ -401,6 +410,9 @@ def compute_ratios(results: dict[str, Any]) -> dict[str, Any]:
     ours4096 = vector["ours"].get("4096")
     put("vector4096_vs_sync_pendulum4096", best(ours4096), best(vector["sync_pendulum"].get("4096")),
         "vector env N=4096 / SyncVectorEnv(Pendulum-v1, 4096)")
+    sync_rates = [entry["best"] for entry in vector["sync_pendulum"].values()]
+    put("vector4096_vs_best_sync_pendulum", best(ours4096), max(sync_rates) if sync_rates else None,
+        "vector env N=4096 / fastest SyncVectorEnv(Pendulum-v1) at any N (conservative)")
     put("vector4096_vs_vector1024", best(ours4096), best(vector["ours"].get("1024")),
         "vector env N=4096 / vector env N=1024 (env-steps/s)")
     ppo = results.get("ppo", {})
@@ -457,12 +469,15 @@ def markdown(results: dict[str, Any]) -> str:
         r2 = f"{ours / sync_ours:.1f}×" if ours and sync_ours else "–"
         lines.append(f"| {n} | {_fmt(ours)} | {_fmt(pend_n)} | {_fmt(sync_ours)} | {r1} | {r2} |")
     if results.get("adapter"):
-        lines += ["", "## SB3 adapter overhead (adapter.step vs raw vector env step)", "",
-                  "| N | raw env-steps/s | adapter env-steps/s | ratio | overhead µs per batch step |",
-                  "|---:|---:|---:|---:|---:|"]
+        lines += ["", "## SB3 adapter overhead (adapter.step vs raw vector env step, same instance, interleaved)", "",
+                  "| N | raw env-steps/s | adapter (default) | ratio | µs per batch step "
+                  "| adapter, done_info_keys=() | ratio | µs per batch step |",
+                  "|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for entry in results["adapter"]:
             lines.append(f"| {entry['num_envs']} | {_fmt(entry['raw']['best'])} | {_fmt(entry['adapter']['best'])} "
-                         f"| {entry['ratio']:.2f} | {entry['overhead_us_per_batch_step']:.0f} |")
+                         f"| {entry['adapter_ratio']:.2f} | {entry['adapter_overhead_us_per_batch_step']:.0f} "
+                         f"| {_fmt(entry['adapter_minimal']['best'])} | {entry['adapter_minimal_ratio']:.2f} "
+                         f"| {entry['adapter_minimal_overhead_us_per_batch_step']:.0f} |")
     if results.get("ppo"):
         ppo = results["ppo"]
         a, z = ppo["adapter"], ppo["null"]
@@ -500,8 +515,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--out", default="outputs/bench", help="output folder for bench.json and bench.md")
     parser.add_argument("--env-id", default=OUR_ID, help="our env id (must have a vector_entry_point for the native vector env)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 5, quick 2)")
-    parser.add_argument("--target-seconds", type=float, default=None, help="duration of one repeat (default 0.3, quick 0.05)")
+    parser.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 7, quick 2)")
+    parser.add_argument("--target-seconds", type=float, default=None, help="duration of one repeat (default 0.2, quick 0.05)")
     parser.add_argument("--no-sb3", action="store_true", help="skip the SB3 adapter / PPO measurements")
     parser.add_argument("--profile", action="store_true",
                         help="also cProfile the single env and the vector env at the largest N (profile_*.txt)")
@@ -513,8 +528,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     args = build_parser(prog).parse_args(argv)
     start = time.perf_counter()
     quick = args.quick
-    repeats = args.repeats or (2 if quick else 5)
-    target_s = args.target_seconds or (0.05 if quick else 0.3)
+    repeats = args.repeats or (2 if quick else 7)
+    target_s = args.target_seconds or (0.05 if quick else 0.2)
     vector_ns = QUICK_VECTOR_NS if quick else VECTOR_NS
     seed = args.seed
     out = Path(args.out)
@@ -556,8 +571,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         results["adapter"] = [bench_adapter_overhead(args.env_id, n, target_s, repeats, seed)
                               for n in ((256,) if quick else (256, 4096))]
         for entry in results["adapter"]:
-            log(f"adapter N={entry['num_envs']}: ratio {entry['ratio']:.3f}, "
-                f"overhead {entry['overhead_us_per_batch_step']:.0f} µs per batch step")
+            log(f"adapter N={entry['num_envs']}: ratio {entry['adapter_ratio']:.3f} "
+                f"(done_info_keys=(): {entry['adapter_minimal_ratio']:.3f})")
         num_envs = 64 if quick else 256
         probe, _ = make_native_vector(args.env_id, 1)
         obs_space, act_space = probe.single_observation_space, probe.single_action_space
