@@ -437,7 +437,7 @@ def markdown(results: dict[str, Any]) -> str:
         "# slungload_gym benchmark",
         "",
         f"Machine: {m['cpu']}, {m.get('usable_cores', m['logical_cores'])} usable cores "
-        f"({m['logical_cores']} logical), load average at start {m.get('load_average_at_start', '?')}; "
+        f"({m['logical_cores']} logical), load average at start {', '.join(f'{x:.2f}' for x in m.get('load_average_at_start', ()))}; "
         f"Python {m['python']}, numpy {m['numpy']}, gymnasium {m['gymnasium']}"
         + (f", SB3 {m['stable_baselines3']}, torch {m['torch']} (threads {results['settings']['torch_threads']})"
            if "torch" in m else "") + ".",
