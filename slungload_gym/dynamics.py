@@ -336,7 +336,11 @@ def _split(a: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def _join(components: Sequence[Any], batch_shape: tuple[int, ...]) -> np.ndarray:
-    return np.stack([np.broadcast_to(c, batch_shape) for c in components], axis=-1)
+    """Stack components (floats or arrays broadcastable to batch_shape) on a new last axis."""
+    out = np.empty(tuple(batch_shape) + (len(components),))
+    for i, c in enumerate(components):
+        out[..., i] = c
+    return out
 
 
 def _masses(params: SlungLoadParams, load_mass: Any = None) -> tuple[Any, Any, Any, Any]:

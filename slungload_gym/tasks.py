@@ -22,6 +22,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .dynamics import _join
+
 __all__ = [
     "FLOAT_OPS",
     "ARRAY_OPS",
@@ -117,7 +119,11 @@ class _ArrayOps:
 
     @staticmethod
     def select(conditions: Sequence[np.ndarray], codes: Sequence[int]) -> np.ndarray:
-        return np.select(conditions, codes, 0)
+        """np.select(conditions, codes, 0): the first true condition wins (a few np.where are faster)."""
+        out = np.where(conditions[-1], codes[-1], 0)
+        for condition, code in zip(conditions[-2::-1], codes[-2::-1]):
+            out = np.where(condition, code, out)
+        return out
 
 
 FLOAT_OPS = _FloatOps()
@@ -192,8 +198,8 @@ class Task:
         tt = np.broadcast_to(t, shape).ravel()
         qq = np.broadcast_to(q, shape + (k,)).reshape(tt.size, k)
         p, v = self.reference(tt, tuple(qq.T), ARRAY_OPS)
-        p = np.stack([np.broadcast_to(c, tt.shape) for c in p], axis=-1).reshape(shape + (3,))
-        v = np.stack([np.broadcast_to(c, tt.shape) for c in v], axis=-1).reshape(shape + (3,))
+        p = _join(p, tt.shape).reshape(shape + (3,))
+        v = _join(v, tt.shape).reshape(shape + (3,))
         return p, v
 
     def __repr__(self) -> str:

@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .core import TERMINATION_REASONS, EnvConfig, observation_slices
-from .dynamics import SlungLoadParams
+from .dynamics import SlungLoadParams, _join
 from .tasks import ARRAY_OPS
 
 __all__ = ["SlungLoadVectorEnv"]
@@ -255,21 +255,20 @@ class SlungLoadVectorEnv(VectorEnv):
     def _info(self, obs_c, terms, tension, code, p_ref, v_ref, t, eta, m, gain, n) -> dict[str, np.ndarray]:
         cfg = self._cfg
         phi, theta = cfg.cable_angles(obs_c[6], obs_c[7], obs_c[8], ARRAY_OPS)
-        shape = (n,)
         return {
-            "tension": np.broadcast_to(tension, shape).astype(np.float64),
-            "cable_angles": np.stack([phi, theta], axis=1),
+            "tension": _join([tension], (n,))[:, 0],
+            "cable_angles": _join([phi, theta], (n,)),
             "load_mass": np.array(m, dtype=np.float64),
             "attitude_gain": np.zeros(n) if gain is None else np.array(gain, dtype=np.float64),
-            "thrust_efficiency": np.broadcast_to(eta, shape).astype(np.float64),
+            "thrust_efficiency": _join([eta], (n,))[:, 0],
             "time": np.array(t, dtype=np.float64),
-            "reference_position": np.stack([np.broadcast_to(c, shape) for c in p_ref], axis=1),
-            "reference_velocity": np.stack([np.broadcast_to(c, shape) for c in v_ref], axis=1),
+            "reference_position": _join(p_ref, (n,)),
+            "reference_velocity": _join(v_ref, (n,)),
             "reward_alive": np.full(n, cfg.alive_bonus),
-            "reward_position": np.broadcast_to(terms[0], shape).astype(np.float64),
-            "reward_velocity": np.broadcast_to(terms[1], shape).astype(np.float64),
-            "reward_swing": np.broadcast_to(terms[2], shape).astype(np.float64),
-            "reward_effort": np.broadcast_to(terms[3], shape).astype(np.float64),
+            "reward_position": _join([terms[0]], (n,))[:, 0],
+            "reward_velocity": _join([terms[1]], (n,))[:, 0],
+            "reward_swing": _join([terms[2]], (n,))[:, 0],
+            "reward_effort": _join([terms[3]], (n,))[:, 0],
             "termination": _REASONS[code],
         }
 
