@@ -239,6 +239,69 @@ def _project_components(s, M, m, L):
     return out
 
 
+def _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project):
+    """_advance_components for (21): RK4 in centre-of-mass/cable coordinates, r included."""
+    total = M + m
+    quad_share, load_share = m / total, M / total
+    ux, uy, uz = u[0], u[1], u[2]
+    gain_over_norm = attitude_gain / (ux * ux + uy * uy + uz * uz) ** 0.5
+    inv_L = 1.0 / L
+    if f_load is None:
+        fx = fy = fz = 0.0
+    else:
+        fx, fy, fz = f_load[0], f_load[1], f_load[2]
+
+    def rhs(y):
+        # y = (c, ċ, d, ḋ, r)
+        rx, ry, rz = y[12], y[13], y[14]
+        along = ux * rx + uy * ry + uz * rz
+        tx, ty, tz = along * rx, along * ry, along * rz  # the thrust (uᵀr)r of (21)
+        qx, qy, qz = tx / M - fx / m, ty / M - fy / m, tz / M - fz / m
+        nx, ny, nz = y[6] * inv_L, y[7] * inv_L, y[8] * inv_L
+        wx, wy, wz = y[9], y[10], y[11]
+        c = qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+        return [
+            y[3], y[4], y[5],
+            (tx + fx) / total, (ty + fy) / total, (tz + fz) / total - g,
+            wx, wy, wz,
+            qx - c * nx, qy - c * ny, qz - c * nz,
+            gain_over_norm * (ux - tx), gain_over_norm * (uy - ty), gain_over_norm * (uz - tz),  # k̄Π(r)u/|u|
+        ]
+
+    y = [
+        load_share * s[6] + quad_share * s[0], load_share * s[7] + quad_share * s[1],
+        load_share * s[8] + quad_share * s[2],
+        load_share * s[9] + quad_share * s[3], load_share * s[10] + quad_share * s[4],
+        load_share * s[11] + quad_share * s[5],
+        s[6] - s[0], s[7] - s[1], s[8] - s[2],
+        s[9] - s[3], s[10] - s[4], s[11] - s[5],
+        s[12], s[13], s[14],
+    ]
+    h = dt / substeps
+    half, sixth = 0.5 * h, h / 6.0
+    for _ in range(substeps):
+        k1 = rhs(y)
+        k2 = rhs([a + half * b for a, b in zip(y, k1)])
+        k3 = rhs([a + half * b for a, b in zip(y, k2)])
+        k4 = rhs([a + h * b for a, b in zip(y, k3)])
+        y = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
+    cx, cy, cz, cvx, cvy, cvz, dx, dy, dz, wx, wy, wz, rx, ry, rz = y
+    if project:  # as _project_components: |d| = L, no radial ḋ, |r| = 1
+        scale = L / (dx * dx + dy * dy + dz * dz) ** 0.5
+        dx, dy, dz = dx * scale, dy * scale, dz * scale
+        radial = (wx * dx + wy * dy + wz * dz) * (inv_L * inv_L)
+        wx, wy, wz = wx - radial * dx, wy - radial * dy, wz - radial * dz
+        r_norm = (rx * rx + ry * ry + rz * rz) ** 0.5
+        rx, ry, rz = rx / r_norm, ry / r_norm, rz / r_norm
+    return (
+        cx - load_share * dx, cy - load_share * dy, cz - load_share * dz,
+        cvx - load_share * wx, cvy - load_share * wy, cvz - load_share * wz,
+        cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz,
+        cvx + quad_share * wx, cvy + quad_share * wy, cvz + quad_share * wz,
+        rx, ry, rz,
+    )
+
+
 def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True):
     """One control period under the held force: `substeps` RK4 steps, then the projection.
 
@@ -249,11 +312,11 @@ def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, p
 
         d̈ = q − (qᵀn + |ḋ|²/L)·n,   q = u/M − f_load/m,   n = d/L.
 
-    With the attitude loop (21) the full 15-dimensional RK4 runs instead.
+    With the attitude loop (21) the thrust (uᵀr)r varies with r, so RK4 runs on
+    (c, ċ, d, ḋ, r) with q = (uᵀr)r/M − f_load/m (:func:`_lagged_advance`).
     """
     if attitude_gain is not None:
-        s = _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps)
-        return _project_components(s, M, m, L) if project else s
+        return _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project)
     total = M + m
     quad_share, load_share = m / total, M / total
     ux, uy, uz = u[0], u[1], u[2]

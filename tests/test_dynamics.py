@@ -362,6 +362,11 @@ def test_centre_of_mass_split_is_the_same_rk4_as_on_the_full_field():
         split = D.integrate(xs, us, 0.02, PARAMS, substeps=substeps, load_force=wind, project=False)
         full = D._rk4_components(D._split(xs), D._split(us), D._split(wind), M, m, L, g, None, 0.02, substeps)
         np.testing.assert_allclose(split, D._join(full, (8,)), atol=1e-13)
+    r = D.direction_from_angles(rng.uniform(-0.6, 0.6, (8, 2)))
+    xbar = np.concatenate([xs, r], axis=1)
+    split = D.integrate(xbar, us, 0.02, PARAMS, attitude_gain=2.5, load_force=wind, project=False)
+    full = D._rk4_components(D._split(xbar), D._split(us), D._split(wind), M, m, L, g, 2.5, 0.02, 3)
+    np.testing.assert_allclose(split, D._join(full, (8,)), atol=1e-13)
 
 
 def test_wind_on_the_load_agrees_with_dop853():
@@ -374,3 +379,20 @@ def test_wind_on_the_load_agrees_with_dop853():
     reference = solve_ivp(lambda t, y: D.f_x(y, u, PARAMS, load_force=wind), (0.0, 5.0), x0, method="DOP853",
                           rtol=1e-12, atol=1e-12).y[:, -1]
     assert np.max(np.abs(x - reference)) < 1e-6
+
+
+def test_lag_model_agrees_with_dop853_and_converges_at_fourth_order():
+    """integrate(..., attitude_gain) against solve_ivp(DOP853) on f_xbar (21) over 5 s."""
+    u = np.array([1.5, -0.8, PARAMS.hover_force + 0.3])
+    x0 = np.concatenate([swinging_state(), D.direction_from_angles([-0.3, 0.4])])
+    reference = solve_ivp(lambda t, y: D.f_xbar(y, u, 2.0, PARAMS), (0.0, 5.0), x0, method="DOP853",
+                          rtol=1e-12, atol=1e-12).y[:, -1]
+    errors = []
+    for substeps in (1, 2, 4):
+        x = x0
+        for _ in range(250):
+            x = D.integrate(x, u, 0.02, PARAMS, substeps=substeps, attitude_gain=2.0)
+        errors.append(np.max(np.abs(x - reference)))
+    assert errors[1] < 1e-6
+    for coarse, fine in zip(errors, errors[1:]):
+        assert 12.0 < coarse / fine < 20.0
