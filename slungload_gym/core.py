@@ -129,6 +129,7 @@ class EnvConfig:
         battery_drain_rate: float = 0.0,
         min_thrust_efficiency: float = 0.0,
         wind_force: Any = (0.0, 0.0, 0.0),
+        quad_wind_force: Any = (0.0, 0.0, 0.0),
         impulses: Sequence[Mapping[str, Any]] | None = None,
         random_impulse_rate: float = 0.0,
         random_impulse_scale: float = 0.5,
@@ -173,8 +174,9 @@ class EnvConfig:
         self.substeps = int(substeps)
 
         self.disturbances = Disturbances(wind_force, battery_drain_rate, min_thrust_efficiency, impulses,
-                                         random_impulse_rate, random_impulse_scale)
+                                         random_impulse_rate, random_impulse_scale, quad_wind_force)
         self.load_force = self.disturbances.load_force
+        self.quad_force = self.disturbances.quad_force
 
         defaults = self.task.initial_ranges
         self.initial_position_range = _number(defaults[0] if initial_position_range is None else initial_position_range,
@@ -274,7 +276,7 @@ class EnvConfig:
         if self.disturbances.battery_drain_rate != 0.0:
             u = (eta * u[0], eta * u[1], eta * u[2])
         return _advance_components(s, u, self.load_force, p.quad_mass, m, p.cable_length, p.gravity,
-                                   gain if self.lagged else None, self.dt, self.substeps)
+                                   gain if self.lagged else None, self.dt, self.substeps, True, self.quad_force)
 
     def kick(self, s: Sequence[Any], load_dv: Sequence[Any], quad_dv: Sequence[Any], m: Any) -> tuple[Any, ...]:
         """Velocity kicks then the momentum-preserving projection onto Ω_x (see disturbances)."""
@@ -310,6 +312,9 @@ class EnvConfig:
             delivered = (eta * u[0], eta * u[1], eta * u[2])
         else:
             delivered = u
+        if self.quad_force is not None:
+            f = self.quad_force
+            delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
         tension = _tension_components(s, delivered, self.load_force, M, m, L)[3]  # (6), E1
 
         ep2 = epx * epx + epy * epy + epz * epz

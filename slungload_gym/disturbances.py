@@ -1,6 +1,7 @@
 """Disturbances: wind on the load, battery drain, scheduled and random velocity kicks.
 
-* Wind: a constant external force on the load [N], passed to the dynamics as ``load_force``.
+* Wind: constant external forces on the load and on the quad [N], passed to the dynamics as
+  ``load_force`` and ``f_quad`` (the quad's is not steered by the attitude loop).
 * Battery drain: thrust efficiency η(t) = max(exp(−rate·t), min_thrust_efficiency); the force
   delivered over a control period is η(t_k)·u_k, t_k the period's start.
 * Impulses: velocity kicks Δv on the load or the quad, as in Fig. 5. A scheduled kick at
@@ -92,8 +93,10 @@ class Disturbances:
 
     def __init__(self, wind_force: Any = (0.0, 0.0, 0.0), battery_drain_rate: float = 0.0,
                  min_thrust_efficiency: float = 0.0, impulses: Sequence[Mapping[str, Any]] | None = None,
-                 random_impulse_rate: float = 0.0, random_impulse_scale: float = 0.5) -> None:
+                 random_impulse_rate: float = 0.0, random_impulse_scale: float = 0.5,
+                 quad_wind_force: Any = (0.0, 0.0, 0.0)) -> None:
         self.wind_force = _vec3(wind_force, "wind_force")
+        self.quad_wind_force = _vec3(quad_wind_force, "quad_wind_force")
         self.battery_drain_rate = _nonneg(battery_drain_rate, "battery_drain_rate")
         self.min_thrust_efficiency = _nonneg(min_thrust_efficiency, "min_thrust_efficiency")
         if self.min_thrust_efficiency > 1.0:
@@ -107,6 +110,11 @@ class Disturbances:
     def load_force(self) -> tuple[float, float, float] | None:
         """The wind as the dynamics' ``load_force`` tuple, or None when it is zero (faster)."""
         return None if self.wind_force == (0.0, 0.0, 0.0) else self.wind_force
+
+    @property
+    def quad_force(self) -> tuple[float, float, float] | None:
+        """The wind on the quad as the dynamics' ``f_quad`` tuple, or None when it is zero."""
+        return None if self.quad_wind_force == (0.0, 0.0, 0.0) else self.quad_wind_force
 
     def thrust_efficiency(self, t: Any, ops: Any) -> Any:
         """η(t) = max(exp(−rate·t), min_thrust_efficiency); exactly 1 when the rate is 0."""

@@ -168,11 +168,14 @@ def _fx_components(s, u, f_load, M, m, L, g):
     )
 
 
-def _fxbar_components(s, u, f_load, M, m, L, g, attitude_gain):
-    """The augmented vector field (21): thrust (uᵀr)r and ṙ = k̄·Π(r)·u/|u|."""
+def _fxbar_components(s, u, f_load, M, m, L, g, attitude_gain, f_quad=None):
+    """The augmented vector field (21): thrust (uᵀr)r (plus an external force f_quad on the
+    quad, e.g. wind) and ṙ = k̄·Π(r)·u/|u|."""
     rx, ry, rz = s[12], s[13], s[14]
     along = u[0] * rx + u[1] * ry + u[2] * rz
     thrust = (along * rx, along * ry, along * rz)
+    if f_quad is not None:
+        thrust = (thrust[0] + f_quad[0], thrust[1] + f_quad[1], thrust[2] + f_quad[2])
     derivs = _fx_components(s, thrust, f_load, M, m, L, g)
     gain_over_norm = attitude_gain / (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) ** 0.5
     # Π(r)u = u − (rᵀu) r
@@ -183,7 +186,7 @@ def _fxbar_components(s, u, f_load, M, m, L, g, attitude_gain):
     )
 
 
-def _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps):
+def _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad=None):
     """Fixed-step RK4 with zero-order-hold inputs, over `substeps` steps of dt/substeps.
 
     List comprehensions, no closures: this loop is the single env's hot path on Python floats.
@@ -194,7 +197,7 @@ def _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps):
     if attitude_gain is None:
         rhs, extra = _fx_components, ()
     else:
-        rhs, extra = _fxbar_components, (attitude_gain,)
+        rhs, extra = _fxbar_components, (attitude_gain, f_quad)
     for _ in range(substeps):
         k1 = rhs(s, u, f_load, M, m, L, g, *extra)
         k2 = rhs([a + half * b for a, b in zip(s, k1)], u, f_load, M, m, L, g, *extra)
@@ -239,30 +242,29 @@ def _project_components(s, M, m, L):
     return out
 
 
-def _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project):
+def _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project, f_quad=None):
     """_advance_components for (21): RK4 in centre-of-mass/cable coordinates, r included."""
     total = M + m
     quad_share, load_share = m / total, M / total
     ux, uy, uz = u[0], u[1], u[2]
     gain_over_norm = attitude_gain / (ux * ux + uy * uy + uz * uz) ** 0.5
     inv_L = 1.0 / L
-    if f_load is None:
-        fx = fy = fz = 0.0
-    else:
-        fx, fy, fz = f_load[0], f_load[1], f_load[2]
+    fx, fy, fz = (0.0, 0.0, 0.0) if f_load is None else (f_load[0], f_load[1], f_load[2])
+    qfx, qfy, qfz = (0.0, 0.0, 0.0) if f_quad is None else (f_quad[0], f_quad[1], f_quad[2])
 
     def rhs(y):
         # y = (c, ċ, d, ḋ, r)
         rx, ry, rz = y[12], y[13], y[14]
         along = ux * rx + uy * ry + uz * rz
         tx, ty, tz = along * rx, along * ry, along * rz  # the thrust (uᵀr)r of (21)
-        qx, qy, qz = tx / M - fx / m, ty / M - fy / m, tz / M - fz / m
+        Fx, Fy, Fz = tx + qfx, ty + qfy, tz + qfz  # all non-gravity forces on the quad
+        qx, qy, qz = Fx / M - fx / m, Fy / M - fy / m, Fz / M - fz / m
         nx, ny, nz = y[6] * inv_L, y[7] * inv_L, y[8] * inv_L
         wx, wy, wz = y[9], y[10], y[11]
         c = qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
         return [
             y[3], y[4], y[5],
-            (tx + fx) / total, (ty + fy) / total, (tz + fz) / total - g,
+            (Fx + fx) / total, (Fy + fy) / total, (Fz + fz) / total - g,
             wx, wy, wz,
             qx - c * nx, qy - c * ny, qz - c * nz,
             gain_over_norm * (ux - tx), gain_over_norm * (uy - ty), gain_over_norm * (uz - tz),  # k̄Π(r)u/|u|
@@ -302,7 +304,7 @@ def _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, proje
     )
 
 
-def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True):
+def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True, f_quad=None):
     """One control period under the held force: `substeps` RK4 steps, then the projection.
 
     Without the attitude loop the state is split, by a linear change of variables, into the
@@ -314,9 +316,14 @@ def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, p
 
     With the attitude loop (21) the thrust (uᵀr)r varies with r, so RK4 runs on
     (c, ċ, d, ḋ, r) with q = (uᵀr)r/M − f_load/m (:func:`_lagged_advance`).
+
+    ``f_quad`` is an external force on the quad (wind), added to the thrust; ``f_load`` acts on
+    the load.
     """
     if attitude_gain is not None:
-        return _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project)
+        return _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project, f_quad)
+    if f_quad is not None:
+        u = (u[0] + f_quad[0], u[1] + f_quad[1], u[2] + f_quad[2])
     total = M + m
     quad_share, load_share = m / total, M / total
     ux, uy, uz = u[0], u[1], u[2]
@@ -448,15 +455,17 @@ def f_x(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams(), *, load_for
 
 
 def f_xbar(xbar: Any, u: Any, attitude_gain: Any, params: SlungLoadParams = SlungLoadParams(), *,
-           load_force: Any = None, load_mass: Any = None) -> np.ndarray:
-    """The augmented vector field (21): f_x(x, (uᵀr)r) and ṙ = k̄·Π(r)·u/|u|; shape (..., 15)."""
+           load_force: Any = None, load_mass: Any = None, quad_force: Any = None) -> np.ndarray:
+    """The augmented vector field (21): f_x(x, (uᵀr)r + quad_force) and ṙ = k̄·Π(r)·u/|u|;
+    shape (..., 15). ``quad_force`` is an external force on the quad (wind), not steered by r."""
     xbar = _as_state(xbar, (AUGMENTED_STATE_DIM,))
     u = _as_vec3(u, "force")
     shape = np.broadcast_shapes(xbar.shape[:-1], u.shape[:-1])
     M, m, L, g = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
     gain = np.asarray(attitude_gain, dtype=np.float64)
-    return _join(_fxbar_components(_split(xbar), _split(u), f_load, M, m, L, g, gain), shape)
+    f_quad = None if quad_force is None else _split(_as_vec3(quad_force, "quad_force"))
+    return _join(_fxbar_components(_split(xbar), _split(u), f_load, M, m, L, g, gain, f_quad), shape)
 
 
 def cable_angles(n: Any) -> np.ndarray:
@@ -565,10 +574,11 @@ def project_to_manifold(x: Any, params: SlungLoadParams = SlungLoadParams(), *,
 
 def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadParams(), *,
               substeps: int = DEFAULT_SUBSTEPS, attitude_gain: Any = None, load_force: Any = None,
-              load_mass: Any = None, project: bool = True) -> np.ndarray:
+              load_mass: Any = None, project: bool = True, quad_force: Any = None) -> np.ndarray:
     """Advance x by dt under the held force u: `substeps` RK4 steps, then the projection.
 
     With ``attitude_gain`` set, x must be the augmented (..., 15) state and (21) is integrated.
+    ``load_force`` and ``quad_force`` are external forces (wind) on the load and on the quad.
     """
     x = _as_state(x, (STATE_DIM,) if attitude_gain is None else (AUGMENTED_STATE_DIM,))
     u = _as_vec3(u, "force")
@@ -578,7 +588,9 @@ def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadPara
     M, m, L, g = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
     gain = None if attitude_gain is None else np.asarray(attitude_gain, dtype=np.float64)
-    s = _advance_components(_split(x), _split(u), f_load, M, m, L, g, gain, float(dt), int(substeps), project)
+    f_quad = None if quad_force is None else _split(_as_vec3(quad_force, "quad_force"))
+    s = _advance_components(_split(x), _split(u), f_load, M, m, L, g, gain, float(dt), int(substeps), project,
+                            f_quad)
     return _join(s, shape)
 
 

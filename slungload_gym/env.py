@@ -41,7 +41,7 @@ class SlungLoadEnv(gym.Env):
     reference p_ref(t), v_ref(t) (``task``): hover at a set point (the paper's problem), the
     Fig. 6 square, a circle, or constant-velocity tracking (Remark 1). Optional disturbances:
     unknown load mass (Remark 2), attitude-control lag (Section VI), battery drain (Fig. 7),
-    wind on the load, scheduled/random velocity kicks (Fig. 5).
+    wind on the load and on the quad, scheduled/random velocity kicks (Fig. 5).
 
     ## Action Space
 
@@ -137,7 +137,8 @@ class SlungLoadEnv(gym.Env):
     * ``control_period`` (float, 0.02 s), ``substeps`` (int, 3): RK4 steps per period (energy drift ≤ 1e-8 and error vs DOP853 ~1e-7 m over 10 s).
     * ``battery_drain_rate`` (float, 0 1/s) and ``min_thrust_efficiency`` (float, 0): η(t) =
       max(exp(−rate·t), floor); the delivered force over a period is η(t_k)·u_k.
-    * ``wind_force`` (3-vector, 0 N): constant external force on the load.
+    * ``wind_force`` (3-vector, 0 N): constant external force on the load; ``quad_wind_force``
+      (3-vector, 0 N): on the quad (added to the thrust, not steered by the attitude loop).
     * ``impulses`` (list of dict(time, body="load"|"quad", delta_velocity)): scheduled kicks,
       applied at the first control instant ≥ time, then projected onto Ω_x (momentum kept,
       radial relative velocity removed); ``random_impulse_rate`` (1/s, Poisson, 0) with
@@ -174,6 +175,7 @@ class SlungLoadEnv(gym.Env):
         battery_drain_rate: float = 0.0,
         min_thrust_efficiency: float = 0.0,
         wind_force: Any = (0.0, 0.0, 0.0),
+        quad_wind_force: Any = (0.0, 0.0, 0.0),
         impulses: Sequence[Mapping[str, Any]] | None = None,
         random_impulse_rate: float = 0.0,
         random_impulse_scale: float = 0.5,
@@ -198,7 +200,7 @@ class SlungLoadEnv(gym.Env):
             params=params, load_mass=load_mass, nominal_params=nominal_params, attitude_gain=attitude_gain,
             task=task, task_kwargs=task_kwargs, control_period=control_period, substeps=substeps,
             battery_drain_rate=battery_drain_rate, min_thrust_efficiency=min_thrust_efficiency,
-            wind_force=wind_force, impulses=impulses, random_impulse_rate=random_impulse_rate,
+            wind_force=wind_force, quad_wind_force=quad_wind_force, impulses=impulses, random_impulse_rate=random_impulse_rate,
             random_impulse_scale=random_impulse_scale, initial_position_range=initial_position_range,
             initial_swing_range=initial_swing_range, initial_velocity_range=initial_velocity_range,
             position_weight=position_weight, velocity_weight=velocity_weight, swing_weight=swing_weight,

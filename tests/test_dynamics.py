@@ -396,3 +396,26 @@ def test_lag_model_agrees_with_dop853_and_converges_at_fourth_order():
     assert errors[1] < 1e-6
     for coarse, fine in zip(errors, errors[1:]):
         assert 12.0 < coarse / fine < 20.0
+
+
+def test_wind_on_the_quad_agrees_with_dop853_with_and_without_lag():
+    u = np.array([0.3, 0.1, PARAMS.hover_force])
+    quad_wind = np.array([-0.5, 0.3, 0.2])
+    x0 = swinging_state()
+    x = x0
+    for _ in range(250):
+        x = D.integrate(x, u, 0.02, PARAMS, quad_force=quad_wind)
+    reference = solve_ivp(lambda t, y: D.f_x(y, u + quad_wind, PARAMS), (0.0, 5.0), x0, method="DOP853",
+                          rtol=1e-12, atol=1e-12).y[:, -1]
+    assert np.max(np.abs(x - reference)) < 1e-6
+    xbar0 = np.concatenate([x0, D.direction_from_angles([0.2, -0.1])])
+    xbar = xbar0
+    for _ in range(250):
+        xbar = D.integrate(xbar, u, 0.02, PARAMS, attitude_gain=3.0, quad_force=quad_wind)
+    reference = solve_ivp(lambda t, y: D.f_xbar(y, u, 3.0, PARAMS, quad_force=quad_wind), (0.0, 5.0), xbar0,
+                          method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    assert np.max(np.abs(xbar - reference)) < 1e-6
+    # The wind is not steered by r: f_xbar's mechanical part is f_x under (uᵀr)r + wind.
+    r = xbar0[12:15]
+    np.testing.assert_allclose(D.f_xbar(xbar0, u, 3.0, PARAMS, quad_force=quad_wind)[:12],
+                               D.f_x(x0, (u @ r) * r + quad_wind, PARAMS), atol=1e-13)

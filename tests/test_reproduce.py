@@ -126,3 +126,17 @@ def test_reference_policy_matches_controller_on_state_and_batches():
         policy.predict(np.zeros(5))
     with pytest.raises(ValueError, match="NaN"):
         policy.predict(np.full(12, np.nan))
+
+
+def test_constant_wind_on_the_quad_gives_the_analytic_hover_offset():
+    """No horizontal integral in (14): at rest the cable is vertical and −M k_p σ(e, σ_p) balances
+    the wind F, so the load settles at e = σ⁻¹(F/(M k_p), σ_p) downwind, at the target height."""
+    wind = 1.0
+    a, policy, traj = hover_rollout(60.0, quad_wind_force=(wind, 0.0, 0.0))
+    gains, params = PaperGains(), SlungLoadParams()
+    y = wind / (params.M * gains.kp_h)
+    expected = gains.sigma_p_h * y / math.sqrt(gains.sigma_p_h ** 2 - y ** 2)
+    final = a["state"][-1]
+    assert final[0] - TARGET[0] == pytest.approx(expected, rel=1e-3)
+    assert abs(final[1] - TARGET[1]) < 1e-6 and abs(final[2] - TARGET[2]) < 1e-3
+    assert abs(final[6] - final[0]) < 1e-6  # cable vertical
