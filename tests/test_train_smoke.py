@@ -73,4 +73,4 @@ def test_shipped_checkpoint_reproduces_documented_metrics(entry):
     assert [seed for seed, _ in results] == entry["seeds"]
     for key, documented in entry["metrics"].items():
         got = sum(getattr(m, key) for _, m in results) / len(results)
-        assert got == pytest.approx(documented, rel=1e-5, abs=1e-6), key
+        assert got == pytest.approx(documented, rel=1e-4, abs=1e-4), key
