@@ -110,8 +110,13 @@ def results_tables(suite_result: dict, checkpoints: Sequence[dict],
         lines.append("| policy | seeds | " + " | ".join(t for _, t, _ in metrics) + " |")
         lines.append("|---|---|" + "---|" * len(metrics))
         for g in sorted(rows, key=lambda g: (g["group"] != "reference", g["group"])):
-            cells = [f"{g['metrics'][k]['mean']:.{d}f} ± {g['metrics'][k]['std']:.{d}f}" for k, _, d in metrics]
-            lines.append(f"| {g['group']} | {len(g['members'])} | " + " | ".join(cells) + " |")
+            source, mark = g["metrics"], ""
+            if len(g["members"]) == 1:  # a single policy: ± over its episodes instead of over seeds
+                source = next(s["metrics"] for s in suite_result["summaries"]
+                              if s["policy"] == g["members"][0] and s["scenario"] == scenario)
+                mark = " (± over episodes)"
+            cells = [f"{source[k]['mean']:.{d}f} ± {source[k]['std']:.{d}f}" for k, _, d in metrics]
+            lines.append(f"| {g['group']}{mark} | {len(g['members'])} | " + " | ".join(cells) + " |")
     lines.append("\n#### Training runs\n")
     lines.append("| checkpoint | scenario | steps | wall time [s] | steps/s |")
     lines.append("|---|---|---|---|---|")

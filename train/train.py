@@ -328,7 +328,7 @@ def plot_learning_curves(run_dirs: Sequence[Path], png: Path, title: str = "", l
             ax.plot(data["timesteps"], data["results"].mean(axis=1), color=colour, lw=2, marker="o", ms=3,
                     label=f"{name} (eval)")
     if reference_return is not None:
-        ax.axhline(reference_return, color="k", ls="--", lw=1, label="reference controller")
+        ax.axhline(reference_return, color="k", ls="--", lw=1, label="reference controller (suite test seeds)")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("episode return")
     ax.set_title(title or "learning curve")
