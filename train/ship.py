@@ -77,18 +77,25 @@ def ship(run_dirs: Sequence[Path], dest: Path, suite: bool = False, which: str =
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m train.ship", description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", help="run directories written by slungload train")
+    parser.add_argument("runs", nargs="*", help="run directories written by slungload train")
+    parser.add_argument("--tables", metavar="PATH", default=None,
+                        help="only write the markdown tables of <dest>/suite_results.json + results.json to PATH")
     parser.add_argument("--dest", default=str(Path(__file__).resolve().parents[1] / "baselines" / "checkpoints"))
     parser.add_argument("--suite", action="store_true", help="also evaluate everything across the whole suite")
     parser.add_argument("--which", choices=("best", "final"), default="best",
                         help="ship EvalCallback's best model (validation seeds, disjoint from the suite's) or the final one")
     args = parser.parse_args(argv)
+    if args.tables:
+        dest = Path(args.dest)
+        suite_result = json.loads((dest / "suite_results.json").read_text())
+        checkpoints = json.loads((dest / "results.json").read_text())["checkpoints"]
+        Path(args.tables).write_text(results_tables(suite_result, checkpoints))
+        return 0
+    if not args.runs:
+        parser.error("give run directories (or --tables PATH)")
     ship([Path(r) for r in args.runs], Path(args.dest), suite=args.suite, which=args.which)
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 def results_tables(suite_result: dict, checkpoints: Sequence[dict],
@@ -124,3 +131,7 @@ def results_tables(suite_result: dict, checkpoints: Sequence[dict],
         lines.append(f"| {e['file']} | {e['scenario']} | {e['timesteps']} | {e['wall_time_s']:.0f} | "
                      f"{e['timesteps'] / max(e['wall_time_s'], 1e-9):.0f} |")
     return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
