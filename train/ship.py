@@ -102,6 +102,8 @@ def results_tables(suite_result: dict, checkpoints: Sequence[dict],
                    metrics: Sequence[tuple[str, str, int]] = (("success", "success", 2), ("rmse", "RMSE [m]", 3),
                                                               ("final_error", "final err [m]", 3),
                                                               ("max_swing_deg", "max swing [°]", 1),
+                                                              ("settling_time", "settle [s]", 2),
+                                                              ("effort", "effort [N²]", 2),
                                                               ("episode_return", "return", 1))) -> str:
     """Markdown: per scenario, one row per group (mean ± std over its seeds), plus training wall times."""
     lines = []
