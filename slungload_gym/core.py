@@ -21,7 +21,7 @@ from . import dynamics
 from .control import PaperController, PaperGains
 from .disturbances import IMPULSE_TIME_TOLERANCE, Disturbances
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _advance_components, _project_components, _tension_components
-from .tasks import Task, make_task
+from .tasks import ARRAY_OPS, Task, make_task
 
 __all__ = [
     "EnvConfig",
@@ -459,15 +459,21 @@ class EnvConfig:
         if "state" in overrides:
             x = overrides["state"].copy()
         else:
-            p_ref, v_ref = self.task.reference_array(np.zeros(n), q)
-            load_pos = p_ref + offset
-            direction = dynamics.direction_from_angles(angles)
-            w = swing_velocity - np.sum(swing_velocity * direction, axis=1, keepdims=True) * direction
-            v = v_ref + load_velocity
-            parts = [load_pos, v, load_pos + p.cable_length * direction, v + w]
+            # Component arithmetic (this runs at every autoreset of the vector env).
+            p_ref, v_ref = self.task.reference(np.zeros(n), tuple(np.asarray(q, dtype=np.float64).T), ARRAY_OPS)
+            phi, theta = angles[:, 0], angles[:, 1]
+            cos_phi = np.cos(phi)
+            direction = (cos_phi * np.sin(theta), -np.sin(phi), cos_phi * np.cos(theta))  # n̂ of (8)
+            sv = swing_velocity.T
+            radial = sv[0] * direction[0] + sv[1] * direction[1] + sv[2] * direction[2]
+            L = p.cable_length
+            load_pos = [p_ref[i] + offset[:, i] for i in range(3)]
+            v = [v_ref[i] + load_velocity[:, i] for i in range(3)]
+            components = (*load_pos, *v, *[load_pos[i] + L * direction[i] for i in range(3)],
+                          *[v[i] + (sv[i] - radial * direction[i]) for i in range(3)])
             if self.lagged:
-                parts.append(np.tile([0.0, 0.0, 1.0], (n, 1)))  # r starts at e3, the hover thrust direction
-            x = dynamics.project_to_manifold(np.concatenate(parts, axis=1), p, load_mass=mass)
+                components += (0.0, 0.0, 1.0)  # r starts at e3, the hover thrust direction
+            x = dynamics._join(dynamics._project_components(components, p.quad_mass, mass, L), (n,))
         return {"load_mass": mass, "attitude_gain": gain, "task_params": q, "state": x}
 
     def scheduled_kicks(self, pointer: Any, t: Any) -> tuple[list, list, Any, Any]:
