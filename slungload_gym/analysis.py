@@ -798,8 +798,8 @@ def _print_report(report: dict[str, Any], out=None) -> None:
         print("eigenvalues: " + ", ".join(f"{re:+.4f}{im:+.4f}j" for re, im in sec["eigenvalues"]), file=out)
         for axis in AXES:
             print(f"  {axis} chain: {_format_poly(sec['chain_polynomials'][axis])}", file=out)
-            print(f"     roots: " + ", ".join(f"{re:+.4f}{im:+.4f}j" for re, im in sec["chain_roots"][axis]), file=out)
-            print(f"     Routh first column: [" + ", ".join(f"{v:.6g}" for v in sec["routh_first_column"][axis])
+            print("     roots: " + ", ".join(f"{re:+.4f}{im:+.4f}j" for re, im in sec["chain_roots"][axis]), file=out)
+            print("     Routh first column: [" + ", ".join(f"{v:.6g}" for v in sec["routh_first_column"][axis])
                   + f"]  ({sec['routh_sign_changes'][axis]} sign changes)", file=out)
     w = report["attitude_gain_window"]
     print("\n== Critical attitude gain (exact, from the quintic; E7)", file=out)

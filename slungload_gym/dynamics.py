@@ -207,6 +207,53 @@ def _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_qua
     return s
 
 
+def _from_cable_coordinates(c, cv, d, w, r, M, m, L, project):
+    """Rebuild (p, v, P, V[, r]) from the centre of mass c, its velocity cv, the cable vector
+    d = P − p and its rate w = V − v (3-tuples of components; r a 3-tuple or None).
+
+    With ``project``, this is the closest return to Ω_x that keeps the centre of mass's position
+    and momentum: d is rescaled to length L, the radial part of w removed, and r renormalised.
+    """
+    total = M + m
+    quad_share, load_share = m / total, M / total  # the quad sits m/(M+m)·L above the centre of mass
+    dx, dy, dz = d
+    wx, wy, wz = w
+    if project:
+        inv_length = 1.0 / (dx * dx + dy * dy + dz * dz) ** 0.5
+        nx, ny, nz = dx * inv_length, dy * inv_length, dz * inv_length
+        radial = wx * nx + wy * ny + wz * nz
+        wx, wy, wz = wx - radial * nx, wy - radial * ny, wz - radial * nz
+        dx, dy, dz = L * nx, L * ny, L * nz
+    cx, cy, cz = c
+    mx, my, mz = cv
+    out = (
+        cx - load_share * dx, cy - load_share * dy, cz - load_share * dz,
+        mx - load_share * wx, my - load_share * wy, mz - load_share * wz,
+        cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz,
+        mx + quad_share * wx, my + quad_share * wy, mz + quad_share * wz,
+    )
+    if r is not None:
+        rx, ry, rz = r
+        if project:
+            inv_norm = 1.0 / (rx * rx + ry * ry + rz * rz) ** 0.5
+            rx, ry, rz = rx * inv_norm, ry * inv_norm, rz * inv_norm
+        out = out + (rx, ry, rz)
+    return out
+
+
+def _to_cable_coordinates(s, M, m):
+    """(c, cv, d, w) of a state: centre of mass, its velocity, cable vector P − p and its rate."""
+    total = M + m
+    quad_share, load_share = m / total, M / total
+    c = (load_share * s[6] + quad_share * s[0], load_share * s[7] + quad_share * s[1],
+         load_share * s[8] + quad_share * s[2])
+    cv = (load_share * s[9] + quad_share * s[3], load_share * s[10] + quad_share * s[4],
+          load_share * s[11] + quad_share * s[5])
+    d = (s[6] - s[0], s[7] - s[1], s[8] - s[2])
+    w = (s[9] - s[3], s[10] - s[4], s[11] - s[5])
+    return c, cv, d, w
+
+
 def _project_components(s, M, m, L):
     """Closest return to Ω_x that keeps the centre of mass's position and momentum.
 
@@ -214,38 +261,13 @@ def _project_components(s, M, m, L):
     the relative velocity is removed while the total momentum is kept. In the augmented model r
     is renormalised.
     """
-    total = M + m
-    dx, dy, dz = s[6] - s[0], s[7] - s[1], s[8] - s[2]
-    length = (dx * dx + dy * dy + dz * dz) ** 0.5
-    nx, ny, nz = dx / length, dy / length, dz / length
-    cx = (M * s[6] + m * s[0]) / total
-    cy = (M * s[7] + m * s[1]) / total
-    cz = (M * s[8] + m * s[2]) / total
-    mx = (M * s[9] + m * s[3]) / total
-    my = (M * s[10] + m * s[4]) / total
-    mz = (M * s[11] + m * s[5]) / total
-    wx, wy, wz = s[9] - s[3], s[10] - s[4], s[11] - s[5]
-    radial = wx * nx + wy * ny + wz * nz
-    wx, wy, wz = wx - radial * nx, wy - radial * ny, wz - radial * nz
-    quad_share = m / total  # the quad sits m/(M+m)·L above the centre of mass
-    load_share = M / total
-    out = (
-        cx - load_share * L * nx, cy - load_share * L * ny, cz - load_share * L * nz,
-        mx - load_share * wx, my - load_share * wy, mz - load_share * wz,
-        cx + quad_share * L * nx, cy + quad_share * L * ny, cz + quad_share * L * nz,
-        mx + quad_share * wx, my + quad_share * wy, mz + quad_share * wz,
-    )
-    if len(s) > 12:
-        rx, ry, rz = s[12], s[13], s[14]
-        r_norm = (rx * rx + ry * ry + rz * rz) ** 0.5
-        out = out + (rx / r_norm, ry / r_norm, rz / r_norm)
-    return out
+    c, cv, d, w = _to_cable_coordinates(s, M, m)
+    return _from_cable_coordinates(c, cv, d, w, tuple(s[12:15]) if len(s) > 12 else None, M, m, L, True)
 
 
 def _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project, f_quad=None):
     """_advance_components for (21): RK4 in centre-of-mass/cable coordinates, r included."""
     total = M + m
-    quad_share, load_share = m / total, M / total
     ux, uy, uz = u[0], u[1], u[2]
     gain_over_norm = attitude_gain / (ux * ux + uy * uy + uz * uz) ** 0.5
     inv_L = 1.0 / L
@@ -270,15 +292,8 @@ def _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, proje
             gain_over_norm * (ux - tx), gain_over_norm * (uy - ty), gain_over_norm * (uz - tz),  # k̄Π(r)u/|u|
         ]
 
-    y = [
-        load_share * s[6] + quad_share * s[0], load_share * s[7] + quad_share * s[1],
-        load_share * s[8] + quad_share * s[2],
-        load_share * s[9] + quad_share * s[3], load_share * s[10] + quad_share * s[4],
-        load_share * s[11] + quad_share * s[5],
-        s[6] - s[0], s[7] - s[1], s[8] - s[2],
-        s[9] - s[3], s[10] - s[4], s[11] - s[5],
-        s[12], s[13], s[14],
-    ]
+    c, cv, d, w = _to_cable_coordinates(s, M, m)
+    y = [*c, *cv, *d, *w, s[12], s[13], s[14]]
     h = dt / substeps
     half, sixth = 0.5 * h, h / 6.0
     for _ in range(substeps):
@@ -287,21 +302,7 @@ def _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, proje
         k3 = rhs([a + half * b for a, b in zip(y, k2)])
         k4 = rhs([a + h * b for a, b in zip(y, k3)])
         y = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
-    cx, cy, cz, cvx, cvy, cvz, dx, dy, dz, wx, wy, wz, rx, ry, rz = y
-    if project:  # as _project_components: |d| = L, no radial ḋ, |r| = 1
-        scale = L / (dx * dx + dy * dy + dz * dz) ** 0.5
-        dx, dy, dz = dx * scale, dy * scale, dz * scale
-        radial = (wx * dx + wy * dy + wz * dz) * (inv_L * inv_L)
-        wx, wy, wz = wx - radial * dx, wy - radial * dy, wz - radial * dz
-        r_norm = (rx * rx + ry * ry + rz * rz) ** 0.5
-        rx, ry, rz = rx / r_norm, ry / r_norm, rz / r_norm
-    return (
-        cx - load_share * dx, cy - load_share * dy, cz - load_share * dz,
-        cvx - load_share * wx, cvy - load_share * wy, cvz - load_share * wz,
-        cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz,
-        cvx + quad_share * wx, cvy + quad_share * wy, cvz + quad_share * wz,
-        rx, ry, rz,
-    )
+    return _from_cable_coordinates(y[0:3], y[3:6], y[6:9], y[9:12], y[12:15], M, m, L, project)
 
 
 def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True, f_quad=None):
@@ -325,7 +326,6 @@ def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, p
     if f_quad is not None:
         u = (u[0] + f_quad[0], u[1] + f_quad[1], u[2] + f_quad[2])
     total = M + m
-    quad_share, load_share = m / total, M / total
     ux, uy, uz = u[0], u[1], u[2]
     if f_load is None:
         qx, qy, qz = ux / M, uy / M, uz / M
@@ -335,17 +335,12 @@ def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, p
         ax = (ux + f_load[0]) / total
         ay = (uy + f_load[1]) / total
         az = (uz + f_load[2]) / total - g
+    (cx, cy, cz), (cvx, cvy, cvz), (dx, dy, dz), (wx, wy, wz) = _to_cable_coordinates(s, M, m)
     # Centre of mass: exact under constant acceleration.
-    cvx, cvy, cvz = load_share * s[9] + quad_share * s[3], load_share * s[10] + quad_share * s[4], \
-        load_share * s[11] + quad_share * s[5]
     half_dt2 = 0.5 * dt * dt
-    cx = load_share * s[6] + quad_share * s[0] + cvx * dt + ax * half_dt2
-    cy = load_share * s[7] + quad_share * s[1] + cvy * dt + ay * half_dt2
-    cz = load_share * s[8] + quad_share * s[2] + cvz * dt + az * half_dt2
+    cx, cy, cz = cx + cvx * dt + ax * half_dt2, cy + cvy * dt + ay * half_dt2, cz + cvz * dt + az * half_dt2
     cvx, cvy, cvz = cvx + ax * dt, cvy + ay * dt, cvz + az * dt
     # Cable vector: RK4 on (d, w).
-    dx, dy, dz = s[6] - s[0], s[7] - s[1], s[8] - s[2]
-    wx, wy, wz = s[9] - s[3], s[10] - s[4], s[11] - s[5]
     inv_L = 1.0 / L
     h = dt / substeps
     half, sixth = 0.5 * h, h / 6.0
@@ -369,17 +364,7 @@ def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, p
         wx = wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x)
         wy = wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y)
         wz = wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z)
-    if project:  # the projection of _project_components, in these coordinates
-        scale = L / (dx * dx + dy * dy + dz * dz) ** 0.5
-        dx, dy, dz = dx * scale, dy * scale, dz * scale
-        radial = (wx * dx + wy * dy + wz * dz) * (inv_L * inv_L)
-        wx, wy, wz = wx - radial * dx, wy - radial * dy, wz - radial * dz
-    return (
-        cx - load_share * dx, cy - load_share * dy, cz - load_share * dz,
-        cvx - load_share * wx, cvy - load_share * wy, cvz - load_share * wz,
-        cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz,
-        cvx + quad_share * wx, cvy + quad_share * wy, cvz + quad_share * wz,
-    )
+    return _from_cable_coordinates((cx, cy, cz), (cvx, cvy, cvz), (dx, dy, dz), (wx, wy, wz), None, M, m, L, project)
 
 
 # ---------------------------------------------------------------------------------------------
