@@ -333,7 +333,8 @@ def plot_learning_curves(run_dirs: Sequence[Path], png: Path, title: str = "", l
     ax.set_ylabel("episode return")
     ax.set_title(title or "learning curve")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    if ax.get_legend_handles_labels()[0]:  # a short run may have no evaluation yet
+        ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     png = Path(png)
     png.parent.mkdir(parents=True, exist_ok=True)
