@@ -230,6 +230,7 @@ class SlungLoadEnv(gym.Env):
         self._s: tuple[float, ...] | None = None
         self._renderer = None
         self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
+        self._drawn_force: tuple[float, float, float] | None = None  # last commanded force, for render
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -345,6 +346,7 @@ class SlungLoadEnv(gym.Env):
         obs = self._make_obs(obs_c, inside)
         self._last_obs = obs
         self._trail.clear()
+        self._drawn_force = None
         if self.render_mode is not None:
             self._trail.append(self._s[0:3])
         info = self._info(obs_c, terms, tension, 0, p_ref, v_ref, t, eta)
@@ -411,6 +413,7 @@ class SlungLoadEnv(gym.Env):
                           cfg.disturbances.thrust_efficiency(t, FLOAT_OPS) if self._drains else 1.0)
         if self.render_mode is not None:
             self._trail.append(s[0:3])
+            self._drawn_force = u
             if self.render_mode == "human":
                 self.render()
         return obs, float(reward), code != 0, False, info
@@ -448,7 +451,12 @@ class SlungLoadEnv(gym.Env):
             self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
                                                fps=self.metadata["render_fps"])
         p_ref, _ = self.reference()
-        r = self._s[12:15] if self._cfg.lagged else None
+        if self._cfg.lagged:
+            r = self._s[12:15]
+        elif self._drawn_force is not None:  # without the lag the quad points along the force
+            r = np.asarray(self._drawn_force) / np.linalg.norm(self._drawn_force)
+        else:
+            r = None
         frame = self._renderer.draw(np.array(self._s[0:3]), np.array(self._s[6:9]), r, p_ref,
                                     np.array(self._trail), self.time)
         return frame if self.render_mode == "rgb_array" else None

@@ -1,7 +1,7 @@
 """Matplotlib rendering of the quadrotor–load system (an optional dependency, imported lazily).
 
 A frame is 640×480 RGB (``(480, 640, 3)`` uint8): a side view (x–z) and a top view (x–y), each
-with the quad (a bar across its thrust direction, e3 without the lag), the cable, the load,
+with the quad (a bar across its thrust direction: r with the lag, else the last commanded force), the cable, the load,
 the reference position (a cross) and the load's trail.
 """
 
