@@ -64,7 +64,7 @@ class SlungLoadRenderer:
                 "axes": (i, j),
             }
         self._title = self.figure.suptitle("", fontsize=10)
-        self.figure.tight_layout()
+        self.figure.subplots_adjust(left=0.1, right=0.99, bottom=0.1, top=0.9, wspace=0.3)
 
     def draw(self, load_position: Any, quad_position: Any, thrust_direction: Any, target: Any,
              trail: Any, time: float) -> np.ndarray:
