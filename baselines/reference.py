@@ -23,17 +23,10 @@ from typing import Any, Callable
 import numpy as np
 
 from slungload_gym.control import PaperController, PaperGains
+from slungload_gym.core import controller_force, controller_integral_rate
 from slungload_gym.dynamics import SlungLoadParams
 
-__all__ = ["ReferencePolicy", "OBSERVATION_LAYOUT"]
-
-# The env's documented observation order (see SlungLoadEnv's docstring).
-OBSERVATION_LAYOUT = {
-    "load_position_error": slice(0, 3),
-    "load_velocity_error": slice(3, 6),
-    "cable_direction": slice(6, 9),
-    "relative_velocity": slice(9, 12),
-}
+__all__ = ["ReferencePolicy"]
 
 
 class ReferencePolicy:
@@ -72,9 +65,7 @@ class ReferencePolicy:
 
     def force(self, observation: Any, integral: Any) -> np.ndarray:
         """The requested force u_ξ^cl (..., 3) [N] for observations (..., 12|15) and ξ (...)."""
-        obs = np.asarray(observation, dtype=np.float64)
-        parts = {name: obs[..., s] for name, s in OBSERVATION_LAYOUT.items()}
-        return self.controller.force(integral=integral, **parts)
+        return controller_force(self.controller, observation, integral)
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -96,7 +87,7 @@ class ReferencePolicy:
             xi = np.where(np.asarray(episode_start, dtype=bool).reshape(-1), 0.0, xi)
         force = self.force(batch, xi)
         action = np.asarray(self.action_from_force(force), dtype=np.float32)
-        xi_next = xi + self.dt * self.controller.integral_rate(batch[:, OBSERVATION_LAYOUT["load_position_error"]], xi)
+        xi_next = xi + self.dt * controller_integral_rate(self.controller, batch, xi)
         if single:
             action = action.reshape(-1)
         return action, xi_next

@@ -31,6 +31,8 @@ __all__ = [
     "OBSERVATION_SLICES_LAG",
     "observation_slices",
     "split_observation",
+    "controller_force",
+    "controller_integral_rate",
 ]
 
 # Termination codes: index into TERMINATION_REASONS (0 = not terminated). Lower codes win.
@@ -63,6 +65,21 @@ def _clamp(value: Any) -> Any:
         return 0.0 if math.isnan(value) else math.copysign(_FLOAT_MAX, value)
     out = np.nan_to_num(value, nan=0.0, posinf=_FLOAT_MAX, neginf=-_FLOAT_MAX)
     return float(out) if np.ndim(out) == 0 else out
+
+
+def controller_force(controller: PaperController, observation: Any, integral: Any) -> np.ndarray:
+    """The paper's force (15) [N] from observations (..., 12|15) and ξ (...): the observation is
+    enough for the law, given the controller's nominal parameters."""
+    obs = np.asarray(observation, dtype=np.float64)
+    s = OBSERVATION_SLICES
+    return controller.force(obs[..., s["position_error"]], obs[..., s["velocity_error"]],
+                            obs[..., s["cable_direction"]], obs[..., s["relative_velocity"]], integral)
+
+
+def controller_integral_rate(controller: PaperController, observation: Any, integral: Any) -> np.ndarray:
+    """ξ̇ of (15) (E6: −e_z) from observations (..., 12|15)."""
+    obs = np.asarray(observation, dtype=np.float64)
+    return controller.integral_rate(obs[..., OBSERVATION_SLICES["position_error"]], integral)
 
 
 def observation_slices(lagged: bool) -> dict[str, slice]:

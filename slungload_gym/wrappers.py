@@ -36,14 +36,13 @@ import gymnasium as gym
 import numpy as np
 
 from .control import PaperController, PaperGains
+from .core import controller_force, controller_integral_rate
 
 __all__ = ["ResidualPaperControlWrapper", "ResidualPaperControlVectorWrapper", "XI_FEATURE_CLIP",
            "AUGMENTED_FEATURES"]
 
 XI_FEATURE_CLIP = 10.0
 AUGMENTED_FEATURES = 4
-# Fixed leading layout of the base observation (env.py): e_p, e_v, n, w [, r].
-_E_P, _E_V, _N, _W = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 
 
 def _residual_bound_array(residual_bound: Any) -> np.ndarray:
@@ -71,8 +70,7 @@ class _ResidualCore:
         self.xi_scale = gains.ki_z / gains.sigma_i_z
 
     def reference_force(self, obs: np.ndarray, xi: np.ndarray) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float64)
-        return self.controller.force(obs[..., _E_P], obs[..., _E_V], obs[..., _N], obs[..., _W], xi)
+        return controller_force(self.controller, obs, xi)
 
     def features(self, obs: np.ndarray, xi: np.ndarray) -> np.ndarray:
         """(…, 4) float32: reference force as base action, scaled ξ."""
@@ -100,7 +98,7 @@ class _ResidualCore:
 
     def advance_integral(self) -> None:
         """ξ ← ξ + dt·ξ̇(e_p) (E6), from the observation the force was computed on."""
-        self.xi = self.xi + self.dt * self.controller.integral_rate(self.last_obs[..., _E_P], self.xi)
+        self.xi = self.xi + self.dt * controller_integral_rate(self.controller, self.last_obs, self.xi)
 
 
 def _augmented_space(space: gym.spaces.Box, augment: bool) -> gym.spaces.Box:
