@@ -616,6 +616,15 @@ def _upper_half(roots: np.ndarray) -> np.ndarray:
     return roots[roots.imag >= -1e-12]
 
 
+def _save_figure(fig: Any, plt: Any, out_dir: str | Path, filename: str) -> Path:
+    fig.tight_layout()
+    path = Path(out_dir) / filename
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def plot_root_locus_k_theta(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
                             k_theta_range: tuple[float, float] = (-10.0, 4.0), num: int = 141,
                             out_dir: str | Path = "docs/figures",
@@ -656,12 +665,7 @@ def plot_root_locus_k_theta(params: SlungLoadParams = SlungLoadParams(), gains: 
                  f"M={params.M:g}, m={params.m:g}, L={params.L:g}", fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    path = Path(out_dir) / filename
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save_figure(fig, plt, out_dir, filename)
 
 
 def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
@@ -718,12 +722,7 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
     ax.set_xlim(left=max(ax.get_xlim()[0], -6.0))
     ax.grid(True, alpha=0.3)
     ax.legend(handles=handles, loc="upper left", fontsize=8)
-    fig.tight_layout()
-    path = Path(out_dir) / filename
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save_figure(fig, plt, out_dir, filename)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -33,6 +33,7 @@ __all__ = [
     "split_observation",
     "controller_force",
     "controller_integral_rate",
+    "ConfigAccessors",
 ]
 
 # Termination codes: index into TERMINATION_REASONS (0 = not terminated). Lower codes win.
@@ -511,3 +512,36 @@ class EnvConfig:
             any_due = any_due | due
             pointer = pointer + due
         return load, quad, any_due, pointer
+
+
+class ConfigAccessors:
+    """The accessors that the single and the vector env share; both keep an ``EnvConfig`` in ``_cfg``."""
+
+    _cfg: EnvConfig
+
+    @property
+    def config(self) -> EnvConfig:
+        return self._cfg
+
+    @property
+    def task(self) -> Task:
+        return self._cfg.task
+
+    @property
+    def dt(self) -> float:
+        """The control period [s]."""
+        return self._cfg.dt
+
+    @property
+    def nominal_params(self) -> SlungLoadParams:
+        """The parameters the force box (and, by default, the reference controller) assume."""
+        return self._cfg.nominal_params
+
+    def force_from_action(self, action: Any) -> np.ndarray:
+        return self._cfg.force_from_action(action)
+
+    def action_from_force(self, force: Any) -> np.ndarray:
+        return self._cfg.action_from_force(force)
+
+    force_from_action.__doc__ = EnvConfig.force_from_action.__doc__
+    action_from_force.__doc__ = EnvConfig.action_from_force.__doc__

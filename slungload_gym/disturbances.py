@@ -22,6 +22,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .tasks import _vec3 as _finite_vec3
+
 __all__ = ["Impulse", "parse_impulses", "Disturbances", "IMPULSE_TIME_TOLERANCE", "BODIES"]
 
 IMPULSE_TIME_TOLERANCE = 1e-9  # [s]
@@ -69,13 +71,8 @@ def parse_impulses(impulses: Sequence[Mapping[str, Any] | Impulse] | None) -> tu
 
 
 def _vec3(value: Any, name: str) -> tuple[float, float, float]:
-    try:
-        arr = np.asarray(value, dtype=np.float64).reshape(3)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a 3-vector, got {value!r}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return tuple(float(c) for c in arr)
+    """A finite 3-vector as a tuple of floats (validated by the tasks' checker)."""
+    return tuple(float(c) for c in _finite_vec3(value, name))
 
 
 def _nonneg(value: Any, name: str) -> float:

@@ -14,6 +14,7 @@ from .core import (
     OBSERVATION_SLICES,
     OBSERVATION_SLICES_LAG,
     TERMINATION_REASONS,
+    ConfigAccessors,
     EnvConfig,
     observation_slices,
     split_observation,
@@ -27,7 +28,7 @@ __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "spli
 _TRAIL_LENGTH = 250
 
 
-class SlungLoadEnv(gym.Env):
+class SlungLoadEnv(ConfigAccessors, gym.Env):
     r"""A quadrotor lifting a point-mass load on a rigid cable (Pereira & Dimarogonas).
 
     ## Description
@@ -234,28 +235,11 @@ class SlungLoadEnv(gym.Env):
 
     # ------------------------------------------------------------------------------------------
     @property
-    def config(self) -> EnvConfig:
-        return self._cfg
-
-    @property
-    def task(self) -> Task:
-        return self._cfg.task
-
-    @property
-    def dt(self) -> float:
-        """The control period [s]."""
-        return self._cfg.dt
-
-    @property
     def params(self) -> SlungLoadParams:
         """The true physical parameters, with this episode's load mass once reset."""
         if self._s is None:
             return self._cfg.params
         return self._episode_params
-
-    @property
-    def nominal_params(self) -> SlungLoadParams:
-        return self._cfg.nominal_params
 
     @property
     def time(self) -> float:
@@ -291,14 +275,6 @@ class SlungLoadEnv(gym.Env):
         p, v = self._cfg.task.reference(self.time, self._q, FLOAT_OPS)
         return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
 
-    def force_from_action(self, action: Any) -> np.ndarray:
-        return self._cfg.force_from_action(action)
-
-    def action_from_force(self, force: Any) -> np.ndarray:
-        return self._cfg.action_from_force(force)
-
-    force_from_action.__doc__ = EnvConfig.force_from_action.__doc__
-    action_from_force.__doc__ = EnvConfig.action_from_force.__doc__
 
     def _require_reset(self) -> None:
         if self._s is None:

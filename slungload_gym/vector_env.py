@@ -12,7 +12,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .core import TERMINATION_REASONS, EnvConfig, observation_slices
+from .core import TERMINATION_REASONS, ConfigAccessors, EnvConfig, observation_slices
 from .dynamics import SlungLoadParams, _join
 from .tasks import ARRAY_OPS
 
@@ -22,7 +22,7 @@ _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 _TRAIL_LENGTH = 250
 
 
-class SlungLoadVectorEnv(VectorEnv):
+class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     """N independent :class:`~slungload_gym.env.SlungLoadEnv` sub-environments, batched natively.
 
     Args:
@@ -94,25 +94,9 @@ class SlungLoadVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------------------------------
     @property
-    def config(self) -> EnvConfig:
-        return self._cfg
-
-    @property
-    def task(self):
-        return self._cfg.task
-
-    @property
-    def dt(self) -> float:
-        return self._cfg.dt
-
-    @property
     def params(self) -> SlungLoadParams:
         """The true parameters (the per-sub-env load masses are ``load_mass``)."""
         return self._cfg.params
-
-    @property
-    def nominal_params(self) -> SlungLoadParams:
-        return self._cfg.nominal_params
 
     def _require_reset(self) -> None:
         if self._s is None:
@@ -153,14 +137,6 @@ class SlungLoadVectorEnv(VectorEnv):
         self._require_reset()
         return self._cfg.task.reference_array(self.time, self._q.T)
 
-    def force_from_action(self, action: Any) -> np.ndarray:
-        return self._cfg.force_from_action(action)
-
-    def action_from_force(self, force: Any) -> np.ndarray:
-        return self._cfg.action_from_force(force)
-
-    force_from_action.__doc__ = EnvConfig.force_from_action.__doc__
-    action_from_force.__doc__ = EnvConfig.action_from_force.__doc__
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int] | None = None, options: Mapping[str, Any] | None = None
