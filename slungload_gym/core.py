@@ -518,6 +518,8 @@ class ConfigAccessors:
     """The accessors that the single and the vector env share; both keep an ``EnvConfig`` in ``_cfg``."""
 
     _cfg: EnvConfig
+    metadata: dict[str, Any]
+    render_mode: str | None
 
     @property
     def config(self) -> EnvConfig:
@@ -545,3 +547,14 @@ class ConfigAccessors:
 
     force_from_action.__doc__ = EnvConfig.force_from_action.__doc__
     action_from_force.__doc__ = EnvConfig.action_from_force.__doc__
+
+    def _set_render_mode(self, render_mode: str | None, render_fps: float | None) -> None:
+        """Validate and store the render mode; the frame rate defaults to one frame per control period."""
+        modes = self.metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise ValueError(f"render_mode must be None or one of {modes}, got {render_mode!r}")
+        self.render_mode = render_mode
+        fps = 1.0 / self._cfg.dt if render_fps is None else float(render_fps)
+        if not math.isfinite(fps) or fps <= 0.0:
+            raise ValueError(f"render_fps must be > 0, got {render_fps!r}")
+        self.metadata = dict(self.metadata, render_fps=fps)

@@ -214,13 +214,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         low, high = cfg.observation_bounds()
         self.observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.render_mode = render_mode
-        fps = 1.0 / cfg.dt if render_fps is None else float(render_fps)
-        if not math.isfinite(fps) or fps <= 0.0:
-            raise ValueError(f"render_fps must be > 0, got {render_fps!r}")
-        self.metadata = dict(self.metadata, render_fps=fps)
+        self._set_render_mode(render_mode, render_fps)
         self.observation_slices = observation_slices(cfg.lagged)
 
         # float64 observations can exceed |n_i| <= 1 by rounding; float32 casting cannot.

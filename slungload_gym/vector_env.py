@@ -3,7 +3,6 @@ rows of (N,) arrays through the same component code as the single environment.""
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Any, Mapping
 
@@ -78,13 +77,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._obs_low = low.astype(np.float64)
         self._obs_high = high.astype(np.float64)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.render_mode = render_mode
-        fps = 1.0 / cfg.dt if render_fps is None else float(render_fps)
-        if not math.isfinite(fps) or fps <= 0.0:
-            raise ValueError(f"render_fps must be > 0, got {render_fps!r}")
-        self.metadata = dict(self.metadata, render_fps=fps)
+        self._set_render_mode(render_mode, render_fps)
         self.observation_slices = observation_slices(cfg.lagged)
         self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
