@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .dynamics import SlungLoadParams, saturation
+from .dynamics import SlungLoadParams, _number, saturation
 
 __all__ = ["PaperGains", "PaperController"]
 
@@ -44,15 +44,8 @@ class PaperGains:
 
     def __post_init__(self) -> None:
         for field in fields(self):
-            value = getattr(self, field.name)
-            try:
-                number = float(value)
-            except (TypeError, ValueError):
-                raise ValueError(f"PaperGains.{field.name} must be a number, got {value!r}") from None
-            if not math.isfinite(number):
-                raise ValueError(f"PaperGains.{field.name} must be finite, got {value!r}")
-            if field.name != "k_theta" and number <= 0.0:
-                raise ValueError(f"PaperGains.{field.name} must be positive, got {value!r}")
+            number = _number(getattr(self, field.name), f"PaperGains.{field.name}",
+                             positive=field.name != "k_theta")
             object.__setattr__(self, field.name, number)
 
     @property

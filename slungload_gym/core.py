@@ -20,7 +20,7 @@ import numpy as np
 from . import dynamics
 from .control import PaperController, PaperGains
 from .disturbances import IMPULSE_TIME_TOLERANCE, Disturbances
-from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _advance_components, _project_components, _tension_components
+from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _advance_components, _number, _project_components, _tension_components
 from .tasks import ARRAY_OPS, Task, make_task
 
 __all__ = [
@@ -99,22 +99,6 @@ def split_observation(obs: Any) -> dict[str, np.ndarray]:
 # ---------------------------------------------------------------------------------------------
 # Constructor validation
 # ---------------------------------------------------------------------------------------------
-
-
-def _number(value: Any, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and out <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    if nonneg and out < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return out
 
 
 def _positive_or_range(value: Any, name: str) -> float | tuple[float, float]:

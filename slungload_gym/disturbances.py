@@ -22,6 +22,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .dynamics import _number
 from .tasks import _vec3 as _finite_vec3
 
 __all__ = ["Impulse", "parse_impulses", "Disturbances", "IMPULSE_TIME_TOLERANCE", "BODIES"]
@@ -75,16 +76,6 @@ def _vec3(value: Any, name: str) -> tuple[float, float, float]:
     return tuple(float(c) for c in _finite_vec3(value, name))
 
 
-def _nonneg(value: Any, name: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(out) or out < 0.0:
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-    return out
-
-
 class Disturbances:
     """All disturbance settings of one environment, validated."""
 
@@ -94,13 +85,13 @@ class Disturbances:
                  quad_wind_force: Any = (0.0, 0.0, 0.0)) -> None:
         self.wind_force = _vec3(wind_force, "wind_force")
         self.quad_wind_force = _vec3(quad_wind_force, "quad_wind_force")
-        self.battery_drain_rate = _nonneg(battery_drain_rate, "battery_drain_rate")
-        self.min_thrust_efficiency = _nonneg(min_thrust_efficiency, "min_thrust_efficiency")
+        self.battery_drain_rate = _number(battery_drain_rate, "battery_drain_rate", nonneg=True)
+        self.min_thrust_efficiency = _number(min_thrust_efficiency, "min_thrust_efficiency", nonneg=True)
         if self.min_thrust_efficiency > 1.0:
             raise ValueError(f"min_thrust_efficiency must lie in [0, 1], got {min_thrust_efficiency!r}")
         self.impulses = parse_impulses(impulses)
-        self.random_impulse_rate = _nonneg(random_impulse_rate, "random_impulse_rate")
-        self.random_impulse_scale = _nonneg(random_impulse_scale, "random_impulse_scale")
+        self.random_impulse_rate = _number(random_impulse_rate, "random_impulse_rate", nonneg=True)
+        self.random_impulse_scale = _number(random_impulse_scale, "random_impulse_scale", nonneg=True)
         self.impulse_times = np.array([imp.time for imp in self.impulses], dtype=np.float64)
 
     @property

@@ -58,6 +58,23 @@ AUGMENTED_STATE_DIM = 15
 MINIMAL_DIM = 10
 
 
+def _number(value: Any, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    """A finite float (optionally > 0 or ≥ 0), or a ValueError that names `name`."""
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and out <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if nonneg and out < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return out
+
+
 @dataclass(frozen=True)
 class SlungLoadParams:
     """Physical parameters of the quadrotor–load system; defaults are Section VII's."""
@@ -69,15 +86,7 @@ class SlungLoadParams:
 
     def __post_init__(self) -> None:
         for field in fields(self):
-            value = getattr(self, field.name)
-            try:
-                number = float(value)
-            except (TypeError, ValueError):
-                raise ValueError(f"SlungLoadParams.{field.name} must be a number, got {value!r}") from None
-            if not math.isfinite(number) or number <= 0.0:
-                raise ValueError(
-                    f"SlungLoadParams.{field.name} must be finite and positive, got {value!r}"
-                )
+            number = _number(getattr(self, field.name), f"SlungLoadParams.{field.name}", positive=True)
             object.__setattr__(self, field.name, number)
 
     # Short names, as in the paper.

@@ -22,7 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .dynamics import _join
+from .dynamics import _join, _number
 
 __all__ = [
     "FLOAT_OPS",
@@ -140,20 +140,6 @@ def _vec3(value: Any, name: str) -> np.ndarray:
     return out
 
 
-def _nonneg(value: Any, name: str) -> float:
-    out = float(value)
-    if not math.isfinite(out) or out < 0.0:
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-    return out
-
-
-def _positive(value: Any, name: str) -> float:
-    out = float(value)
-    if not math.isfinite(out) or out <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return out
-
-
 class Task:
     """Base class. Subclasses set the class attributes and implement :meth:`reference`.
 
@@ -218,7 +204,7 @@ class HoverTask(Task):
 
     def __init__(self, target: Any = (0.0, 0.0, 0.5), target_range: float = 0.0) -> None:
         self.target = _vec3(target, "task target")
-        self.target_range = _nonneg(target_range, "target_range")
+        self.target_range = _number(target_range, "target_range", nonneg=True)
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.target_range if self.target_range else np.zeros((n, 3))
@@ -256,7 +242,7 @@ class SquareTask(Task):
             raise ValueError(f"waypoints must be a finite (K, 3) array with K >= 1, got shape {points.shape}")
         self.waypoints = points
         self._columns = tuple(np.ascontiguousarray(points[:, i]) for i in range(3))
-        self.segment_duration = _positive(segment_duration, "segment_duration")
+        self.segment_duration = _number(segment_duration, "segment_duration", positive=True)
 
     def reference(self, t, q, ops):
         index = ops.segment_index(t, self.segment_duration, len(self.waypoints))
@@ -276,8 +262,8 @@ class CircleTask(Task):
 
     def __init__(self, center: Any = (0.0, 0.0, 0.5), radius: float = 1.0, period: float = 10.0) -> None:
         self.center = _vec3(center, "circle center")
-        self.radius = _nonneg(radius, "radius")
-        self.period = _positive(period, "period")
+        self.radius = _number(radius, "radius", nonneg=True)
+        self.period = _number(period, "period", positive=True)
         self.angular_rate = 2.0 * math.pi / self.period
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -309,8 +295,8 @@ class VelocityTask(Task):
                  max_vertical_speed: float = 0.0) -> None:
         self.origin = _vec3(origin, "velocity task origin")
         self.velocity = None if velocity is None else _vec3(velocity, "velocity task velocity")
-        self.max_speed = _nonneg(max_speed, "max_speed")
-        self.max_vertical_speed = _nonneg(max_vertical_speed, "max_vertical_speed")
+        self.max_speed = _number(max_speed, "max_speed", nonneg=True)
+        self.max_vertical_speed = _number(max_vertical_speed, "max_vertical_speed", nonneg=True)
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         if self.velocity is None:
