@@ -12,8 +12,9 @@ import numpy as np
 
 import slungload_gym  # noqa: F401  (registers the env ids)
 
+from .metrics import SETTLE_RADIUS, EpisodeRecorder
 from .reference import ReferencePolicy
-from .reproduce import _standard_panels, _swing_deg, rollout
+from .reproduce import _standard_panels, rollout
 
 
 def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
@@ -31,22 +32,19 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
     start = time.perf_counter()
     traj = rollout(env, policy, seed=args.seed)
     wall = time.perf_counter() - start
-    a = traj.arrays()
-    error = np.linalg.norm(a["state"][:, 0:3] - a["reference"], axis=1)
-    settled = np.nonzero(error >= 0.05)[0]
-    settling_time = float(a["time"][settled[-1] + 1]) if settled.size and settled[-1] + 1 < len(error) else (
-        0.0 if not settled.size else float("nan"))
+    base = env.unwrapped
+    recorder = EpisodeRecorder(base.dt, base.params.hover_force, success_threshold=SETTLE_RADIUS)
+    for obs, force, reward in zip(traj.observation, traj.force, traj.reward):
+        recorder.record(obs, force, reward)
+    episode = recorder.finish(traj.final_observation, terminated=traj.termination != "time_limit",
+                              termination=traj.termination)
     metrics = {
         "env_id": args.env_id,
         "seed": args.seed,
-        "steps": len(a["time"]),
-        "simulated_s": float(a["time"][-1] + env.unwrapped.dt),
+        "simulated_s": episode.length * base.dt,
         "ended_by": traj.termination,
-        "initial_position_error_m": float(error[0]),
-        "final_position_error_m": float(error[-1]),
-        "load_position_rmse_m": float(np.sqrt(np.mean(error ** 2))),
-        "settling_time_5cm_s": settling_time,
-        "max_swing_deg": float(_swing_deg(traj).max()),
+        "initial_position_error_m": float(np.linalg.norm(traj.observation[0][0:3])),
+        **{k: v for k, v in episode.as_dict().items() if k not in ("termination", "terminated")},
         "wall_time_s": wall,
     }
     args.out.mkdir(parents=True, exist_ok=True)
@@ -55,6 +53,7 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
     width = max(map(len, metrics))
     for key, value in metrics.items():
         print(f"{key:<{width}}  {value:.4g}" if isinstance(value, float) else f"{key:<{width}}  {value}")
+    print("units: m, deg, s, N² (effort), N (mean_force); definitions in baselines/metrics.py")
     print(f"plot: {args.out / 'demo.png'}")
     env.close()
     return 0

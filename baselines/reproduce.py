@@ -48,6 +48,9 @@ class Trajectory:
     integral: list[float] = field(default_factory=list)
     thrust_efficiency: list[float] = field(default_factory=list)
     tension: list[float] = field(default_factory=list)
+    observation: list[np.ndarray] = field(default_factory=list)  # the one each action was chosen on
+    reward: list[float] = field(default_factory=list)
+    final_observation: np.ndarray | None = None
     termination: str = ""
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -74,16 +77,19 @@ def rollout(env: gym.Env, policy: ReferencePolicy, *, seed: int = 0, options: di
         traj.tension.append(float(info["tension"]))
 
     while max_steps is None or steps < max_steps:
-        xi_now = 0.0 if state is None else float(np.asarray(state).reshape(-1)[0])
+        xi_used = 0.0 if start or state is None else float(np.asarray(state).reshape(-1)[0])  # ξ of this force
         action, state = policy.predict(obs, state=state, episode_start=start)
         force = base.force_from_action(np.clip(action, -1.0, 1.0))
-        record(info, force, 0.0 if start else xi_now)
-        obs, _, terminated, truncated, info = env.step(action)
+        record(info, force, xi_used)
+        traj.observation.append(np.asarray(obs, dtype=float))
+        obs, reward, terminated, truncated, info = env.step(action)
+        traj.reward.append(float(reward))
         start = False
         steps += 1
         if terminated or truncated:
             traj.termination = info.get("termination", "") if terminated else "time_limit"
             break
+    traj.final_observation = np.asarray(obs, dtype=float)
     return traj
 
 

@@ -140,3 +140,15 @@ def test_constant_wind_on_the_quad_gives_the_analytic_hover_offset():
     assert final[0] - TARGET[0] == pytest.approx(expected, rel=1e-3)
     assert abs(final[1] - TARGET[1]) < 1e-6 and abs(final[2] - TARGET[2]) < 1e-3
     assert abs(final[6] - final[0]) < 1e-6  # cable vertical
+
+
+def test_demo_flies_the_reference_and_reports_the_suite_metrics(tmp_path):
+    from baselines import demo
+
+    assert demo.main(["--out", str(tmp_path)]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["ended_by"] == "time_limit" and metrics["length"] == 500
+    # The paper's controller brings a 0.5 m offset back within 0.1 m in 10 s.
+    assert metrics["initial_position_error_m"] > 0.3 and metrics["final_error"] < 0.1
+    assert metrics["success"] == 1.0
+    assert (tmp_path / "demo.png").stat().st_size > 10_000
