@@ -370,15 +370,19 @@ def run_profiles(env_id: str, out: Path, seed: int, num_envs: int) -> dict[str, 
 
 # --- report -----------------------------------------------------------------------------------------
 
-def machine_info() -> dict[str, Any]:
-    cpu = "unknown"
+def cpu_model() -> str:
+    """The CPU's model name (Linux /proc/cpuinfo), else platform.processor(), else "unknown"."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
     except OSError:
-        cpu = platform.processor() or "unknown"
+        pass
+    return platform.processor() or "unknown"
+
+
+def machine_info() -> dict[str, Any]:
+    cpu = cpu_model()
     versions = {"python": platform.python_version(), "numpy": np.__version__, "gymnasium": gym.__version__}
     for name in ("stable_baselines3", "torch"):
         module = sys.modules.get(name)

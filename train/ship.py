@@ -21,6 +21,8 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 from baselines.evaluate import evaluate, evaluate_scenario, load_policy
 from baselines.suite import SUITE, get_scenario
 from train.train import plot_learning_curves
@@ -39,7 +41,7 @@ def ship(run_dirs: Sequence[Path], dest: Path, suite: bool = False, which: str =
             raise FileNotFoundError(f"{source} missing")
         meta["shipped_model"] = which
         if which == "best":
-            evals = __import__("numpy").load(run / "evaluations.npz")
+            evals = np.load(run / "evaluations.npz")
             means = evals["results"].mean(axis=1)
             meta["best_eval_timestep"] = int(evals["timesteps"][int(means.argmax())])
         shutil.copyfile(source, dest / f"{label}.zip")

@@ -203,6 +203,7 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.utils import set_random_seed
 
+    from baselines.bench import cpu_model
     from baselines.evaluate import _algo_class
     from baselines.suite import get_scenario
 
@@ -263,7 +264,7 @@ def train(args: Args) -> Path:
         "vec_env": args.vec_env if args.algo == "ppo" else "dummy",
         "hyperparams": _json_ready({**hp, **run_cfg}), "wall_time_s": wall,
         "steps_per_s": model.num_timesteps / max(wall, 1e-9),
-        "hardware": {"cpu": _cpu_model(), "cores": os.cpu_count(), "torch_threads": torch.get_num_threads()},
+        "hardware": {"cpu": cpu_model(), "cores": os.cpu_count(), "torch_threads": torch.get_num_threads()},
         "versions": {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__},
     }
@@ -274,16 +275,6 @@ def train(args: Args) -> Path:
         print(f"warning: learning-curve plot failed: {error}", file=sys.stderr)
     print(f"saved {run_dir / 'model.zip'} ({model.num_timesteps} steps, {wall:.0f} s)")
     return run_dir
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def read_monitor(path: Path) -> tuple[np.ndarray, np.ndarray]:
