@@ -256,7 +256,7 @@ def bench_ppo(make_venvs: dict[str, Callable[[], Any]], n_steps: int, iterations
 def bench_adapter_overhead(env_id: str, num_envs: int, target_s: float, repeats: int, seed: int) -> dict[str, Any]:
     """adapter.step (default, and with ``done_info_keys=()``) vs stepping the same vector env instance
     directly, interleaved."""
-    from baselines.sb3_vec_env import SB3VecEnvAdapter
+    from slungload_baselines.sb3_vec_env import SB3VecEnvAdapter
 
     vec, kind = make_native_vector(env_id, num_envs)
     adapters = {"adapter": SB3VecEnvAdapter(vec), "adapter_minimal": SB3VecEnvAdapter(vec, done_info_keys=())}
@@ -567,7 +567,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if not args.no_sb3:
         import torch
 
-        from baselines.sb3_vec_env import SB3VecEnvAdapter
+        from slungload_baselines.sb3_vec_env import SB3VecEnvAdapter
 
         torch.set_num_threads(1)  # stable numbers on a shared machine; same for adapter and null ceiling
         results["settings"]["torch_threads"] = torch.get_num_threads()

@@ -29,8 +29,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from baselines.metrics import METRIC_NAMES, EpisodeMetrics, EpisodeRecorder, summarize
-from baselines.suite import SUITE, Scenario, get_scenario
+from slungload_baselines.metrics import METRIC_NAMES, EpisodeMetrics, EpisodeRecorder, summarize
+from slungload_baselines.suite import SUITE, Scenario, get_scenario
 from slungload_gym.wrappers import AUGMENTED_FEATURES, ResidualPaperControlWrapper
 
 __all__ = ["LoadedPolicy", "load_policy", "evaluate_scenario", "evaluate", "main", "sidecar_path"]
@@ -90,7 +90,7 @@ class LoadedPolicy:
 
     def prepare(self, env):
         if self.kind == "reference":
-            from baselines.reference import ReferencePolicy
+            from slungload_baselines.reference import ReferencePolicy
 
             return env, ReferencePolicy.from_env(env)
         base_dim = int(np.prod(env.observation_space.shape))

@@ -13,12 +13,12 @@ import sys
 
 # name -> (module, one-line help)
 SUBCOMMANDS = {
-    "demo": ("baselines.demo", "fly the paper's controller on the default task, print metrics, write a plot"),
+    "demo": ("slungload_baselines.demo", "fly the paper's controller on the default task, print metrics, write a plot"),
     "analyze": ("slungload_gym.analysis", "eigenvalues, Routh tables, critical attitude gain, root-locus figures"),
-    "reproduce": ("baselines.reproduce", "reproduce a Section VII study (fig5, fig6, fig7, circle, unknown-mass, all)"),
-    "evaluate": ("baselines.evaluate", "evaluate a policy (reference or an SB3 .zip) on the benchmark suite"),
-    "bench": ("baselines.bench", "measure steps/s against Gymnasium peers, write JSON and a markdown table"),
-    "train": ("train.train", "train an SB3 agent (ppo|sac|td3, optionally residual) on a suite scenario"),
+    "reproduce": ("slungload_baselines.reproduce", "reproduce a Section VII study (fig5, fig6, fig7, circle, unknown-mass, all)"),
+    "evaluate": ("slungload_baselines.evaluate", "evaluate a policy (reference or an SB3 .zip) on the benchmark suite"),
+    "bench": ("slungload_baselines.bench", "measure steps/s against Gymnasium peers, write JSON and a markdown table"),
+    "train": ("slungload_train.train", "train an SB3 agent (ppo|sac|td3, optionally residual) on a suite scenario"),
 }
 
 

@@ -26,6 +26,8 @@ from .tasks import ARRAY_OPS, Task, make_task
 __all__ = [
     "EnvConfig",
     "TERMINATION_REASONS",
+    "TERMINATION_CODES",
+    "termination_name",
     "RESET_OPTION_KEYS",
     "OBSERVATION_SLICES",
     "OBSERVATION_SLICES_LAG",
@@ -39,6 +41,19 @@ __all__ = [
 # Termination codes: index into TERMINATION_REASONS (0 = not terminated). Lower codes win.
 TERMINATION_REASONS = ("", "non_finite", "out_of_chart", "slack_cable", "cable_angle", "position_error")
 _NON_FINITE, _OUT_OF_CHART, _SLACK, _ANGLE, _POSITION = 1, 2, 3, 4, 5
+# name -> code; info["termination"] holds the code (an integer, 0 = not terminated).
+TERMINATION_CODES = {name or "none": code for code, name in enumerate(TERMINATION_REASONS)}
+
+
+def termination_name(code: Any) -> str:
+    """The reason's name ("" for 0) for a code from ``info["termination"]`` (an int or integer
+    scalar); a name passes through unchanged."""
+    if isinstance(code, str):
+        return code
+    value = int(code)
+    if not 0 <= value < len(TERMINATION_REASONS):
+        raise ValueError(f"termination code must lie in [0, {len(TERMINATION_REASONS)}), got {code!r}")
+    return TERMINATION_REASONS[value]
 
 RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
 

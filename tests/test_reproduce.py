@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import slungload_gym  # noqa: F401
-from baselines import reproduce
-from baselines.reference import ReferencePolicy
+from slungload_baselines import reproduce
+from slungload_baselines.reference import ReferencePolicy
 from slungload_gym.control import PaperController, PaperGains
 from slungload_gym.dynamics import SlungLoadParams, hover_state, saturation
 
@@ -143,7 +143,7 @@ def test_constant_wind_on_the_quad_gives_the_analytic_hover_offset():
 
 
 def test_demo_flies_the_reference_and_reports_the_suite_metrics(tmp_path):
-    from baselines import demo
+    from slungload_baselines import demo
 
     assert demo.main(["--out", str(tmp_path)]) == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())

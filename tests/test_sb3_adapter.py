@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize  # noqa: E402
 
-from baselines.sb3_vec_env import SB3VecEnvAdapter, make_sb3_vec_env, vector_info_row  # noqa: E402
+from slungload_baselines.sb3_vec_env import SB3VecEnvAdapter, make_sb3_vec_env, vector_info_row  # noqa: E402
 
 
 class CounterEnv(gym.Env):
@@ -327,7 +327,7 @@ def test_bench_quick_smoke(tmp_path):
     """`slungload bench --quick` runs end to end and writes consistent JSON + markdown (no timing asserts)."""
     import json
 
-    from baselines import bench
+    from slungload_baselines import bench
 
     env_id = "slungload_gym/SlungLoad-v0" if _slungload_available() else "Pendulum-v1"
     out = tmp_path / "bench"

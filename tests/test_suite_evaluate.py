@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from baselines.evaluate import evaluate_scenario, load_policy, main
-from baselines.metrics import EpisodeRecorder, summarize
-from baselines.suite import HOVER_LAG_FACTOR, SUITE, UNKNOWN_MASS_RANGE, Scenario, get_scenario
+from slungload_baselines.evaluate import evaluate_scenario, load_policy, main
+from slungload_baselines.metrics import EpisodeRecorder, summarize
+from slungload_baselines.suite import HOVER_LAG_FACTOR, SUITE, UNKNOWN_MASS_RANGE, Scenario, get_scenario
 from slungload_gym.analysis import closed_loop_jacobian
 from slungload_gym.control import PaperGains
 from slungload_gym.dynamics import SlungLoadParams

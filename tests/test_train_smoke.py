@@ -10,10 +10,10 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
-from baselines.evaluate import evaluate_scenario, load_policy  # noqa: E402
-from baselines.suite import get_scenario  # noqa: E402
+from slungload_baselines.evaluate import evaluate_scenario, load_policy  # noqa: E402
+from slungload_baselines.suite import get_scenario  # noqa: E402
 from slungload_gym.wrappers import ResidualPaperControlWrapper  # noqa: E402
-from train.train import load_hyperparams, main  # noqa: E402
+from slungload_train.train import load_hyperparams, main  # noqa: E402
 
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "baselines" / "checkpoints"
 RESULTS = CHECKPOINTS / "results.json"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import slungload_gym  # noqa: F401  (registers the ids)
-from baselines.reference import ReferencePolicy
+from slungload_baselines.reference import ReferencePolicy
 from slungload_gym.control import PaperController, PaperGains
 from slungload_gym.dynamics import SlungLoadParams
 from slungload_gym.wrappers import (AUGMENTED_FEATURES, ResidualPaperControlVectorWrapper,

@@ -1,6 +1,6 @@
 """Ship trained runs as baselines: copy models, evaluate them, plot learning curves, write results.
 
-    python -m train.ship RUN_DIR [RUN_DIR ...] [--dest baselines/checkpoints] [--suite-out DIR]
+    python -m slungload_train.ship RUN_DIR [RUN_DIR ...] [--dest baselines/checkpoints] [--suite-out DIR]
 
 For every run directory (``train.train`` output) the EvalCallback's best model (``--which best``,
 chosen on the eval env's seeds 10_000 + seed, disjoint from every suite seed) or the final
@@ -23,9 +23,9 @@ from typing import Sequence
 
 import numpy as np
 
-from baselines.evaluate import evaluate, evaluate_scenario, load_policy
-from baselines.suite import SUITE, get_scenario
-from train.train import plot_learning_curves
+from slungload_baselines.evaluate import evaluate, evaluate_scenario, load_policy
+from slungload_baselines.suite import SUITE, get_scenario
+from slungload_train.train import plot_learning_curves
 
 DOCUMENTED = ("rmse", "final_error", "max_swing_deg", "settling_time", "effort", "success", "episode_return")
 
@@ -78,7 +78,7 @@ def ship(run_dirs: Sequence[Path], dest: Path, suite: bool = False, which: str =
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m train.ship", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m slungload_train.ship", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="*", help="run directories written by slungload train")
     parser.add_argument("--tables", metavar="PATH", default=None,
                         help="only write the markdown tables of <dest>/suite_results.json + results.json to PATH")

@@ -150,7 +150,7 @@ def make_train_env(args: Args, hp: dict, monitor_path: Path):
     """The SB3 VecEnv the agent trains on."""
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
-    from baselines.suite import get_scenario
+    from slungload_baselines.suite import get_scenario
     from slungload_gym.wrappers import ResidualPaperControlVectorWrapper, ResidualPaperControlWrapper
 
     scenario = get_scenario(args.scenario)
@@ -159,7 +159,7 @@ def make_train_env(args: Args, hp: dict, monitor_path: Path):
     if args.vec_env not in ("native", "dummy"):
         raise ValueError(f"--vec-env must be native or dummy, got {args.vec_env!r}")
     if args.algo == "ppo" and args.vec_env == "native":
-        from baselines.sb3_vec_env import SB3VecEnvAdapter
+        from slungload_baselines.sb3_vec_env import SB3VecEnvAdapter
 
         vector_env = scenario.make_vec_env(n_envs)
         if args.residual:
@@ -178,7 +178,7 @@ def make_train_env(args: Args, hp: dict, monitor_path: Path):
 def make_eval_env(args: Args, hp: dict):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
-    from baselines.suite import get_scenario
+    from slungload_baselines.suite import get_scenario
     from slungload_gym.wrappers import ResidualPaperControlWrapper
 
     scenario = get_scenario(args.scenario)
@@ -203,9 +203,9 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.utils import set_random_seed
 
-    from baselines.bench import cpu_model
-    from baselines.evaluate import _algo_class
-    from baselines.suite import get_scenario
+    from slungload_baselines.bench import cpu_model
+    from slungload_baselines.evaluate import _algo_class
+    from slungload_baselines.suite import get_scenario
 
     if args.algo not in ALGOS:
         raise ValueError(f"--algo must be one of {ALGOS}, got {args.algo!r}")
