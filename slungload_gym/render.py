@@ -283,7 +283,8 @@ class SlungLoadRenderer:
             norm = float(np.linalg.norm(across))
             across = across / norm if norm > 1e-6 else np.array([1.0, 0.0])
             half = max(_ARM * view.scale, 10.0) / view.scale
-            ends = view.ints(P[i] + half * across[0] * np.array([-1.0, 1.0]), P[j] + half * across[1] * np.array([-1.0, 1.0]))
+            signs = np.array([-1.0, 1.0])
+            ends = view.ints(P[i] + half * across[0] * signs, P[j] + half * across[1] * signs)
             pg.draw.line(surface, COLOURS["quad"], ends[0].tolist(), ends[1].tolist(), 5)
             pg.draw.circle(surface, COLOURS["load"], load_px.tolist(), 7)
             surface.set_clip(None)
@@ -332,7 +333,10 @@ def measure_render_fps(n_frames: int = 300, env_id: str = "slungload_gym/SlungLo
     env = gym.make(env_id, render_mode="rgb_array", **env_kwargs)
     env.reset(seed=seed)
     base = env.unwrapped
-    action = base.action_from_force([2.0, 1.0, 16.0]) if hasattr(base, "action_from_force") else env.action_space.sample()
+    if hasattr(base, "action_from_force"):
+        action = base.action_from_force([2.0, 1.0, 16.0])
+    else:
+        action = env.action_space.sample()
     for _ in range(5):  # warm-up: renderer, fonts, label cache
         env.step(action)
         env.render()
