@@ -25,6 +25,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from slungload_gym import termination_name
+
 __all__ = ["EpisodeMetrics", "EpisodeRecorder", "summarize", "METRIC_NAMES", "SETTLE_RADIUS"]
 
 SETTLE_RADIUS = 0.1
@@ -84,7 +86,7 @@ class EpisodeRecorder:
         self._forces.append(np.asarray(force, dtype=np.float64).reshape(3))
         self._rewards.append(float(reward))
 
-    def finish(self, final_obs: np.ndarray, terminated: bool, termination: str = "") -> EpisodeMetrics:
+    def finish(self, final_obs: np.ndarray, terminated: bool, termination: str | int = "") -> EpisodeMetrics:
         self._add_obs(final_obs)
         errors = np.asarray(self._errors)
         swing = np.degrees(np.arccos(np.clip(np.asarray(self._nz), -1.0, 1.0)))
@@ -110,7 +112,7 @@ class EpisodeRecorder:
             max_swing_deg=float(np.max(swing)), rms_swing_deg=float(np.sqrt(np.mean(swing ** 2))),
             settling_time=settling, effort=effort, mean_force=mean_force, success=success,
             episode_return=float(np.sum(self._rewards)), length=steps, terminated=float(bool(terminated)),
-            termination=str(termination))
+            termination=termination_name(termination))
         for name in METRIC_NAMES:
             value = getattr(metrics, name)
             if not math.isfinite(value):

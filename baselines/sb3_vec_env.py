@@ -188,7 +188,8 @@ class SB3VecEnvAdapter(VecEnv):
         if mode != AutoresetMode.SAME_STEP:
             raise ValueError(
                 f"SB3VecEnvAdapter needs a vector env with autoreset_mode SAME_STEP (SB3 semantics), got {mode}; "
-                "e.g. SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)"
+                "e.g. gym.make_vec(id, N, vectorization_mode='vector_entry_point', autoreset_mode='same_step') "
+                "or SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)"
             )
         self.venv = vector_env
         self.info_keys = tuple(info_keys)
@@ -392,6 +393,8 @@ class SB3VecEnvAdapter(VecEnv):
 
 
 def make_sb3_vec_env(env_id: str, num_envs: int, info_keys: Iterable[str] = (), **env_kwargs: Any) -> SB3VecEnvAdapter:
-    """``SB3VecEnvAdapter(gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", **env_kwargs))``."""
+    """``SB3VecEnvAdapter(gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point",
+    autoreset_mode="same_step", **env_kwargs))``."""
+    env_kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
     vector_env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
     return SB3VecEnvAdapter(vector_env, info_keys=tuple(info_keys))

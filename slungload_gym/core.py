@@ -17,7 +17,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import dynamics
+from . import _validate, dynamics
+from ._validate import (CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, MAX_SUBSTEPS,
+                        MAX_WEIGHT, real_array)
 from .control import PaperController, PaperGains
 from .disturbances import IMPULSE_TIME_TOLERANCE, Disturbances
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _advance_components, _number, _project_components, _tension_components
@@ -116,17 +118,24 @@ def split_observation(obs: Any) -> dict[str, np.ndarray]:
 # ---------------------------------------------------------------------------------------------
 
 
-def _positive_or_range(value: Any, name: str) -> float | tuple[float, float]:
-    """A positive number, or a (low, high) range with 0 < low <= high."""
+def _positive_or_range(value: Any, name: str, minimum: float | None, maximum: float
+                       ) -> float | tuple[float, float]:
+    """A positive number, or a (low, high) range with 0 < low <= high, within [minimum, maximum]."""
     if isinstance(value, (tuple, list, np.ndarray)):
         if len(value) != 2:
             raise ValueError(f"{name} range must be (low, high), got {value!r}")
-        low = _number(value[0], f"{name} low", positive=True)
-        high = _number(value[1], f"{name} high", positive=True)
+        low = _number(value[0], f"{name} low", positive=True, minimum=minimum, maximum=maximum)
+        high = _number(value[1], f"{name} high", positive=True, minimum=minimum, maximum=maximum)
         if low > high:
             raise ValueError(f"{name} range must have low <= high, got {value!r}")
         return (low, high)
-    return _number(value, name, positive=True)
+    return _number(value, name, positive=True, minimum=minimum, maximum=maximum)
+
+
+def _pair(value: Any, name: str) -> tuple[Any, Any]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) != 2:
+        raise ValueError(f"{name} must be a (low, high) pair, got {value!r}")
+    return value[0], value[1]
 
 
 class EnvConfig:
@@ -168,27 +177,27 @@ class EnvConfig:
         params = SlungLoadParams() if params is None else params
         if not isinstance(params, SlungLoadParams):
             raise ValueError(f"params must be a SlungLoadParams, got {type(params).__name__}")
-        self.load_mass_spec = None if load_mass is None else _positive_or_range(load_mass, "load_mass")
+        self.load_mass_spec = None if load_mass is None else _positive_or_range(load_mass, "load_mass", *MASS_RANGE)
+        # What the controller and the force box assume (Remark 2, E8): ``params`` as given, whatever
+        # the true load mass (``load_mass``) is. v0 used the true mass or the range's midpoint here.
+        if nominal_params is None:
+            nominal_params = params
         if isinstance(self.load_mass_spec, float):
             params = SlungLoadParams(params.quad_mass, self.load_mass_spec, params.cable_length, params.gravity)
         self.params = params
-        if nominal_params is None:
-            nominal_mass = (0.5 * sum(self.load_mass_spec) if isinstance(self.load_mass_spec, tuple)
-                            else params.load_mass)
-            nominal_params = SlungLoadParams(params.quad_mass, nominal_mass, params.cable_length, params.gravity)
         if not isinstance(nominal_params, SlungLoadParams):
             raise ValueError(f"nominal_params must be a SlungLoadParams, got {type(nominal_params).__name__}")
         self.nominal_params = nominal_params
 
-        self.attitude_gain_spec = None if attitude_gain is None else _positive_or_range(attitude_gain, "attitude_gain")
+        self.attitude_gain_spec = (None if attitude_gain is None
+                                   else _positive_or_range(attitude_gain, "attitude_gain", None, MAX_RATE))
         self.lagged = self.attitude_gain_spec is not None
         self.state_dim = dynamics.AUGMENTED_STATE_DIM if self.lagged else dynamics.STATE_DIM
 
-        self.task = make_task(task, **dict(task_kwargs or {}))
-        self.dt = _number(control_period, "control_period", positive=True)
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-        self.substeps = int(substeps)
+        self.task = make_task(task, **_validate.mapping(task_kwargs, "task_kwargs"))
+        self.dt = _number(control_period, "control_period", positive=True, minimum=CONTROL_PERIOD_RANGE[0],
+                          maximum=CONTROL_PERIOD_RANGE[1])
+        self.substeps = _validate.integer(substeps, "substeps", minimum=1, maximum=MAX_SUBSTEPS)
 
         self.disturbances = Disturbances(wind_force, battery_drain_rate, min_thrust_efficiency, impulses,
                                          random_impulse_rate, random_impulse_scale, quad_wind_force)
@@ -197,33 +206,34 @@ class EnvConfig:
 
         defaults = self.task.initial_ranges
         self.initial_position_range = _number(defaults[0] if initial_position_range is None else initial_position_range,
-                                              "initial_position_range", nonneg=True)
+                                              "initial_position_range", nonneg=True, maximum=MAX_POSITION)
         self.initial_swing_range = _number(defaults[1] if initial_swing_range is None else initial_swing_range,
                                            "initial_swing_range", nonneg=True)
         if self.initial_swing_range >= 0.5 * math.pi:
             raise ValueError(f"initial_swing_range must be < pi/2 (angle chart), got {initial_swing_range!r}")
         self.initial_velocity_range = _number(defaults[2] if initial_velocity_range is None else initial_velocity_range,
-                                              "initial_velocity_range", nonneg=True)
+                                              "initial_velocity_range", nonneg=True, maximum=MAX_SPEED)
 
-        self.position_weight = _number(position_weight, "position_weight", nonneg=True)
-        self.velocity_weight = _number(velocity_weight, "velocity_weight", nonneg=True)
-        self.swing_weight = _number(swing_weight, "swing_weight", nonneg=True)
-        self.effort_weight = _number(effort_weight, "effort_weight", nonneg=True)
-        self.alive_bonus = _number(alive_bonus, "alive_bonus", positive=True)
+        self.position_weight = _number(position_weight, "position_weight", nonneg=True, maximum=MAX_WEIGHT)
+        self.velocity_weight = _number(velocity_weight, "velocity_weight", nonneg=True, maximum=MAX_WEIGHT)
+        self.swing_weight = _number(swing_weight, "swing_weight", nonneg=True, maximum=MAX_WEIGHT)
+        self.effort_weight = _number(effort_weight, "effort_weight", nonneg=True, maximum=MAX_WEIGHT)
+        self.alive_bonus = _number(alive_bonus, "alive_bonus", positive=True, maximum=MAX_WEIGHT)
 
         self.max_cable_angle = _number(max_cable_angle, "max_cable_angle", positive=True)
         if self.max_cable_angle > math.pi:
             raise ValueError(f"max_cable_angle must lie in (0, pi], got {max_cable_angle!r}")
         self.min_cable_cos = math.cos(self.max_cable_angle)
-        self.max_position_error = _number(max_position_error, "max_position_error", positive=True)
+        self.max_position_error = _number(max_position_error, "max_position_error", positive=True,
+                                          maximum=MAX_POSITION)
         self.max_position_error_sq = self.max_position_error ** 2
 
         # Force box (affine image of [-1, 1]^3), from the nominal parameters.
-        self.horizontal_force_ratio = _number(horizontal_force_ratio, "horizontal_force_ratio", positive=True)
-        if len(vertical_force_ratio) != 2:
-            raise ValueError(f"vertical_force_ratio must be (low, high), got {vertical_force_ratio!r}")
-        low_ratio = _number(vertical_force_ratio[0], "vertical_force_ratio low", positive=True)
-        high_ratio = _number(vertical_force_ratio[1], "vertical_force_ratio high", positive=True)
+        self.horizontal_force_ratio = _number(horizontal_force_ratio, "horizontal_force_ratio", positive=True,
+                                              maximum=1e3)
+        low_value, high_value = _pair(vertical_force_ratio, "vertical_force_ratio")
+        low_ratio = _number(low_value, "vertical_force_ratio low", positive=True, maximum=1e3)
+        high_ratio = _number(high_value, "vertical_force_ratio high", positive=True, maximum=1e3)
         if low_ratio >= high_ratio:
             raise ValueError(f"vertical_force_ratio must have low < high, got {vertical_force_ratio!r}")
         self.vertical_force_ratio = (low_ratio, high_ratio)
@@ -240,7 +250,10 @@ class EnvConfig:
                 f"the force box [{self.force_low}, {self.force_high}] N must contain the paper controller's "
                 f"range [{tuple(ctrl_low)}, {tuple(ctrl_high)}] N; enlarge horizontal_force_ratio/vertical_force_ratio")
 
-        dtype = np.dtype(observation_dtype)
+        try:
+            dtype = None if observation_dtype is None else np.dtype(observation_dtype)
+        except TypeError:
+            dtype = None
         if dtype not in (np.float32, np.float64):
             raise ValueError(f"observation_dtype must be float32 or float64, got {observation_dtype!r}")
         self.observation_dtype = dtype
@@ -250,7 +263,7 @@ class EnvConfig:
         # ±observation_velocity_bound; outside values are clipped to the box.
         self.observation_position_bound = 2.0 * self.max_position_error
         self.observation_velocity_bound = _number(observation_velocity_bound, "observation_velocity_bound",
-                                                  positive=True)
+                                                  positive=True, maximum=MAX_SPEED)
         self._inside_position_sq = self.observation_position_bound ** 2
         self._inside_velocity_sq = self.observation_velocity_bound ** 2
 
@@ -368,10 +381,7 @@ class EnvConfig:
     def parse_options(self, options: Mapping[str, Any] | None, n: int, extra_keys: Sequence[str] = ()
                       ) -> dict[str, np.ndarray]:
         """Validate reset options for n environments; each value broadcast to n rows."""
-        if options is None:
-            return {}
-        if not isinstance(options, Mapping):
-            raise ValueError(f"options must be a dict, got {type(options).__name__}")
+        options = _validate.mapping(options, "reset options")
         allowed = RESET_OPTION_KEYS + tuple(extra_keys)
         unknown = [key for key in options if key not in allowed]
         if unknown:
@@ -379,37 +389,36 @@ class EnvConfig:
         out: dict[str, np.ndarray] = {}
         if options.get("load_mass") is not None:
             mass = self._batch(options["load_mass"], n, (), "load_mass")
-            if not np.all(mass > 0.0):
-                raise ValueError(f"reset option load_mass must be > 0, got {options['load_mass']!r}")
+            if not np.all((mass >= MASS_RANGE[0]) & (mass <= MASS_RANGE[1])):
+                raise ValueError(f"reset option load_mass must lie in [{MASS_RANGE[0]:g}, {MASS_RANGE[1]:g}] kg, "
+                                 f"got {options['load_mass']!r}")
             out["load_mass"] = mass
         if options.get("attitude_gain") is not None:
             if not self.lagged:
                 raise ValueError("reset option attitude_gain needs an environment built with attitude_gain "
                                  "(the observation size is fixed at construction)")
             gain = self._batch(options["attitude_gain"], n, (), "attitude_gain")
-            if not np.all(gain > 0.0):
-                raise ValueError(f"reset option attitude_gain must be > 0, got {options['attitude_gain']!r}")
+            if not np.all((gain > 0.0) & (gain <= MAX_RATE)):
+                raise ValueError(f"reset option attitude_gain must lie in (0, {MAX_RATE:g}], "
+                                 f"got {options['attitude_gain']!r}")
             out["attitude_gain"] = gain
         if options.get("target") is not None:
             if not self.task.supports_target:
                 raise ValueError(f"reset option 'target' is not supported by the {self.task.name!r} task")
             out["target"] = self._batch(options["target"], n, (3,), "target")
+            if np.any(np.abs(out["target"]) > MAX_POSITION):
+                raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m, got {options['target']!r}")
         if options.get("state") is not None:
             out["state"] = self.validate_state(options["state"], n)
         return out
 
     @staticmethod
     def _batch(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
-        try:
-            arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"reset option {name} must be numeric, got {value!r}") from None
+        arr = real_array(value, f"reset option {name}")
         if arr.shape == shape:
             arr = np.broadcast_to(arr, (n,) + shape)
         elif arr.shape != (n,) + shape:
             raise ValueError(f"reset option {name} must have shape {shape} or {(n,) + shape}, got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"reset option {name} must be finite, got {value!r}")
         return np.array(arr)
 
     def validate_state(self, state: Any, n: int) -> np.ndarray:
@@ -417,17 +426,16 @@ class EnvConfig:
 
         With the attitude lag a 12-dimensional state gets r = e3 appended.
         """
-        try:
-            x = np.asarray(state, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"state must be numeric, got {state!r}") from None
+        x = real_array(state, "state")
         allowed = (12, 15) if self.lagged else (12,)
         if x.ndim not in (1, 2) or x.shape[-1] not in allowed or (x.ndim == 2 and x.shape[0] != n):
             raise ValueError(f"state must have shape ({' or '.join(map(str, allowed))},) or (num_envs={n}, dim), "
                              f"got {x.shape}")
         x = np.array(np.broadcast_to(x, (n, x.shape[-1])))
-        if not np.all(np.isfinite(x)):
-            raise ValueError("state must be finite")
+        if np.any(np.abs(x[:, [0, 1, 2, 6, 7, 8]]) > MAX_POSITION):
+            raise ValueError(f"state positions must lie within ±{MAX_POSITION:g} m")
+        if np.any(np.abs(x[:, [3, 4, 5, 9, 10, 11]]) > MAX_SPEED):
+            raise ValueError(f"state velocities must lie within ±{MAX_SPEED:g} m/s")
         if self.lagged and x.shape[-1] == 12:
             x = np.concatenate([x, np.tile([0.0, 0.0, 1.0], (n, 1))], axis=1)
         residuals = dynamics.manifold_residuals(x, self.params)
@@ -553,7 +561,6 @@ class ConfigAccessors:
         if render_mode is not None and render_mode not in modes:
             raise ValueError(f"render_mode must be None or one of {modes}, got {render_mode!r}")
         self.render_mode = render_mode
-        fps = 1.0 / self._cfg.dt if render_fps is None else float(render_fps)
-        if not math.isfinite(fps) or fps <= 0.0:
-            raise ValueError(f"render_fps must be > 0, got {render_fps!r}")
+        fps = (1.0 / self._cfg.dt if render_fps is None
+               else _number(render_fps, "render_fps", positive=True, maximum=_validate.MAX_FPS))
         self.metadata = dict(self.metadata, render_fps=fps)

@@ -22,8 +22,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ._validate import MAX_FORCE, MAX_RATE, MAX_SPEED, real_array
 from .dynamics import _number
-from .tasks import _vec3 as _finite_vec3
 
 __all__ = ["Impulse", "parse_impulses", "Disturbances", "IMPULSE_TIME_TOLERANCE", "BODIES"]
 
@@ -57,23 +57,22 @@ def parse_impulses(impulses: Sequence[Mapping[str, Any] | Impulse] | None) -> tu
         if unknown or missing:
             raise ValueError(f"impulses[{i}]: keys must be time, body, delta_velocity "
                              f"(unknown {sorted(unknown)}, missing {sorted(missing)})")
-        time = float(item["time"])
-        if not math.isfinite(time):
-            raise ValueError(f"impulses[{i}]['time'] must be finite, got {item['time']!r}")
+        time = _number(item["time"], f"impulses[{i}]['time']")
         body = item.get("body", "load")
-        if body not in BODIES:
+        if not isinstance(body, str) or body not in BODIES:
             raise ValueError(f"impulses[{i}]['body'] must be 'load' or 'quad', got {body!r}")
-        dv = np.asarray(item["delta_velocity"], dtype=np.float64)
-        if dv.shape != (3,) or not np.all(np.isfinite(dv)):
-            raise ValueError(f"impulses[{i}]['delta_velocity'] must be a finite 3-vector, got {item['delta_velocity']!r}")
-        out.append(Impulse(time, body, tuple(float(c) for c in dv)))
+        dv = _vec3(item["delta_velocity"], f"impulses[{i}]['delta_velocity']", MAX_SPEED)
+        out.append(Impulse(time, body, dv))
     out.sort(key=lambda imp: imp.time)
     return tuple(out)
 
 
-def _vec3(value: Any, name: str) -> tuple[float, float, float]:
-    """A finite 3-vector as a tuple of floats (validated by the tasks' checker)."""
-    return tuple(float(c) for c in _finite_vec3(value, name))
+def _vec3(value: Any, name: str, max_abs: float) -> tuple[float, float, float]:
+    """A finite 3-vector within ±max_abs as a tuple of floats."""
+    out = real_array(value, name, max_abs=max_abs)
+    if out.shape != (3,):
+        raise ValueError(f"{name} must be a 3-vector of numbers, got shape {out.shape}: {value!r}")
+    return tuple(float(c) for c in out)
 
 
 class Disturbances:
@@ -83,15 +82,16 @@ class Disturbances:
                  min_thrust_efficiency: float = 0.0, impulses: Sequence[Mapping[str, Any]] | None = None,
                  random_impulse_rate: float = 0.0, random_impulse_scale: float = 0.5,
                  quad_wind_force: Any = (0.0, 0.0, 0.0)) -> None:
-        self.wind_force = _vec3(wind_force, "wind_force")
-        self.quad_wind_force = _vec3(quad_wind_force, "quad_wind_force")
-        self.battery_drain_rate = _number(battery_drain_rate, "battery_drain_rate", nonneg=True)
+        self.wind_force = _vec3(wind_force, "wind_force", MAX_FORCE)
+        self.quad_wind_force = _vec3(quad_wind_force, "quad_wind_force", MAX_FORCE)
+        self.battery_drain_rate = _number(battery_drain_rate, "battery_drain_rate", nonneg=True, maximum=MAX_RATE)
         self.min_thrust_efficiency = _number(min_thrust_efficiency, "min_thrust_efficiency", nonneg=True)
         if self.min_thrust_efficiency > 1.0:
             raise ValueError(f"min_thrust_efficiency must lie in [0, 1], got {min_thrust_efficiency!r}")
         self.impulses = parse_impulses(impulses)
-        self.random_impulse_rate = _number(random_impulse_rate, "random_impulse_rate", nonneg=True)
-        self.random_impulse_scale = _number(random_impulse_scale, "random_impulse_scale", nonneg=True)
+        self.random_impulse_rate = _number(random_impulse_rate, "random_impulse_rate", nonneg=True, maximum=MAX_RATE)
+        self.random_impulse_scale = _number(random_impulse_scale, "random_impulse_scale", nonneg=True,
+                                            maximum=MAX_SPEED)
         self.impulse_times = np.array([imp.time for imp in self.impulses], dtype=np.float64)
 
     @property

@@ -29,6 +29,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from . import _validate
+
 __all__ = [
     "SlungLoadParams",
     "STATE_DIM",
@@ -58,21 +60,7 @@ AUGMENTED_STATE_DIM = 15
 MINIMAL_DIM = 10
 
 
-def _number(value: Any, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    """A finite float (optionally > 0 or ≥ 0), or a ValueError that names `name`."""
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and out <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    if nonneg and out < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return out
+_number = _validate.number  # the package's one number validator (kept under its old name)
 
 
 @dataclass(frozen=True)
@@ -85,8 +73,12 @@ class SlungLoadParams:
     gravity: float = 9.81  # g [m/s²]
 
     def __post_init__(self) -> None:
+        limits = {"quad_mass": _validate.MASS_RANGE, "load_mass": _validate.MASS_RANGE,
+                  "cable_length": _validate.CABLE_LENGTH_RANGE, "gravity": (None, _validate.MAX_GRAVITY)}
         for field in fields(self):
-            number = _number(getattr(self, field.name), f"SlungLoadParams.{field.name}", positive=True)
+            low, high = limits[field.name]
+            number = _number(getattr(self, field.name), f"SlungLoadParams.{field.name}", positive=True,
+                             minimum=low, maximum=high)
             object.__setattr__(self, field.name, number)
 
     # Short names, as in the paper.

@@ -13,12 +13,12 @@ from gymnasium import spaces
 from .core import (
     OBSERVATION_SLICES,
     OBSERVATION_SLICES_LAG,
-    TERMINATION_REASONS,
     ConfigAccessors,
     EnvConfig,
     observation_slices,
     split_observation,
 )
+from ._validate import real_array
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
 from .tasks import FLOAT_OPS, Task
 
@@ -26,6 +26,7 @@ __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "spli
            "observation_slices"]
 
 _TRAIL_LENGTH = 250
+_FAST_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class SlungLoadEnv(ConfigAccessors, gym.Env):
@@ -326,33 +327,31 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
     def _info(self, obs_c, terms, tension, code, p_ref, v_ref, t, eta) -> dict[str, Any]:
         phi, theta = self._cfg.cable_angles(obs_c[6], obs_c[7], obs_c[8], FLOAT_OPS)
+        f64 = np.float64
         return {
-            "tension": float(tension),
+            "tension": f64(tension),
             "cable_angles": np.array((phi, theta)),
-            "load_mass": self._m,
-            "attitude_gain": 0.0 if self._gain is None else self._gain,
-            "thrust_efficiency": float(eta),
-            "time": t,
+            "load_mass": f64(self._m),
+            "attitude_gain": f64(0.0 if self._gain is None else self._gain),
+            "thrust_efficiency": f64(eta),
+            "time": f64(t),
             "reference_position": np.array(p_ref, dtype=np.float64),
             "reference_velocity": np.array(v_ref, dtype=np.float64),
-            "reward_alive": self._cfg.alive_bonus,
-            "reward_position": terms[0],
-            "reward_velocity": terms[1],
-            "reward_swing": terms[2],
-            "reward_effort": terms[3],
-            "termination": TERMINATION_REASONS[code],
+            "reward_alive": f64(self._cfg.alive_bonus),
+            "reward_position": f64(terms[0]),
+            "reward_velocity": f64(terms[1]),
+            "reward_swing": f64(terms[2]),
+            "reward_effort": f64(terms[3]),
+            "termination": np.int64(code),
         }
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._s is None:
             raise RuntimeError("call reset() before step()")
-        if type(action) is np.ndarray and action.shape == (3,) and action.dtype.kind == "f":
+        if type(action) is np.ndarray and action.shape == (3,) and action.dtype in _FAST_ACTION_DTYPES:
             a = action.tolist()  # fast path; float32 -> float is exact
         else:
-            try:
-                a = np.asarray(action, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(f"action must be numeric with shape (3,), got {action!r}") from None
+            a = real_array(action, "action")  # float64; refuses bools, strings, complex, masked entries
             if a.shape != (3,):
                 raise ValueError(f"action must have shape (3,), got shape {a.shape}")
             a = a.tolist()

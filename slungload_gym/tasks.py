@@ -22,6 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ._validate import MAX_POSITION, MAX_SPEED, real_array
 from .dynamics import _join, _number
 
 __all__ = [
@@ -130,13 +131,10 @@ FLOAT_OPS = _FloatOps()
 ARRAY_OPS = _ArrayOps()
 
 
-def _vec3(value: Any, name: str) -> np.ndarray:
-    try:
-        out = np.asarray(value, dtype=np.float64).reshape(3)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}") from None
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+def _vec3(value: Any, name: str, max_abs: float = MAX_POSITION) -> np.ndarray:
+    out = real_array(value, name, max_abs=max_abs)
+    if out.shape != (3,):
+        raise ValueError(f"{name} must be a 3-vector of numbers, got shape {out.shape}: {value!r}")
     return out
 
 
@@ -204,7 +202,7 @@ class HoverTask(Task):
 
     def __init__(self, target: Any = (0.0, 0.0, 0.5), target_range: float = 0.0) -> None:
         self.target = _vec3(target, "task target")
-        self.target_range = _number(target_range, "target_range", nonneg=True)
+        self.target_range = _number(target_range, "target_range", nonneg=True, maximum=MAX_POSITION)
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.target_range if self.target_range else np.zeros((n, 3))
@@ -237,8 +235,8 @@ class SquareTask(Task):
     initial_ranges = (0.0, 0.0, 0.0)
 
     def __init__(self, waypoints: Any = SQUARE_WAYPOINTS, segment_duration: float = 10.0) -> None:
-        points = np.asarray(waypoints, dtype=np.float64)
-        if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] < 1 or not np.all(np.isfinite(points)):
+        points = real_array(waypoints, "waypoints", max_abs=MAX_POSITION)
+        if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] < 1:
             raise ValueError(f"waypoints must be a finite (K, 3) array with K >= 1, got shape {points.shape}")
         self.waypoints = points
         self._columns = tuple(np.ascontiguousarray(points[:, i]) for i in range(3))
@@ -262,7 +260,7 @@ class CircleTask(Task):
 
     def __init__(self, center: Any = (0.0, 0.0, 0.5), radius: float = 1.0, period: float = 10.0) -> None:
         self.center = _vec3(center, "circle center")
-        self.radius = _number(radius, "radius", nonneg=True)
+        self.radius = _number(radius, "radius", nonneg=True, maximum=MAX_POSITION)
         self.period = _number(period, "period", positive=True)
         self.angular_rate = 2.0 * math.pi / self.period
 
@@ -294,9 +292,9 @@ class VelocityTask(Task):
     def __init__(self, origin: Any = (0.0, 0.0, 0.5), velocity: Any = None, max_speed: float = 0.5,
                  max_vertical_speed: float = 0.0) -> None:
         self.origin = _vec3(origin, "velocity task origin")
-        self.velocity = None if velocity is None else _vec3(velocity, "velocity task velocity")
-        self.max_speed = _number(max_speed, "max_speed", nonneg=True)
-        self.max_vertical_speed = _number(max_vertical_speed, "max_vertical_speed", nonneg=True)
+        self.velocity = None if velocity is None else _vec3(velocity, "velocity task velocity", MAX_SPEED)
+        self.max_speed = _number(max_speed, "max_speed", nonneg=True, maximum=MAX_SPEED)
+        self.max_vertical_speed = _number(max_vertical_speed, "max_vertical_speed", nonneg=True, maximum=MAX_SPEED)
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         if self.velocity is None:
@@ -324,7 +322,7 @@ def make_task(task: str | Task = "hover", **task_kwargs: Any) -> Task:
         if task_kwargs:
             raise ValueError("task_kwargs must be empty when task is a Task instance")
         return task
-    if task not in TASKS:
+    if not isinstance(task, str) or task not in TASKS:
         raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
     try:
         return TASKS[task](**task_kwargs)

@@ -11,14 +11,28 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .core import TERMINATION_REASONS, ConfigAccessors, EnvConfig, observation_slices
+from . import _validate
+from .core import ConfigAccessors, EnvConfig, observation_slices
 from .dynamics import SlungLoadParams, _join
 from .tasks import ARRAY_OPS
 
-__all__ = ["SlungLoadVectorEnv"]
+__all__ = ["SlungLoadVectorEnv", "parse_autoreset_mode"]
 
-_REASONS = np.array(TERMINATION_REASONS, dtype=object)
 _TRAIL_LENGTH = 250
+_AUTORESET_NAMES = {"next_step": AutoresetMode.NEXT_STEP, "nextstep": AutoresetMode.NEXT_STEP,
+                    "same_step": AutoresetMode.SAME_STEP, "samestep": AutoresetMode.SAME_STEP,
+                    "disabled": AutoresetMode.DISABLED}
+
+
+def parse_autoreset_mode(mode: Any) -> AutoresetMode:
+    """An :class:`~gymnasium.vector.AutoresetMode` from itself or its name ("next_step",
+    "same_step", "disabled", any case, or the enum's values "NextStep", "SameStep", "Disabled")."""
+    if isinstance(mode, AutoresetMode):
+        return mode
+    if isinstance(mode, str) and mode.lower() in _AUTORESET_NAMES:
+        return _AUTORESET_NAMES[mode.lower()]
+    raise ValueError(f"autoreset_mode must be an AutoresetMode or one of 'next_step', 'same_step', 'disabled'; "
+                     f"got {mode!r}")
 
 
 class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
@@ -40,15 +54,28 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     not the single env seeded s + i; with N = 1 the draws match the single env seeded s. To
     start from given states use ``options={"state": (N, dim)}``.
 
-    Autoreset: ``metadata["autoreset_mode"] = AutoresetMode.SAME_STEP``. When sub-env i ends
-    (terminated or truncated), step returns the first observation of its next episode in row i,
-    with ``info["final_obs"]`` (object array, row i = the final observation, None elsewhere),
-    ``info["_final_obs"]`` (bool mask), ``info["final_info"]`` (the final step's info dict of
-    arrays, with ``_key`` masks set for the ended sub-envs) and the top-level info row i = the
-    new episode's reset info — Gymnasium's SyncVectorEnv convention.
+    Autoreset (``autoreset_mode``, also ``metadata["autoreset_mode"]`` and the attribute
+    ``autoreset_mode``; Gymnasium's three modes, https://farama.org/Vector-Autoreset-Mode):
 
-    Info: a dict of (N,) arrays (``cable_angles`` (N, 2), ``reference_*`` (N, 3),
-    ``termination`` an object array of str), each with Gymnasium's ``_key`` mask.
+    * ``AutoresetMode.NEXT_STEP`` (default, what Gymnasium's vector wrappers expect): when sub-env
+      i ends, step returns its final observation and info; the *next* step resets it (its action
+      is ignored) and returns the new episode's first observation with reward 0 and both flags
+      False.
+    * ``AutoresetMode.SAME_STEP`` (what SB3's VecEnv API and TorchRL expect): step returns the
+      first observation of the next episode in row i at once, with ``info["final_obs"]`` (object
+      array, row i = the final observation, None elsewhere), ``info["_final_obs"]`` (bool mask),
+      ``info["final_info"]`` (the final step's info dict of arrays, with ``_key`` masks set for
+      the ended sub-envs) and the top-level info row i = the new episode's reset info.
+    * ``AutoresetMode.DISABLED``: ended sub-envs must be reset by the caller with
+      ``reset(options={"reset_mask": mask})`` before the next step (TorchRL's preferred mode).
+
+    With ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point",
+    autoreset_mode=...)`` the mode is a keyword argument (Gymnasium passes a custom vector env's
+    arguments only as kwargs). Names ("next_step", "same_step", "disabled") work too.
+
+    Info: a dict of (N,) numpy arrays (``cable_angles`` (N, 2), ``reference_*`` (N, 3),
+    ``termination`` int64 codes, names in ``slungload_gym.TERMINATION_REASONS``), each with
+    Gymnasium's ``_key`` mask.
 
     Reset options: those of the single env, batched ((N, ...) or broadcast from one value:
     ``state`` (N, dim) or (dim,), ``target``, ``load_mass``, ``attitude_gain``) plus
@@ -56,13 +83,14 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50,
-                "autoreset_mode": AutoresetMode.SAME_STEP}
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
-                 render_fps: float | None = None, **env_kwargs: Any) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.num_envs = int(num_envs)
+                 render_fps: float | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 **env_kwargs: Any) -> None:
+        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1)
+        self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
+        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         self._cfg = cfg = EnvConfig(**env_kwargs)
         if max_episode_steps is None:
             max_episode_steps = cfg.task.max_episode_steps
@@ -82,6 +110,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
         self._s: tuple[np.ndarray, ...] | None = None
+        self._needs_reset = np.zeros(self.num_envs, dtype=bool)  # ended, not yet reset (NEXT_STEP, DISABLED)
         self._renderer = None
         self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
 
@@ -138,7 +167,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             raise ValueError("SlungLoadVectorEnv.reset seeds one generator for the batch: pass an int seed")
         super().reset(seed=seed)
         cfg, n = self._cfg, self.num_envs
-        options = dict(options or {})
+        options = _validate.mapping(options, "reset options")
         mask = options.pop("reset_mask", None)
         if mask is None:
             mask = np.ones(n, dtype=bool)
@@ -152,6 +181,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if self._s is None:
             self._allocate()
         idx = np.flatnonzero(mask)
+        self._needs_reset[idx] = False
         self._reset_rows(idx, {key: value[idx] for key, value in overrides.items()})
         obs, info = self._observe_rows(idx)
         self._obs[idx] = obs
@@ -238,7 +268,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             "reward_velocity": _join([terms[1]], (n,))[:, 0],
             "reward_swing": _join([terms[2]], (n,))[:, 0],
             "reward_effort": _join([terms[3]], (n,))[:, 0],
-            "termination": _REASONS[code],
+            "termination": np.array(code, dtype=np.int64),
         }
 
     def _reset_info_template(self, idx: np.ndarray, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
@@ -246,11 +276,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         n = self.num_envs
         out: dict[str, Any] = {}
         for key, value in info.items():
-            full = np.empty((n,) + value.shape[1:], dtype=value.dtype)
-            if value.dtype == object:
-                full[:] = ""
-            else:
-                full[:] = 0
+            full = np.zeros((n,) + value.shape[1:], dtype=value.dtype)
             full[idx] = value
             out[key] = full
             out[f"_{key}"] = mask.copy()
@@ -277,16 +303,21 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if self._s is None:
             raise RuntimeError("call reset() before step()")
         cfg, n = self._cfg, self.num_envs
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be numeric with shape ({n}, 3)") from None
+        if type(actions) is np.ndarray and actions.dtype in (np.float32, np.float64):
+            a = actions.astype(np.float64)  # fast path
+        else:
+            a = _validate.real_array(actions, "actions")
         if a.shape != (n, 3):
             raise ValueError(f"actions must have shape ({n}, 3), got shape {a.shape}")
         a = a.T.copy()  # three contiguous (N,) rows
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a).all(axis=0))
             raise ValueError(f"actions must be finite (NaN or inf in sub-env(s) {bad.tolist()})")
+        mode = self.autoreset_mode
+        pending = self._needs_reset.copy()
+        if mode == AutoresetMode.DISABLED and pending.any():
+            raise RuntimeError(f"sub-env(s) {np.flatnonzero(pending).tolist()} ended and autoreset is DISABLED: "
+                               "call reset(options={'reset_mask': mask}) before stepping them again")
         dt = cfg.dt
         u = cfg.command(a, ARRAY_OPS)
         eta = cfg.disturbances.thrust_efficiency(self._k * dt, ARRAY_OPS)
@@ -316,7 +347,21 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         done = terminated | truncated
         for key in list(info):
             info[f"_{key}"] = np.ones(n, dtype=bool)
-        if done.any():
+        if mode == AutoresetMode.NEXT_STEP and pending.any():
+            # The sub-envs that ended at the previous step start their next episode now.
+            idx = np.flatnonzero(pending)
+            self._reset_rows(idx, {})
+            reset_obs, reset_info = self._observe_rows(idx)
+            obs[idx] = reset_obs
+            for key, value in reset_info.items():
+                info[key][idx] = value
+            reward[idx] = 0.0
+            terminated[idx] = False
+            truncated[idx] = False
+            done[idx] = False
+        if mode != AutoresetMode.SAME_STEP:
+            self._needs_reset = done.copy()
+        elif done.any():
             idx = np.flatnonzero(done)
             final_obs = np.full(n, None, dtype=object)
             for i in idx:
@@ -384,3 +429,4 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None
         return state
+

@@ -12,7 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import slungload_gym
-from slungload_gym import SlungLoadEnv, dynamics, split_observation
+from slungload_gym import TERMINATION_CODES, SlungLoadEnv, dynamics, split_observation, termination_name
 from slungload_gym.control import PaperController, PaperGains
 from slungload_gym.dynamics import SlungLoadParams
 from slungload_gym.tasks import SQUARE_WAYPOINTS, make_task
@@ -193,7 +193,7 @@ def test_bad_actions_and_constructor_arguments_raise():
 def test_action_map_is_an_affine_bijection_containing_the_controller_range():
     env = SlungLoadEnv(load_mass=(0.1, 0.3))
     nominal = env.nominal_params
-    assert nominal.load_mass == pytest.approx(0.2)
+    assert nominal == SlungLoadParams()  # the unknown mass's draw never reaches the nominal model (E8)
     low, high = PaperController(PaperGains(), nominal).force_bounds()
     box_low, box_high = env.force_from_action(-np.ones(3)), env.force_from_action(np.ones(3))
     assert np.all(box_low < low) and np.all(high < box_high)
@@ -209,7 +209,8 @@ def test_action_map_is_an_affine_bijection_containing_the_controller_range():
 
 
 def test_hover_equilibrium_stays_put():
-    for kwargs in ({}, {"attitude_gain": 3.0}, {"load_mass": 0.3}):
+    # (With the true mass known, so that the effort term, relative to the nominal hover force, is 0.)
+    for kwargs in ({}, {"attitude_gain": 3.0}, {"load_mass": 0.3, "nominal_params": SlungLoadParams(load_mass=0.3)}):
         env = SlungLoadEnv(**kwargs)
         x0 = dynamics.hover_state(TARGET, augmented="attitude_gain" in kwargs)
         obs, info = env.reset(seed=0, options={"state": x0})
@@ -239,7 +240,7 @@ def test_slack_cable_terminates():
     x0 = env.state
     assert independent_tension(x0, force, env.load_mass) < 0
     obs, reward, terminated, truncated, info = env.step(env.action_from_force(force))
-    assert terminated and info["termination"] == "slack_cable"
+    assert terminated and info["termination"] == TERMINATION_CODES["slack_cable"]
     assert info["tension"] == pytest.approx(independent_tension(env.state, force, env.load_mass), rel=1e-12)
     assert info["tension"] <= 0.0 and reward > 0.0
 
@@ -252,7 +253,7 @@ def test_cable_angle_out_of_chart_position_and_non_finite_terminations():
         _, _, terminated, _, info = env.step(hover_action(env))
         if terminated:
             break
-    assert info["termination"] == "cable_angle"
+    assert info["termination"] == TERMINATION_CODES["cable_angle"]
     n = (env.state[6:9] - env.state[0:3]) / PARAMS.cable_length
     assert math.acos(n[2]) > math.radians(60.0)
 
@@ -263,23 +264,22 @@ def test_cable_angle_out_of_chart_position_and_non_finite_terminations():
         _, _, terminated, _, info = env.step(hover_action(env))
         if terminated:
             break
-    assert info["termination"] == "out_of_chart"
+    assert info["termination"] == TERMINATION_CODES["out_of_chart"]
     assert env.state[8] - env.state[2] <= 0.0
 
     # A far target: position error on the first step.
     env = SlungLoadEnv()
     env.reset(options={"target": (4.0, 0.0, 0.5), "state": dynamics.hover_state(TARGET)})
     _, _, terminated, _, info = env.step(hover_action(env))
-    assert terminated and info["termination"] == "position_error"
+    assert terminated and info["termination"] == TERMINATION_CODES["position_error"]
 
-    # An absurd swing speed overflows |w|² inside RK4: last finite obs, reward 0, no NaN.
-    env = SlungLoadEnv()
-    huge = dynamics.hover_state(TARGET)
-    huge[9] = 1e160  # ⊥ to the vertical cable: exactly on Ω_x
-    obs0, _ = env.reset(options={"state": huge})
+    # An attitude gain far past RK4's stability limit (k̄·h ≈ 7e3) overflows inside the first
+    # period: last finite obs, reward 0, no NaN.
+    env = SlungLoadEnv(attitude_gain=1e6)
+    obs0, _ = env.reset(options={"state": dynamics.hover_state(TARGET, augmented=True)})
     x0 = env.state
-    obs, reward, terminated, _, info = env.step(hover_action(env))
-    assert terminated and info["termination"] == "non_finite" and reward == 0.0
+    obs, reward, terminated, _, info = env.step(np.array([1.0, -1.0, 1.0]))
+    assert terminated and termination_name(info["termination"]) == "non_finite" and reward == 0.0
     np.testing.assert_array_equal(obs, obs0)
     np.testing.assert_array_equal(env.state, x0)
     assert all(np.all(np.isfinite(v)) for v in info.values() if not isinstance(v, str))
@@ -295,9 +295,9 @@ def test_no_nan_anywhere_under_random_actions():
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert np.all(np.isfinite(obs)) and math.isfinite(reward) and env.observation_space.contains(obs)
         for key, value in info.items():
-            assert isinstance(value, str) or np.all(np.isfinite(value)), key
+            assert isinstance(value, (np.ndarray, np.generic)) and np.all(np.isfinite(value)), key
         if terminated:
-            reasons.add(info["termination"])
+            reasons.add(termination_name(info["termination"]))
             obs, info = env.reset()
     assert reasons  # random forces do end episodes
     assert reasons <= {"slack_cable", "cable_angle", "position_error", "out_of_chart"}

@@ -280,7 +280,8 @@ needs_slungload = pytest.mark.skipif(not _slungload_available(), reason="slunglo
 def test_slungload_terminal_observation_is_vector_final_obs():
     n, steps = 8, 60
     adapter = make_sb3_vec_env("slungload_gym/SlungLoad-v0", n, max_episode_steps=25)
-    raw = gym.make_vec("slungload_gym/SlungLoad-v0", num_envs=n, vectorization_mode="vector_entry_point", max_episode_steps=25)
+    raw = gym.make_vec("slungload_gym/SlungLoad-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                       max_episode_steps=25, autoreset_mode="same_step")
     assert adapter.observation_space == raw.single_observation_space
     adapter.seed(4)
     obs_a = adapter.reset()
@@ -301,8 +302,8 @@ def test_slungload_terminal_observation_is_vector_final_obs():
             done_count += 1
             np.testing.assert_array_equal(info_a[i]["terminal_observation"], np.asarray(info_r["final_obs"][i]))
             assert info_a[i]["TimeLimit.truncated"] == bool(trunc_r[i] and not term_r[i])
-            assert isinstance(info_a[i].get("termination", ""), str)
-            assert bool(info_a[i].get("termination", "")) == bool(term_r[i])
+            assert isinstance(info_a[i]["termination"], (int, np.integer))  # a numeric code (0 = none)
+            assert bool(info_a[i]["termination"]) == bool(term_r[i])
             assert "reference_position" not in info_a[i]  # (N, 3) entries only with done_info_keys="all"
             for key in ("tension", "reward_position"):
                 assert info_a[i][key] == info_r["final_info"][key][i]

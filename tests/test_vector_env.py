@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import TimeLimit
 
 import slungload_gym
-from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv, dynamics, split_observation
+from slungload_gym import TERMINATION_CODES, SlungLoadEnv, SlungLoadVectorEnv, dynamics, split_observation
 from slungload_gym.control import PaperController, PaperGains
 
 TOL = 1e-12
@@ -32,20 +32,23 @@ def assert_info_row(vector_info: dict, i: int, single_info: dict) -> None:
     assert set(single_info) <= set(vector_info)
     for key, value in single_info.items():
         got = vector_info[key][i]
-        if isinstance(value, str):
-            assert got == value, key
-        else:
-            np.testing.assert_allclose(got, value, atol=TOL, rtol=0, err_msg=key)
+        assert np.asarray(got).dtype == np.asarray(value).dtype, key
+        np.testing.assert_allclose(got, value, atol=TOL, rtol=0, err_msg=key)
         assert vector_info[f"_{key}"][i]
 
 
+MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED)
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
-def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(variant):
+def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(variant, mode):
     kwargs = VARIANTS[variant]
     n, horizon, limit = 5, 160, 70
     # A deterministic start distribution (ranges 0) so autoreset episodes coincide too.
     kwargs = dict(dict(initial_position_range=0.0, initial_swing_range=0.0, initial_velocity_range=0.0), **kwargs)
-    venv = SlungLoadVectorEnv(n, max_episode_steps=limit, **kwargs)
+    venv = SlungLoadVectorEnv(n, max_episode_steps=limit, autoreset_mode=mode, **kwargs)
+    assert venv.autoreset_mode == mode and venv.metadata["autoreset_mode"] == mode
     singles = [TimeLimit(SlungLoadEnv(**kwargs), max_episode_steps=limit) for _ in range(n)]
     rng = np.random.default_rng(7)
     dim = venv.config.state_dim
@@ -74,6 +77,7 @@ def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(vari
     ends = {"terminated": 0, "truncated": 0}
     controller = PaperController(PaperGains(), venv.nominal_params)
     noise = np.array([0.0, 0.02, 0.6, 2.0, 4.0])[:, None]  # calm sub-envs truncate, noisy ones terminate
+    pending = np.zeros(n, dtype=bool)  # NEXT_STEP: ended at the previous step, reset by this one
     for step in range(horizon):
         parts = split_observation(obs.astype(np.float64))
         force = controller.force(parts["position_error"], parts["velocity_error"], parts["cable_direction"],
@@ -81,12 +85,19 @@ def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(vari
         actions = venv.action_from_force(force) + noise * rng.uniform(-1.0, 1.0, (n, 3))
         obs, reward, terminated, truncated, info = venv.step(actions)
         assert obs.dtype == venv.single_observation_space.dtype and reward.dtype == np.float64
+        done = np.zeros(n, dtype=bool)
         for i, env in enumerate(singles):
-            o, r, te, tr, inf = env.step(actions[i])
-            assert (te, tr) == (bool(terminated[i]), bool(truncated[i])), (step, i)
-            assert r == pytest.approx(reward[i], abs=TOL)
-            if te or tr:
-                ends["terminated" if te else "truncated"] += 1
+            if pending[i]:  # NEXT_STEP: this step only resets sub-env i
+                o, inf = env.reset()
+                assert (reward[i], terminated[i], truncated[i]) == (0.0, False, False)
+            else:
+                o, r, te, tr, inf = env.step(actions[i])
+                assert (te, tr) == (bool(terminated[i]), bool(truncated[i])), (step, i)
+                assert r == pytest.approx(reward[i], abs=TOL)
+                done[i] = te or tr
+                if done[i]:
+                    ends["terminated" if te else "truncated"] += 1
+            if done[i] and mode == AutoresetMode.SAME_STEP:
                 assert info["_final_obs"][i] and info["final_info"]["_termination"][i]
                 np.testing.assert_allclose(info["final_obs"][i], o, atol=TOL, rtol=0)
                 assert_info_row(info["final_info"], i, inf)
@@ -96,6 +107,16 @@ def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(vari
             np.testing.assert_allclose(obs[i], o, atol=TOL, rtol=0)
             assert_info_row(info, i, inf)
             np.testing.assert_allclose(venv.state[i], env.unwrapped.state, atol=TOL, rtol=0)
+        pending = done if mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
+        if mode == AutoresetMode.DISABLED and done.any():
+            with pytest.raises(RuntimeError, match="reset_mask"):
+                venv.step(actions)  # an ended sub-env is never stepped on
+            obs, info = venv.reset(options={"reset_mask": done})
+            for i in np.flatnonzero(done):
+                o, inf = singles[i].reset()
+                np.testing.assert_allclose(obs[i], o, atol=TOL, rtol=0)
+                assert_info_row(info, i, inf)
+            assert not info["_tension"][~done].any()  # only the reset rows are reported
     assert ends["terminated"] > 0 and ends["truncated"] > 0, ends  # both autoreset paths were exercised
 
 
@@ -143,13 +164,19 @@ def test_same_seed_same_batch_rollout_and_per_sub_env_sampling():
 def test_make_vec_with_vector_entry_point(env_id):
     venv = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
     assert isinstance(venv.unwrapped, SlungLoadVectorEnv)
-    assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert venv.metadata["autoreset_mode"] == venv.autoreset_mode == AutoresetMode.NEXT_STEP  # Gymnasium's default
+    for mode in MODES:  # chosen through make_vec's kwargs, by enum or by name
+        for value in (mode, mode.name.lower()):
+            chosen = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", autoreset_mode=value)
+            assert chosen.autoreset_mode == chosen.metadata["autoreset_mode"] == mode
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        SlungLoadVectorEnv(2, autoreset_mode="sometimes")
     assert venv.unwrapped.max_episode_steps == gym.spec(env_id).max_episode_steps
     assert venv.unwrapped.task.name == slungload_gym.ENV_IDS[env_id][0]
     obs, info = venv.reset(seed=0)
     assert obs.shape == (3, 12) and venv.observation_space.contains(obs)
     short = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", max_episode_steps=4,
-                         attitude_gain=5.0)
+                         attitude_gain=5.0, autoreset_mode="same_step")
     obs, _ = short.reset(seed=1)
     assert obs.shape == (2, 15)
     hover = short.unwrapped.action_from_force([0.0, 0.0, short.unwrapped.nominal_params.hover_force])
@@ -158,7 +185,8 @@ def test_make_vec_with_vector_entry_point(env_id):
 
 
 def test_make_vec_truncates_at_the_same_step_as_the_single_env():
-    venv = gym.make_vec("slungload_gym/SlungLoad-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    venv = gym.make_vec("slungload_gym/SlungLoad-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                        autoreset_mode="same_step")
     single = gym.make("slungload_gym/SlungLoad-v0")
     controller = PaperController(PaperGains(), venv.unwrapped.nominal_params)
     obs, _ = venv.reset(seed=5)
@@ -183,7 +211,7 @@ def test_make_vec_truncates_at_the_same_step_as_the_single_env():
 
 
 def test_autoreset_structure_and_reset_mask():
-    venv = SlungLoadVectorEnv(4, max_episode_steps=3)
+    venv = SlungLoadVectorEnv(4, max_episode_steps=3, autoreset_mode="same_step")
     obs0, info0 = venv.reset(seed=0)
     assert all(info0[f"_{key}"].all() for key in ("tension", "termination"))
     actions = np.zeros((4, 3))
@@ -242,14 +270,13 @@ def test_vector_env_bad_input_raises():
 
 
 def test_vector_non_finite_rows_keep_their_last_observation():
-    venv = SlungLoadVectorEnv(3, max_episode_steps=100)
-    states = np.tile(dynamics.hover_state((0.0, 0.0, 0.5)), (3, 1))
-    states[1, 9] = 1e160
-    obs0, _ = venv.reset(seed=0, options={"state": states})
-    hover = venv.action_from_force([0.0, 0.0, venv.params.hover_force])
-    obs, reward, terminated, _, info = venv.step(np.tile(hover, (3, 1)))
+    # Sub-env 1's attitude gain is far past RK4's stability limit: it overflows in one period.
+    venv = SlungLoadVectorEnv(3, max_episode_steps=100, attitude_gain=3.0, autoreset_mode="same_step")
+    states = np.tile(dynamics.hover_state((0.0, 0.0, 0.5), augmented=True), (3, 1))
+    obs0, _ = venv.reset(seed=0, options={"state": states, "attitude_gain": np.array([3.0, 1e6, 3.0])})
+    obs, reward, terminated, _, info = venv.step(np.tile([1.0, -1.0, 1.0], (3, 1)))
     np.testing.assert_array_equal(terminated, [False, True, False])
-    assert info["final_info"]["termination"][1] == "non_finite" and reward[1] == 0.0
+    assert info["final_info"]["termination"][1] == TERMINATION_CODES["non_finite"] and reward[1] == 0.0
     np.testing.assert_array_equal(info["final_obs"][1], obs0[1])
     for value in list(info.values()) + list(info["final_info"].values()):
         if isinstance(value, np.ndarray) and value.dtype.kind == "f":

@@ -127,7 +127,7 @@ def test_vector_wrapper_matches_single_wrappers_including_autoreset():
     states = np.array([env.unwrapped.state for env in singles])
     vec = ResidualPaperControlVectorWrapper(
         gym.make_vec(HOVER, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                     max_episode_steps=horizon, **kwargs), residual_bound=2.0)
+                     max_episode_steps=horizon, autoreset_mode="same_step", **kwargs), residual_bound=2.0)
     obs, _ = vec.reset(seed=0, options={"state": states})
     np.testing.assert_allclose(obs, np.array(first), atol=1e-6)
     rng = np.random.default_rng(1)
