@@ -61,6 +61,10 @@ __all__ = [
     "critical_attitude_gain",
     "necessary_attitude_gain",
     "sampled_data_jacobian",
+    "sampled_spectral_radius",
+    "SampledAttitudeGainSet",
+    "default_sampled_scan_range",
+    "sampled_attitude_gain_set",
     "sampled_critical_attitude_gain",
     "plot_root_locus_k_theta",
     "plot_root_locus_attitude_gain",
@@ -568,34 +572,190 @@ def sampled_data_jacobian(params: SlungLoadParams = SlungLoadParams(), gains: Pa
     return _central_jacobian(step, w_star)
 
 
-def sampled_critical_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
-                                   *, dt: float = 0.02, substeps: int = dynamics.DEFAULT_SUBSTEPS, xtol: float = 1e-8) -> float:
-    """Lower edge of the stable k̄ set of the sampled loop (spectral radius 1), by bisection (brentq).
+# RK4's stability interval on the negative real axis: |R(z)| ≤ 1 for z ∈ [−2.7853, 0] with
+# R(z) = 1 + z + z²/2 + z³/6 + z⁴/24. The thrust direction r relaxes at rate k̄ in (21), so
+# the sampled loop's r modes grow once k̄·dt/substeps exceeds it.
+RK4_REAL_STABILITY_LIMIT = 2.785293563405282
 
-    Bracketed from the continuous lower edge upwards; raises ValueError if the continuous set is
-    empty or the sampled loop is not stable anywhere in the bracket.
+
+@dataclass(frozen=True)
+class SampledAttitudeGainSet:
+    """The set of attitude gains k̄ for which the sampled loop is stable (spectral radius < 1).
+
+    Found by :func:`sampled_attitude_gain_set` over a finite scan, so it says nothing outside
+    ``scan_range``: the first interval's lower end equals ``scan_range[0]`` only if the loop is
+    stable there already (``stable_at_scan_start``), and the last interval's upper end equals
+    ``scan_range[1]`` only if it is still stable at the end of the scan (``stable_at_scan_end``);
+    every other end is a computed crossing of spectral radius 1.
+
+    Attributes:
+        intervals: the stable set as disjoint open intervals (lo, hi), increasing.
+        scan_range: the scanned k̄ range [1/s].
+        num: number of log-spaced scan points.
+        dt: control period [s]; substeps: RK4 steps per period.
+        stable_at_scan_start, stable_at_scan_end: whether the loop is stable at the scan's ends.
     """
-    from scipy.optimize import brentq
 
-    window = critical_attitude_gain(params, gains)
-    if window.is_empty:
-        raise ValueError("no attitude gain stabilizes the continuous closed loop")
+    intervals: tuple[tuple[float, float], ...]
+    scan_range: tuple[float, float]
+    num: int
+    dt: float
+    substeps: int
+    stable_at_scan_start: bool = False
+    stable_at_scan_end: bool = False
+
+    @property
+    def is_empty(self) -> bool:
+        return not self.intervals
+
+    @property
+    def lower(self) -> float:
+        """inf of the stable set (``math.inf`` when empty)."""
+        return self.intervals[0][0] if self.intervals else math.inf
+
+    @property
+    def upper(self) -> float:
+        """sup of the stable set within the scan (``math.inf`` when empty)."""
+        return self.intervals[-1][1] if self.intervals else math.inf
+
+    def contains(self, attitude_gain: float) -> bool:
+        """Whether k̄ lies in the stable set (open intervals)."""
+        return any(lo < attitude_gain < hi for lo, hi in self.intervals)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "intervals": [[a, b] for a, b in self.intervals],
+            "scan_range": list(self.scan_range), "num": self.num, "dt": self.dt, "substeps": self.substeps,
+            "stable_at_scan_start": self.stable_at_scan_start, "stable_at_scan_end": self.stable_at_scan_end,
+        }
+
+
+def sampled_spectral_radius(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+                            attitude_gain: Any = None, *, dt: float = 0.02,
+                            substeps: int = dynamics.DEFAULT_SUBSTEPS, nominal: SlungLoadParams | None = None,
+                            controller: PaperController | None = None) -> float:
+    """max |μ| over the eigenvalues μ of :func:`sampled_data_jacobian` (< 1: the sampled loop is stable)."""
+    controller = _make_controller(params, gains, nominal, controller)
+    jac = sampled_data_jacobian(params, gains, attitude_gain, dt=dt, substeps=substeps, controller=controller)
+    return float(np.max(np.abs(np.linalg.eigvals(jac))))
+
+
+def default_sampled_scan_range(dt: float = 0.02, substeps: int = dynamics.DEFAULT_SUBSTEPS) -> tuple[float, float]:
+    """(0.01, 2·2.785·substeps/dt) s⁻¹: up to twice the gain where RK4 stops resolving the r modes.
+
+    Beyond k̄ = 2.785·substeps/dt the RK4 amplification of the r modes, ≈ R(−k̄ dt/substeps)^substeps,
+    exceeds 1 and grows monotonically with k̄, so no stable interval lies above the scan.
+    """
+    return 0.01, 2.0 * RK4_REAL_STABILITY_LIMIT * int(substeps) / float(dt)
+
+
+def _negative_set_by_scan(margin, lo: float, hi: float, num: int,
+                          xtol: float) -> tuple[tuple[tuple[float, float], ...], bool, bool]:
+    """Open intervals of [lo, hi] where the continuous function ``margin`` is negative.
+
+    Scan on ``num`` log-spaced points; brentq on every sign change (relative tolerance ``xtol``);
+    near-tangencies inside one cell (a parabola in log k through three neighbours whose vertex lies
+    within a cell and has the opposite sign) are checked with ``minimize_scalar`` and, if the
+    extremum does cross zero, both crossings are bracketed. Returns (intervals, margin(lo) < 0,
+    margin(hi) < 0).
+    """
+    from scipy.optimize import brentq, minimize_scalar
+
+    eps = 4 * np.finfo(float).eps
+
+    def root(a: float, b: float) -> float:
+        return float(brentq(margin, a, b, xtol=xtol * a, rtol=eps))
+
+    ks = np.geomspace(lo, hi, num)
+    ms = np.array([margin(float(k)) for k in ks])
+    crossings: list[float] = []
+    for i in range(len(ks) - 1):
+        if (ms[i] < 0.0) != (ms[i + 1] < 0.0):
+            crossings.append(root(ks[i], ks[i + 1]))
+    logs = np.log(ks)
+    for i in range(1, len(ks) - 1):
+        a, b, c = ms[i - 1:i + 2]
+        if (a < 0.0) != (b < 0.0) or (b < 0.0) != (c < 0.0):
+            continue  # a sign change, already bracketed
+        # Parabola through the three points in x = log k̄ (the grid is uniform there).
+        h = logs[i + 1] - logs[i]
+        curv = (a - 2.0 * b + c) / (h * h)
+        slope = (c - a) / (2.0 * h)
+        if curv == 0.0 or (b > 0.0) != (curv > 0.0):
+            continue  # not an extremum pointing towards zero
+        offset = -slope / curv
+        vertex = b - 0.5 * slope * slope / curv
+        if abs(offset) > h or (vertex < 0.0) == (b < 0.0):
+            continue
+        sign = 1.0 if b > 0.0 else -1.0
+        res = minimize_scalar(lambda x: sign * margin(math.exp(x)), bounds=(logs[i - 1], logs[i + 1]),
+                              method="bounded", options={"xatol": 1e-9})
+        k_ext, m_ext = math.exp(res.x), sign * res.fun
+        if (m_ext < 0.0) != (b < 0.0):
+            for left, right in ((ks[i - 1], k_ext), (k_ext, ks[i + 1])):
+                crossings.append(root(left, right))
+    edges = [lo]
+    for k in sorted(crossings):  # the same dip may be seen from two neighbouring cells
+        if k - edges[-1] > 10.0 * xtol * edges[-1]:
+            edges.append(k)
+    edges.append(hi)
+    intervals: list[tuple[float, float]] = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        mid = math.sqrt(a * b)
+        if margin(mid) < 0.0:
+            if intervals and intervals[-1][1] == a:
+                intervals[-1] = (intervals[-1][0], b)
+            else:
+                intervals.append((a, b))
+    return tuple(intervals), bool(ms[0] < 0.0), bool(ms[-1] < 0.0)
+
+
+def sampled_attitude_gain_set(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
+                              dt: float = 0.02, substeps: int = dynamics.DEFAULT_SUBSTEPS,
+                              k_range: tuple[float, float] | None = None, num: int = 400, xtol: float = 1e-10,
+                              nominal: SlungLoadParams | None = None,
+                              controller: PaperController | None = None) -> SampledAttitudeGainSet:
+    """Every interval of k̄ on which the sampled loop (force held over dt) is stable.
+
+    The margin ρ(k̄) − 1, ρ the spectral radius of :func:`sampled_data_jacobian`, is evaluated on
+    ``num`` log-spaced points of ``k_range`` (default :func:`default_sampled_scan_range`, i.e.
+    [0.01, 835] s⁻¹ at dt = 0.02 s and 3 substeps). Every sign change between neighbours is then
+    located by ``scipy.optimize.brentq`` (ρ is continuous in k̄). A pair of crossings inside one
+    cell would leave no sign change; to catch a near-tangency, wherever a parabola (in log k̄)
+    through three neighbours has its vertex in the cell with the sign opposite to the middle
+    point, the extremum is located by ``minimize_scalar`` and, if it does cross, both crossings
+    are bracketed. Narrower features than that are below the scan's resolution. ``xtol`` is the
+    relative tolerance of each edge.
+    """
+    if not (math.isfinite(dt) and dt > 0.0) or int(substeps) < 1:
+        raise ValueError(f"dt must be positive and substeps ≥ 1, got {dt!r}, {substeps!r}")
+    lo, hi = default_sampled_scan_range(dt, substeps) if k_range is None else map(float, k_range)
+    if not (0.0 < lo < hi and math.isfinite(hi)) or int(num) < 3:
+        raise ValueError(f"k_range must satisfy 0 < lo < hi < ∞ and num ≥ 3, got {k_range!r}, {num!r}")
+    controller = _make_controller(params, gains, nominal, controller)
 
     def margin(k: float) -> float:
-        return float(np.max(np.abs(np.linalg.eigvals(
-            sampled_data_jacobian(params, gains, k, dt=dt, substeps=substeps))))) - 1.0
+        return sampled_spectral_radius(params, controller.gains, k, dt=dt, substeps=substeps,
+                                       controller=controller) - 1.0
 
-    lo = window.lower
-    hi = lo * 1.05 + 1e-3
-    for _ in range(40):
-        if margin(hi) < 0.0:
-            break
-        lo, hi = hi, hi * 1.25
-        if hi > window.upper:
-            raise ValueError(f"the sampled loop (dt = {dt}) is unstable across the continuous window")
-    else:
-        raise ValueError(f"the sampled loop (dt = {dt}) is not stable for any k̄ up to {hi:g}")
-    return float(brentq(margin, lo, hi, xtol=xtol))
+    intervals, at_start, at_end = _negative_set_by_scan(margin, lo, hi, int(num), xtol)
+    return SampledAttitudeGainSet(intervals=intervals, scan_range=(lo, hi), num=int(num), dt=float(dt),
+                                  substeps=int(substeps), stable_at_scan_start=at_start, stable_at_scan_end=at_end)
+
+
+def sampled_critical_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
+                                   *, dt: float = 0.02, substeps: int = dynamics.DEFAULT_SUBSTEPS,
+                                   xtol: float = 1e-8) -> float:
+    """The lower edge of the sampled loop's stable set only: ``sampled_attitude_gain_set(...).lower``.
+
+    The set may be bounded above, or have several intervals (k_θ = +2: k̄ ∈ (0.93, 2.95)); use
+    :func:`sampled_attitude_gain_set` for all of it. Raises ValueError if the set is empty.
+    """
+    stable = sampled_attitude_gain_set(params, gains, dt=dt, substeps=substeps, xtol=xtol)
+    if stable.is_empty:
+        lo, hi = stable.scan_range
+        raise ValueError(f"the sampled loop (dt = {dt}) is not stable for any k̄ in [{lo:g}, {hi:g}]")
+    return stable.lower
 
 
 # ---------------------------------------------------------------------------------------------
@@ -671,12 +831,16 @@ def plot_root_locus_k_theta(params: SlungLoadParams = SlungLoadParams(), gains: 
 def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(), *,
                                   k_theta_values: Sequence[float] = (0.0, -2.0, -5.0, 2.0),
                                   gain_range: tuple[float, float] = (0.1, 10.0), num: int = 200,
+                                  dt: float | None = 0.02, substeps: int = dynamics.DEFAULT_SUBSTEPS,
                                   out_dir: str | Path = "docs/figures",
                                   filename: str = "fig4_root_locus_attitude_gain.png") -> Path:
     """Fig. 4: roots of the horizontal quintic for k̄ ∈ gain_range (log sweep), a few k_θ.
 
-    Roots from the Jacobian's x chain (its exact affine dependence on k̄). Each k_θ's critical
-    k̄ (lower end of :func:`critical_attitude_gain`) is marked with its roots on the imaginary axis.
+    Top: roots from the Jacobian's x chain (its exact affine dependence on k̄); each edge of
+    :func:`critical_attitude_gain` inside the sweep is marked with its roots on the imaginary axis.
+    Bottom: for each k_θ, the stable k̄ set of the continuous loop (:func:`critical_attitude_gain`)
+    and, unless ``dt`` is None, of the sampled loop with the force held over ``dt``
+    (:func:`sampled_attitude_gain_set`, over its whole scan).
     """
     plt = _pyplot()
     from dataclasses import replace
@@ -685,10 +849,11 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
     if not 0.0 < lo < hi or num < 2:
         raise ValueError(f"gain_range must satisfy 0 < lo < hi and num ≥ 2, got {gain_range!r}, {num!r}")
     sweep = np.geomspace(lo, hi, int(num))
-    fig, ax = plt.subplots(figsize=(8.0, 5.8), dpi=130)
+    fig, (ax, bars) = plt.subplots(2, 1, figsize=(8.0, 8.4), dpi=130, gridspec_kw=dict(height_ratios=(3.0, 1.35)))
     markers = ["o", "^", "s", "D", "v", "P"]
     cmaps = ["Blues", "Oranges", "Greens", "Purples", "Reds", "Greys"]
     handles, notes = [], []
+    bar_right = hi
     for i, kt in enumerate(k_theta_values):
         g_i = replace(gains, k_theta=float(kt))
         alpha, beta = attitude_gain_pencil(params, g_i)["x"]
@@ -700,19 +865,33 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
         handles.append(ax.scatter([], [], color=cmap(0.75), marker=marker, s=30, label=rf"$k_\theta$ = {kt:g}"))
         window = critical_attitude_gain(params, g_i)
         if window.is_empty:
-            notes.append(rf"$k_\theta$ = {kt:g}: unstable for every $\bar k$")
+            note = rf"$k_\theta$ = {kt:g}: unstable for every $\bar k$"
         else:
-            notes.append(rf"$k_\theta$ = {kt:g}: stable for " + " ∪ ".join(
-                rf"$\bar k\in$({a:.3f}, {'∞' if math.isinf(b) else f'{b:.3f}'})" for a, b in window.intervals))
+            note = rf"$k_\theta$ = {kt:g}: stable for " + " ∪ ".join(
+                rf"$\bar k\in$({a:.3f}, {'∞' if math.isinf(b) else f'{b:.3f}'})" for a, b in window.intervals)
         for edge in (window.lower, window.upper):
             if math.isfinite(edge) and lo <= edge <= hi:
                 roots = _upper_half(np.roots(alpha + edge * beta))
                 crossing = roots[np.argmin(np.abs(roots.real))]
                 ax.scatter([crossing.real], [crossing.imag], marker="*", s=190, color=cmap(0.75), edgecolors="red",
                            linewidths=1.2, zorder=4)
+        row = len(k_theta_values) - 1 - i
+        sampled = None
+        if dt is not None:
+            sampled = sampled_attitude_gain_set(params, g_i, dt=dt, substeps=substeps)
+            bar_right = max(bar_right, sampled.scan_range[1])
+            note += "; sampled: " + (" ∪ ".join(
+                f"({a:.3f}, {b:.4g}{' (scan end)' if sampled.stable_at_scan_end and j == len(sampled.intervals) - 1 else ''})"
+                for j, (a, b) in enumerate(sampled.intervals)) if sampled.intervals else "none")
+        notes.append(note)
+        for a, b in window.intervals:
+            bars.plot([a, min(b, 1e6)], [row + 0.15] * 2, color=cmap(0.45), lw=5, solid_capstyle="butt")
+        if sampled is not None:
+            for a, b in sampled.intervals:
+                bars.plot([a, b], [row - 0.15] * 2, color=cmap(0.9), lw=5, solid_capstyle="butt")
     ax.axvline(0.0, color="gray", lw=1.0, ls="--")
     handles.append(ax.scatter([], [], marker="*", s=120, color="white", edgecolors="red", label=r"critical $\bar k$"))
-    ax.text(0.02, 0.02, "\n".join(notes), transform=ax.transAxes, fontsize=8, va="bottom",
+    ax.text(0.02, 0.02, "\n".join(notes), transform=ax.transAxes, fontsize=7, va="bottom",
             bbox=dict(boxstyle="round", facecolor="white", alpha=0.85))
     ax.set_xlabel(r"Re $s$ [s$^{-1}$]")
     ax.set_ylabel(r"Im $s$ [s$^{-1}$]")
@@ -722,6 +901,25 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
     ax.set_xlim(left=max(ax.get_xlim()[0], -6.0))
     ax.grid(True, alpha=0.3)
     ax.legend(handles=handles, loc="upper left", fontsize=8)
+    bars.set_xscale("log")
+    bars.set_xlim(lo, bar_right)
+    bars.set_ylim(-0.6, len(k_theta_values) - 0.4)
+    bars.set_yticks(range(len(k_theta_values)))
+    bars.set_yticklabels([rf"$k_\theta$ = {kt:g}" for kt in reversed(k_theta_values)], fontsize=8)
+    bars.set_xlabel(r"attitude gain $\bar k$ [s$^{-1}$]")
+    bars.grid(True, axis="x", which="both", alpha=0.3)
+    bar_handles = [bars.plot([], [], color="0.6", lw=5, label="continuous loop: all Re λ < 0 (bar to the edge: → ∞)")[0]]
+    if dt is not None:
+        bar_handles.append(bars.plot([], [], color="0.15", lw=5,
+                                     label=f"sampled loop (dt = {dt:g} s, {substeps} RK4 substeps): spectral radius < 1")[0])
+        rk4 = RK4_REAL_STABILITY_LIMIT * substeps / dt
+        bar_handles.append(bars.axvline(rk4, color="red", lw=1.0, ls=":",
+                                        label=rf"RK4 limit 2.785·substeps/dt = {rk4:.4g} s$^{{-1}}$"))
+        bars.set_title(rf"stable sets in $\bar k$ (sampled loop scanned over $\bar k\in$[{sampled.scan_range[0]:g}, "
+                       rf"{sampled.scan_range[1]:.4g}] s$^{{-1}}$)", fontsize=9)
+    else:
+        bars.set_title(r"stable sets in $\bar k$", fontsize=9)
+    bars.legend(handles=bar_handles, loc="lower right", fontsize=7)
     return _save_figure(fig, plt, out_dir, filename)
 
 
@@ -762,12 +960,11 @@ def analyze(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = Pap
         }
     window = critical_attitude_gain(params, gains, controller=controller)
     report["attitude_gain_window"] = window.as_dict()
-    if dt is not None and nominal is None and not window.is_empty:
-        try:
-            sampled = sampled_critical_attitude_gain(params, gains, dt=dt, substeps=substeps)
-        except ValueError:
-            sampled = None
-        report["sampled_data"] = {"dt": dt, "substeps": substeps, "critical_attitude_gain": sampled}
+    if dt is not None:
+        stable = sampled_attitude_gain_set(params, gains, dt=dt, substeps=substeps, controller=controller)
+        report["sampled_data"] = {"dt": dt, "substeps": substeps,
+                                  "critical_attitude_gain": None if stable.is_empty else stable.lower,
+                                  "stable_set": stable.as_dict()}
     report["no_lag_k_theta_bound"] = params.g / params.L * params.m / params.M
     return report
 
@@ -810,9 +1007,21 @@ def _print_report(report: dict[str, Any], out=None) -> None:
                                                f"{b if isinstance(b, str) else f'{b:.6g}'})" for a, b in w["intervals"])
               + " s⁻¹", file=out)
     sd = report.get("sampled_data")
-    if sd is not None and sd["critical_attitude_gain"] is not None:
-        print(f"  sampled loop (force held over dt = {sd['dt']:g} s, {sd['substeps']} RK4 substeps): "
-              f"k̄ > {sd['critical_attitude_gain']:.6g} s⁻¹", file=out)
+    if sd is not None:
+        st = sd["stable_set"]
+        scan_lo, scan_hi = st["scan_range"]
+        parts = []
+        for i, (a, b) in enumerate(st["intervals"]):
+            left = f"≤ {a:.6g} (start of scan)" if i == 0 and st["stable_at_scan_start"] else f"{a:.6g}"
+            last = i == len(st["intervals"]) - 1
+            right = f"≥ {b:.6g} (end of scan)" if last and st["stable_at_scan_end"] else f"{b:.6g}"
+            parts.append(f"({left}, {right})")
+        head = f"  sampled loop (force held over dt = {sd['dt']:g} s, {sd['substeps']} RK4 substeps): "
+        print(head + ("stable for k̄ ∈ " + " ∪ ".join(parts) + " s⁻¹" if parts else "unstable for every scanned k̄"),
+              file=out)
+        print(f"    (spectral radius < 1; scanned k̄ ∈ [{scan_lo:g}, {scan_hi:g}] s⁻¹ on {st['num']} log-spaced "
+              f"points, edges by brentq; RK4 stops resolving r at k̄ = 2.785·substeps/dt = "
+              f"{RK4_REAL_STABILITY_LIMIT * sd['substeps'] / sd['dt']:.6g} s⁻¹)", file=out)
     print(f"  (27) corrected, necessary only: k̄ > (k_p,h − k_θ)/k_v,h = {w['necessary_lower']:.6g} s⁻¹", file=out)
     print(f"  no-lag horizontal stability needs k_θ < (g/L)(m/M) = {report['no_lag_k_theta_bound']:.6g} s⁻² (E5)",
           file=out)
@@ -820,7 +1029,7 @@ def _print_report(report: dict[str, Any], out=None) -> None:
 
 def _build_parser(prog: str = "slungload analyze") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog=prog,
+        prog=prog, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         description="Linearization, chain polynomials, Routh tables and the critical attitude gain of the "
                     "paper's closed loop, computed from the package's dynamics and controller.")
     defaults = PaperGains()
@@ -875,7 +1084,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload analyze") -> 
         try:
             report["figures"] = [
                 str(plot_root_locus_k_theta(params, gains, out_dir=out)),
-                str(plot_root_locus_attitude_gain(params, gains, out_dir=out, k_theta_values=k_theta_values)),
+                str(plot_root_locus_attitude_gain(params, gains, out_dir=out, k_theta_values=k_theta_values,
+                                                  dt=args.dt if args.dt > 0.0 else None, substeps=args.substeps)),
             ]
         except ImportError:
             print(f"{prog}: the plots need matplotlib (pip install -e '.[plot]'), or pass --no-plots",

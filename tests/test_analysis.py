@@ -166,7 +166,7 @@ def test_remark2_mass_error_equilibrium_and_e8_authority():
     limit = (PARAMS.m - s * PARAMS.M / PARAMS.g) / (1 + s / PARAMS.g)  # smallest m̂ with g(m − m̂)/(M + m̂) < σ_i,z
     assert 0.07 < PARAMS.m - limit < 0.08
     closed_loop_jacobian(PARAMS, GAINS, nominal=replace(PARAMS, load_mass=limit + 1e-3))
-    for bad in (limit - 1e-3, 1e-9):
+    for bad in (limit - 1e-3, 1e-3):  # m̂ ≈ 0 (SlungLoadParams needs m ≥ 1e-4)
         with pytest.raises(ValueError, match="authority"):
             closed_loop_jacobian(PARAMS, GAINS, nominal=replace(PARAMS, load_mass=bad))
 
@@ -372,6 +372,109 @@ def test_sampled_loop_needs_a_slightly_faster_attitude_loop():
     assert float(np.log(np.abs(mu)).max()) / 0.02 == pytest.approx(-0.2554, rel=0.05)
 
 
+def _sampled_radius(params, gains, k, dt=0.02, substeps=dynamics.DEFAULT_SUBSTEPS):
+    """Spectral radius of the one-step map, straight from sampled_data_jacobian."""
+    jac = analysis.sampled_data_jacobian(params, gains, k, dt=dt, substeps=substeps)
+    return float(np.max(np.abs(np.linalg.eigvals(jac))))
+
+
+SAMPLED_CASES = [
+    pytest.param(PARAMS, -2.0, dynamics.DEFAULT_SUBSTEPS, id="paper-k_theta=-2"),
+    pytest.param(PARAMS, 0.0, dynamics.DEFAULT_SUBSTEPS, id="paper-k_theta=0"),
+    pytest.param(PARAMS, 2.0, dynamics.DEFAULT_SUBSTEPS, id="paper-k_theta=+2"),
+    pytest.param(PARAMS, -2.0, 2, id="paper-k_theta=-2-2substeps"),
+    pytest.param(SlungLoadParams(quad_mass=1.0, load_mass=0.3, cable_length=0.5), 2.0, dynamics.DEFAULT_SUBSTEPS,
+                 id="M=1,m=0.3,L=0.5-k_theta=+2"),
+    pytest.param(SlungLoadParams(quad_mass=2.5, load_mass=0.6, cable_length=1.6), 1.5, dynamics.DEFAULT_SUBSTEPS,
+                 id="M=2.5,m=0.6,L=1.6-k_theta=1.5"),
+]
+
+
+@pytest.mark.parametrize("params, k_theta, substeps", SAMPLED_CASES)
+def test_sampled_stable_set_agrees_with_the_spectral_radius_on_a_grid(params, k_theta, substeps):
+    """Every k̄ inside a reported interval has spectral radius < 1, every k̄ outside has ≥ 1.
+
+    The check grid (130 points, offset from the scan's 400) spans the whole scanned range; points
+    within 0.2 % of an edge are skipped, where the radius is 1 to within the check's resolution.
+    """
+    gains = replace(GAINS, k_theta=k_theta)
+    stable = analysis.sampled_attitude_gain_set(params, gains, substeps=substeps)
+    lo, hi = stable.scan_range
+    assert lo <= 0.01 and hi >= 2.785 * substeps / 0.02  # the scan covers the RK4 limit of the r modes
+    assert not stable.is_empty
+    edges = [e for iv in stable.intervals for e in iv]
+    assert all(lo <= a < b <= hi for a, b in stable.intervals) and edges == sorted(edges)
+    grid = np.geomspace(lo, hi, 131)[:-1] * 1.0037
+    checked = 0
+    for k in grid:
+        if any(abs(k - e) < 2e-3 * e for e in edges):
+            continue
+        radius = _sampled_radius(params, gains, float(k), substeps=substeps)
+        assert (radius < 1.0) == stable.contains(float(k)), (k, radius, stable.intervals)
+        checked += 1
+    assert checked > 120
+    for a, b in stable.intervals:  # each reported edge inside the scan is a crossing of radius 1
+        for edge in (a, b):
+            if lo < edge < hi:
+                assert _sampled_radius(params, gains, edge * (1 - 1e-4), substeps=substeps) != pytest.approx(
+                    _sampled_radius(params, gains, edge * (1 + 1e-4), substeps=substeps), abs=0.0)
+                below = _sampled_radius(params, gains, edge * (1 - 1e-3), substeps=substeps) < 1.0
+                above = _sampled_radius(params, gains, edge * (1 + 1e-3), substeps=substeps) < 1.0
+                assert below != above, edge
+
+
+def test_sampled_stable_set_is_bounded_for_positive_k_theta():
+    """k_θ = +2: the sampled loop is unstable at k̄ = 3, 3.5, 10 (radius > 1), so the set must end below 3."""
+    gains = replace(GAINS, k_theta=2.0)
+    stable = analysis.sampled_attitude_gain_set(PARAMS, gains)
+    for k in (3.0, 3.5, 10.0):
+        assert _sampled_radius(PARAMS, gains, k) > 1.0
+        assert not stable.contains(k)
+    assert len(stable.intervals) == 1 and stable.upper < 3.0 and not stable.stable_at_scan_end
+    # Inside the continuous window (0.850, 3.036), shifted by the hold as at its lower edge.
+    window = critical_attitude_gain(PARAMS, gains)
+    assert window.lower < stable.lower < stable.upper < window.upper
+    assert analysis.sampled_critical_attitude_gain(PARAMS, gains) == stable.lower
+
+
+def test_sampled_stable_set_ends_at_the_rk4_limit_of_the_thrust_direction():
+    """For k_θ = −2 the set is bounded above too: RK4 stops resolving ṙ = −k̄(·) at k̄·dt/substeps = 2.785."""
+    for substeps in (2, 3):
+        stable = analysis.sampled_attitude_gain_set(PARAMS, GAINS, substeps=substeps)
+        rk4_limit = 2.785293563405282 * substeps / 0.02  # root of |1 + z + z²/2 + z³/6 + z⁴/24| = 1
+        assert len(stable.intervals) == 1
+        assert stable.upper == pytest.approx(rk4_limit, rel=1e-4)  # the r modes are −k̄ up to a small coupling
+        assert _sampled_radius(PARAMS, GAINS, 1.01 * rk4_limit, substeps=substeps) > 1.0
+
+
+def test_negative_set_scan_finds_crossings_inside_one_grid_cell():
+    """A dip below zero narrower than a grid cell (no sign change on the grid) is still found."""
+    ks = np.geomspace(0.1, 100.0, 50)
+    centre = math.sqrt(ks[20] * ks[21])  # between two grid points
+    half_width = 0.3 * math.log(ks[21] / ks[20])  # both crossings inside the same cell
+
+    def margin(k):
+        return (math.log(k / centre) ** 2 - half_width ** 2) * (1.0 if k < 50.0 else -1.0)
+
+    intervals, at_start, at_end = analysis._negative_set_by_scan(margin, 0.1, 100.0, 50, 1e-12)
+    assert not at_start and at_end
+    assert len(intervals) == 2
+    (a, b), (c, d) = intervals
+    assert a == pytest.approx(centre * math.exp(-half_width), rel=1e-9)
+    assert b == pytest.approx(centre * math.exp(half_width), rel=1e-9)
+    assert c == pytest.approx(50.0, rel=1e-9) and d == 100.0
+
+
+def test_hover_lag_scenario_gain_is_unchanged_and_sampled_stable():
+    """The hover-lag scenario (shipped checkpoints) keeps 1.15 × the continuous critical gain, 2.27742 s⁻¹."""
+    from slungload_baselines.suite import HOVER_LAG_FACTOR, hover_lag_attitude_gain
+
+    k = hover_lag_attitude_gain()
+    assert k == HOVER_LAG_FACTOR * critical_attitude_gain(PARAMS, GAINS).lower
+    assert k == pytest.approx(2.27742, abs=1e-5)
+    assert _sampled_radius(PARAMS, GAINS, k) < 1.0  # the env's sampled loop is stable there
+
+
 def test_printed_tension_drifts_corrected_does_not():
     """E1: a stand-alone RK4 of (5) with the seed's printed T = m/(M+m)(uᵀn + M L|V − v|²) leaves Ω_x."""
     M, m, L, g = PARAMS.M, PARAMS.m, PARAMS.L, PARAMS.g
@@ -416,6 +519,9 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
     assert report["attitude_gain_window"]["upper"] == "inf"
     assert report["no_lag"]["stable"] and report["lag"]["stable"]
     assert report["sampled_data"]["critical_attitude_gain"] > report["attitude_gain_window"]["lower"]
+    stable_set = report["sampled_data"]["stable_set"]
+    assert stable_set["intervals"][0][0] == report["sampled_data"]["critical_attitude_gain"]
+    assert "sampled loop" in printed and f"scanned k̄ ∈ [{stable_set['scan_range'][0]:g}" in printed
     np.testing.assert_allclose(report["no_lag"]["chain_polynomials"]["z"], [1, 1.2, 1.0, 0.25], atol=1e-9)
     for name in ("fig3_root_locus_k_theta.png", "fig4_root_locus_attitude_gain.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -452,3 +558,38 @@ def test_e2_printed_chart_is_not_the_inverse_of_the_parametrization():
     np.testing.assert_allclose(dynamics.cable_angles(n), angles, atol=1e-12)
     # At the hover direction e3 the printed chart is singular: φ = −π/2 and arctan(0/0).
     assert -np.arcsin(1.0) == pytest.approx(-math.pi / 2)
+
+
+def test_cli_prints_every_sampled_interval_for_positive_k_theta(tmp_path, capsys):
+    """`slungload analyze --k-theta 2` used to print only "k̄ > 0.927811"; it must print the bounded set."""
+    assert analysis.main(["--no-plots", "--out", str(tmp_path), "--k-theta", "2"]) == 0
+    printed = capsys.readouterr().out
+    report = json.loads((tmp_path / "analysis.json").read_text())
+    (lo, hi), = report["sampled_data"]["stable_set"]["intervals"]
+    assert hi < 3.0 and _sampled_radius(PARAMS, replace(GAINS, k_theta=2.0), 0.5 * (lo + hi)) < 1.0
+    assert f"stable for k̄ ∈ ({lo:.6g}, {hi:.6g}) s⁻¹" in printed
+    assert "k̄ > 0.927811" not in printed
+
+
+def test_fig4_draws_the_sampled_stable_sets(tmp_path, monkeypatch):
+    """Fig. 4's lower panel has one continuous and one sampled bar per stable interval, at the computed edges."""
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    captured = {}
+    monkeypatch.setattr(analysis, "_save_figure", lambda fig, plt_, out_dir, filename: captured.setdefault("fig", fig))
+    analysis.plot_root_locus_attitude_gain(PARAMS, GAINS, k_theta_values=(2.0,), out_dir=tmp_path)
+    fig = captured["fig"]
+    try:
+        bars = fig.axes[1]
+        assert bars.get_xscale() == "log" and "bar k" in bars.get_xlabel()
+        segments = sorted(tuple(line.get_xdata()) for line in bars.lines
+                          if len(line.get_xdata()) == 2 and line.get_xdata()[0] != line.get_xdata()[1])
+        window = critical_attitude_gain(PARAMS, replace(GAINS, k_theta=2.0))
+        stable = analysis.sampled_attitude_gain_set(PARAMS, replace(GAINS, k_theta=2.0))
+        assert segments == sorted([tuple(window.intervals[0]), tuple(stable.intervals[0])])
+        labels = [t.get_text() for t in bars.get_legend().get_texts()]
+        assert any("sampled loop" in t for t in labels) and any("continuous loop" in t for t in labels)
+        assert all(h.get_linestyle() != "None" for h in bars.get_legend().legend_handles)
+    finally:
+        plt.close(fig)
