@@ -20,7 +20,6 @@ import argparse
 import csv
 import json
 import os
-import sys
 import time
 import zipfile
 from dataclasses import dataclass, field
@@ -31,6 +30,8 @@ import numpy as np
 
 from slungload_baselines.metrics import METRIC_NAMES, EpisodeMetrics, EpisodeRecorder, summarize
 from slungload_baselines.suite import SUITE, Scenario, get_scenario
+from slungload_gym import termination_name
+from slungload_gym.cli import HelpFormatter, argument_error, positive_int
 from slungload_gym.wrappers import AUGMENTED_FEATURES, ResidualPaperControlWrapper
 
 __all__ = ["LoadedPolicy", "load_policy", "evaluate_scenario", "evaluate", "main", "sidecar_path"]
@@ -54,8 +55,11 @@ def _algo_class(algo: str):
 
 def _algo_from_zip(path: Path) -> str:
     """Guess the algorithm from the hyperparameters stored in an SB3 zip."""
-    with zipfile.ZipFile(path) as archive:
-        data = json.loads(archive.read("data").decode())
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data").decode())
+    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError):
+        raise ValueError(f"{path} is not a Stable-Baselines3 model zip") from None
     if "clip_range" in data:
         return "ppo"
     if "policy_delay" in data:
@@ -161,7 +165,7 @@ def evaluate_scenario(policy: LoadedPolicy, scenario: Scenario, episodes: int | 
                 force = base.force_from_action(np.clip(base_action, -1.0, 1.0))
                 recorder.record(obs, force, float(reward))
                 obs = next_obs
-            results.append((seed, recorder.finish(obs, bool(terminated), str(info.get("termination", "")))))
+            results.append((seed, recorder.finish(obs, bool(terminated), termination_name(info.get("termination", "")))))
     finally:
         env.close()
     return results
@@ -239,27 +243,61 @@ def write_outputs(result: dict, out: Path) -> None:
     (out / "summary.json").write_text(json.dumps(result, indent=1))
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="slungload evaluate", description=__doc__.splitlines()[0])
-    parser.add_argument("--policy", action="append", default=None,
+def policy_specs(text: str) -> list[str]:
+    """argparse ``type=`` of ``--policy``: comma-separated ``reference`` | PATH.zip (PATH alone when
+    PATH.zip exists), each checked to exist and to be a zip archive."""
+    specs = [item.strip() for item in text.split(",") if item.strip()]
+    if not specs:
+        raise argparse.ArgumentTypeError(f"no policy in {text!r}")
+    for spec in specs:
+        if spec == "reference":
+            continue
+        path = Path(spec)
+        if path.suffix != ".zip" and not path.exists() and path.with_suffix(".zip").is_file():
+            path = path.with_suffix(".zip")
+        if path.suffix != ".zip":
+            raise argparse.ArgumentTypeError(f"{spec!r} is neither 'reference' nor an SB3 model PATH.zip")
+        if not path.is_file():
+            raise argparse.ArgumentTypeError(f"{spec!r}: no such model file (and not 'reference')")
+        if not zipfile.is_zipfile(path):
+            raise argparse.ArgumentTypeError(f"{spec!r} is not a zip archive (an SB3 model .zip)")
+    return specs
+
+
+def scenario_names(text: str) -> list[str]:
+    """argparse ``type=`` of ``--suite``: comma-separated names of :data:`baselines.suite.SUITE`."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    unknown = [name for name in names if name not in SUITE]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"unknown scenario {', '.join(map(repr, unknown)) or repr(text)}; "
+                                         f"choose from {', '.join(SUITE)}")
+    return names
+
+
+def build_parser(prog: str = "slungload evaluate") -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0], formatter_class=HelpFormatter)
+    parser.add_argument("--policy", action="append", type=policy_specs, default=None,
                         help="'reference' or PATH.zip; repeatable or comma-separated (default: reference)")
-    parser.add_argument("--suite", default=",".join(SUITE),
-                        help=f"comma-separated scenario names (default: all of {','.join(SUITE)})")
-    parser.add_argument("--episodes", type=int, default=None,
-                        help="episodes per scenario (seeds[0], seeds[0]+1, …); default: the scenario's fixed set")
+    parser.add_argument("--suite", type=scenario_names, default=",".join(SUITE),
+                        help="comma-separated scenario names")
+    parser.add_argument("--episodes", type=positive_int, default=None,
+                        help="episodes per scenario (seeds[0], seeds[0]+1, …) (default: the scenario's fixed set)")
     parser.add_argument("--out", default="outputs/evaluate", help="output directory for CSV/JSON")
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    specs = [p for item in (args.policy or ["reference"]) for p in item.split(",") if p]
+def main(argv: Sequence[str] | None = None, prog: str = "slungload evaluate") -> int:
+    parser = build_parser(prog)
     try:
-        scenarios = [get_scenario(name.strip()) for name in args.suite.split(",") if name.strip()]
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # a bad argument (2, message printed) or --help (0): returned like the rest
+        return int(stop.code or 0)
+    specs = [spec for item in (args.policy or [["reference"]]) for spec in item]
+    scenarios = [get_scenario(name) for name in args.suite]
+    try:
         policies = [load_policy(spec) for spec in specs]
     except (ValueError, FileNotFoundError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+        return argument_error(parser, f"argument --policy: {error}")
     result = evaluate(policies, scenarios, args.episodes)
     write_outputs(result, Path(args.out))
     print(format_table(result["summaries"], "policy"))

@@ -3,13 +3,27 @@
 Each subcommand lives in the module that owns it and is imported only when it runs, so that the
 core env never pulls in matplotlib, torch or Stable-Baselines3. This is the one place where
 ``slungload_gym`` reaches up into ``baselines/`` and ``train/``.
+
+It also holds what every subcommand's parser shares: the help formatter that shows each default
+(:class:`HelpFormatter`), the ``type=`` validators (:func:`positive_int`, :func:`non_negative_int`,
+:func:`positive_float`, :func:`existing_file`, :func:`registered_env_id`, :func:`slungload_env_id`)
+and :func:`argument_error`, so that a bad argument ends in argparse's ``prog: error: ...`` and exit
+code 2, never a traceback. A missing optional dependency, whether found when the subcommand's module
+is imported or later when it runs, ends in one line naming the extra to install, and exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
+from pathlib import Path
+from typing import Callable
+
+__all__ = ["main", "build_parser", "HelpFormatter", "positive_int", "non_negative_int", "positive_float",
+           "existing_file", "registered_env_id", "slungload_env_id", "argument_error", "missing_dependency_message",
+           "SUBCOMMANDS", "OPTIONAL_DEPENDENCIES"]
 
 # name -> (module, one-line help)
 SUBCOMMANDS = {
@@ -21,9 +35,140 @@ SUBCOMMANDS = {
     "train": ("slungload_train.train", "train an SB3 agent (ppo|sac|td3, optionally residual) on a suite scenario"),
 }
 
+# optional import name -> the pyproject extra that installs it
+OPTIONAL_DEPENDENCIES = {
+    "matplotlib": "plot",
+    "torch": "rl",
+    "stable_baselines3": "rl",
+    "yaml": "rl",
+    "tensorboard": "rl",
+    "tqdm": "rl",
+    "rich": "rl",
+}
+# per-command advice appended to the missing-dependency line, by extra
+_ALTERNATIVES = {("bench", "rl"): " (or pass --no-sb3)", ("analyze", "plot"): " (or pass --no-plots)"}
 
-OPTIONAL_DEPENDENCIES = {"matplotlib", "torch", "stable_baselines3", "yaml", "tensorboard", "tqdm", "rich"}
 
+# --- shared by the subcommands' parsers --------------------------------------------------------------
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``ArgumentDefaultsHelpFormatter`` that leaves alone a help text which already states its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        help_text = action.help or ""
+        if "(default" in help_text:
+            return help_text
+        return super()._get_help_string(action)
+
+
+def positive_int(text: str) -> int:
+    """argparse ``type=``: an integer ≥ 1."""
+    value = _integer(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """argparse ``type=``: an integer ≥ 0."""
+    value = _integer(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse ``type=``: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+
+
+def existing_file(*suffixes: str, what: str = "file") -> Callable[[str], str]:
+    """argparse ``type=``: the path of an existing file whose name ends in one of ``suffixes``."""
+    shown = "/".join(suffixes)
+
+    def check(text: str) -> str:
+        path = Path(text)
+        if suffixes and path.suffix.lower() not in suffixes:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {shown} {what}")
+        if not path.is_file():
+            raise argparse.ArgumentTypeError(f"{what} {text!r} does not exist")
+        return text
+
+    check.__name__ = f"{what.replace(' ', '_')}_path"
+    return check
+
+
+def registered_env_id(text: str) -> str:
+    """argparse ``type=``: an env id in Gymnasium's registry (the ``slungload_gym/*`` ids included)."""
+    _env_spec(text)
+    return text
+
+
+def slungload_env_id(text: str) -> str:
+    """argparse ``type=``: a registered env id whose entry point is :class:`slungload_gym.SlungLoadEnv`."""
+    from gymnasium.envs.registration import load_env_creator
+
+    from .env import SlungLoadEnv
+
+    spec = _env_spec(text)
+    try:
+        creator = load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str) else spec.entry_point
+    except (ImportError, AttributeError, ValueError) as error:
+        raise argparse.ArgumentTypeError(f"cannot load {text!r}'s entry point: {error}") from None
+    if not (isinstance(creator, type) and issubclass(creator, SlungLoadEnv)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a slungload_gym env; choose from {_our_ids()}")
+    return text
+
+
+def _env_spec(text: str):
+    import gymnasium as gym
+
+    from . import ENV_IDS  # noqa: F401  (importing the package registers the ids)
+
+    try:
+        return gym.spec(text)
+    except (gym.error.Error, ImportError, ValueError) as error:
+        raise argparse.ArgumentTypeError(f"{error} (slungload ids: {_our_ids()})") from None
+
+
+def _our_ids() -> str:
+    from . import ENV_IDS
+
+    return ", ".join(ENV_IDS)
+
+
+def argument_error(parser: argparse.ArgumentParser, message: str) -> int:
+    """What ``parser.error(message)`` prints (usage, then ``prog: error: message``), returning 2
+    instead of exiting: for checks that can only run after parsing."""
+    parser.print_usage(sys.stderr)
+    print(f"{parser.prog}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def missing_dependency_message(command: str, error: ModuleNotFoundError) -> str | None:
+    """The one line for a missing optional dependency, or None when ``error`` is about another module."""
+    missing = (error.name or "").split(".")[0]
+    extra = OPTIONAL_DEPENDENCIES.get(missing)
+    if extra is None:
+        return None
+    return (f"slungload {command}: needs {missing} (optional). Install: pip install -c constraints.txt "
+            f"-e '.[{extra}]'" + _ALTERNATIVES.get((command, extra), ""))
+
+
+# --- the front door ----------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -38,7 +183,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``slungload <command> ...``; returns the exit code (argparse's 2 for a bad argument)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return _dispatch(argv)
+    except SystemExit as stop:  # argparse's --help (0) and errors (2): a code like every other outcome
+        if stop.code is None or isinstance(stop.code, int):
+            return int(stop.code or 0)
+        print(stop.code, file=sys.stderr)
+        return 1
+
+
+def _dispatch(argv: list[str]) -> int:
     parser = build_parser()
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
@@ -46,17 +202,15 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     if name not in SUBCOMMANDS:
         parser.error(f"unknown command {name!r}; choose from {', '.join(SUBCOMMANDS)}")
-    module_name = SUBCOMMANDS[name][0]
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        missing = (exc.name or "").split(".")[0]
-        if missing not in OPTIONAL_DEPENDENCIES:
+    try:  # the subcommands import their optional dependencies lazily: at import time or at run time
+        module = importlib.import_module(SUBCOMMANDS[name][0])
+        result = module.main(rest, prog=f"slungload {name}") if _takes_prog(module.main) else module.main(rest)
+    except ModuleNotFoundError as error:
+        message = missing_dependency_message(name, error)
+        if message is None:
             raise
-        print(f"slungload {name}: needs {missing!r}, an optional dependency. Install the extras: "
-              f"pip install -c constraints.txt -e '.[rl]'", file=sys.stderr)
+        print(message, file=sys.stderr)
         return 2
-    result = module.main(rest, prog=f"slungload {name}") if _takes_prog(module.main) else module.main(rest)
     return int(result or 0)
 
 
