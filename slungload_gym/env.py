@@ -136,7 +136,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
       (5); a range is drawn per episode. With a gain the state and observation have 15 entries.
     * ``task`` (str | Task): "hover", "square", "circle" or "velocity"; ``task_kwargs`` its options
       (see :mod:`slungload_gym.tasks`, e.g. ``target``, ``radius``, ``period``, ``velocity``).
-    * ``control_period`` (float, 0.02 s), ``substeps`` (int, 3): RK4 steps per period (energy drift ≤ 1e-8 and error vs DOP853 ~1e-7 m over 10 s).
+    * ``control_period`` (float, 0.02 s), ``substeps`` (int, 3): RK4 steps per period (energy drift ≤ 2e-8 of the swing energy and error vs DOP853 ~1e-7 m over 10 s).
     * ``battery_drain_rate`` (float, 0 1/s) and ``min_thrust_efficiency`` (float, 0): η(t) =
       max(exp(−rate·t), floor); the delivered force over a period is η(t_k)·u_k.
     * ``wind_force`` (3-vector, 0 N): constant external force on the load; ``quad_wind_force``

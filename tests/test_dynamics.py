@@ -205,20 +205,65 @@ def test_rk4_agrees_with_dop853_and_converges_at_fourth_order():
 def test_energy_conserved_under_constant_force():
     """E = ½M|V|² + ½m|v|² + g(M P_z + m p_z) − uᵀP is a first integral under a constant u.
 
-    The drift is measured relative to the initial kinetic energy of the swing (and |E₀|), not to the
-    kinetic energy the constant force pumps in later, so the bound is not loosened by the run itself.
+    The drift is measured against the swing energy (``swing_energy`` below, 0.350 J here), which
+    does not depend on where the height origin is; dividing by max(|E₀|, kinetic energy), as this
+    test once did, made the bound depend on it. The bound is the documented one (the env's
+    ``substeps`` docstring, and the README's number to two digits).
     """
+    import re
+    from pathlib import Path
+
+    from slungload_gym.env import SlungLoadEnv
+
+    def swing_energy(x, u, params=PARAMS):
+        """E minus its minimum over states with the same centre-of-mass position and velocity.
+
+        With P = R + (m/(M+m)) L n and p = R − (M/(M+m)) L n, E splits exactly into
+        ½(M+m)|Ṙ|² + g(M+m)R_z − uᵀR (the centre of mass, conserved on its own under the constant
+        total force u − (M+m)g e3) and ½μL²|ṅ|² − (mL/(M+m)) uᵀn, μ = Mm/(M+m). The minimum of the
+        second part, at rest with n = u/|u| (hanging along the effective gravity), is −(mL/(M+m))|u|.
+        So the swing energy depends on n and ṅ only: not on the height origin, nor on a Galilean boost.
+        """
+        M, m, L = params.M, params.m, params.L
+        R = (M * x[..., 6:9] + m * x[..., 0:3]) / (M + m)
+        R_dot = (M * x[..., 9:12] + m * x[..., 3:6]) / (M + m)
+        centre_of_mass = 0.5 * (M + m) * np.sum(R_dot ** 2, axis=-1) + params.g * (M + m) * R[..., 2] - R @ u
+        return D.energy(x, u, params) - (centre_of_mass - m * L / (M + m) * np.linalg.norm(u))
+
+    def energy_drift(substeps, u, horizon=10.0, dt=0.02):
+        """max_t |E(t) − E(0)| over the run, divided by the initial swing energy."""
+        x = swinging_state()
+        e0 = D.energy(x, u, PARAMS)
+        drift = 0.0
+        for _ in range(int(round(horizon / dt))):
+            x = D.integrate(x, u, dt, PARAMS, substeps=substeps)
+            drift = max(drift, abs(D.energy(x, u, PARAMS) - e0))
+        return drift / swing_energy(swinging_state(), u)
+
     u = np.array([0.6, 0.2, PARAMS.hover_force - 1.0])
     x = swinging_state()
-    e0 = D.energy(x, u, PARAMS)
-    initial_kinetic = 0.5 * PARAMS.M * x[9:12] @ x[9:12] + 0.5 * PARAMS.m * x[3:6] @ x[3:6]
-    drift = 0.0
-    for _ in range(500):  # 10 s at the default 0.02 s period and 2 substeps
-        x = D.integrate(x, u, 0.02, PARAMS)
-        drift = max(drift, abs(D.energy(x, u, PARAMS) - e0))
-    scale = max(abs(e0), initial_kinetic)
-    assert 0.5 < scale < 10.0  # a real swing of order joules
-    assert drift / scale <= 1e-8
+    # The reference is a true minimum (zero when hanging at rest along u, positive otherwise) and
+    # independent of the height origin and of a uniform velocity, while E itself is not.
+    hanging = np.concatenate([[0.0, 0.0, 0.0], [0.3, -0.2, 0.1], PARAMS.L * u / np.linalg.norm(u), [0.3, -0.2, 0.1]])
+    assert abs(swing_energy(hanging, u)) < 1e-12
+    shift = np.concatenate([[0.0, 0.0, 100.0], [1.0, 2.0, -3.0]] * 2)
+    assert abs(D.energy(x + shift, u, PARAMS) - D.energy(x, u, PARAMS)) > 10.0
+    assert swing_energy(x + shift, u) == pytest.approx(swing_energy(x, u), rel=1e-12)
+    rng = np.random.default_rng(8)
+    assert np.all(swing_energy(random_states(rng, 200), u) > 0.0)
+    swing = swing_energy(x, u)
+    assert 0.1 < swing < 1.0  # a real swing, a sizeable fraction of a joule (the cable tilt is 36°)
+
+    drifts = {s: energy_drift(s, u) for s in (2, 3, 4)}
+    # Fourth order: 2 → 4 substeps shrinks the drift ≈ 16×.
+    assert 10.0 < drifts[2] / drifts[4] < 25.0
+    documented = float(re.search(r"energy drift ≤ ([0-9.e+-]+)", SlungLoadEnv.__doc__).group(1))
+    assert drifts[D.DEFAULT_SUBSTEPS] <= documented
+    readme = Path(__file__).resolve().parents[1] / "README.md"
+    if readme.exists():
+        quoted = re.search(r"energy drift\s+([0-9.e+-]+) of the swing energy", readme.read_text(encoding="utf-8"))
+        assert quoted is not None
+        assert float(quoted.group(1)) == pytest.approx(drifts[D.DEFAULT_SUBSTEPS], rel=0.05)
 
 
 def test_manifold_preserved_for_60_seconds():
