@@ -102,9 +102,9 @@ def _seeds(base: int, count: int) -> tuple[int, ...]:
     return tuple(range(base, base + count))
 
 
-HOVER = "slungload_gym/SlungLoad-v0"
-SQUARE = "slungload_gym/SlungLoadSquare-v0"
-CIRCLE = "slungload_gym/SlungLoadCircle-v0"
+HOVER = "slungload_gym/SlungLoad-v1"
+SQUARE = "slungload_gym/SlungLoadSquare-v1"
+CIRCLE = "slungload_gym/SlungLoadCircle-v1"
 
 SUITE: dict[str, Scenario] = {
     s.name: s for s in (

@@ -5,10 +5,10 @@ Importing the package registers (each with a native ``vector_entry_point``):
 =====================================  ========  ==================
 id                                     task      max_episode_steps
 =====================================  ========  ==================
-``slungload_gym/SlungLoad-v0``         hover     500 (10 s)
-``slungload_gym/SlungLoadSquare-v0``   square    3000 (60 s)
-``slungload_gym/SlungLoadCircle-v0``   circle    1500 (30 s)
-``slungload_gym/SlungLoadVelocity-v0`` velocity  1000 (20 s)
+``slungload_gym/SlungLoad-v1``         hover     500 (10 s)
+``slungload_gym/SlungLoadSquare-v1``   square    3000 (60 s)
+``slungload_gym/SlungLoadCircle-v1``   circle    1500 (30 s)
+``slungload_gym/SlungLoadVelocity-v1`` velocity  1000 (20 s)
 =====================================  ========  ==================
 """
 
@@ -41,10 +41,10 @@ __all__ = [
 
 # id -> (task, max_episode_steps)
 ENV_IDS = {
-    "slungload_gym/SlungLoad-v0": ("hover", 500),
-    "slungload_gym/SlungLoadSquare-v0": ("square", 3000),
-    "slungload_gym/SlungLoadCircle-v0": ("circle", 1500),
-    "slungload_gym/SlungLoadVelocity-v0": ("velocity", 1000),
+    "slungload_gym/SlungLoad-v1": ("hover", 500),
+    "slungload_gym/SlungLoadSquare-v1": ("square", 3000),
+    "slungload_gym/SlungLoadCircle-v1": ("circle", 1500),
+    "slungload_gym/SlungLoadVelocity-v1": ("velocity", 1000),
 }
 
 for _env_id, (_task, _steps) in ENV_IDS.items():

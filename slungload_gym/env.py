@@ -104,34 +104,38 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
     ## Episode End
 
-    Termination (``info["termination"]`` names the first that holds, else ""):
+    Termination (``info["termination"]`` is the code of the first that holds, else 0; the names
+    are ``slungload_gym.TERMINATION_REASONS[code]``, the codes ``TERMINATION_CODES[name]``):
 
-    * ``"non_finite"``: the integrated state is not finite; the last finite observation and
+    * 1 ``"non_finite"``: the integrated state is not finite; the last finite observation and
       state are kept and the reward is 0.
-    * ``"out_of_chart"``: n_z ≤ 0, the load at or above the quad (outside the chart (8), E2).
-    * ``"slack_cable"``: the tension T(x_{k+1}, η u_k) of (6) (E1) is ≤ 0.
-    * ``"cable_angle"``: the angle of n from vertical exceeds ``max_cable_angle``.
-    * ``"position_error"``: |e_p| > ``max_position_error``.
+    * 2 ``"out_of_chart"``: n_z ≤ 0, the load at or above the quad (outside the chart (8), E2).
+    * 3 ``"slack_cable"``: the tension T(x_{k+1}, η u_k) of (6) (E1) is ≤ 0.
+    * 4 ``"cable_angle"``: the angle of n from vertical exceeds ``max_cable_angle``.
+    * 5 ``"position_error"``: |e_p| > ``max_position_error``.
 
     Truncation: by ``gym.make``'s ``TimeLimit`` at the registered ``max_episode_steps``
-    (SlungLoad-v0 500 = 10 s, Square 3000 = 60 s, Circle 1500 = 30 s, Velocity 1000 = 20 s).
+    (SlungLoad-v1 500 = 10 s, Square 3000 = 60 s, Circle 1500 = 30 s, Velocity 1000 = 20 s).
     The unwrapped env never truncates.
 
     ## Info
 
-    ``tension`` [N] (as above; at reset under the nominal hover force F̂ e3), ``cable_angles``
-    (φ, θ) of (8) [rad], ``load_mass`` [kg], ``attitude_gain`` [1/s] (0.0 = instant force, no
-    lag), ``thrust_efficiency`` η at ``time`` (it scales the next action's force),
-    ``time`` [s], ``reference_position``, ``reference_velocity``, the ``reward_*`` terms (at
-    reset with u = F̂ e3), ``termination``. Reset and step infos have the same keys.
+    Every value is a numpy scalar or array (float64, or int64 for ``termination``), never
+    NaN or inf: ``tension`` [N] (as above; at reset under the nominal hover force F̂ e3),
+    ``cable_angles`` (φ, θ) of (8) [rad], ``load_mass`` [kg], ``attitude_gain`` [1/s] (0.0 =
+    instant force, no lag), ``thrust_efficiency`` η at ``time`` (it scales the next action's
+    force), ``time`` [s], ``reference_position``, ``reference_velocity``, the ``reward_*`` terms
+    (at reset with u = F̂ e3), ``termination`` (the reason's code, 0 while running).
+    Reset and step infos have the same keys.
 
     ## Arguments
 
     * ``params`` (SlungLoadParams): true physics (M, m, L, g); default Section VII.
     * ``load_mass`` (float | (low, high) | None): the true load mass [kg]; a range is drawn
       uniformly per episode; None = ``params.load_mass``.
-    * ``nominal_params`` (SlungLoadParams | None): parameters of the force box; default ``params``
-      with the load mass at the range's midpoint (or the fixed mass).
+    * ``nominal_params`` (SlungLoadParams | None): what the controller and the force box assume
+      (Remark 2); default ``params`` as given, whatever ``load_mass`` draws, so an unknown load
+      mass is a real model mismatch (E8).
     * ``attitude_gain`` (None | float | (low, high)): k̄ of (21) [1/s]; None = force acts at once
       (5); a range is drawn per episode. With a gain the state and observation have 15 entries.
     * ``task`` (str | Task): "hover", "square", "circle" or "velocity"; ``task_kwargs`` its options
@@ -154,12 +158,26 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
       units of F̂; it must contain the paper controller's range.
     * ``observation_dtype`` (float32 | float64); ``observation_velocity_bound`` (m/s, 50): the
       observation box of e_v and w.
+    * Every value is validated at construction (a ValueError names the argument); magnitudes are
+      bounded so that no derived quantity overflows (``slungload_gym._validate``: positions
+      ≤ 1e4 m, speeds ≤ 1e3 m/s, forces ≤ 1e5 N, masses in [1e-4, 1e4] kg, L in [1e-3, 1e3] m,
+      rates and gains ≤ 1e6 1/s, weights ≤ 1e6).
     * ``render_mode`` (None | "rgb_array" | "human"), ``render_fps`` (default 1/control_period):
-      a 640×480 RGB frame, side (x–z) and top (x–y) views; needs matplotlib.
+      a 640×480 RGB frame, side (x–z) and top (x–y) views, drawn with pygame (the ``render`` extra).
 
     ## Version History
 
-    * v0: initial version.
+    * v1: ``nominal_params`` defaults to ``params`` whatever ``load_mass`` draws (v0 used the
+      fixed true mass or the range's midpoint, so the controller and the force box "knew" the
+      unknown mass); every ``info`` value is a numpy scalar or array, and ``info["termination"]``
+      an int64 code (names in ``TERMINATION_REASONS``; v0: a str); the native vector env's
+      default autoreset is NEXT_STEP, with SAME_STEP and DISABLED selectable (v0: SAME_STEP
+      only); bad constructor values, options and actions (bools, strings, complex, masked
+      entries, magnitudes whose derived quantities overflow) raise a ValueError naming them.
+      Dynamics, observations and rewards are unchanged for every v0 argument set except
+      ``load_mass`` without ``nominal_params``.
+    * v0: initial version (no longer registered; ``gym.make`` of a v0 id raises
+      ``DeprecatedEnv`` naming the v1 id).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}

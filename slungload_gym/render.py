@@ -319,7 +319,7 @@ class SlungLoadRenderer:
         self.surface = None
 
 
-def measure_render_fps(n_frames: int = 300, env_id: str = "slungload_gym/SlungLoad-v0", seed: int = 0,
+def measure_render_fps(n_frames: int = 300, env_id: str = "slungload_gym/SlungLoad-v1", seed: int = 0,
                        **env_kwargs: Any) -> dict[str, Any]:
     """Frames/s of ``env.render()`` in ``rgb_array`` mode (640×480), timing only the render calls.
 

@@ -59,7 +59,7 @@ ENV_VARIANTS = {
 
 @pytest.mark.parametrize("variant", sorted(ENV_VARIANTS))
 def test_gymnasium_env_checker_passes_without_warnings(variant):
-    env = gym.make("slungload_gym/SlungLoad-v0", **ENV_VARIANTS[variant]).unwrapped
+    env = gym.make("slungload_gym/SlungLoad-v1", **ENV_VARIANTS[variant]).unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env)
@@ -76,14 +76,14 @@ def test_sb3_env_checker_passes(variant):
 
 
 def test_registered_ids_make_and_truncate_at_max_episode_steps():
-    expected = {"slungload_gym/SlungLoad-v0": 500, "slungload_gym/SlungLoadSquare-v0": 3000,
-                "slungload_gym/SlungLoadCircle-v0": 1500, "slungload_gym/SlungLoadVelocity-v0": 1000}
+    expected = {"slungload_gym/SlungLoad-v1": 500, "slungload_gym/SlungLoadSquare-v1": 3000,
+                "slungload_gym/SlungLoadCircle-v1": 1500, "slungload_gym/SlungLoadVelocity-v1": 1000}
     assert set(slungload_gym.ENV_IDS) == set(expected)
     for env_id, steps in expected.items():
         assert gym.spec(env_id).max_episode_steps == steps
         assert gym.spec(env_id).vector_entry_point is not None
     # Full-length hover episode under the paper's controller: truncated exactly at step 500.
-    env = gym.make("slungload_gym/SlungLoad-v0")
+    env = gym.make("slungload_gym/SlungLoad-v1")
     controller = PaperController(PaperGains(), env.unwrapped.nominal_params)
     obs, _ = env.reset(seed=3)
     xi = 0.0

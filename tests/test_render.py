@@ -131,7 +131,7 @@ def test_core_env_does_not_import_pygame_matplotlib_torch_or_sb3():
 
 @needs_pygame
 def test_rgb_array_frames_from_the_env_follow_the_state():
-    env = gym.make("slungload_gym/SlungLoad-v0", render_mode="rgb_array", attitude_gain=5.0)
+    env = gym.make("slungload_gym/SlungLoad-v1", render_mode="rgb_array", attitude_gain=5.0)
     x0 = dynamics.hover_state((0.0, 0.0, 0.5), augmented=True)
     env.reset(seed=0, options={"state": x0})
     first = env.render()
@@ -178,7 +178,7 @@ def test_human_mode_opens_a_pygame_window_under_the_dummy_video_driver():
         "shown = pygame.surfarray.array3d(window).transpose(1, 0, 2)\n"
         "assert (shown == frame).all()\n"
         "r.close(); assert not pygame.display.get_init()\n"
-        "env = gym.make('slungload_gym/SlungLoad-v0', render_mode='human')\n"
+        "env = gym.make('slungload_gym/SlungLoad-v1', render_mode='human')\n"
         "env.reset(seed=0)\n"
         "for _ in range(3):\n"
         "    env.step(env.action_space.sample())\n"

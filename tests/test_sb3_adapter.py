@@ -268,7 +268,7 @@ def _slungload_available() -> bool:
     try:
         import slungload_gym  # noqa: F401
 
-        return "slungload_gym/SlungLoad-v0" in gym.registry
+        return "slungload_gym/SlungLoad-v1" in gym.registry
     except Exception:  # pragma: no cover - env package incomplete
         return False
 
@@ -279,8 +279,8 @@ needs_slungload = pytest.mark.skipif(not _slungload_available(), reason="slunglo
 @needs_slungload
 def test_slungload_terminal_observation_is_vector_final_obs():
     n, steps = 8, 60
-    adapter = make_sb3_vec_env("slungload_gym/SlungLoad-v0", n, max_episode_steps=25)
-    raw = gym.make_vec("slungload_gym/SlungLoad-v0", num_envs=n, vectorization_mode="vector_entry_point",
+    adapter = make_sb3_vec_env("slungload_gym/SlungLoad-v1", n, max_episode_steps=25)
+    raw = gym.make_vec("slungload_gym/SlungLoad-v1", num_envs=n, vectorization_mode="vector_entry_point",
                        max_episode_steps=25, autoreset_mode="same_step")
     assert adapter.observation_space == raw.single_observation_space
     adapter.seed(4)
@@ -317,7 +317,7 @@ def test_slungload_ppo_smoke_and_get_attr():
     from stable_baselines3 import PPO
 
     torch.set_num_threads(1)
-    adapter = make_sb3_vec_env("slungload_gym/SlungLoad-v0", 8)
+    adapter = make_sb3_vec_env("slungload_gym/SlungLoad-v1", 8)
     assert len(adapter.get_attr("dt")) == 8
     model = PPO("MlpPolicy", VecMonitor(adapter), n_steps=64, batch_size=64, n_epochs=2, seed=0, device="cpu")
     model.learn(total_timesteps=512)
@@ -330,7 +330,7 @@ def test_bench_quick_smoke(tmp_path):
 
     from slungload_baselines import bench
 
-    env_id = "slungload_gym/SlungLoad-v0" if _slungload_available() else "Pendulum-v1"
+    env_id = "slungload_gym/SlungLoad-v1" if _slungload_available() else "Pendulum-v1"
     out = tmp_path / "bench"
     copy = tmp_path / "docs" / "benchmark.md"
     assert bench.main(["--quick", "--repeats", "1", "--target-seconds", "0.01", "--env-id", env_id,

@@ -185,9 +185,9 @@ def test_make_vec_with_vector_entry_point(env_id):
 
 
 def test_make_vec_truncates_at_the_same_step_as_the_single_env():
-    venv = gym.make_vec("slungload_gym/SlungLoad-v0", num_envs=3, vectorization_mode="vector_entry_point",
+    venv = gym.make_vec("slungload_gym/SlungLoad-v1", num_envs=3, vectorization_mode="vector_entry_point",
                         autoreset_mode="same_step")
-    single = gym.make("slungload_gym/SlungLoad-v0")
+    single = gym.make("slungload_gym/SlungLoad-v1")
     controller = PaperController(PaperGains(), venv.unwrapped.nominal_params)
     obs, _ = venv.reset(seed=5)
     xi = np.zeros(3)

@@ -13,7 +13,7 @@ from slungload_gym.dynamics import SlungLoadParams
 from slungload_gym.wrappers import (AUGMENTED_FEATURES, ResidualPaperControlVectorWrapper,
                                     ResidualPaperControlWrapper)
 
-HOVER = "slungload_gym/SlungLoad-v0"
+HOVER = "slungload_gym/SlungLoad-v1"
 CASES = [
     ({}, "instant thrust"),
     ({"attitude_gain": 2.5}, "attitude lag"),
