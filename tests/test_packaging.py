@@ -1,0 +1,41 @@
+"""The wheel installs only import names this project owns, with its data files."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> zipfile.ZipFile:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out),
+                    str(ROOT)], check=True, capture_output=True, text=True, timeout=300)
+    (path,) = out.glob("slungload_gym-*.whl")
+    return zipfile.ZipFile(path)
+
+
+def test_wheel_top_level_names_are_the_projects_own(wheel):
+    names = wheel.namelist()
+    top = {name.split("/")[0] for name in names}
+    dist_info = {t for t in top if t.endswith(".dist-info")}
+    assert top - dist_info == {"slungload_gym", "slungload_baselines", "slungload_train"}
+    # No generic top-level module (another PyPI project already installs ``baselines``).
+    assert not top & {"baselines", "train", "tests", "benchmarks"}
+    (info,) = dist_info
+    top_level = wheel.read(f"{info}/top_level.txt").decode().split() if f"{info}/top_level.txt" in names else []
+    assert set(top_level) <= {"slungload_gym", "slungload_baselines", "slungload_train"}
+
+
+def test_wheel_carries_checkpoints_and_hyperparameters(wheel):
+    names = set(wheel.namelist())
+    assert "slungload_baselines/reference.py" in names and "slungload_train/train.py" in names
+    assert any(n.startswith("slungload_baselines/checkpoints/") and n.endswith(".zip") for n in names)
+    assert any(n.startswith("slungload_train/hyperparams/") and n.endswith(".yml") for n in names)
+    assert "slungload_gym/py.typed" in names
