@@ -103,39 +103,89 @@ def _figure(rows: int, cols: int, size=(11, 7.5)):
     return fig, np.atleast_1d(axes).ravel(), plt
 
 
-def _standard_panels(traj: Trajectory, title: str, path: Path, events: list[float] = ()) -> None:
-    """The paper's four panels: (a) trajectory, (b) load position, (c) cable angles, (d) force."""
+def _reference_path(xy: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """The reference's top-view path up to its first return to the start (one period of a circle).
+
+    A periodic reference retraces itself; drawn dashed several times over with shifted dash
+    phases it looks solid, so only the first lap is drawn.
+    """
+    xy = np.asarray(xy, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(xy)))) * tol
+    dist = np.linalg.norm(xy - xy[0], axis=1)
+    left = np.flatnonzero(dist > 1e3 * scale)
+    if left.size:
+        back = np.flatnonzero(dist[left[0]:] <= scale)
+        if back.size:
+            return xy[:left[0] + back[0] + 1]
+    return xy
+
+
+def _held_points(xy: np.ndarray) -> np.ndarray:
+    """Distinct points where the reference stays put for at least two steps (targets, waypoints)."""
+    xy = np.asarray(xy, dtype=float)
+    still = np.all(np.abs(np.diff(xy, axis=0)) <= 1e-12, axis=1)
+    points = xy[:-1][still]
+    if not points.size:
+        return points.reshape(0, 2)
+    _, first = np.unique(np.round(points, 9), axis=0, return_index=True)
+    return points[np.sort(first)]
+
+
+REFERENCE_STYLE = dict(color="k", ls="--", lw=1.3)
+
+
+def _standard_panels_figure(traj: Trajectory, title: str, events: list[float] = ()):
+    """The paper's four panels: (a) trajectory, (b) load position, (c) cable angles, (d) force.
+
+    Returns ``(fig, plt)``; :func:`_standard_panels` saves it.
+    """
+    from matplotlib.lines import Line2D
+
     a = traj.arrays()
     t, x, ref = a["time"], a["state"], a["reference"]
     fig, axes, plt = _figure(2, 2)
     ax = axes[0]
     ax.plot(x[:, 0], x[:, 1], label="load")
     ax.plot(x[:, 6], x[:, 7], alpha=0.6, label="quad")
-    ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference")
+    path = _reference_path(ref[:, 0:2])
+    ax.plot(path[:, 0], path[:, 1], zorder=3, **REFERENCE_STYLE)
+    held = _held_points(ref[:, 0:2])  # a fixed target is a single point: mark it
+    ax.plot(held[:, 0], held[:, 1], ls="none", marker="+", ms=11, mew=1.6, color="k", zorder=4)
+    handles, _ = ax.get_legend_handles_labels()
+    handles.append(Line2D([], [], marker="+" if len(held) else None, ms=9, mew=1.4,
+                          label="reference" + (" (+: target held)" if len(held) else ""), **REFERENCE_STYLE))
     ax.set(xlabel="x [m]", ylabel="y [m]", title="(a) trajectory, top view")
     ax.axis("equal")
-    ax.legend(fontsize=8)
+    ax.legend(handles=handles, fontsize=8)
     ax = axes[1]
     for i, name in enumerate("xyz"):
         line, = ax.plot(t, x[:, i], label=f"load {name}")
-        ax.plot(t, ref[:, i], "--", color=line.get_color(), lw=1)
+        ax.plot(t, ref[:, i], "--", color=line.get_color(), lw=1.3)
+    handles, _ = ax.get_legend_handles_labels()
+    handles.append(Line2D([], [], color="0.35", ls="--", lw=1.3, label="reference (same colour)"))
     ax.set(xlabel="t [s]", ylabel="position [m]", title="(b) load position (dashed: reference)")
-    ax.legend(fontsize=8)
+    ax.legend(handles=handles, fontsize=8)
     ax = axes[2]
-    ax.plot(t, np.degrees(a["cable_angles"][:, 0]), label="φ")
-    ax.plot(t, np.degrees(a["cable_angles"][:, 1]), label="θ")
+    ax.plot(t, np.degrees(a["cable_angles"][:, 0]), label=r"$\varphi$")
+    ax.plot(t, np.degrees(a["cable_angles"][:, 1]), label=r"$\theta$")
     ax.set(xlabel="t [s]", ylabel="angle [deg]", title="(c) cable angles (8)")
     ax.legend(fontsize=8)
     ax = axes[3]
     for i, name in enumerate("xyz"):
-        ax.plot(t, a["force"][:, i], label=f"u_{name}")
-    ax.set(xlabel="t [s]", ylabel="force [N]", title="(d) control input u_ξ^cl (15)")
+        ax.plot(t, a["force"][:, i], label=f"$u_{name}$")
+    ax.set(xlabel="t [s]", ylabel="force [N]", title=r"(d) control input $u_{\xi}^{cl}$ (15)")
     ax.legend(fontsize=8)
     for ax in axes[1:]:
         for event in events:
             ax.axvline(event, color="gray", lw=0.8, ls=":")
         ax.grid(alpha=0.3)
     fig.suptitle(title)
+    return fig, plt
+
+
+def _standard_panels(traj: Trajectory, title: str, path: Path, events: list[float] = ()) -> None:
+    """Write :func:`_standard_panels_figure` to ``path``."""
+    fig, plt = _standard_panels_figure(traj, title, events)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -223,6 +273,25 @@ def study_fig6(out: Path, lag_gains: tuple[float, ...] = (2.5, 5.0)) -> dict[str
     return metrics
 
 
+def _fig7_figure(t: np.ndarray, sigma: np.ndarray, quasi_static: np.ndarray, eta: np.ndarray, sigma_bound: float,
+                 drain_rate: float):
+    """Fig. 7: (a) the integral action against g(1/η − 1), (b) the thrust efficiency; returns (fig, plt)."""
+    fig, axes, plt = _figure(1, 2, size=(11, 4.3))
+    axes[0].plot(t, sigma, label=r"$\sigma(k_{i,z}\,\xi,\ \sigma_{i,z})$ (simulated)")
+    axes[0].plot(t, quasi_static, "--", lw=1.5, label=r"$g\,(1/\eta - 1)$ (quasi-static)")
+    axes[0].axhline(sigma_bound, color="gray", ls=":", label=r"$\sigma_{i,z}$ (authority)")
+    axes[0].set(xlabel="t [s]", ylabel=r"integral action $\sigma(k_{i,z}\xi)$ [m/s²]",
+                title="(a) integral action under battery drain")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(t, eta)
+    axes[1].set(xlabel="t [s]", ylabel=r"thrust efficiency $\eta$ [–]", title=r"(b) thrust efficiency $\eta(t)$")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(rf"Fig. 7 reproduced: hover at {HOVER_TARGET[2]:g} m with the delivered force $\eta u$, "
+                 rf"$\eta(t) = e^{{-rt}}$, r = {drain_rate:g} 1/s")
+    return fig, plt
+
+
 def study_fig7(out: Path, drain_rate: float = 5.0e-4, duration: float = 60.0) -> dict[str, Any]:
     """Fig. 7(a): the integral action σ(k_i,z ξ, σ_i,z) grows as the thrust efficiency η falls.
 
@@ -240,16 +309,7 @@ def study_fig7(out: Path, drain_rate: float = 5.0e-4, duration: float = 60.0) ->
     sigma = gains.sigma_i_z * gains.ki_z * a["integral"] / np.sqrt(gains.sigma_i_z ** 2 + (gains.ki_z * a["integral"]) ** 2)
     quasi_static = g * (1.0 / eta - 1.0)
     late = t > duration / 2
-    fig, axes, plt = _figure(1, 2, size=(11, 4))
-    axes[0].plot(t, sigma, label="σ(k_i,z ξ, σ_i,z) (simulated)")
-    axes[0].plot(t, quasi_static, "--", label="g(1/η − 1) (quasi-static)")
-    axes[0].axhline(gains.sigma_i_z, color="gray", ls=":", label="σ_i,z")
-    axes[0].set(xlabel="t [s]", ylabel="[m/s²]", title="(a) integral action under battery drain")
-    axes[0].legend(fontsize=8)
-    axes[1].plot(t, eta)
-    axes[1].set(xlabel="t [s]", ylabel="η", title="thrust efficiency η(t)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
+    fig, plt = _fig7_figure(t, sigma, quasi_static, eta, gains.sigma_i_z, drain_rate)
     fig.savefig(out / "fig7.png", dpi=110)
     plt.close(fig)
     metrics = {

@@ -152,3 +152,134 @@ def test_demo_flies_the_reference_and_reports_the_suite_metrics(tmp_path):
     assert metrics["initial_position_error_m"] > 0.3 and metrics["final_error"] < 0.1
     assert metrics["success"] == 1.0
     assert (tmp_path / "demo.png").stat().st_size > 10_000
+
+# --------------------------------------------------------------------------------------------
+# Figures: the Figure objects themselves (titles, axis labels, legend handles, reference styles)
+# --------------------------------------------------------------------------------------------
+
+
+def _synthetic_trajectory(reference):
+    """A Trajectory whose load follows ``reference`` (N×3) with a small offset; everything else zero."""
+    n = len(reference)
+    traj = reproduce.Trajectory()
+    for k in range(n):
+        load = reference[k] + np.array([0.05, 0.0, 0.0])
+        traj.time.append(0.02 * k)
+        traj.state.append(np.concatenate([load, np.zeros(3), load + [0.0, 0.0, 0.9], np.zeros(3)]))
+        traj.reference.append(np.asarray(reference[k], dtype=float))
+        traj.cable_angles.append(np.zeros(2))
+        traj.force.append(np.array([0.0, 0.0, 15.56]))
+    return traj
+
+
+def _circle_reference(laps=3, steps_per_lap=500, radius=1.0):
+    t = np.arange(laps * steps_per_lap) / steps_per_lap * 2 * np.pi
+    return np.stack([radius * np.cos(t), radius * np.sin(t), np.full_like(t, 0.5)], axis=1)
+
+
+def _legend_entry(ax, prefix):
+    legend = ax.get_legend()
+    for handle, text in zip(legend.legend_handles, legend.get_texts()):
+        if text.get_text().startswith(prefix):
+            return handle
+    raise AssertionError(f"no legend entry starting with {prefix!r} in {[t.get_text() for t in legend.get_texts()]}")
+
+
+def _assert_every_legend_handle_visible(fig):
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        if legend is None:
+            continue
+        for handle, text in zip(legend.legend_handles, legend.get_texts()):
+            line_visible = handle.get_linestyle() not in ("None", "none", " ", "") and handle.get_linewidth() > 0
+            marker_visible = handle.get_marker() not in (None, "None", "none", "", " ")
+            assert line_visible or marker_visible, (ax.get_title(), text.get_text())
+
+
+@pytest.mark.parametrize("kind", ["hover", "circle"])
+def test_standard_panels_reference_is_drawn_as_its_legend_says(kind):
+    """(a)'s reference is dashed in the plot and in the legend; a fixed target is visible; a
+    periodic reference is drawn once (retraced dashes look solid); (d)'s title is mathtext."""
+    import matplotlib.pyplot as plt
+
+    reference = np.tile([0.0, 0.0, 0.5], (500, 1)) if kind == "hover" else _circle_reference()
+    fig, _ = reproduce._standard_panels_figure(_synthetic_trajectory(reference), "test")
+    try:
+        fig.canvas.draw()  # the mathtext must parse
+        ax_a, ax_b, _, ax_d = fig.axes[:4]
+        handle = _legend_entry(ax_a, "reference")
+        assert handle.get_linestyle() == "--" and handle.get_linewidth() >= 1.0
+        dashed = [line for line in ax_a.get_lines() if line.get_linestyle() == "--"]
+        assert len(dashed) == 1 and dashed[0].get_color() == handle.get_color()
+        path = dashed[0].get_xydata()
+        if kind == "circle":
+            # One lap: no point of the drawn path lies on the path twice (besides closing the loop).
+            assert len(path) <= 500 + 1
+            gaps = np.linalg.norm(path[:, None, :] - path[None, :-1, :], axis=-1)
+            np.fill_diagonal(gaps[:-1], np.inf)
+            gaps[-1, 0] = np.inf
+            assert gaps.min() > 1e-3
+            np.testing.assert_allclose(np.linalg.norm(path, axis=1), 1.0, atol=1e-12)
+        else:
+            # A single point: invisible as a line, so the target is marked and the legend shows the marker.
+            markers = [line for line in ax_a.get_lines() if line.get_marker() not in (None, "None", "")]
+            assert any(np.allclose(line.get_xydata(), [[0.0, 0.0]]) for line in markers)
+            assert handle.get_marker() not in (None, "None", "")
+        assert _legend_entry(ax_b, "reference").get_linestyle() == "--"
+        title = ax_d.get_title()
+        assert "u_ξ^cl" not in title and r"$u_{\xi}^{cl}$" in title
+        assert ax_d.get_ylabel() == "force [N]"
+        _assert_every_legend_handle_visible(fig)
+    finally:
+        plt.close(fig)
+
+
+def test_fig7_has_labelled_axes_panel_letters_and_a_title():
+    import matplotlib.pyplot as plt
+
+    t = np.linspace(0.0, 60.0, 301)
+    eta = np.exp(-5e-4 * t)
+    fig, _ = reproduce._fig7_figure(t, 0.9 * 9.81 * (1 / eta - 1), 9.81 * (1 / eta - 1), eta, 0.5, 5e-4)
+    try:
+        fig.canvas.draw()
+        (ax_a, ax_b) = fig.axes[:2]
+        assert ax_a.get_title().startswith("(a)") and ax_b.get_title().startswith("(b)")
+        assert fig.get_suptitle().startswith("Fig. 7")
+        # Each y label names its quantity, not only a unit.
+        assert "integral action" in ax_a.get_ylabel() and "[m/s²]" in ax_a.get_ylabel()
+        assert "efficiency" in ax_b.get_ylabel()
+        assert _legend_entry(ax_a, "$g").get_linestyle() == "--"
+        _assert_every_legend_handle_visible(fig)
+    finally:
+        plt.close(fig)
+
+
+def test_learning_curves_explain_the_faint_lines(tmp_path, monkeypatch):
+    """The faint training-episode lines get a legend entry (they used to be unexplained)."""
+    import matplotlib.figure
+
+    from slungload_train.train import plot_learning_curves
+
+    runs = []
+    for k in range(2):
+        run = tmp_path / f"run{k}"
+        run.mkdir()
+        rows = "\n".join(f"{-100 + i + k},{50},{0.1 * i}" for i in range(200))
+        (run / "monitor.csv").write_text('#{"t_start": 0}\nr,l,t\n' + rows + "\n")
+        np.savez(run / "evaluations.npz", timesteps=np.array([2000, 4000, 8000]),
+                 results=np.array([[-90.0, -80.0], [-60.0, -50.0], [-20.0, -30.0]]))
+        runs.append(run)
+    figures = []
+    original = matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig",
+                        lambda self, *a, **kw: (figures.append(self), original(self, *a, **kw))[1])
+    png = plot_learning_curves(runs, tmp_path / "curve.png", title="test", reference_return=-10.0)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (fig,) = figures
+    ax = fig.axes[0]
+    faint_lines = [line for line in ax.get_lines() if line.get_alpha() is not None and line.get_alpha() < 0.5]
+    assert len(faint_lines) == 2  # one per run
+    handle = _legend_entry(ax, "faint")
+    assert any(t.get_text().startswith("faint: training-episode return") for t in ax.get_legend().get_texts())
+    assert handle.get_linestyle() == "-" and handle.get_alpha() < 1.0
+    _assert_every_legend_handle_visible(fig)

@@ -295,13 +295,19 @@ def read_monitor(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def plot_learning_curves(run_dirs: Sequence[Path], png: Path, title: str = "", labels: Sequence[str] | None = None,
                          reference_return: float | None = None) -> Path:
-    """Training-episode return (smoothed) and EvalCallback mean return vs timesteps, one colour per run."""
+    """Training-episode return (smoothed) and EvalCallback mean return vs timesteps, one colour per run.
+
+    Thick lines with dots: the EvalCallback's mean return; faint lines of the same colour: the
+    return of the training episodes (monitor.csv), a moving mean over 1/50 of them. The legend
+    says so in one grey entry for the faint lines.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    faint_drawn = False
     for k, run_dir in enumerate(run_dirs):
         run_dir = Path(run_dir)
         colour = f"C{k % 10}"
@@ -313,11 +319,15 @@ def plot_learning_curves(run_dirs: Sequence[Path], png: Path, title: str = "", l
                 window = max(1, returns.size // 50)
                 smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
                 ax.plot(steps[window - 1:], smooth, color=colour, alpha=0.35, lw=1)
+                faint_drawn = True
         evals = run_dir / "evaluations.npz"
         if evals.exists():
             data = np.load(evals)
             ax.plot(data["timesteps"], data["results"].mean(axis=1), color=colour, lw=2, marker="o", ms=3,
                     label=f"{name} (eval)")
+    if faint_drawn:  # one legend entry for every run's faint line (its colour is the run's)
+        ax.plot([], [], color="0.45", alpha=0.6, lw=1,
+                label="faint: training-episode return (moving mean over 1/50 of the episodes)")
     if reference_return is not None:
         ax.axhline(reference_return, color="k", ls="--", lw=1, label="reference controller (suite test seeds)")
     ax.set_xlabel("environment steps")
