@@ -41,6 +41,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import slungload_gym  # noqa: F401  (registers the slungload_gym/* ids)
+from slungload_gym.cli import HelpFormatter, non_negative_int, positive_float, positive_int, registered_env_id
 
 OUR_ID = "slungload_gym/SlungLoad-v0"
 VECTOR_NS = (1, 16, 256, 1024, 4096)
@@ -458,10 +459,11 @@ def markdown(results: dict[str, Any]) -> str:
     pend = single.get("Pendulum-v1", {}).get("best")
     for name, entry in single.items():
         ratio = f"{entry['best'] / pend:.2f}×" if pend else "–"
-        label = f"{OUR_ID}" if name == "ours" else name
+        label = results["settings"].get("env_id", OUR_ID) if name == "ours" else name
         lines.append(f"| {label} | {_fmt(entry['best'])} | {_fmt(entry['median'])} | {ratio} |")
     vector = results["vector"]
-    lines += ["", f"## Vector env (env-steps/s; ours = {vector['kind']} vector env)", "",
+    lines += ["", f"## Vector env (env-steps/s; ours = {results['settings'].get('env_id', OUR_ID)}, "
+              f"{vector['kind']} vector env)", "",
               "| N | ours | SyncVectorEnv(Pendulum-v1) | SyncVectorEnv(ours single) | ours / Sync(Pendulum) "
               "| ours / Sync(ours) |", "|---:|---:|---:|---:|---:|---:|"]
     for n in results["settings"]["vector_ns"]:
@@ -514,13 +516,17 @@ def markdown(results: dict[str, Any]) -> str:
 # --- main -------------------------------------------------------------------------------------------
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter)
     parser.add_argument("--quick", action="store_true", help="short version (<= ~30 s): N up to 1024, shorter repeats")
     parser.add_argument("--out", default="outputs/bench", help="output folder for bench.json and bench.md")
-    parser.add_argument("--env-id", default=OUR_ID, help="our env id (must have a vector_entry_point for the native vector env)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 7, quick 2)")
-    parser.add_argument("--target-seconds", type=float, default=None, help="duration of one repeat (default 0.2, quick 0.05)")
+    parser.add_argument("--env-id", type=registered_env_id, default=OUR_ID,
+                        help="the env to measure as 'ours' (a registered id; its vector_entry_point is the native "
+                             "vector env, else SyncVectorEnv)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seed of the resets and the action pools")
+    parser.add_argument("--repeats", type=positive_int, default=None,
+                        help="timed repeats per measurement (default: 7, quick 2)")
+    parser.add_argument("--target-seconds", type=positive_float, default=None,
+                        help="duration of one repeat [s] (default: 0.2, quick 0.05)")
     parser.add_argument("--no-sb3", action="store_true", help="skip the SB3 adapter / PPO measurements")
     parser.add_argument("--profile", action="store_true",
                         help="also cProfile the single env and the vector env at the largest N (profile_*.txt)")
@@ -530,6 +536,12 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     args = build_parser(prog).parse_args(argv)
+    if not args.no_sb3:  # fail now, not after the env timings (torch itself is imported after them)
+        import importlib.util
+
+        for name in ("torch", "stable_baselines3"):
+            if importlib.util.find_spec(name) is None:
+                raise ModuleNotFoundError(f"No module named {name!r}", name=name)
     start = time.perf_counter()
     quick = args.quick
     repeats = args.repeats or (2 if quick else 7)

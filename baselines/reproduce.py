@@ -411,7 +411,8 @@ STUDIES: dict[str, Callable[[Path], dict[str, Any]]] = {
 
 
 def main(argv: list[str] | None = None, prog: str = "slungload reproduce") -> int:
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("study", choices=[*STUDIES, "all"], help="which study to run")
     parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="output directory")
     args = parser.parse_args(argv)
