@@ -21,7 +21,7 @@ from .reproduce import _standard_panels, rollout
 
 def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__, formatter_class=HelpFormatter)
-    parser.add_argument("--env-id", type=slungload_env_id, default="slungload_gym/SlungLoad-v0",
+    parser.add_argument("--env-id", type=slungload_env_id, default="slungload_gym/SlungLoad-v1",
                         help="registered slungload_gym env id")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="reset seed (start offset and swing)")
     parser.add_argument("--attitude-gain", type=positive_float, default=None,

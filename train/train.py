@@ -3,7 +3,8 @@
     slungload train --algo ppo --residual --scenario hover-lag --seed 0 --timesteps 150000 --out runs
 
 PPO runs on the native vector env through :class:`baselines.sb3_vec_env.SB3VecEnvAdapter`
-(``n_envs`` from the yml), SAC/TD3 on a ``DummyVecEnv`` of the single env. ``--residual`` wraps
+(``n_envs`` from the yml), SAC/TD3 on a ``DummyVecEnv`` of ``--n-envs`` single envs (default 1;
+``--vec-env`` picks either VecEnv for any algorithm). ``--residual`` wraps
 the env(s) in the residual wrapper of :mod:`slungload_gym.wrappers` (the agent corrects the
 paper's controller). Hyperparameters come from ``train/hyperparams/{algo}.yml``: the merge of
 ``default``, ``default-residual`` (residual runs), ``<scenario>`` and ``<scenario>-residual``.
@@ -52,9 +53,9 @@ class Args:
     out: str = "runs"
     """parent directory of the run directory"""
     n_envs: int | None = None
-    """number of parallel sub-envs (default: the yml's n_envs; PPO only)"""
-    vec_env: str = "native"
-    """PPO's VecEnv: native (the batched SlungLoadVectorEnv via SB3VecEnvAdapter) or dummy (DummyVecEnv of single envs; same physics)"""
+    """number of parallel sub-envs (default: the yml's n_envs, else 16 for PPO and 1 for SAC/TD3)"""
+    vec_env: str | None = None
+    """the VecEnv: native (the batched SlungLoadVectorEnv via SB3VecEnvAdapter) or dummy (DummyVecEnv of single envs; same physics) (default: native for PPO, dummy for SAC/TD3)"""
     eval_freq: int | None = None
     """environment steps between EvalCallback evaluations (default: yml or 10_000)"""
     n_eval_episodes: int | None = None
@@ -64,7 +65,7 @@ class Args:
     torch_threads: int = 1
     """torch.set_num_threads (CPU training of small MLPs is fastest single-threaded)"""
     progress_bar: bool = True
-    """show SB3's tqdm/rich progress bar"""
+    """show a tqdm/rich progress bar (its total: the steps really trained, whole rollouts)"""
     tensorboard: bool = True
     """write tensorboard logs under <run>/tb"""
     hyperparams: str | None = None
@@ -75,10 +76,24 @@ class Args:
     """SB3 verbosity"""
 
 
-def build_parser() -> argparse.ArgumentParser:
+VEC_ENVS = ("native", "dummy")
+
+
+def _argument_types() -> dict[str, Any]:
+    """``type=`` per :class:`Args` field: bad values end in argparse's error (exit code 2)."""
+    from slungload_gym.cli import existing_file, non_negative_int, positive_int
+
+    return {"seed": non_negative_int, "timesteps": positive_int, "n_envs": positive_int, "eval_freq": positive_int,
+            "n_eval_episodes": positive_int, "checkpoint_freq": positive_int, "torch_threads": positive_int,
+            "verbose": non_negative_int, "hyperparams": existing_file(".yml", ".yaml", what="hyperparameter file")}
+
+
+def build_parser(prog: str = "slungload train") -> argparse.ArgumentParser:
     """An argparse parser generated from :class:`Args` (help = the field docstrings)."""
     import ast
     import inspect
+
+    from slungload_gym.cli import HelpFormatter
 
     source = inspect.getsource(Args)
     docs: dict[str, str] = {}
@@ -86,17 +101,70 @@ def build_parser() -> argparse.ArgumentParser:
     for node, nxt in zip(body, body[1:]):
         if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
             docs[node.target.id] = str(nxt.value.value)
-    parser = argparse.ArgumentParser(prog="slungload train", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0], formatter_class=HelpFormatter)
+    types = _argument_types()
+    choices = {"algo": ALGOS, "vec_env": VEC_ENVS}
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
         help_text = docs.get(f.name, "")
         if f.type in ("bool", bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=help_text)
         else:
-            kind = int if "int" in str(f.type) else str
-            parser.add_argument(flag, type=kind, default=f.default, help=help_text,
-                                choices=ALGOS if f.name == "algo" else None)
+            kind = types.get(f.name, int if "int" in str(f.type) else str)
+            parser.add_argument(flag, type=kind, default=f.default, help=help_text, choices=choices.get(f.name))
     return parser
+
+
+def resolve_vec_env(args: Args) -> str:
+    """``args.vec_env``, or its default: native for PPO, dummy for SAC/TD3."""
+    vec_env = args.vec_env or ("native" if args.algo == "ppo" else "dummy")
+    if vec_env not in VEC_ENVS:
+        raise ValueError(f"--vec-env must be native or dummy, got {vec_env!r}")
+    return vec_env
+
+
+def planned_timesteps(model, total_timesteps: int) -> int:
+    """The environment steps ``model.learn(total_timesteps)`` really takes from 0: SB3 only stops
+    between whole rollouts, so PPO rounds up to a multiple of n_steps·n_envs and SAC/TD3 (train_freq
+    in steps) to a multiple of train_freq·n_envs. (train_freq in episodes: n_envs, a lower bound.)"""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+    from stable_baselines3.common.type_aliases import TrainFrequencyUnit
+
+    chunk = int(model.n_envs)
+    if isinstance(model, OnPolicyAlgorithm):
+        chunk *= int(model.n_steps)
+    else:
+        train_freq = getattr(model, "train_freq", None)
+        if train_freq is not None and getattr(train_freq, "unit", None) == TrainFrequencyUnit.STEP:
+            chunk *= int(train_freq.frequency)
+    return -(-int(total_timesteps) // chunk) * chunk
+
+
+def _progress_bar(total: int):
+    """SB3's tqdm/rich progress bar, with the total the run really trains and updates clamped to it."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class TrainingProgressBar(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.total, self.pbar = int(total), None
+
+        def _on_training_start(self) -> None:
+            import tqdm.rich  # what SB3's progress_bar=True uses (needs tqdm and rich)
+
+            self.pbar = tqdm.rich.tqdm(total=self.total)
+
+        def _on_step(self) -> bool:
+            step = min(self.training_env.num_envs, self.total - self.pbar.n)
+            if step > 0:
+                self.pbar.update(step)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.pbar.refresh()
+            self.pbar.close()
+
+    return TrainingProgressBar()
 
 
 def load_hyperparams(algo: str, scenario: str, residual: bool, path: str | os.PathLike | None = None) -> dict:
@@ -155,13 +223,14 @@ def make_train_env(args: Args, hp: dict, monitor_path: Path):
 
     scenario = get_scenario(args.scenario)
     wrapper_kwargs = _wrapper_kwargs(hp)
-    n_envs = int(args.n_envs or hp.get("n_envs", 16)) if args.algo == "ppo" else 1
-    if args.vec_env not in ("native", "dummy"):
-        raise ValueError(f"--vec-env must be native or dummy, got {args.vec_env!r}")
-    if args.algo == "ppo" and args.vec_env == "native":
+    # SAC/TD3 take any number of sub-envs too (one replay buffer, train_freq counted per VecEnv step)
+    n_envs = int(args.n_envs or hp.get("n_envs", 16 if args.algo == "ppo" else 1))
+    if n_envs < 1:
+        raise ValueError(f"--n-envs must be ≥ 1, got {n_envs}")
+    if resolve_vec_env(args) == "native":
         from slungload_baselines.sb3_vec_env import SB3VecEnvAdapter
 
-        vector_env = scenario.make_vec_env(n_envs)
+        vector_env = scenario.make_vec_env(n_envs, autoreset_mode="same_step")  # SB3's VecEnv semantics
         if args.residual:
             vector_env = ResidualPaperControlVectorWrapper(vector_env, **wrapper_kwargs)
         return VecMonitor(SB3VecEnvAdapter(vector_env), filename=str(monitor_path))
@@ -213,7 +282,7 @@ def train(args: Args) -> Path:
     torch.set_num_threads(max(1, int(args.torch_threads)))
     hp = load_hyperparams(args.algo, args.scenario, args.residual, args.hyperparams)
     run_cfg = {k: hp.pop(k) for k in RUN_KEYS if k in hp}
-    timesteps = int(args.timesteps or run_cfg.get("n_timesteps", 100_000))
+    timesteps = int(run_cfg.get("n_timesteps", 100_000) if args.timesteps is None else args.timesteps)
     if timesteps < 1:
         raise ValueError(f"--timesteps must be ≥ 1, got {timesteps}")
     run_dir = Path(args.out) / run_name(args)
@@ -244,11 +313,20 @@ def train(args: Args) -> Path:
     model = _algo_class(args.algo)(policy, env, seed=args.seed, device="cpu", verbose=args.verbose,
                                    tensorboard_log=str(run_dir / "tb") if args.tensorboard else None,
                                    **algo_kwargs)
+    planned = planned_timesteps(model, timesteps)
+    if planned != timesteps:
+        print(f"note: {args.algo} stops only between whole rollouts of {planned_timesteps(model, 1)} steps: "
+              f"training {planned:,} steps for --timesteps {timesteps:,}")
+    if args.progress_bar:
+        callbacks.callbacks.append(_progress_bar(planned))
     t0 = time.perf_counter()
-    model.learn(total_timesteps=timesteps, callback=callbacks, progress_bar=args.progress_bar,
-                tb_log_name=run_name(args))
+    model.learn(total_timesteps=timesteps, callback=callbacks, progress_bar=False, tb_log_name=run_name(args))
     wall = time.perf_counter() - t0
     model.save(str(run_dir / "model.zip"))
+    try:
+        episode_steps = eval_env.get_attr("spec")[0].max_episode_steps
+    except (AttributeError, IndexError):
+        episode_steps = None
     env.close()
     eval_env.close()
 
@@ -261,7 +339,7 @@ def train(args: Args) -> Path:
         "env_kwargs": _json_ready(scenario.make_kwargs()), "residual": bool(args.residual),
         "wrapper_kwargs": _wrapper_kwargs(run_cfg) if args.residual else {},
         "seed": args.seed, "timesteps": int(model.num_timesteps), "n_envs": n_envs,
-        "vec_env": args.vec_env if args.algo == "ppo" else "dummy",
+        "vec_env": resolve_vec_env(args),
         "hyperparams": _json_ready({**hp, **run_cfg}), "wall_time_s": wall,
         "steps_per_s": model.num_timesteps / max(wall, 1e-9),
         "hardware": {"cpu": cpu_model(), "cores": os.cpu_count(), "torch_threads": torch.get_num_threads()},
@@ -269,8 +347,16 @@ def train(args: Args) -> Path:
                      "stable_baselines3": stable_baselines3.__version__},
     }
     (run_dir / "model.json").write_text(json.dumps(sidecar, indent=1))
+    title = label
+    if not read_monitor(run_dir / "monitor.csv")[1].size:  # the budget ended every episode early
+        has_evals = (run_dir / "evaluations.npz").exists()
+        length = f" (an episode lasts up to {episode_steps} steps)" if episode_steps else ""
+        print(f"warning: no training episode finished in {model.num_timesteps:,} steps, "
+              f"{model.num_timesteps // n_envs:,} per sub-env{length}: {run_dir / 'learning_curve.png'} "
+              + ("shows the evaluations only" if has_evals else "is empty"), file=sys.stderr)
+        title = f"{label}: no training episode finished"
     try:
-        plot_learning_curves([run_dir], run_dir / "learning_curve.png", title=label)
+        plot_learning_curves([run_dir], run_dir / "learning_curve.png", title=title)
     except Exception as error:  # plotting must never lose a trained model
         print(f"warning: learning-curve plot failed: {error}", file=sys.stderr)
     print(f"saved {run_dir / 'model.zip'} ({model.num_timesteps} steps, {wall:.0f} s)")
@@ -344,13 +430,20 @@ def plot_learning_curves(run_dirs: Sequence[Path], png: Path, title: str = "", l
     return png
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    namespace = build_parser().parse_args(argv)
+def main(argv: Sequence[str] | None = None, prog: str = "slungload train") -> int:
+    from slungload_baselines.suite import SUITE
+    from slungload_gym.cli import argument_error
+
+    parser = build_parser(prog)
+    namespace = parser.parse_args(argv)
     args = Args(**{f.name: getattr(namespace, f.name) for f in dataclasses.fields(Args)})
+    if args.scenario not in SUITE:  # checked here, before torch is imported
+        return argument_error(parser, f"argument --scenario: unknown scenario {args.scenario!r}; "
+                                      f"choose from {', '.join(SUITE)}")
     try:
         train(args)
     except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"{prog}: error: {error}", file=sys.stderr)
         return 2
     return 0
 
