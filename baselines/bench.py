@@ -43,7 +43,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 import slungload_gym  # noqa: F401  (registers the slungload_gym/* ids)
 from slungload_gym.cli import HelpFormatter, non_negative_int, positive_float, positive_int, registered_env_id
 
-OUR_ID = "slungload_gym/SlungLoad-v0"
+OUR_ID = "slungload_gym/SlungLoad-v1"
 VECTOR_NS = (1, 16, 256, 1024, 4096)
 QUICK_VECTOR_NS = (1, 16, 256, 1024)
 TARGETS = {  # name -> (minimum, aim)
@@ -108,9 +108,10 @@ def action_pool(space: gym.Space, count: int, seed: int) -> list:
 # --- env factories ----------------------------------------------------------------------------------
 
 def make_native_vector(env_id: str, num_envs: int, **kwargs):
-    """Our native vector env (vector_entry_point); falls back to SyncVectorEnv SAME_STEP for plain ids."""
+    """Our native vector env (vector_entry_point, SAME_STEP); falls back to SyncVectorEnv SAME_STEP for plain ids."""
     spec = gym.spec(env_id)
     if spec.vector_entry_point is not None:
+        kwargs.setdefault("autoreset_mode", "same_step")  # like the SyncVectorEnv peers (and SB3)
         return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs), "native"
     return make_sync_vector(env_id, num_envs, **kwargs), "sync"
 
@@ -503,6 +504,11 @@ def markdown(results: dict[str, Any]) -> str:
                   f"{mem['traced_bytes_per_env']:.0f} B per sub-env",
                   f"- SyncVectorEnv of the single env (tracemalloc, N={mem['sync_num_envs']} minus 16): "
                   f"{mem['sync_single_env_traced_bytes_per_env']:.0f} B per sub-env"]
+    if results.get("render", {}).get("frames_per_s"):
+        rend = results["render"]
+        lines += ["", "## Rendering (env.render(), rgb_array 640×480)", "",
+                  f"- {rend['library']}: {rend['frames_per_s']:.0f} frames/s "
+                  f"({rend['ms_per_frame_median']:.2f} ms median per frame, {rend['n_frames']} frames)"]
     lines += ["", "## Ratios vs targets", "", "| ratio | measured | minimum | aim | meets minimum |",
               "|---|---:|---:|---:|:---:|"]
     for name, r in results["ratios"].items():
@@ -604,6 +610,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     results["memory"] = bench_memory(args.env_id, seed, large=1024 if quick else 4096)
     log(f"memory: {results['memory']['array_bytes_per_env']:.0f} B arrays, "
         f"{results['memory']['traced_bytes_per_env']:.0f} B traced per sub-env")
+
+    try:  # rgb_array frames/s (pygame, the 'render' extra)
+        from slungload_gym.render import measure_render_fps
+
+        results["render"] = measure_render_fps(n_frames=100 if quick else 500, env_id=args.env_id, seed=seed)
+        log(f"render: {results['render']['frames_per_s']:.0f} frames/s (640x480 rgb_array)")
+    except ImportError as error:
+        results["render"] = {"error": str(error)}
 
     results["ratios"] = compute_ratios(results)
     if args.profile:

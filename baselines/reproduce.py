@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 import slungload_gym  # noqa: F401  (registers the env ids)
+from slungload_gym import termination_name
 from slungload_gym.analysis import closed_loop_jacobian
 from slungload_gym.control import PaperGains
 from slungload_gym.dynamics import SlungLoadParams, hover_state
@@ -87,7 +88,7 @@ def rollout(env: gym.Env, policy: ReferencePolicy, *, seed: int = 0, options: di
         start = False
         steps += 1
         if terminated or truncated:
-            traj.termination = info.get("termination", "") if terminated else "time_limit"
+            traj.termination = termination_name(info["termination"]) if terminated else "time_limit"
             break
     traj.final_observation = np.asarray(obs, dtype=float)
     return traj
@@ -218,7 +219,7 @@ def study_fig5(out: Path, kick: float = 0.8) -> dict[str, Any]:
         {"time": 18.0, "body": "load", "delta_velocity": (0.0, kick, 0.0)},
         {"time": 28.0, "body": "quad", "delta_velocity": (kick, 0.0, 0.0)},
     ]
-    env = gym.make("slungload_gym/SlungLoad-v0", impulses=impulses, max_episode_steps=2000)
+    env = gym.make("slungload_gym/SlungLoad-v1", impulses=impulses, max_episode_steps=2000)
     policy = ReferencePolicy.from_env(env)
     traj = rollout(env, policy, options={"state": hover_state(HOVER_TARGET), "target": HOVER_TARGET})
     a = traj.arrays()
@@ -245,7 +246,7 @@ def study_fig5(out: Path, kick: float = 0.8) -> dict[str, Any]:
 
 def study_fig6(out: Path, lag_gains: tuple[float, ...] = (2.5, 5.0)) -> dict[str, Any]:
     """Fig. 6: the square of waypoints; the paper reports a larger cable-angle std of ≈ 3.2°."""
-    env = gym.make("slungload_gym/SlungLoadSquare-v0")
+    env = gym.make("slungload_gym/SlungLoadSquare-v1")
     policy = ReferencePolicy.from_env(env)
     traj = rollout(env, policy, seed=0)
     a = traj.arrays()
@@ -265,7 +266,7 @@ def study_fig6(out: Path, lag_gains: tuple[float, ...] = (2.5, 5.0)) -> dict[str
     env.close()
     # The flight in the paper had an attitude inner loop; the same square with the lag of (21).
     for gain in lag_gains:
-        lag_env = gym.make("slungload_gym/SlungLoadSquare-v0", attitude_gain=gain)
+        lag_env = gym.make("slungload_gym/SlungLoadSquare-v1", attitude_gain=gain)
         lag_traj = rollout(lag_env, ReferencePolicy.from_env(lag_env), seed=0)
         lag_std = np.degrees(lag_traj.arrays()["cable_angles"]).std(axis=0)
         metrics.setdefault("larger_cable_angle_std_deg_with_attitude_lag", {})[f"{gain:g}"] = float(lag_std.max())
@@ -299,7 +300,7 @@ def study_fig7(out: Path, drain_rate: float = 5.0e-4, duration: float = 60.0) ->
     η(M+m)(g + σ) = (M+m)g gives σ = g(1/η − 1), reachable while that stays below σ_i,z.
     """
     steps = int(round(duration / 0.02))
-    env = gym.make("slungload_gym/SlungLoad-v0", battery_drain_rate=drain_rate, max_episode_steps=steps)
+    env = gym.make("slungload_gym/SlungLoad-v1", battery_drain_rate=drain_rate, max_episode_steps=steps)
     policy = ReferencePolicy.from_env(env)
     traj = rollout(env, policy, options={"state": hover_state(HOVER_TARGET), "target": HOVER_TARGET})
     a = traj.arrays()
@@ -328,7 +329,7 @@ def study_fig7(out: Path, drain_rate: float = 5.0e-4, duration: float = 60.0) ->
 
 def study_circle(out: Path) -> dict[str, Any]:
     """The circle of the companion video."""
-    env = gym.make("slungload_gym/SlungLoadCircle-v0")
+    env = gym.make("slungload_gym/SlungLoadCircle-v1")
     policy = ReferencePolicy.from_env(env)
     traj = rollout(env, policy, seed=0)
     a = traj.arrays()
@@ -374,7 +375,7 @@ def study_unknown_mass(out: Path, duration: float = 120.0,
     results = []
     fig, axes, plt = _figure(1, 2, size=(11, 4))
     for m in true_masses:
-        env = gym.make("slungload_gym/SlungLoad-v0", load_mass=m,
+        env = gym.make("slungload_gym/SlungLoad-v1", load_mass=m,
                        nominal_params=SlungLoadParams(load_mass=nominal_mass), max_episode_steps=steps)
         policy = ReferencePolicy.from_env(env, nominal_load_mass=nominal_mass)
         traj = rollout(env, policy, options={"state": hover_state(HOVER_TARGET), "target": HOVER_TARGET})

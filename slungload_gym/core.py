@@ -23,7 +23,8 @@ from ._validate import (CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_POSITION, MAX_RATE
 from .control import PaperController, PaperGains
 from .disturbances import IMPULSE_TIME_TOLERANCE, Disturbances
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _advance_components, _number, _project_components, _tension_components
-from .tasks import ARRAY_OPS, Task, make_task
+from ._ops import ARRAY_OPS, FLOAT_OPS
+from .tasks import Task, make_task
 
 __all__ = [
     "EnvConfig",
@@ -71,18 +72,6 @@ REWARD_TERMS = ("alive", "position", "velocity", "swing", "effort")
 
 # Residual tolerance of a user-given state on Ω_x (2).
 MANIFOLD_TOLERANCE = 1e-9
-
-
-_FLOAT_MAX = float(np.finfo(np.float64).max)
-
-
-def _clamp(value: Any) -> Any:
-    if isinstance(value, float):
-        if math.isfinite(value):
-            return value
-        return 0.0 if math.isnan(value) else math.copysign(_FLOAT_MAX, value)
-    out = np.nan_to_num(value, nan=0.0, posinf=_FLOAT_MAX, neginf=-_FLOAT_MAX)
-    return float(out) if np.ndim(out) == 0 else out
 
 
 def controller_force(controller: PaperController, observation: Any, integral: Any) -> np.ndarray:
@@ -365,11 +354,13 @@ class EnvConfig:
             [_NON_FINITE, _OUT_OF_CHART, _SLACK, _ANGLE, _POSITION])
         reward = ops.where(finite, reward, 0.0)
         terms = (position, velocity, swing, effort)
-        if not ops.every(inside & finite):
-            # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and
-            # reward free of inf/NaN (NaN -> 0, ±inf -> ±max float).
-            reward, tension = _clamp(reward), _clamp(tension)
-            terms = tuple(_clamp(term) for term in terms)
+        # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and
+        # reward free of inf/NaN (NaN -> 0, ±inf -> ±max float). Floats test first; arrays clamp
+        # unconditionally (no host sync).
+        if ops is not FLOAT_OPS or not (inside and finite):
+            clamp = ops.clamp_finite
+            reward, tension = clamp(reward), clamp(tension)
+            terms = tuple(clamp(term) for term in terms)
         return obs, reward, terms, tension, code, p_ref, v_ref, inside
 
     @staticmethod

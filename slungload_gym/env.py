@@ -20,7 +20,8 @@ from .core import (
 )
 from ._validate import real_array
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
-from .tasks import FLOAT_OPS, Task
+from ._ops import FLOAT_OPS
+from .tasks import Task
 
 __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
            "observation_slices"]

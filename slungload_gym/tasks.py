@@ -22,6 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ._ops import ARRAY_OPS, FLOAT_OPS  # noqa: F401  (re-exported: the helpers the tasks' references use)
 from ._validate import MAX_POSITION, MAX_SPEED, real_array
 from .dynamics import _join, _number
 
@@ -39,96 +40,6 @@ __all__ = [
 ]
 
 
-class _FloatOps:
-    """Elementwise helpers for Python floats (the single environment's fast path)."""
-
-    exp = staticmethod(math.exp)
-    cos = staticmethod(math.cos)
-    sin = staticmethod(math.sin)
-    atan2 = staticmethod(math.atan2)
-
-    @staticmethod
-    def asin(x: float) -> float:
-        return math.asin(-1.0 if x < -1.0 else 1.0 if x > 1.0 else x)
-
-    @staticmethod
-    def maximum(a: float, b: float) -> float:
-        return a if a > b else b
-
-    @staticmethod
-    def clip(x: float, low: float, high: float) -> float:
-        return low if x < low else high if x > high else x
-
-    @staticmethod
-    def where(condition: bool, a: Any, b: Any) -> Any:
-        return a if condition else b
-
-    @staticmethod
-    def all_finite(components: Sequence[float]) -> bool:
-        return all(map(math.isfinite, components))
-
-    @staticmethod
-    def segment_index(t: float, duration: float, count: int) -> int:
-        index = int(t // duration)
-        return index if index < count else count - 1
-
-    @staticmethod
-    def take(column: np.ndarray, index: int) -> float:
-        return float(column[index])
-
-    every = staticmethod(bool)
-
-    @staticmethod
-    def select(conditions: Sequence[bool], codes: Sequence[int]) -> int:
-        for condition, code in zip(conditions, codes):
-            if condition:
-                return code
-        return 0
-
-
-class _ArrayOps:
-    """The same helpers on ``(N,)`` numpy arrays (the vector environment)."""
-
-    exp = staticmethod(np.exp)
-    cos = staticmethod(np.cos)
-    sin = staticmethod(np.sin)
-    atan2 = staticmethod(np.arctan2)
-    maximum = staticmethod(np.maximum)
-    clip = staticmethod(np.clip)
-    where = staticmethod(np.where)
-
-    @staticmethod
-    def asin(x: np.ndarray) -> np.ndarray:
-        return np.arcsin(np.clip(x, -1.0, 1.0))
-
-    @staticmethod
-    def all_finite(components: Sequence[np.ndarray]) -> np.ndarray:
-        out = np.isfinite(components[0])
-        for c in components[1:]:
-            out &= np.isfinite(c)
-        return out
-
-    @staticmethod
-    def segment_index(t: np.ndarray, duration: float, count: int) -> np.ndarray:
-        return np.minimum((np.asarray(t) // duration).astype(np.int64), count - 1)
-
-    @staticmethod
-    def take(column: np.ndarray, index: np.ndarray) -> np.ndarray:
-        return column[index]
-
-    every = staticmethod(np.all)
-
-    @staticmethod
-    def select(conditions: Sequence[np.ndarray], codes: Sequence[int]) -> np.ndarray:
-        """np.select(conditions, codes, 0): the first true condition wins (a few np.where are faster)."""
-        out = np.where(conditions[-1], codes[-1], 0)
-        for condition, code in zip(conditions[-2::-1], codes[-2::-1]):
-            out = np.where(condition, code, out)
-        return out
-
-
-FLOAT_OPS = _FloatOps()
-ARRAY_OPS = _ArrayOps()
 
 
 def _vec3(value: Any, name: str, max_abs: float = MAX_POSITION) -> np.ndarray:

@@ -14,7 +14,7 @@ from gymnasium.vector.utils import batch_space
 from . import _validate
 from .core import ConfigAccessors, EnvConfig, observation_slices
 from .dynamics import SlungLoadParams, _join
-from .tasks import ARRAY_OPS
+from ._ops import ARRAY_OPS
 
 __all__ = ["SlungLoadVectorEnv", "parse_autoreset_mode"]
 

@@ -26,7 +26,7 @@ def hover_rollout(duration, **env_kwargs):
     nominal_mass = env_kwargs.pop("nominal_mass", None)
     if nominal_mass is not None:
         env_kwargs["nominal_params"] = SlungLoadParams(load_mass=nominal_mass)
-    env = gym.make("slungload_gym/SlungLoad-v0", max_episode_steps=steps, **env_kwargs)
+    env = gym.make("slungload_gym/SlungLoad-v1", max_episode_steps=steps, **env_kwargs)
     policy = ReferencePolicy.from_env(env, nominal_load_mass=nominal_mass)
     traj = reproduce.rollout(env, policy, options={"state": hover_state(TARGET), "target": TARGET})
     return traj.arrays(), policy, traj
@@ -109,7 +109,7 @@ def test_reproduce_cli_writes_metrics(tmp_path):
 
 
 def test_reference_policy_matches_controller_on_state_and_batches():
-    env = gym.make("slungload_gym/SlungLoad-v0")
+    env = gym.make("slungload_gym/SlungLoad-v1")
     policy = ReferencePolicy.from_env(env)
     obs, _ = env.reset(seed=3)
     action, state = policy.predict(obs, episode_start=True)
@@ -152,6 +152,7 @@ def test_demo_flies_the_reference_and_reports_the_suite_metrics(tmp_path):
     assert metrics["initial_position_error_m"] > 0.3 and metrics["final_error"] < 0.1
     assert metrics["success"] == 1.0
     assert (tmp_path / "demo.png").stat().st_size > 10_000
+
 
 # --------------------------------------------------------------------------------------------
 # Figures: the Figure objects themselves (titles, axis labels, legend handles, reference styles)
