@@ -1,0 +1,282 @@
+"""Real third-party clients over the registered envs (no mocks): TorchRL's GymEnv (Gymnasium's
+AsyncVectorEnv of single envs in subprocesses) and GymWrapper (the native vector env in SAME_STEP
+and DISABLED autoreset), Gymnasium's vector wrappers over the native vector env, and a
+CleanRL-style single-env wrapper stack in a SyncVectorEnv. The TorchRL tests are skipped when
+torchrl / tensordict are not installed (extra ``torchrl``, also in ``dev``)."""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import slungload_gym
+from slungload_gym import TERMINATION_REASONS
+
+HOVER_ID = next(iter(slungload_gym.ENV_IDS))
+# Short episodes with both kinds of ends: random actions swing the cable past 0.3 rad at
+# different steps (terminations), the others are truncated at step 20.
+SHORT = dict(max_episode_steps=20, max_cable_angle=0.3)
+INFO_KEYS = tuple(gym.make(HOVER_ID).reset(seed=0)[1])  # every info key of the env
+DT = gym.make(HOVER_ID).unwrapped.dt
+
+
+@pytest.fixture(scope="module")
+def torchrl():
+    """torchrl, imported here (not at collection) because its import sets the process-wide
+    multiprocessing start method to "spawn"; the previous one is restored afterwards."""
+    before = multiprocessing.get_start_method(allow_none=True)
+    module = pytest.importorskip("torchrl")
+    pytest.importorskip("tensordict")
+    yield module
+    if multiprocessing.get_start_method(allow_none=True) != before:
+        multiprocessing.set_start_method(before, force=True)
+
+
+def assert_numeric_infos(td) -> None:
+    """Every info key is in the tensordict's "next" entry, numeric (not object/bool) and finite."""
+    import torch
+
+    for key in INFO_KEYS:
+        assert key in td["next"].keys(), key
+        value = td["next", key]
+        assert value.dtype.is_floating_point or value.dtype in (torch.int64, torch.int32), (key, value.dtype)
+        assert torch.isfinite(value.double()).all(), key
+    codes = td["next", "termination"]
+    assert codes.dtype == torch.int64
+    assert ((codes >= 0) & (codes < len(TERMINATION_REASONS))).all()
+
+
+# ---------------------------------------------------------------------------------------------
+# TorchRL
+
+
+def test_torchrl_gymenv_async_subprocesses(torchrl):
+    """GymEnv(id, num_envs=8): TorchRL builds Gymnasium's AsyncVectorEnv of ``gym.make(id)``
+    in subprocesses started with "spawn" (set by ``import torchrl``); a spawned child imports
+    only gymnasium, so the id is passed as "slungload_gym:<id>" (Gymnasium imports the module,
+    which registers the ids, before the lookup). The plain id works only where the main module
+    itself imports slungload_gym (a script, not pytest) or with the "fork" start method."""
+    import torch
+    from torchrl.envs import GymEnv, check_env_specs
+
+    env = GymEnv(f"slungload_gym:{HOVER_ID}", num_envs=8)
+    try:
+        assert env.batch_size == torch.Size([8])
+        # TorchRL registers an info reader (terminal_obs_reader) on an async env by itself:
+        # this is where a missing "termination" at reset used to raise a KeyError.
+        assert env.base_env.info_dict_reader
+        check_env_specs(env)
+        env.set_seed(0)
+        torch.manual_seed(0)
+        td = env.rollout(300, break_when_any_done=False)
+        assert td.batch_size == torch.Size([8, 300])
+        assert_numeric_infos(td)
+        assert td["next", "done"].sum() >= 8  # many episode ends (random actions terminate early)
+        assert torch.isfinite(td["next", "observation"]).all()
+        assert torch.isfinite(td["next", "reward"]).all()
+        # Note: AsyncVectorEnv's default autoreset is NEXT_STEP, whose final observation and info
+        # TorchRL's VecGymEnvTransform does not find (it expects SAME_STEP's info["final_obs"]):
+        # at a done step TorchRL writes zeros as the next observation and infos, and the step after
+        # is the reset step (reward 0). That is TorchRL's handling, not the env's; wrap
+        # make_vec(..., autoreset_mode="same_step" or "disabled") with GymWrapper for exact data.
+    finally:
+        env.close()
+
+
+def test_torchrl_gymenv_single_auto_register_info_dict(torchrl):
+    import torch
+    from torchrl.envs import GymEnv, check_env_specs
+
+    env = GymEnv(HOVER_ID)
+    try:
+        assert not env.info_dict_reader
+        env = env.auto_register_info_dict()  # used to fail: 'float' object has no attribute 'dtype'
+        check_env_specs(env)
+        env.set_seed(0)
+        torch.manual_seed(0)
+        td = env.rollout(200, break_when_any_done=False)
+        assert_numeric_infos(td)
+        assert td["next", "done"].any()
+    finally:
+        env.close()
+
+
+def test_torchrl_gymwrapper_refuses_next_step(torchrl):
+    """GymWrapper reads ``autoreset_mode`` (it used to raise AttributeError) and refuses NEXT_STEP."""
+    from torchrl.envs import GymWrapper
+
+    venv = gym.make_vec(HOVER_ID, num_envs=2, vectorization_mode="vector_entry_point")
+    assert venv.autoreset_mode is AutoresetMode.NEXT_STEP
+    with pytest.raises(RuntimeError, match="auto-reset mode must be one of SAME_STEP or DISABLED"):
+        GymWrapper(venv)
+    venv.close()
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED], ids=lambda m: m.name)
+def test_torchrl_gymwrapper_native_vector_env(torchrl, mode):
+    import torch
+    from torchrl.envs import GymWrapper, check_env_specs
+
+    n, steps = 8, 60
+    venv = gym.make_vec(HOVER_ID, num_envs=n, vectorization_mode="vector_entry_point", autoreset_mode=mode, **SHORT)
+    env = GymWrapper(venv)
+    try:
+        if mode is AutoresetMode.DISABLED:
+            # TorchRL resets the ended sub-envs itself (reset_mask): no info reader yet.
+            assert not env.info_dict_reader
+            env = env.auto_register_info_dict()
+        else:
+            # TorchRL wraps a SAME_STEP env in VecGymEnvTransform with a terminal_obs_reader, which
+            # puts info["final_obs"] / info["final_info"] back as the step's "next" data.
+            assert env.base_env.info_dict_reader
+        # The rollout comes first, from the env's first reset: TorchRL's VecGymEnvTransform (SAME_STEP)
+        # answers a later plain reset() that follows a step where only some sub-envs ended with the
+        # data it saved at that step (stale rows for the sub-envs that had not ended), so a
+        # rollout after check_env_specs could start from stale root data.
+        env.set_seed(0)
+        torch.manual_seed(0)
+        td = env.rollout(steps, break_when_any_done=False)
+        assert td.batch_size == torch.Size([n, steps])
+        assert_numeric_infos(td)
+
+        nxt = td["next"]
+        done = nxt["done"].squeeze(-1)
+        terminated = nxt["terminated"].squeeze(-1)
+        truncated = nxt["truncated"].squeeze(-1)
+        t_next, t_root = nxt["time"], td["time"]
+        code = nxt["termination"]
+        assert done.sum(1).min() >= 2  # every sub-env crosses episode ends
+        assert terminated.any() and truncated.any()
+        assert ((done[:, 1:].int() - done[:, :-1].int()) != 0).any()  # ends at different steps
+        # Each step advances its episode by one control period from the root's time.
+        torch.testing.assert_close(t_next, t_root + DT, rtol=0, atol=1e-9)
+        # A done step's "next" is the true final step (not the reset): its code names the
+        # termination, truncation happens at step 20.
+        assert (terminated == (code != 0)).all()
+        assert (code[terminated] > 0).all()
+        torch.testing.assert_close(t_next[truncated & ~terminated],
+                                   torch.full_like(t_next[truncated & ~terminated], SHORT["max_episode_steps"] * DT))
+        # After a done the next root is a fresh episode (time 0, new observation) and otherwise it
+        # is the previous step's next data.
+        ended = done[:, :-1]
+        assert (t_root[:, 1:][ended] == 0).all()
+        assert (td["observation"][:, 1:][ended] != nxt["observation"][:, :-1][ended]).any(-1).all()
+        torch.testing.assert_close(td["observation"][:, 1:][~ended], nxt["observation"][:, :-1][~ended], rtol=0, atol=0)
+        assert (t_root[:, 1:][~ended] == t_next[:, :-1][~ended]).all()
+        # The env itself agrees with the last step: its clock (SAME_STEP has already reset the
+        # sub-envs that ended there) and its step counter.
+        last_done = done[:, -1].numpy()
+        expected = np.where(last_done & (mode is AutoresetMode.SAME_STEP), 0.0, t_next[:, -1].numpy())
+        np.testing.assert_allclose(venv.unwrapped.time, expected, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(venv.unwrapped.elapsed_steps, np.round(expected / DT).astype(np.int64))
+        check_env_specs(env)
+    finally:
+        env.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Gymnasium's vector wrappers over the native vector env
+
+
+@pytest.mark.parametrize("mode", [None, AutoresetMode.SAME_STEP], ids=["default-NEXT_STEP", "SAME_STEP"])
+def test_gymnasium_vector_wrappers(mode):
+    from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics, TransformObservation
+
+    n, steps = 6, 300
+    kwargs = {} if mode is None else {"autoreset_mode": mode}
+    base = gym.make_vec(HOVER_ID, num_envs=n, vectorization_mode="vector_entry_point", **SHORT, **kwargs)
+    expected_mode = AutoresetMode.NEXT_STEP if mode is None else mode
+    assert base.metadata["autoreset_mode"] is expected_mode
+    if mode is AutoresetMode.SAME_STEP:
+        # Gymnasium's observation wrappers refuse SAME_STEP (they cannot transform info["final_obs"]).
+        with pytest.raises(ValueError, match="NEXT_STEP or DISABLED"):
+            NormalizeObservation(base)
+        norm, env = None, RecordEpisodeStatistics(base)
+    else:
+        norm = NormalizeObservation(base)
+        env = RecordEpisodeStatistics(TransformObservation(norm, lambda obs: np.clip(obs, -5.0, 5.0)))
+    assert env.metadata["autoreset_mode"] is expected_mode
+
+    obs, _ = env.reset(seed=0)
+    mean0 = None if norm is None else norm.obs_rms.mean.copy()
+    next_step = expected_mode is AutoresetMode.NEXT_STEP
+    rng = np.random.default_rng(0)
+    ret, length = np.zeros(n), np.zeros(n, dtype=np.int64)  # our own count of the running episodes
+    pending = np.zeros(n, dtype=bool)  # NEXT_STEP: ended at the previous step, so this step resets
+    episodes = 0
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, (n, 3)).astype(np.float32))
+        assert obs.shape == (n, 12) and np.isfinite(obs).all()
+        assert norm is None or np.abs(obs).max() <= 5.0
+        assert np.isfinite(reward).all()
+        done = terminated | truncated
+        if next_step:  # the reset step (action ignored): reward 0, not ended, not counted
+            assert (reward[pending] == 0).all() and not done[pending].any()
+            counted = ~pending
+        else:  # SAME_STEP: this step is already the new episode's first
+            counted = np.ones(n, dtype=bool)
+        ret[counted] += reward[counted]
+        length[counted] += 1
+        if done.any():
+            np.testing.assert_array_equal(info["_episode"], done)
+            np.testing.assert_array_equal(info["episode"]["l"][done], length[done])
+            np.testing.assert_allclose(info["episode"]["r"][done], ret[done], rtol=1e-9, atol=1e-12)
+            episodes += int(done.sum())
+        else:
+            assert "episode" not in info
+        ret[done], length[done] = 0.0, 0
+        pending = done & next_step
+    assert episodes >= 2 * n
+    assert len(env.length_queue) == min(episodes, 100)
+    if norm is not None:
+        assert norm.obs_rms.count > steps * n  # updated at every step with the whole batch
+        assert np.isfinite(norm.obs_rms.mean).all() and np.isfinite(norm.obs_rms.var).all()
+        assert np.abs(norm.obs_rms.mean - mean0).max() > 1e-2  # the running mean moves
+        assert (norm.obs_rms.var > 0).all()
+    env.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# CleanRL-style single-env stack (ppo_continuous_action.py) in a SyncVectorEnv
+
+
+def _cleanrl_env(gamma: float = 0.99):
+    def thunk():
+        env = gym.make(HOVER_ID, max_episode_steps=30, max_cable_angle=0.3)
+        env = gym.wrappers.FlattenObservation(env)
+        env = gym.wrappers.RecordEpisodeStatistics(env)
+        env = gym.wrappers.ClipAction(env)
+        env = gym.wrappers.NormalizeObservation(env)
+        env = gym.wrappers.TransformObservation(env, lambda obs: np.clip(obs, -10, 10), env.observation_space)
+        env = gym.wrappers.NormalizeReward(env, gamma=gamma)
+        env = gym.wrappers.TransformReward(env, lambda reward: np.clip(reward, -10, 10))
+        return env
+
+    return thunk
+
+
+def test_cleanrl_style_stack():
+    n = 4
+    envs = gym.vector.SyncVectorEnv([_cleanrl_env() for _ in range(n)])
+    assert isinstance(envs.single_action_space, gym.spaces.Box)
+    obs, _ = envs.reset(seed=1)
+    assert obs.shape == (n, 12) and np.isfinite(obs).all()
+    rng = np.random.default_rng(1)
+    lengths = []
+    for _ in range(100):
+        action = rng.uniform(-2, 2, (n, 3)).astype(np.float32)  # outside the box: ClipAction
+        obs, reward, terminated, truncated, info = envs.step(action)
+        assert np.isfinite(obs).all() and np.abs(obs).max() <= 10
+        assert np.isfinite(reward).all() and np.abs(reward).max() <= 10
+        if "episode" in info:
+            mask = info["_episode"]
+            np.testing.assert_array_equal(mask, terminated | truncated)
+            assert np.isfinite(info["episode"]["r"][mask]).all()
+            lengths += info["episode"]["l"][mask].tolist()
+    assert len(lengths) >= n and all(1 <= length <= 30 for length in lengths)
+    envs.close()
