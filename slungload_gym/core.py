@@ -1,13 +1,9 @@
-"""Per-step logic shared by :class:`~slungload_gym.env.SlungLoadEnv` and
-:class:`~slungload_gym.vector_env.SlungLoadVectorEnv`, written once.
+"""The environments' configuration, written once: every constructor option validated, the
+action map, the observation bounds, reset-option parsing and episode sampling.
 
-The step functions here are component arithmetic: a state is a tuple of 12 (or 15)
-components, each a Python float (single env) or an ``(N,)`` float64 array (vector env), and
-``ops`` is :data:`~slungload_gym.tasks.FLOAT_OPS` or :data:`~slungload_gym.tasks.ARRAY_OPS`.
-The physics is :mod:`slungload_gym.dynamics`' component kernel (RK4 of (5)/(21), then the
-projection onto Ω_x). Reset-time work (validation, sampling) is batched numpy with n rows; the
-single environment calls it with n = 1, so a vector env of one sub-env seeded like a single
-env draws the same episode.
+The step itself is :mod:`slungload_gym.functional` (pure, for every engine); reset-time work
+(validation, sampling) is batched numpy with n rows. The single environment calls it with
+n = 1, so a vector env of one sub-env seeded like a single env draws the same episode.
 """
 
 from __future__ import annotations
@@ -21,9 +17,10 @@ from . import _validate, dynamics
 from ._validate import (CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, MAX_SUBSTEPS,
                         MAX_WEIGHT, real_array)
 from .control import PaperController, PaperGains
-from .disturbances import IMPULSE_TIME_TOLERANCE, Disturbances
-from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _advance_components, _number, _project_components, _tension_components
-from ._ops import ARRAY_OPS, FLOAT_OPS
+from .disturbances import Disturbances
+from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _number
+from .functional import TERMINATION_REASONS
+from ._ops import ARRAY_OPS
 from .tasks import Task, make_task
 
 __all__ = [
@@ -41,9 +38,6 @@ __all__ = [
     "ConfigAccessors",
 ]
 
-# Termination codes: index into TERMINATION_REASONS (0 = not terminated). Lower codes win.
-TERMINATION_REASONS = ("", "non_finite", "out_of_chart", "slack_cable", "cable_angle", "position_error")
-_NON_FINITE, _OUT_OF_CHART, _SLACK, _ANGLE, _POSITION = 1, 2, 3, 4, 5
 # name -> code; info["termination"] holds the code (an integer, 0 = not terminated).
 TERMINATION_CODES = {name or "none": code for code, name in enumerate(TERMINATION_REASONS)}
 
@@ -253,8 +247,8 @@ class EnvConfig:
         self.observation_position_bound = 2.0 * self.max_position_error
         self.observation_velocity_bound = _number(observation_velocity_bound, "observation_velocity_bound",
                                                   positive=True, maximum=MAX_SPEED)
-        self._inside_position_sq = self.observation_position_bound ** 2
-        self._inside_velocity_sq = self.observation_velocity_bound ** 2
+        self.inside_position_sq = self.observation_position_bound ** 2
+        self.inside_velocity_sq = self.observation_velocity_bound ** 2
 
     # -- spaces ---------------------------------------------------------------------------------
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -279,94 +273,6 @@ class EnvConfig:
         if u.ndim == 0 or u.shape[-1] != 3:
             raise ValueError(f"force must have a last axis of size 3, got shape {u.shape}")
         return (u - np.asarray(self.force_offset)) / np.asarray(self.force_scale)
-
-    # -- per-step component logic ---------------------------------------------------------------
-    def command(self, a: Sequence[Any], ops: Any) -> tuple[Any, Any, Any]:
-        """Commanded force components from action components (clipped to [−1, 1])."""
-        off, sc = self.force_offset, self.force_scale
-        return (off[0] + sc[0] * ops.clip(a[0], -1.0, 1.0),
-                off[1] + sc[1] * ops.clip(a[1], -1.0, 1.0),
-                off[2] + sc[2] * ops.clip(a[2], -1.0, 1.0))
-
-    def advance(self, s: Sequence[Any], u: Sequence[Any], eta: Any, m: Any, gain: Any) -> tuple[Any, ...]:
-        """One control period: RK4 of (5) (or (21) with the lag) under the held force η·u, then
-        the projection onto Ω_x."""
-        p = self.params
-        if self.disturbances.battery_drain_rate != 0.0:
-            u = (eta * u[0], eta * u[1], eta * u[2])
-        return _advance_components(s, u, self.load_force, p.quad_mass, m, p.cable_length, p.gravity,
-                                   gain if self.lagged else None, self.dt, self.substeps, True, self.quad_force)
-
-    def kick(self, s: Sequence[Any], load_dv: Sequence[Any], quad_dv: Sequence[Any], m: Any) -> tuple[Any, ...]:
-        """Velocity kicks then the momentum-preserving projection onto Ω_x (see disturbances)."""
-        s = list(s)
-        for i in range(3):
-            s[3 + i] = s[3 + i] + load_dv[i]
-            s[9 + i] = s[9 + i] + quad_dv[i]
-        p = self.params
-        return _project_components(tuple(s), p.quad_mass, m, p.cable_length)
-
-    def evaluate(self, s: Sequence[Any], u: Sequence[Any], eta: Any, m: Any, t: Any, q: Sequence[Any],
-                 finite: Any, ops: Any) -> tuple:
-        """Observation, reward and termination at state s after the held command u.
-
-        Returns (obs components, reward, (position, velocity, swing, effort) reward terms, tension,
-        termination code, p_ref, v_ref, inside) where `inside` is False where the observation
-        may lie outside the Box and must be clipped (e_p, e_v or w beyond their bounds).
-        """
-        p = self.params
-        M, L = p.quad_mass, p.cable_length
-        p_ref, v_ref = self.task.reference(t, q, ops)
-        epx, epy, epz = s[0] - p_ref[0], s[1] - p_ref[1], s[2] - p_ref[2]
-        evx, evy, evz = s[3] - v_ref[0], s[4] - v_ref[1], s[5] - v_ref[2]
-        nx, ny, nz = (s[6] - s[0]) / L, (s[7] - s[1]) / L, (s[8] - s[2]) / L
-        wx, wy, wz = s[9] - s[3], s[10] - s[4], s[11] - s[5]
-        obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
-        if self.lagged:
-            rx, ry, rz = s[12], s[13], s[14]
-            obs = obs + (rx, ry, rz)
-            along = eta * (u[0] * rx + u[1] * ry + u[2] * rz)
-            delivered = (along * rx, along * ry, along * rz)  # (uᵀr)r of (21)
-        elif self.disturbances.battery_drain_rate != 0.0:
-            delivered = (eta * u[0], eta * u[1], eta * u[2])
-        else:
-            delivered = u
-        if self.quad_force is not None:
-            f = self.quad_force
-            delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
-        tension = _tension_components(s, delivered, self.load_force, M, m, L)[3]  # (6), E1
-
-        ep2 = epx * epx + epy * epy + epz * epz
-        ev2 = evx * evx + evy * evy + evz * evz
-        w2 = wx * wx + wy * wy + wz * wz
-        inside = (ep2 <= self._inside_position_sq) & (ev2 <= self._inside_velocity_sq) & (w2 <= self._inside_velocity_sq)
-        position = -self.position_weight * ep2
-        velocity = -self.velocity_weight * ev2
-        swing = -self.swing_weight * (1.0 - nz)
-        F = self.nominal_hover_force
-        dz = u[2] - F
-        effort = -self.effort_weight * (u[0] * u[0] + u[1] * u[1] + dz * dz) / (F * F)
-        reward = self.alive_bonus * ops.exp(position + velocity + swing + effort)
-
-        code = ops.select(
-            [finite == False, nz <= 0.0, tension <= 0.0, nz < self.min_cable_cos,  # noqa: E712
-             ep2 > self.max_position_error_sq],
-            [_NON_FINITE, _OUT_OF_CHART, _SLACK, _ANGLE, _POSITION])
-        reward = ops.where(finite, reward, 0.0)
-        terms = (position, velocity, swing, effort)
-        # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and
-        # reward free of inf/NaN (NaN -> 0, ±inf -> ±max float). Floats test first; arrays clamp
-        # unconditionally (no host sync).
-        if ops is not FLOAT_OPS or not (inside and finite):
-            clamp = ops.clamp_finite
-            reward, tension = clamp(reward), clamp(tension)
-            terms = tuple(clamp(term) for term in terms)
-        return obs, reward, terms, tension, code, p_ref, v_ref, inside
-
-    @staticmethod
-    def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
-        """(φ, θ) = (−arcsin n_y, atan2(n_x, n_z)), the chart (8) as corrected by E2."""
-        return -ops.asin(ny), ops.atan2(nx, nz)
 
     # -- reset-time work (batched numpy, n rows) -----------------------------------------------
     def parse_options(self, options: Mapping[str, Any] | None, n: int, extra_keys: Sequence[str] = ()
@@ -491,26 +397,6 @@ class EnvConfig:
                 components += (0.0, 0.0, 1.0)  # r starts at e3, the hover thrust direction
             x = dynamics._join(dynamics._project_components(components, p.quad_mass, mass, L), (n,))
         return {"load_mass": mass, "attitude_gain": gain, "task_params": q, "state": x}
-
-    def scheduled_kicks(self, pointer: Any, t: Any) -> tuple[list, list, Any, Any]:
-        """The scheduled impulses due at time t, for environments whose next unapplied impulse
-        index is `pointer` (int, or (N,) int array).
-
-        Returns (load Δv components, quad Δv components, any-due flag, advanced pointer). Works on
-        floats and arrays alike (bool·float arithmetic); Δv of several due kicks add up.
-        """
-        load = [0.0, 0.0, 0.0]
-        quad = [0.0, 0.0, 0.0]
-        any_due = False
-        for j, impulse in enumerate(self.disturbances.impulses):
-            due = (pointer <= j) & (t >= impulse.time - IMPULSE_TIME_TOLERANCE)
-            target = load if impulse.body == "load" else quad
-            for i in range(3):
-                target[i] = target[i] + due * impulse.delta_velocity[i]
-            any_due = any_due | due
-            pointer = pointer + due
-        return load, quad, any_due, pointer
-
 
 class ConfigAccessors:
     """The accessors that the single and the vector env share; both keep an ``EnvConfig`` in ``_cfg``."""

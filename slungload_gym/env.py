@@ -20,6 +20,8 @@ from .core import (
 )
 from ._validate import real_array
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
+from .functional import EpisodeParams, EpisodeState, StepResult
+from . import functional
 from ._ops import FLOAT_OPS
 from .tasks import Task
 
@@ -242,36 +244,50 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
         self._drains = cfg.disturbances.battery_drain_rate > 0.0
-        self._s: tuple[float, ...] | None = None
+        self._state: EpisodeState | None = None
+        self._params: EpisodeParams | None = None
         self._renderer = None
         self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
         self._drawn_force: tuple[float, float, float] | None = None  # last commanded force, for render
 
     # ------------------------------------------------------------------------------------------
     @property
+    def episode_state(self) -> EpisodeState:
+        """The frozen episode state of :mod:`slungload_gym.functional` (Python floats)."""
+        self._require_reset()
+        return self._state
+
+    @property
+    def episode_params(self) -> EpisodeParams:
+        """The frozen episode parameters of :mod:`slungload_gym.functional` (Python floats)."""
+        self._require_reset()
+        return self._params
+
+    @property
     def params(self) -> SlungLoadParams:
         """The true physical parameters, with this episode's load mass once reset."""
-        if self._s is None:
-            return self._cfg.params
-        return self._episode_params
+        p = self._cfg.params
+        if self._state is None:
+            return p
+        return SlungLoadParams(p.quad_mass, self._params.load_mass, p.cable_length, p.gravity)
 
     @property
     def time(self) -> float:
-        return self._k * self._cfg.dt if self._s is not None else 0.0
+        return self._state.step * self._cfg.dt if self._state is not None else 0.0
 
     @property
     def load_mass(self) -> float:
-        return self._m if self._s is not None else self._cfg.params.load_mass
+        return self._params.load_mass if self._state is not None else self._cfg.params.load_mass
 
     @property
     def attitude_gain(self) -> float | None:
         """k̄ of this episode, or None without the lag."""
         if not self._cfg.lagged:
             return None
-        if self._s is None:
+        if self._state is None:
             spec = self._cfg.attitude_gain_spec
             return spec if isinstance(spec, float) else None
-        return self._gain
+        return self._params.attitude_gain
 
     @property
     def thrust_efficiency(self) -> float:
@@ -281,17 +297,16 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
     def state(self) -> np.ndarray:
         """The physical state (p, v, P, V[, r]), a float64 copy."""
         self._require_reset()
-        return np.array(self._s, dtype=np.float64)
+        return np.array(self._state.x, dtype=np.float64)
 
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         """(p_ref, v_ref) at the current time."""
         self._require_reset()
-        p, v = self._cfg.task.reference(self.time, self._q, FLOAT_OPS)
+        p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
         return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
 
-
     def _require_reset(self) -> None:
-        if self._s is None:
+        if self._state is None:
             raise RuntimeError("call reset() before using the environment's state")
 
     # ------------------------------------------------------------------------------------------
@@ -301,71 +316,62 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         cfg = self._cfg
         overrides = cfg.parse_options(options, 1)
         episode = cfg.sample_episodes(self.np_random, 1, overrides)
-        self._m = float(episode["load_mass"][0])
-        self._gain = None if episode["attitude_gain"] is None else float(episode["attitude_gain"][0])
-        self._q = tuple(float(c) for c in episode["task_params"][0])
         p = cfg.params
-        self._episode_params = SlungLoadParams(p.quad_mass, self._m, p.cable_length, p.gravity)
-        self._k = 0
-        self._pointer = 0
-        s = tuple(episode["state"][0].tolist())
-        if self._has_impulses:
-            load_dv, quad_dv, due, self._pointer = cfg.scheduled_kicks(0, 0.0)
-            if due:
-                s = cfg.kick(s, load_dv, quad_dv, self._m)
-        self._s = s
-        return self._observe(reset=True)
+        gain = episode["attitude_gain"]
+        self._params = EpisodeParams(p.quad_mass, float(episode["load_mass"][0]), p.cable_length,
+                                     None if gain is None else float(gain[0]),
+                                     tuple(float(c) for c in episode["task_params"][0]))
+        x, pointer = functional.reset_kicks(cfg, self._params, tuple(episode["state"][0].tolist()), FLOAT_OPS)
+        self._state = EpisodeState(x, 0, pointer)
+        return self._observe()
 
     def set_state(self, state: Any) -> np.ndarray:
         """Replace the physical state (validated like reset's "state" option); time and episode
         parameters are kept. Returns the new observation."""
         self._require_reset()
-        self._s = tuple(self._cfg.validate_state(state, 1)[0].tolist())
-        obs, _ = self._observe(reset=True)
+        self._state = self._state._replace(x=tuple(self._cfg.validate_state(state, 1)[0].tolist()))
+        obs, _ = self._observe()
         return obs
 
-    def _observe(self, reset: bool) -> tuple[np.ndarray, dict[str, Any]]:
+    def _observe(self) -> tuple[np.ndarray, dict[str, Any]]:
         """Observation and info at the current state, with the nominal hover force as the held
         command (reset-time convention)."""
-        cfg = self._cfg
-        t = self._k * cfg.dt
-        u = (0.0, 0.0, cfg.nominal_hover_force)
-        eta = cfg.disturbances.thrust_efficiency(t, FLOAT_OPS)
-        obs_c, _, terms, tension, _, p_ref, v_ref, inside = cfg.evaluate(self._s, u, eta, self._m, t, self._q,
-                                                                         True, FLOAT_OPS)
-        obs = self._make_obs(obs_c, inside)
+        result = functional.observe(self._cfg, self._state, self._params, FLOAT_OPS)
+        obs = self._make_obs(result.observation, result.inside)
         self._last_obs = obs
         self._trail.clear()
         self._drawn_force = None
         if self.render_mode is not None:
-            self._trail.append(self._s[0:3])
-        info = self._info(obs_c, terms, tension, 0, p_ref, v_ref, t, eta)
+            self._trail.append(self._state.x[0:3])
+        info = self._info(result)
         if self.render_mode == "human":
             self.render()
         return obs, info
 
-    def _info(self, obs_c, terms, tension, code, p_ref, v_ref, t, eta) -> dict[str, Any]:
-        phi, theta = self._cfg.cable_angles(obs_c[6], obs_c[7], obs_c[8], FLOAT_OPS)
+    def _info(self, result: StepResult) -> dict[str, Any]:
+        obs_c, terms = result.observation, result.reward_terms
+        phi, theta = functional.cable_angles(obs_c[6], obs_c[7], obs_c[8], FLOAT_OPS)
+        gain = self._params.attitude_gain
         f64 = np.float64
         return {
-            "tension": f64(tension),
+            "tension": f64(result.tension),
             "cable_angles": np.array((phi, theta)),
-            "load_mass": f64(self._m),
-            "attitude_gain": f64(0.0 if self._gain is None else self._gain),
-            "thrust_efficiency": f64(eta),
-            "time": f64(t),
-            "reference_position": np.array(p_ref, dtype=np.float64),
-            "reference_velocity": np.array(v_ref, dtype=np.float64),
+            "load_mass": f64(self._params.load_mass),
+            "attitude_gain": f64(0.0 if gain is None else gain),
+            "thrust_efficiency": f64(result.thrust_efficiency),
+            "time": f64(result.time),
+            "reference_position": np.array(result.reference_position, dtype=np.float64),
+            "reference_velocity": np.array(result.reference_velocity, dtype=np.float64),
             "reward_alive": f64(self._cfg.alive_bonus),
             "reward_position": f64(terms[0]),
             "reward_velocity": f64(terms[1]),
             "reward_swing": f64(terms[2]),
             "reward_effort": f64(terms[3]),
-            "termination": np.int64(code),
+            "termination": np.int64(result.termination),
         }
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self._s is None:
+        if self._state is None:
             raise RuntimeError("call reset() before step()")
         if type(action) is np.ndarray and action.shape == (3,) and action.dtype in _FAST_ACTION_DTYPES:
             a = action.tolist()  # fast path; float32 -> float is exact
@@ -377,34 +383,23 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         if not (math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])):
             raise ValueError(f"action must be finite, got {a} (NaN or inf)")
         cfg = self._cfg
-        dt = cfg.dt
-        u = cfg.command(a, FLOAT_OPS)
-        eta = cfg.disturbances.thrust_efficiency(self._k * dt, FLOAT_OPS) if self._drains else 1.0
-        s = cfg.advance(self._s, u, eta, self._m, self._gain)
-        k = self._k + 1
-        t = k * dt
-        if self._has_impulses or self._has_random_kicks:
-            s = self._apply_kicks(s, t)
-        finite = math.isfinite(sum(s)) or FLOAT_OPS.all_finite(s)  # sum: fast path, exact fallback
-        if not finite:
-            s = self._s
-        obs_c, reward, terms, tension, code, p_ref, v_ref, inside = cfg.evaluate(s, u, eta, self._m, t, self._q,
-                                                                                 finite, FLOAT_OPS)
-        if finite:
-            obs = self._make_obs(obs_c, inside)
+        random_kicks = None
+        if self._has_random_kicks:
+            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, 1, cfg.dt)
+            random_kicks = (bool(kicked[0]), load_dv[0].tolist(), quad_dv[0].tolist())
+        self._state, result = functional.step(cfg, self._state, self._params, a, FLOAT_OPS, random_kicks)
+        if result.finite:
+            obs = self._make_obs(result.observation, result.inside)
             self._last_obs = obs
         else:
             obs = self._last_obs.copy()
-        self._s = s
-        self._k = k
-        info = self._info(obs_c, terms, tension, code, p_ref, v_ref, t,
-                          cfg.disturbances.thrust_efficiency(t, FLOAT_OPS) if self._drains else 1.0)
+        info = self._info(result)
         if self.render_mode is not None:
-            self._trail.append(s[0:3])
-            self._drawn_force = u
+            self._trail.append(self._state.x[0:3])
+            self._drawn_force = result.force
             if self.render_mode == "human":
                 self.render()
-        return obs, float(reward), code != 0, False, info
+        return obs, float(result.reward), result.termination != 0, False, info
 
     def _make_obs(self, obs_c: tuple[float, ...], inside: bool) -> np.ndarray:
         if inside and not self._clip_always:
@@ -412,20 +407,6 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         # Clip in float64 before any float32 cast (which could overflow).
         clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
         return clipped.astype(self._cfg.observation_dtype)
-
-    def _apply_kicks(self, s: tuple[float, ...], t: float) -> tuple[float, ...]:
-        cfg = self._cfg
-        load_dv, quad_dv, due = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], False
-        if self._has_impulses:
-            load_dv, quad_dv, due, self._pointer = cfg.scheduled_kicks(self._pointer, t)
-        if self._has_random_kicks:
-            kicked, load_rand, quad_rand = cfg.disturbances.sample_random_kicks(self.np_random, 1, cfg.dt)
-            if kicked[0]:
-                due = True
-                for i in range(3):
-                    load_dv[i] = load_dv[i] + float(load_rand[0, i])
-                    quad_dv[i] = quad_dv[i] + float(quad_rand[0, i])
-        return cfg.kick(s, load_dv, quad_dv, self._m) if due else s
 
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
@@ -439,13 +420,14 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
             self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
                                                fps=self.metadata["render_fps"])
         p_ref, _ = self.reference()
+        x = self._state.x
         if self._cfg.lagged:
-            r = self._s[12:15]
+            r = x[12:15]
         elif self._drawn_force is not None:  # without the lag the quad points along the force
             r = np.asarray(self._drawn_force) / np.linalg.norm(self._drawn_force)
         else:
             r = None
-        frame = self._renderer.draw(np.array(self._s[0:3]), np.array(self._s[6:9]), r, p_ref,
+        frame = self._renderer.draw(np.array(x[0:3]), np.array(x[6:9]), r, p_ref,
                                     np.array(self._trail), self.time)
         return frame if self.render_mode == "rgb_array" else None
 
@@ -456,5 +438,5 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_renderer"] = None  # matplotlib figures are neither needed nor picklable
+        state["_renderer"] = None  # pygame surfaces are neither needed nor picklable
         return state

@@ -11,9 +11,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from . import _validate
+from . import _validate, functional
 from .core import ConfigAccessors, EnvConfig, observation_slices
 from .dynamics import SlungLoadParams, _join
+from .functional import EpisodeParams, EpisodeState, StepResult
 from ._ops import ARRAY_OPS
 
 __all__ = ["SlungLoadVectorEnv", "parse_autoreset_mode"]
@@ -109,7 +110,8 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.observation_slices = observation_slices(cfg.lagged)
         self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
-        self._s: tuple[np.ndarray, ...] | None = None
+        self._state: EpisodeState | None = None
+        self._params: EpisodeParams | None = None
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)  # ended, not yet reset (NEXT_STEP, DISABLED)
         self._renderer = None
         self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
@@ -120,29 +122,42 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         """The true parameters (the per-sub-env load masses are ``load_mass``)."""
         return self._cfg.params
 
+    @property
+    def episode_state(self) -> EpisodeState:
+        """The frozen episode state of :mod:`slungload_gym.functional` ((N,) numpy rows)."""
+        self._require_reset()
+        return self._state
+
+    @property
+    def episode_params(self) -> EpisodeParams:
+        """The frozen episode parameters of :mod:`slungload_gym.functional` ((N,) numpy rows)."""
+        self._require_reset()
+        return self._params
+
     def _require_reset(self) -> None:
-        if self._s is None:
+        if self._state is None:
             raise RuntimeError("call reset() before using the vector environment's state")
 
     @property
     def time(self) -> np.ndarray:
         self._require_reset()
-        return self._k * self._cfg.dt
+        return self._state.step * self._cfg.dt
 
     @property
     def elapsed_steps(self) -> np.ndarray:
         self._require_reset()
-        return self._k.copy()
+        return self._state.step.copy()
 
     @property
     def load_mass(self) -> np.ndarray:
         self._require_reset()
-        return self._m.copy()
+        return self._params.load_mass.copy()
 
     @property
     def attitude_gain(self) -> np.ndarray | None:
         self._require_reset()
-        return None if self._gain is None else self._gain.copy()
+        gain = self._params.attitude_gain
+        return None if gain is None else gain.copy()
 
     @property
     def thrust_efficiency(self) -> np.ndarray:
@@ -152,13 +167,13 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     def state(self) -> np.ndarray:
         """Physical states (N, 12 or 15), a copy."""
         self._require_reset()
-        return np.stack(self._s, axis=1)
+        return np.stack(self._state.x, axis=1)
 
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         """(p_ref, v_ref), each (N, 3), at the sub-envs' current times."""
         self._require_reset()
-        return self._cfg.task.reference_array(self.time, self._q.T)
-
+        return self._cfg.task.reference_array(self.time, np.stack(self._params.task_params, axis=1)
+                                              if self._params.task_params else None)
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int] | None = None, options: Mapping[str, Any] | None = None
@@ -175,10 +190,10 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             mask = np.asarray(mask)
             if mask.shape != (n,) or mask.dtype != np.bool_:
                 raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
-            if self._s is None and not mask.all():
+            if self._state is None and not mask.all():
                 raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
         overrides = cfg.parse_options(options, n)
-        if self._s is None:
+        if self._state is None:
             self._allocate()
         idx = np.flatnonzero(mask)
         self._needs_reset[idx] = False
@@ -190,13 +205,20 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _allocate(self) -> None:
         n, cfg = self.num_envs, self._cfg
-        self._s = tuple(np.zeros(n) for _ in range(cfg.state_dim))
-        self._m = np.full(n, cfg.params.load_mass)
-        self._gain = np.ones(n) if cfg.lagged else None
-        self._q = np.zeros((cfg.task.num_params, n))
-        self._k = np.zeros(n, dtype=np.int64)
-        self._pointer = np.zeros(n, dtype=np.int64)
+        p = cfg.params
+        self._state = EpisodeState(tuple(np.zeros(n) for _ in range(cfg.state_dim)), np.zeros(n, dtype=np.int64),
+                                   np.zeros(n, dtype=np.int64))
+        self._params = EpisodeParams(p.quad_mass, np.full(n, p.load_mass), p.cable_length,
+                                     np.ones(n) if cfg.lagged else None,
+                                     tuple(np.zeros(n) for _ in range(cfg.task.num_params)))
         self._obs = np.zeros((n, cfg.obs_dim), dtype=cfg.observation_dtype)
+
+    def _rows(self, idx: np.ndarray) -> tuple[EpisodeState, EpisodeParams]:
+        state, params = self._state, self._params
+        gain = params.attitude_gain
+        return (EpisodeState(tuple(c[idx] for c in state.x), state.step[idx], state.impulse_pointer[idx]),
+                params._replace(load_mass=params.load_mass[idx], attitude_gain=None if gain is None else gain[idx],
+                                task_params=tuple(c[idx] for c in params.task_params)))
 
     def _reset_rows(self, idx: np.ndarray, overrides: Mapping[str, np.ndarray]) -> None:
         """Draw new episodes for the sub-envs `idx` (the single env's reset, batched)."""
@@ -204,45 +226,32 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             return
         cfg = self._cfg
         episode = cfg.sample_episodes(self.np_random, idx.size, overrides)
-        m = episode["load_mass"]
-        s = tuple(np.ascontiguousarray(c) for c in episode["state"].T)
-        pointer = np.zeros(idx.size, dtype=np.int64)
-        if self._has_impulses:
-            load_dv, quad_dv, due, pointer = cfg.scheduled_kicks(pointer, np.zeros(idx.size))
-            if np.any(due):
-                kicked = cfg.kick(s, load_dv, quad_dv, m)
-                s = tuple(np.where(due, a, b) for a, b in zip(kicked, s))
-        for row, value in zip(self._s, s):
+        p = cfg.params
+        params = EpisodeParams(p.quad_mass, episode["load_mass"], p.cable_length, episode["attitude_gain"],
+                               tuple(np.ascontiguousarray(c) for c in episode["task_params"].T))
+        x = tuple(np.ascontiguousarray(c) for c in episode["state"].T)
+        x, pointer = functional.reset_kicks(cfg, params, x, ARRAY_OPS)
+        # The shell owns these rows: fill them in place.
+        for row, value in zip(self._state.x, x):
             row[idx] = value
-        self._m[idx] = m
+        self._state.step[idx] = 0
+        self._state.impulse_pointer[idx] = pointer
+        self._params.load_mass[idx] = params.load_mass
         if cfg.lagged:
-            self._gain[idx] = episode["attitude_gain"]
-        if cfg.task.num_params:
-            self._q[:, idx] = episode["task_params"].T
-        self._k[idx] = 0
-        self._pointer[idx] = pointer
-        if self.render_mode is not None and idx.size and idx[0] == 0:
+            self._params.attitude_gain[idx] = params.attitude_gain
+        for row, value in zip(self._params.task_params, params.task_params):
+            row[idx] = value
+        if self.render_mode is not None and idx[0] == 0:
             self._trail.clear()
-            self._trail.append(np.array([s[0][0], s[1][0], s[2][0]]))
+            self._trail.append(np.array([x[0][0], x[1][0], x[2][0]]))
 
     def _observe_rows(self, idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Observation and info of the sub-envs `idx` at their current state, with the nominal
         hover force as the held command (the reset-time convention of the single env)."""
-        cfg = self._cfg
-        s = tuple(row[idx] for row in self._s)
-        m = self._m[idx]
-        t = self._k[idx] * cfg.dt
-        q = tuple(self._q[:, idx])
-        u = (0.0, 0.0, cfg.nominal_hover_force)
-        eta = cfg.disturbances.thrust_efficiency(t, ARRAY_OPS)
-        finite = np.ones(idx.size, dtype=bool)
+        state, params = self._rows(idx)
         with np.errstate(over="ignore", invalid="ignore"):
-            obs_c, _, terms, tension, _, p_ref, v_ref, _ = cfg.evaluate(s, u, eta, m, t, q, finite, ARRAY_OPS)
-        obs = self._assemble(obs_c, idx.size)
-        gain = self._gain[idx] if cfg.lagged else None
-        info = self._info(obs_c, terms, tension, np.zeros(idx.size, dtype=np.int64), p_ref, v_ref, t, eta, m, gain,
-                          idx.size)
-        return obs, info
+            result = functional.observe(self._cfg, state, params, ARRAY_OPS)
+        return self._assemble(result.observation, idx.size), self._info(result, params, idx.size)
 
     def _assemble(self, obs_c: tuple, n: int) -> np.ndarray:
         obs = np.empty((n, len(obs_c)))
@@ -251,24 +260,26 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         np.clip(obs, self._obs_low, self._obs_high, out=obs)  # float64 first: no overflow in the cast
         return obs.astype(self._cfg.observation_dtype, copy=False)
 
-    def _info(self, obs_c, terms, tension, code, p_ref, v_ref, t, eta, m, gain, n) -> dict[str, np.ndarray]:
+    def _info(self, result: StepResult, params: EpisodeParams, n: int) -> dict[str, np.ndarray]:
         cfg = self._cfg
-        phi, theta = cfg.cable_angles(obs_c[6], obs_c[7], obs_c[8], ARRAY_OPS)
+        obs_c, terms = result.observation, result.reward_terms
+        phi, theta = functional.cable_angles(obs_c[6], obs_c[7], obs_c[8], ARRAY_OPS)
+        gain = params.attitude_gain
         return {
-            "tension": _join([tension], (n,))[:, 0],
+            "tension": _join([result.tension], (n,))[:, 0],
             "cable_angles": _join([phi, theta], (n,)),
-            "load_mass": np.array(m, dtype=np.float64),
+            "load_mass": np.array(params.load_mass, dtype=np.float64),
             "attitude_gain": np.zeros(n) if gain is None else np.array(gain, dtype=np.float64),
-            "thrust_efficiency": _join([eta], (n,))[:, 0],
-            "time": np.array(t, dtype=np.float64),
-            "reference_position": _join(p_ref, (n,)),
-            "reference_velocity": _join(v_ref, (n,)),
+            "thrust_efficiency": _join([result.thrust_efficiency], (n,))[:, 0],
+            "time": _join([result.time], (n,))[:, 0],
+            "reference_position": _join(result.reference_position, (n,)),
+            "reference_velocity": _join(result.reference_velocity, (n,)),
             "reward_alive": np.full(n, cfg.alive_bonus),
             "reward_position": _join([terms[0]], (n,))[:, 0],
             "reward_velocity": _join([terms[1]], (n,))[:, 0],
             "reward_swing": _join([terms[2]], (n,))[:, 0],
             "reward_effort": _join([terms[3]], (n,))[:, 0],
-            "termination": np.array(code, dtype=np.int64),
+            "termination": _join([result.termination], (n,))[:, 0].astype(np.int64),
         }
 
     def _reset_info_template(self, idx: np.ndarray, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
@@ -288,7 +299,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         option); times and episode parameters are kept. Returns the observations."""
         self._require_reset()
         x = self._cfg.validate_state(state, self.num_envs)
-        self._s = tuple(np.ascontiguousarray(c) for c in x.T)
+        self._state = self._state._replace(x=tuple(np.ascontiguousarray(c) for c in x.T))
         idx = np.arange(self.num_envs)
         self._obs[:] = self._observe_rows(idx)[0]
         return self._obs.copy()
@@ -300,7 +311,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             return self._step(actions)
 
     def _step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if self._s is None:
+        if self._state is None:
             raise RuntimeError("call reset() before step()")
         cfg, n = self._cfg, self.num_envs
         if type(actions) is np.ndarray and actions.dtype in (np.float32, np.float64):
@@ -318,32 +329,23 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if mode == AutoresetMode.DISABLED and pending.any():
             raise RuntimeError(f"sub-env(s) {np.flatnonzero(pending).tolist()} ended and autoreset is DISABLED: "
                                "call reset(options={'reset_mask': mask}) before stepping them again")
-        dt = cfg.dt
-        u = cfg.command(a, ARRAY_OPS)
-        eta = cfg.disturbances.thrust_efficiency(self._k * dt, ARRAY_OPS)
-        s_old = self._s
-        s = cfg.advance(s_old, u, eta, self._m, self._gain)
-        self._k += 1
-        t = self._k * dt
-        if self._has_impulses or self._has_random_kicks:
-            s = self._apply_kicks(s, t)
-        finite = ARRAY_OPS.all_finite(s)
-        all_finite = bool(finite.all())
-        if not all_finite:
-            s = tuple(np.where(finite, new, old) for new, old in zip(s, s_old))
-        obs_c, reward, terms, tension, code, p_ref, v_ref, _ = cfg.evaluate(
-            s, u, eta, self._m, t, tuple(self._q), finite, ARRAY_OPS)
-        obs = self._assemble(obs_c, n)
-        if not all_finite:
-            obs[~finite] = self._obs[~finite]
-        self._s = s
-        terminated = code != 0
-        truncated = self._k >= self.max_episode_steps
-        info = self._info(obs_c, terms, tension, code, p_ref, v_ref, t,
-                          cfg.disturbances.thrust_efficiency(t, ARRAY_OPS), self._m, self._gain, n)
-        reward = np.broadcast_to(reward, (n,)).astype(np.float64)
+        random_kicks = None
+        if self._has_random_kicks:
+            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, n, cfg.dt)
+            random_kicks = (kicked, tuple(load_dv.T), tuple(quad_dv.T))
+        old_obs = self._obs
+        self._state, result = functional.step(cfg, self._state, self._params, a, ARRAY_OPS, random_kicks)
+        finite = result.finite
+        obs = self._assemble(result.observation, n)
+        if not finite.all():
+            obs[~finite] = old_obs[~finite]
+        terminated = result.termination != 0
+        truncated = self._state.step >= self.max_episode_steps
+        info = self._info(result, self._params, n)
+        reward = np.broadcast_to(result.reward, (n,)).astype(np.float64)
         if self.render_mode is not None:
-            self._trail.append(np.array([s[0][0], s[1][0], s[2][0]]))
+            x = self._state.x
+            self._trail.append(np.array([x[0][0], x[1][0], x[2][0]]))
         done = terminated | truncated
         for key in list(info):
             info[f"_{key}"] = np.ones(n, dtype=bool)
@@ -385,23 +387,6 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if self.render_mode == "human":
             self.render()
         return obs.copy(), reward, terminated, truncated, info
-
-    def _apply_kicks(self, s: tuple[np.ndarray, ...], t: np.ndarray) -> tuple[np.ndarray, ...]:
-        cfg, n = self._cfg, self.num_envs
-        load_dv: list = [0.0, 0.0, 0.0]
-        quad_dv: list = [0.0, 0.0, 0.0]
-        due: Any = np.zeros(n, dtype=bool)
-        if self._has_impulses:
-            load_dv, quad_dv, due, self._pointer = cfg.scheduled_kicks(self._pointer, t)
-        if self._has_random_kicks:
-            kicked, load_rand, quad_rand = cfg.disturbances.sample_random_kicks(self.np_random, n, cfg.dt)
-            due = due | kicked
-            load_dv = [load_dv[i] + load_rand[:, i] for i in range(3)]
-            quad_dv = [quad_dv[i] + quad_rand[:, i] for i in range(3)]
-        if not np.any(due):
-            return s
-        kicked_state = cfg.kick(s, load_dv, quad_dv, self._m)
-        return tuple(np.where(due, new, old) for new, old in zip(kicked_state, s))
 
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
