@@ -94,6 +94,7 @@ class ArrayOps:
         self.dtype = xp.float64 if dtype is None else dtype
         self.exp, self.cos, self.sin, self.atan2 = xp.exp, xp.cos, xp.sin, xp.atan2
         self.isfinite = xp.isfinite
+        self.max_value = float(xp.finfo(self.dtype).max)
         self._constants: dict[int, Any] = {}
 
     def asin(self, x: Any) -> Any:
@@ -106,6 +107,8 @@ class ArrayOps:
         return self.xp.clip(x, low, high)
 
     def where(self, condition: Any, a: Any, b: Any) -> Any:
+        if isinstance(a, float) and isinstance(b, float):  # two Python floats: keep this engine's dtype
+            a = self.xp.asarray(a, dtype=self.dtype, device=self.device)
         return self.xp.where(condition, a, b)
 
     def all_finite(self, components: Sequence[Any]) -> Any:
@@ -121,7 +124,7 @@ class ArrayOps:
 
     def clamp_finite(self, x: Any) -> Any:
         xp = self.xp
-        return xp.where(xp.isnan(x), 0.0, xp.clip(x, -FLOAT_MAX, FLOAT_MAX))
+        return xp.where(xp.isnan(x), 0.0, xp.clip(x, -self.max_value, self.max_value))
 
     def segment_index(self, t: Any, duration: float, count: int) -> Any:
         xp = self.xp

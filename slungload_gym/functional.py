@@ -95,12 +95,12 @@ def kick(params: EpisodeParams, x: tuple, load_dv: Sequence[Any], quad_dv: Seque
     return _project_components(tuple(x), params.quad_mass, params.load_mass, params.cable_length)
 
 
-def scheduled_kicks(config: Any, pointer: Any, t: Any) -> tuple[list, list, Any, Any]:
+def scheduled_kicks(config: Any, pointer: Any, t: Any, ops: Any) -> tuple[list, list, Any, Any]:
     """The scheduled impulses due at time t, for episodes whose next unapplied impulse index is
     `pointer` (int, or (N,) integers).
 
     Returns (load Δv components, quad Δv components, any-due flag, advanced pointer). Works on
-    floats and arrays alike (bool·float arithmetic); Δv of several due kicks add up.
+    floats and arrays alike; Δv of several due kicks add up.
     """
     from .disturbances import IMPULSE_TIME_TOLERANCE
 
@@ -111,7 +111,7 @@ def scheduled_kicks(config: Any, pointer: Any, t: Any) -> tuple[list, list, Any,
         due = (pointer <= j) & (t >= impulse.time - IMPULSE_TIME_TOLERANCE)
         target = load if impulse.body == "load" else quad
         for i in range(3):
-            target[i] = target[i] + due * impulse.delta_velocity[i]
+            target[i] = target[i] + ops.where(due, impulse.delta_velocity[i], 0.0)  # bool·float would be float32 in torch
         any_due = any_due | due
         pointer = pointer + due
     return load, quad, any_due, pointer
@@ -123,7 +123,7 @@ def _apply_kicks(config: Any, params: EpisodeParams, x: tuple, t: Any, pointer: 
     quad_dv: list = [0.0, 0.0, 0.0]
     due: Any = False
     if config.disturbances.impulses:
-        load_dv, quad_dv, due, pointer = scheduled_kicks(config, pointer, t)
+        load_dv, quad_dv, due, pointer = scheduled_kicks(config, pointer, t, ops)
     if random_kicks is not None:
         kicked, load_random, quad_random = random_kicks
         due = due | kicked

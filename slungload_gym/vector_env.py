@@ -17,7 +17,10 @@ from .dynamics import SlungLoadParams, _join
 from .functional import EpisodeParams, EpisodeState, StepResult
 from ._ops import ARRAY_OPS
 
-__all__ = ["SlungLoadVectorEnv", "parse_autoreset_mode"]
+__all__ = ["SlungLoadVectorEnv", "parse_autoreset_mode", "make_vector_env", "BACKENDS"]
+
+BACKENDS = ("numpy", "torch")
+_TORCH_ONLY = ("device", "dtype", "compile", "differentiable")
 
 _TRAIL_LENGTH = 250
 _AUTORESET_NAMES = {"next_step": AutoresetMode.NEXT_STEP, "nextstep": AutoresetMode.NEXT_STEP,
@@ -415,3 +418,24 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         state["_renderer"] = None
         return state
 
+
+def make_vector_env(num_envs: int = 1, *, backend: str = "numpy", **kwargs: Any) -> VectorEnv:
+    """The registered ``vector_entry_point``: ``backend="numpy"`` (default) builds
+    :class:`SlungLoadVectorEnv`; ``backend="torch"`` builds
+    :class:`~slungload_gym.torch_env.TorchSlungLoadVectorEnv` (imports torch; keywords
+    ``device``, ``dtype``, ``compile``, ``differentiable``). Every other keyword is the envs'."""
+    if backend == "numpy":
+        given = [key for key in _TORCH_ONLY if key in kwargs]
+        if given:
+            raise ValueError(f"{', '.join(given)} need backend='torch' (got backend='numpy')")
+        return SlungLoadVectorEnv(num_envs, **kwargs)
+    if backend == "torch":
+        try:
+            from .torch_env import TorchSlungLoadVectorEnv
+        except ModuleNotFoundError as error:
+            if error.name != "torch":
+                raise
+            raise ModuleNotFoundError("backend='torch' needs torch: pip install -c constraints.txt torch",
+                                      name="torch") from None
+        return TorchSlungLoadVectorEnv(num_envs, **kwargs)
+    raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")

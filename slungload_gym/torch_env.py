@@ -1,0 +1,447 @@
+"""The torch engine :class:`TorchSlungLoadVectorEnv`: the same pure step
+(:func:`slungload_gym.functional.step`) on ``(N,)`` torch tensors, on CPU or CUDA, eager or
+under ``torch.compile``, and optionally differentiable.
+
+Build it with ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point",
+backend="torch", device="cpu"|"cuda", dtype=torch.float64|torch.float32, compile=False|True,
+differentiable=False|True)``. Importing this module imports torch; ``import slungload_gym``
+does not.
+"""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import _validate, functional
+from ._ops import torch_ops
+from .core import ConfigAccessors, EnvConfig, observation_slices
+from .dynamics import SlungLoadParams
+from .functional import EpisodeParams, EpisodeState, StepResult
+from .vector_env import parse_autoreset_mode
+
+__all__ = ["TorchSlungLoadVectorEnv"]
+
+_TORCH_DTYPES = {torch.float64: torch.float64, torch.float32: torch.float32, "float64": torch.float64,
+                 "float32": torch.float32, np.float64: torch.float64, np.float32: torch.float32}
+INFO_KEYS = ("tension", "cable_angles", "load_mass", "attitude_gain", "thrust_efficiency", "time",
+             "reference_position", "reference_velocity", "reward_alive", "reward_position", "reward_velocity",
+             "reward_swing", "reward_effort", "termination")
+
+
+def _torch_dtype(dtype: Any) -> torch.dtype:
+    try:
+        return _TORCH_DTYPES[dtype]
+    except (KeyError, TypeError):
+        raise ValueError(f"dtype must be torch.float64 or torch.float32, got {dtype!r}") from None
+
+
+def _have_cpp_compiler() -> bool:
+    return any(shutil.which(name) for name in ("c++", "g++", "clang++"))
+
+
+class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
+    """N sub-environments as ``(N,)`` torch tensors, stepped by the package's one pure step.
+
+    Args:
+        num_envs, max_episode_steps, render_mode, render_fps, autoreset_mode, **env_kwargs: as
+            :class:`~slungload_gym.vector_env.SlungLoadVectorEnv` (every option works).
+        device: torch device of every tensor ("cpu", "cuda", ...).
+        dtype: torch.float64 (default) or torch.float32 for the physics. Observations use the
+            env's ``observation_dtype`` (float32 by default) on ``device``.
+        compile: run the step under ``torch.compile`` (fixed shapes; the reset of ended sub-envs
+            runs outside the compiled graph, so masks never cause recompiles). On CPU without a
+            C++ compiler it warns and falls back to eager.
+        differentiable: keep the autograd graph through the step (off by default: rollouts run
+            under ``torch.no_grad()``). Gradients flow to actions, to the initial state given as
+            ``reset(options={"state": tensor})`` or :meth:`set_state`, and to the physical
+            parameters set with :meth:`set_episode_params` (M, m, L, k̄ as tensors), through
+            RK4 and the projection. They stop at autoreset boundaries: a reset row starts from a
+            fresh, constant state.
+
+    Everything returned is a torch tensor on ``device``: observations (N, D), rewards (N,),
+    terminated and truncated (N,) bool, and every info value (with ``_key`` bool masks). Actions
+    may be tensors, arrays or lists of shape (N, 3). With SAME_STEP autoreset,
+    ``info["final_obs"]`` is a dense (N, D) tensor whose rows are valid where
+    ``info["_final_obs"]`` is true.
+
+    Seeding and resets: episodes are drawn on the host by the same numpy code and generator as
+    the numpy engine, then moved to the device, so from the same seed, states and actions both
+    engines produce the same rollouts (to rounding), autoresets included.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
+                 render_fps: float | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 device: Any = "cpu", dtype: Any = torch.float64, compile: bool = False,
+                 differentiable: bool = False, **env_kwargs: Any) -> None:
+        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1)
+        self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
+        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
+        try:
+            self.device = torch.device(device)
+        except (RuntimeError, TypeError):
+            raise ValueError(f"device must be a torch device such as 'cpu' or 'cuda', got {device!r}") from None
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"device {device!r}: CUDA is not available on this machine")
+        self.dtype = _torch_dtype(dtype)
+        if not isinstance(compile, bool) or not isinstance(differentiable, bool):
+            raise ValueError(f"compile and differentiable must be bools, got {compile!r}, {differentiable!r}")
+        self.differentiable = differentiable
+        self._cfg = cfg = EnvConfig(**env_kwargs)
+        if max_episode_steps is None:
+            max_episode_steps = cfg.task.max_episode_steps
+        self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)
+        low, high = cfg.observation_bounds()
+        self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.obs_dtype = _torch_dtype(cfg.observation_dtype.type)
+        self._obs_low = torch.as_tensor(low.astype(np.float64), dtype=self.dtype, device=self.device)
+        self._obs_high = torch.as_tensor(high.astype(np.float64), dtype=self.dtype, device=self.device)
+        self._set_render_mode(render_mode, render_fps)
+        self.observation_slices = observation_slices(cfg.lagged)
+        self.ops = torch_ops(self.device, self.dtype)
+        self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._state: EpisodeState | None = None
+        self._params: EpisodeParams | None = None
+        self._obs: torch.Tensor | None = None
+        self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        self._renderer = None
+        self.compiled = False
+        self._kernel = self._step_kernel
+        if compile:
+            if self.device.type == "cpu" and not _have_cpp_compiler():
+                warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): "
+                              "running eager", RuntimeWarning, stacklevel=2)
+            else:
+                self._kernel = torch.compile(self._step_kernel, dynamic=False)
+                self.compiled = True
+
+    # -- conversion ------------------------------------------------------------------------------
+    def _tensor(self, value: Any, dtype: Any = None) -> torch.Tensor:
+        return torch.as_tensor(value, dtype=self.dtype if dtype is None else dtype, device=self.device)
+
+    def _grad_context(self):
+        return torch.enable_grad() if self.differentiable else torch.no_grad()
+
+    # -- accessors --------------------------------------------------------------------------------
+    @property
+    def params(self) -> SlungLoadParams:
+        return self._cfg.params
+
+    def _require_reset(self) -> None:
+        if self._state is None:
+            raise RuntimeError("call reset() before using the vector environment's state")
+
+    @property
+    def episode_state(self) -> EpisodeState:
+        """The frozen episode state of :mod:`slungload_gym.functional` ((N,) tensors; the step
+        counter is a float tensor of ``dtype`` so that k·dt stays in that precision)."""
+        self._require_reset()
+        return self._state
+
+    @property
+    def episode_params(self) -> EpisodeParams:
+        self._require_reset()
+        return self._params
+
+    def set_episode_params(self, *, quad_mass: Any = None, load_mass: Any = None, cable_length: Any = None,
+                           attitude_gain: Any = None) -> None:
+        """Replace physical parameters of the current episodes by tensors (scalars or (N,)),
+        e.g. with ``requires_grad=True`` in differentiable mode. The observation is not
+        recomputed; the next step uses them."""
+        self._require_reset()
+        params = self._params
+        updates = {}
+        for name, value in (("quad_mass", quad_mass), ("load_mass", load_mass), ("cable_length", cable_length),
+                            ("attitude_gain", attitude_gain)):
+            if value is None:
+                continue
+            if name == "attitude_gain" and not self._cfg.lagged:
+                raise ValueError("attitude_gain needs an environment built with attitude_gain")
+            tensor = value if isinstance(value, torch.Tensor) else self._tensor(value)
+            if not bool(torch.all(torch.isfinite(tensor.detach()) & (tensor.detach() > 0))):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+            if name in ("load_mass", "attitude_gain"):
+                tensor = torch.broadcast_to(tensor, (self.num_envs,))
+            updates[name] = tensor
+        self._params = params._replace(**updates)
+
+    @property
+    def time(self) -> torch.Tensor:
+        self._require_reset()
+        return self._state.step * self._cfg.dt
+
+    @property
+    def elapsed_steps(self) -> torch.Tensor:
+        self._require_reset()
+        return self._state.step.to(torch.int64)
+
+    @property
+    def load_mass(self) -> torch.Tensor:
+        self._require_reset()
+        return self._params.load_mass
+
+    @property
+    def attitude_gain(self) -> torch.Tensor | None:
+        self._require_reset()
+        return self._params.attitude_gain
+
+    @property
+    def state(self) -> torch.Tensor:
+        """Physical states (N, 12 or 15) as a tensor (part of the graph in differentiable mode)."""
+        self._require_reset()
+        return torch.stack(self._state.x, dim=1)
+
+    @state.setter
+    def state(self, value: Any) -> None:
+        self.set_state(value)
+
+    def reference(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(p_ref, v_ref), each (N, 3), at the sub-envs' current times."""
+        self._require_reset()
+        p, v = self._cfg.task.reference(self.time, self._params.task_params, self.ops)
+        n = self.num_envs
+        return (torch.stack([torch.broadcast_to(self._tensor(c), (n,)) for c in p], dim=1),
+                torch.stack([torch.broadcast_to(self._tensor(c), (n,)) for c in v], dim=1))
+
+    # -- reset --------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int] | None = None, options: Mapping[str, Any] | None = None
+              ) -> tuple[torch.Tensor, dict[str, Any]]:
+        if isinstance(seed, (list, tuple)):
+            raise ValueError("TorchSlungLoadVectorEnv.reset seeds one generator for the batch: pass an int seed")
+        super().reset(seed=seed)
+        cfg, n = self._cfg, self.num_envs
+        options = _validate.mapping(options, "reset options")
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+        else:
+            mask = mask.detach().cpu().numpy() if isinstance(mask, torch.Tensor) else np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_:
+                raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
+            if self._state is None and not mask.all():
+                raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
+        state_tensor = options.get("state")
+        if isinstance(state_tensor, torch.Tensor):
+            options["state"] = state_tensor.detach().cpu().numpy()  # validated on the host
+        overrides = cfg.parse_options(options, n)
+        with self._grad_context():
+            if self._state is None:
+                self._allocate()
+            self._reset_rows(mask, {key: value[mask] for key, value in overrides.items()})
+            if isinstance(state_tensor, torch.Tensor) and self.differentiable:
+                # Keep the caller's tensor (and its graph) as the initial state.
+                x = torch.broadcast_to(state_tensor.to(self.device, self.dtype), (n, cfg.state_dim)) \
+                    if state_tensor.shape[-1] == cfg.state_dim else None
+                if x is not None:
+                    keep = self._tensor(mask, torch.bool)
+                    self._state = self._state._replace(
+                        x=tuple(torch.where(keep, x[:, i], c) for i, c in enumerate(self._state.x)))
+            result = functional.observe(cfg, self._state, self._params, self.ops)
+            obs = self._assemble(result.observation)
+            keep = self._tensor(mask, torch.bool)
+            self._obs = obs if self._obs is None else torch.where(keep[:, None], obs, self._obs)
+            info = self._info(result, keep)
+        self._needs_reset = self._needs_reset & ~keep
+        return self._obs, info
+
+    def _allocate(self) -> None:
+        n, cfg = self.num_envs, self._cfg
+        p = cfg.params
+        zeros = torch.zeros(n, dtype=self.dtype, device=self.device)
+        self._state = EpisodeState(tuple(zeros for _ in range(cfg.state_dim)), zeros,
+                                   torch.zeros(n, dtype=torch.int64, device=self.device))
+        self._params = EpisodeParams(p.quad_mass, zeros + p.load_mass, p.cable_length,
+                                     zeros + 1.0 if cfg.lagged else None,
+                                     tuple(zeros for _ in range(cfg.task.num_params)))
+
+    def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray]) -> None:
+        """New episodes for the rows in `mask`, drawn on the host (numpy, ``np_random``) exactly as
+        the numpy engine draws them, then moved to the device; other rows are kept."""
+        count = int(mask.sum())
+        if count == 0:
+            return
+        cfg = self._cfg
+        episode = cfg.sample_episodes(self.np_random, count, overrides)
+        idx = np.flatnonzero(mask)
+        keep = self._tensor(mask, torch.bool)
+
+        def scatter(old: torch.Tensor, rows: np.ndarray, dtype: Any = None) -> torch.Tensor:
+            full = old.detach().clone() if dtype is None else old.detach().clone().to(dtype)
+            full[torch.as_tensor(idx, device=self.device)] = self._tensor(np.ascontiguousarray(rows),
+                                                                          full.dtype)
+            return torch.where(keep, full, old)  # gradients stop at the reset rows
+
+        params = self._params
+        p = cfg.params
+        new_params = params._replace(
+            load_mass=scatter(params.load_mass, episode["load_mass"]),
+            attitude_gain=None if params.attitude_gain is None else scatter(params.attitude_gain,
+                                                                            episode["attitude_gain"]),
+            task_params=tuple(scatter(c, episode["task_params"][:, i]) for i, c in enumerate(params.task_params)))
+        x = tuple(scatter(c, episode["state"][:, i]) for i, c in enumerate(self._state.x))
+        row_params = EpisodeParams(p.quad_mass, new_params.load_mass, p.cable_length, new_params.attitude_gain,
+                                   new_params.task_params)
+        kicked, pointer = functional.reset_kicks(cfg, row_params, x, self.ops)
+        x = tuple(torch.where(keep, a, b) for a, b in zip(kicked, x))
+        step = torch.where(keep, torch.zeros_like(self._state.step), self._state.step)
+        pointer = torch.where(keep, pointer + torch.zeros_like(self._state.impulse_pointer),
+                              self._state.impulse_pointer)
+        self._params = new_params
+        self._state = EpisodeState(x, step, pointer)
+
+    def set_state(self, state: Any) -> torch.Tensor:
+        """Replace the physical states ((N, dim) or (dim,)); validated on the host, then the given
+        tensor itself is used (its graph kept in differentiable mode). Returns the observations."""
+        self._require_reset()
+        host = state.detach().cpu().numpy() if isinstance(state, torch.Tensor) else state
+        checked = self._cfg.validate_state(host, self.num_envs)
+        with self._grad_context():
+            if isinstance(state, torch.Tensor) and state.shape[-1] == self._cfg.state_dim:
+                x = torch.broadcast_to(state.to(self.device, self.dtype), (self.num_envs, self._cfg.state_dim))
+            else:
+                x = self._tensor(checked)
+            self._state = self._state._replace(x=tuple(x[:, i] for i in range(x.shape[1])))
+            result = functional.observe(self._cfg, self._state, self._params, self.ops)
+            self._obs = self._assemble(result.observation)
+        return self._obs
+
+    # -- step -----------------------------------------------------------------------------------------
+    def _assemble(self, components: tuple) -> torch.Tensor:
+        n = self.num_envs
+        obs = torch.stack([torch.broadcast_to(c, (n,)) for c in components], dim=1)
+        obs = torch.minimum(torch.maximum(obs, self._obs_low), self._obs_high)
+        return obs.to(self.obs_dtype)
+
+    def _step_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor, old_obs: torch.Tensor,
+                     random_kicks: Any) -> tuple[EpisodeState, StepResult, torch.Tensor]:
+        """The pure part of a step (what ``compile=True`` compiles): step, assemble, restore."""
+        a = (action[:, 0], action[:, 1], action[:, 2])
+        new_state, result = functional.step(self._cfg, state, params, a, self.ops, random_kicks)
+        obs = torch.where(result.finite[:, None], self._assemble(result.observation), old_obs)
+        return new_state, result, obs
+
+    def step(self, actions: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        cfg, n = self._cfg, self.num_envs
+        if isinstance(actions, torch.Tensor):
+            a = actions.to(device=self.device, dtype=self.dtype)
+        else:
+            a = self._tensor(_validate.real_array(actions, "actions"))
+        if tuple(a.shape) != (n, 3):
+            raise ValueError(f"actions must have shape ({n}, 3), got shape {tuple(a.shape)}")
+        if not bool(torch.isfinite(a.detach()).all()):
+            raise ValueError("actions must be finite (NaN or inf)")
+        mode = self.autoreset_mode
+        pending = self._needs_reset
+        if mode == AutoresetMode.DISABLED and bool(pending.any()):
+            raise RuntimeError(f"sub-env(s) {torch.nonzero(pending).flatten().tolist()} ended and autoreset is "
+                               "DISABLED: call reset(options={'reset_mask': mask}) before stepping them again")
+        random_kicks = None
+        if self._has_random_kicks:
+            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, n, cfg.dt)
+            random_kicks = (self._tensor(kicked, torch.bool), tuple(self._tensor(c) for c in load_dv.T),
+                            tuple(self._tensor(c) for c in quad_dv.T))
+        with self._grad_context():
+            self._state, result, obs = self._kernel(self._state, self._params, a, self._obs, random_kicks)
+            terminated = torch.broadcast_to(result.termination != 0, (n,))
+            truncated = self._state.step >= self.max_episode_steps
+            reward = torch.broadcast_to(result.reward, (n,)).to(self.dtype)
+            info = self._info(result, torch.ones(n, dtype=torch.bool, device=self.device))
+            done = terminated | truncated
+            if mode == AutoresetMode.NEXT_STEP and bool(pending.any()):
+                self._reset_rows(pending.cpu().numpy(), {})
+                fresh = functional.observe(cfg, self._state, self._params, self.ops)
+                obs = torch.where(pending[:, None], self._assemble(fresh.observation), obs)
+                fresh_info = self._info(fresh, pending)
+                info = {key: (torch.where(_row_mask(pending, value), fresh_info[key], value)
+                              if not key.startswith("_") else value) for key, value in info.items()}
+                reward = torch.where(pending, torch.zeros_like(reward), reward)
+                terminated = terminated & ~pending
+                truncated = truncated & ~pending
+                done = done & ~pending
+            if mode != AutoresetMode.SAME_STEP:
+                self._needs_reset = done
+            elif bool(done.any()):
+                final_info = {key: value for key, value in info.items() if not key.startswith("_")}
+                final_info.update({f"_{key}": done for key in list(final_info)})
+                final_obs = obs
+                self._reset_rows(done.cpu().numpy(), {})
+                fresh = functional.observe(cfg, self._state, self._params, self.ops)
+                obs = torch.where(done[:, None], self._assemble(fresh.observation), obs)
+                fresh_info = self._info(fresh, done)
+                info = {key: (torch.where(_row_mask(done, value), fresh_info[key], value)
+                              if not key.startswith("_") else value) for key, value in info.items()}
+                info.update(final_obs=final_obs, _final_obs=done, final_info=final_info, _final_info=done)
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+    def _info(self, result: StepResult, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        cfg, n, ops = self._cfg, self.num_envs, self.ops
+        obs_c, terms = result.observation, result.reward_terms
+        phi, theta = functional.cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)
+
+        def row(value: Any, dtype: Any = None) -> torch.Tensor:
+            return torch.broadcast_to(self._tensor(value, dtype) if not isinstance(value, torch.Tensor)
+                                      else value.to(self.dtype if dtype is None else dtype), (n,))
+
+        gain = self._params.attitude_gain
+        info = {
+            "tension": row(result.tension),
+            "cable_angles": torch.stack([row(phi), row(theta)], dim=1),
+            "load_mass": row(self._params.load_mass),
+            "attitude_gain": row(0.0) if gain is None else row(gain),
+            "thrust_efficiency": row(result.thrust_efficiency),
+            "time": row(result.time),
+            "reference_position": torch.stack([row(c) for c in result.reference_position], dim=1),
+            "reference_velocity": torch.stack([row(c) for c in result.reference_velocity], dim=1),
+            "reward_alive": row(cfg.alive_bonus),
+            "reward_position": row(terms[0]),
+            "reward_velocity": row(terms[1]),
+            "reward_swing": row(terms[2]),
+            "reward_effort": row(terms[3]),
+            "termination": row(result.termination, torch.int64),
+        }
+        for key in INFO_KEYS:
+            info[f"_{key}"] = mask
+        return info
+
+    # -- rendering ------------------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        """Draw sub-env 0 (see :mod:`slungload_gym.render`)."""
+        if self.render_mode is None:
+            return None
+        self._require_reset()
+        if self._renderer is None:
+            from .render import SlungLoadRenderer
+
+            self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
+                                               fps=self.metadata["render_fps"])
+        x = self.state[0].detach().cpu().numpy().astype(np.float64)
+        p_ref = self.reference()[0][0].detach().cpu().numpy()
+        r = x[12:15] if self._cfg.lagged else None
+        frame = self._renderer.draw(x[0:3], x[6:9], r, p_ref, x[None, 0:3], float(self.time[0]))
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _row_mask(rows: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+    """The (N,) row mask shaped to broadcast against an (N, ...) value."""
+    return rows.reshape(rows.shape + (1,) * (value.dim() - 1))
