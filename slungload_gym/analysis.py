@@ -1028,8 +1028,10 @@ def _print_report(report: dict[str, Any], out=None) -> None:
 
 
 def _build_parser(prog: str = "slungload analyze") -> argparse.ArgumentParser:
+    from .cli import HelpFormatter
+
     parser = argparse.ArgumentParser(
-        prog=prog, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog=prog, formatter_class=HelpFormatter,
         description="Linearization, chain polynomials, Routh tables and the critical attitude gain of the "
                     "paper's closed loop, computed from the package's dynamics and controller.")
     defaults = PaperGains()

@@ -55,7 +55,7 @@ __all__ = [
 ]
 
 STATE_DIM = 12
-DEFAULT_SUBSTEPS = 3  # RK4 steps per 0.02 s control period: energy drift ≤ 1e-8 over 10 s (tests)
+DEFAULT_SUBSTEPS = 3  # RK4 steps per 0.02 s control period: swing-energy drift ≤ 2e-8 over 10 s (tests)
 AUGMENTED_STATE_DIM = 15
 MINIMAL_DIM = 10
 

@@ -190,7 +190,7 @@ def rk4_final_error(substeps, u, horizon=10.0, dt=0.02):
 
 
 def test_rk4_agrees_with_dop853_and_converges_at_fourth_order():
-    """Default settings (0.02 s, 2 substeps) against solve_ivp(DOP853, rtol=1e-12) over 10 s.
+    """0.02 s with 1, 2 and 4 substeps (the default is 3) against solve_ivp(DOP853, rtol=1e-12) over 10 s.
 
     The tolerance, 1e-6 m, is justified by the convergence itself: the error halves 16× per halving
     of the step, and the 1-substep error is ~1e-5 m, so 2 substeps must sit below ~1e-6 m.
