@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up a fresh virtual environment with every extra and run the whole test suite.
 # torch is pinned to the CPU build through constraints.txt, so no CUDA wheels are downloaded.
+# Also starts (and stops) a throwaway PostgreSQL server for the sweep tests: scripts/postgres.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${VENV:-.venv}"
@@ -8,4 +9,21 @@ python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip install -q -c constraints.txt torch==2.13.0
 "$VENV/bin/python" -m pip install -q -c constraints.txt -e ".[rl,dev]"
+# A throwaway PostgreSQL for the shared-study sweep tests (tests/test_sweep.py), unless one is given in
+# SLUNGLOAD_TEST_POSTGRES_URL. Without one those tests skip; in CI (CI=true) it is mandatory.
+if [ -z "${SLUNGLOAD_TEST_POSTGRES_URL:-}" ]; then
+    PGDIR="$(mktemp -d /tmp/slungload-pg.XXXXXX)"  # short: a unix socket path has ~100 characters
+    chmod 711 "$PGDIR"  # the server's user (postgres, when root) must reach $PGDIR/server
+    trap 'bash scripts/postgres.sh stop "$PGDIR/server"; rm -rf "$PGDIR"' EXIT
+    if PGURL="$(bash scripts/postgres.sh start "$PGDIR/server" 2>"$PGDIR/start.log")"; then
+        export SLUNGLOAD_TEST_POSTGRES_URL="$PGURL"
+        tail -n 1 "$PGDIR/start.log" >&2
+    elif [ "${CI:-}" = true ]; then
+        cat "$PGDIR/start.log" >&2
+        echo "scripts/test.sh: CI needs PostgreSQL for tests/test_sweep.py and could not start it" >&2
+        exit 1
+    else
+        echo "scripts/test.sh: no PostgreSQL ($(tail -n 1 "$PGDIR/start.log")): the shared-study sweep tests skip" >&2
+    fi
+fi
 MPLBACKEND=Agg "$VENV/bin/python" -m pytest -q "$@"

@@ -33,6 +33,7 @@ SUBCOMMANDS = {
     "evaluate": ("slungload_baselines.evaluate", "evaluate a policy (reference or an SB3 .zip) on the benchmark suite"),
     "bench": ("slungload_baselines.bench", "measure steps/s against Gymnasium peers, write JSON and a markdown table"),
     "train": ("slungload_train.train", "train an SB3 agent (ppo|sac|td3, optionally residual) on a suite scenario"),
+    "sweep": ("slungload_train.sweep", "tune hyperparameters with Optuna (TPE, median pruning; SQLite or shared PostgreSQL study)"),
 }
 
 # optional import name -> the pyproject extra that installs it
