@@ -118,14 +118,16 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._obs: torch.Tensor | None = None
         self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self._renderer = None
+        self._all_rows = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = False
-        self._kernel = self._step_kernel
+        self._kernel, self._refresh = self._step_kernel, self._refresh_kernel
         if compile:
             if self.device.type == "cpu" and not _have_cpp_compiler():
                 warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): "
                               "running eager", RuntimeWarning, stacklevel=2)
             else:
                 self._kernel = torch.compile(self._step_kernel, dynamic=False)
+                self._refresh = torch.compile(self._refresh_kernel, dynamic=False)
                 self.compiled = True
 
     # -- conversion ------------------------------------------------------------------------------
@@ -249,11 +251,11 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                     keep = self._tensor(mask, torch.bool)
                     self._state = self._state._replace(
                         x=tuple(torch.where(keep, x[:, i], c) for i, c in enumerate(self._state.x)))
+            keep = self._tensor(mask, torch.bool)
             result = functional.observe(cfg, self._state, self._params, self.ops)
             obs = self._assemble(result.observation)
-            keep = self._tensor(mask, torch.bool)
             self._obs = obs if self._obs is None else torch.where(keep[:, None], obs, self._obs)
-            info = self._info(result, keep)
+            info = self._with_masks(self._info_values(result, self._params), keep)
         self._needs_reset = self._needs_reset & ~keep
         return self._obs, info
 
@@ -269,38 +271,41 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray]) -> None:
         """New episodes for the rows in `mask`, drawn on the host (numpy, ``np_random``) exactly as
-        the numpy engine draws them, then moved to the device; other rows are kept."""
+        the numpy engine draws them, then moved to the device; other rows are kept. Gradients
+        stop at the reset rows."""
         count = int(mask.sum())
         if count == 0:
             return
         cfg = self._cfg
         episode = cfg.sample_episodes(self.np_random, count, overrides)
-        idx = np.flatnonzero(mask)
+        idx = torch.as_tensor(np.flatnonzero(mask), device=self.device)
         keep = self._tensor(mask, torch.bool)
 
-        def scatter(old: torch.Tensor, rows: np.ndarray, dtype: Any = None) -> torch.Tensor:
-            full = old.detach().clone() if dtype is None else old.detach().clone().to(dtype)
-            full[torch.as_tensor(idx, device=self.device)] = self._tensor(np.ascontiguousarray(rows),
-                                                                          full.dtype)
-            return torch.where(keep, full, old)  # gradients stop at the reset rows
+        def scatter(old: list, rows: np.ndarray) -> tuple:
+            table = torch.stack(old, dim=1)  # (N, k): one scatter for k components
+            fresh = table.detach().clone()
+            fresh[idx] = self._tensor(np.ascontiguousarray(rows, dtype=np.float64).reshape(count, -1))
+            return torch.where(keep[:, None], fresh, table).unbind(1)
 
         params = self._params
-        p = cfg.params
-        new_params = params._replace(
-            load_mass=scatter(params.load_mass, episode["load_mass"]),
-            attitude_gain=None if params.attitude_gain is None else scatter(params.attitude_gain,
-                                                                            episode["attitude_gain"]),
-            task_params=tuple(scatter(c, episode["task_params"][:, i]) for i, c in enumerate(params.task_params)))
-        x = tuple(scatter(c, episode["state"][:, i]) for i, c in enumerate(self._state.x))
-        row_params = EpisodeParams(p.quad_mass, new_params.load_mass, p.cable_length, new_params.attitude_gain,
-                                   new_params.task_params)
-        kicked, pointer = functional.reset_kicks(cfg, row_params, x, self.ops)
-        x = tuple(torch.where(keep, a, b) for a, b in zip(kicked, x))
+        gain = params.attitude_gain
+        scalars = [params.load_mass] + ([] if gain is None else [gain]) + list(params.task_params)
+        rows = [episode["load_mass"][:, None]] + ([] if gain is None else [episode["attitude_gain"][:, None]]) \
+            + [episode["task_params"]]
+        new = scatter(scalars, np.concatenate(rows, axis=1))
+        new_gain = None if gain is None else new[1]
+        q = tuple(new[1 if gain is None else 2:])
+        self._params = params._replace(load_mass=new[0], attitude_gain=new_gain, task_params=q)
+        x = scatter(list(self._state.x), episode["state"])
+        pointer = self._state.impulse_pointer
+        if cfg.disturbances.impulses:
+            kicked, reset_pointer = functional.reset_kicks(cfg, self._params, x, self.ops)
+            x = tuple(torch.where(keep, a, b) for a, b in zip(kicked, x))
+            pointer = torch.where(keep, reset_pointer, pointer)
+        else:
+            pointer = torch.where(keep, torch.zeros_like(pointer), pointer)
         step = torch.where(keep, torch.zeros_like(self._state.step), self._state.step)
-        pointer = torch.where(keep, pointer + torch.zeros_like(self._state.impulse_pointer),
-                              self._state.impulse_pointer)
-        self._params = new_params
-        self._state = EpisodeState(x, step, pointer)
+        self._state = EpisodeState(tuple(x), step, pointer)
 
     def set_state(self, state: Any) -> torch.Tensor:
         """Replace the physical states ((N, dim) or (dim,)); validated on the host, then the given
@@ -326,12 +331,32 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         return obs.to(self.obs_dtype)
 
     def _step_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor, old_obs: torch.Tensor,
-                     random_kicks: Any) -> tuple[EpisodeState, StepResult, torch.Tensor]:
-        """The pure part of a step (what ``compile=True`` compiles): step, assemble, restore."""
+                     random_kicks: Any) -> tuple:
+        """The pure part of a step (what ``compile=True`` compiles): the step, the observation
+        (the old one where not finite), reward, flags and info values."""
+        n = self.num_envs
         a = (action[:, 0], action[:, 1], action[:, 2])
         new_state, result = functional.step(self._cfg, state, params, a, self.ops, random_kicks)
         obs = torch.where(result.finite[:, None], self._assemble(result.observation), old_obs)
-        return new_state, result, obs
+        terminated = torch.broadcast_to(result.termination != 0, (n,))
+        truncated = new_state.step >= self.max_episode_steps
+        reward = torch.broadcast_to(result.reward, (n,)).to(self.dtype)
+        return new_state, obs, reward, terminated, truncated, self._info_values(result, params)
+
+    def _refresh_kernel(self, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor, obs: torch.Tensor,
+                        info: dict) -> tuple:
+        """Observation and info of the fresh episodes in `rows`, merged into obs and info (pure;
+        compiled with ``compile=True``)."""
+        fresh = functional.observe(self._cfg, state, params, self.ops)
+        obs = torch.where(rows[:, None], self._assemble(fresh.observation), obs)
+        fresh_info = self._info_values(fresh, params)
+        return obs, {key: torch.where(_row_mask(rows, value), fresh_info[key], value) for key, value in info.items()}
+
+    def _with_masks(self, info: dict, mask: torch.Tensor) -> dict:
+        info = dict(info)
+        for key in INFO_KEYS:
+            info[f"_{key}"] = mask
+        return info
 
     def step(self, actions: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
         if self._state is None:
@@ -347,7 +372,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             raise ValueError("actions must be finite (NaN or inf)")
         mode = self.autoreset_mode
         pending = self._needs_reset
-        if mode == AutoresetMode.DISABLED and bool(pending.any()):
+        any_pending = bool(pending.any())
+        if mode == AutoresetMode.DISABLED and any_pending:
             raise RuntimeError(f"sub-env(s) {torch.nonzero(pending).flatten().tolist()} ended and autoreset is "
                                "DISABLED: call reset(options={'reset_mask': mask}) before stepping them again")
         random_kicks = None
@@ -356,40 +382,29 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             random_kicks = (self._tensor(kicked, torch.bool), tuple(self._tensor(c) for c in load_dv.T),
                             tuple(self._tensor(c) for c in quad_dv.T))
         with self._grad_context():
-            self._state, result, obs = self._kernel(self._state, self._params, a, self._obs, random_kicks)
-            terminated = torch.broadcast_to(result.termination != 0, (n,))
-            truncated = self._state.step >= self.max_episode_steps
-            reward = torch.broadcast_to(result.reward, (n,)).to(self.dtype)
-            info = self._info(result, torch.ones(n, dtype=torch.bool, device=self.device))
+            self._state, obs, reward, terminated, truncated, info = self._kernel(
+                self._state, self._params, a, self._obs, random_kicks)
             done = terminated | truncated
-            if mode == AutoresetMode.NEXT_STEP and bool(pending.any()):
+            if mode == AutoresetMode.NEXT_STEP and any_pending:
+                # The sub-envs that ended at the previous step start their next episode now.
                 self._reset_rows(pending.cpu().numpy(), {})
-                fresh = functional.observe(cfg, self._state, self._params, self.ops)
-                obs = torch.where(pending[:, None], self._assemble(fresh.observation), obs)
-                fresh_info = self._info(fresh, pending)
-                info = {key: (torch.where(_row_mask(pending, value), fresh_info[key], value)
-                              if not key.startswith("_") else value) for key, value in info.items()}
+                obs, info = self._refresh(self._state, self._params, pending, obs, info)
                 reward = torch.where(pending, torch.zeros_like(reward), reward)
-                terminated = terminated & ~pending
-                truncated = truncated & ~pending
-                done = done & ~pending
+                terminated, truncated, done = terminated & ~pending, truncated & ~pending, done & ~pending
+            final = None
             if mode != AutoresetMode.SAME_STEP:
                 self._needs_reset = done
             elif bool(done.any()):
-                final_info = {key: value for key, value in info.items() if not key.startswith("_")}
-                final_info.update({f"_{key}": done for key in list(final_info)})
-                final_obs = obs
+                final = (obs, self._with_masks(info, done), done)
                 self._reset_rows(done.cpu().numpy(), {})
-                fresh = functional.observe(cfg, self._state, self._params, self.ops)
-                obs = torch.where(done[:, None], self._assemble(fresh.observation), obs)
-                fresh_info = self._info(fresh, done)
-                info = {key: (torch.where(_row_mask(done, value), fresh_info[key], value)
-                              if not key.startswith("_") else value) for key, value in info.items()}
-                info.update(final_obs=final_obs, _final_obs=done, final_info=final_info, _final_info=done)
+                obs, info = self._refresh(self._state, self._params, done, obs, info)
+        info = self._with_masks(info, self._all_rows)
+        if final is not None:
+            info.update(final_obs=final[0], _final_obs=final[2], final_info=final[1], _final_info=final[2])
         self._obs = obs
         return obs, reward, terminated, truncated, info
 
-    def _info(self, result: StepResult, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+    def _info_values(self, result: StepResult, params: EpisodeParams) -> dict[str, torch.Tensor]:
         cfg, n, ops = self._cfg, self.num_envs, self.ops
         obs_c, terms = result.observation, result.reward_terms
         phi, theta = functional.cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)
@@ -398,11 +413,11 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             return torch.broadcast_to(self._tensor(value, dtype) if not isinstance(value, torch.Tensor)
                                       else value.to(self.dtype if dtype is None else dtype), (n,))
 
-        gain = self._params.attitude_gain
-        info = {
+        gain = params.attitude_gain
+        return {
             "tension": row(result.tension),
             "cable_angles": torch.stack([row(phi), row(theta)], dim=1),
-            "load_mass": row(self._params.load_mass),
+            "load_mass": row(params.load_mass),
             "attitude_gain": row(0.0) if gain is None else row(gain),
             "thrust_efficiency": row(result.thrust_efficiency),
             "time": row(result.time),
@@ -415,9 +430,6 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             "reward_effort": row(terms[3]),
             "termination": row(result.termination, torch.int64),
         }
-        for key in INFO_KEYS:
-            info[f"_{key}"] = mask
-        return info
 
     # -- rendering ------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
