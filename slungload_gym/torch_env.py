@@ -282,10 +282,10 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         keep = self._tensor(mask, torch.bool)
 
         def scatter(old: list, rows: np.ndarray) -> tuple:
-            table = torch.stack(old, dim=1)  # (N, k): one scatter for k components
+            table = torch.stack(old, dim=0)  # (k, N): one scatter for k components, contiguous rows
             fresh = table.detach().clone()
-            fresh[idx] = self._tensor(np.ascontiguousarray(rows, dtype=np.float64).reshape(count, -1))
-            return torch.where(keep[:, None], fresh, table).unbind(1)
+            fresh[:, idx] = self._tensor(np.ascontiguousarray(np.asarray(rows, dtype=np.float64).reshape(count, -1).T))
+            return torch.where(keep[None, :], fresh, table).unbind(0)
 
         params = self._params
         gain = params.attitude_gain

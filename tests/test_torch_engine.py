@@ -94,7 +94,9 @@ def test_torch_compiled_equals_numpy():
     env = TorchSlungLoadVectorEnv(n, compile=True, **kwargs)
     if not env.compiled:
         pytest.skip("no C++ compiler for torch.compile")
-    worst, ends = rollout_pair(SlungLoadVectorEnv(n, **kwargs), env, 200, 3, n, scale=0.4)
+    # Fixed shapes: varying reset masks never recompile (a recompile raises here).
+    with torch._dynamo.config.patch(error_on_recompile=True):
+        worst, ends = rollout_pair(SlungLoadVectorEnv(n, **kwargs), env, 200, 3, n, scale=0.4)
     assert ends >= n and worst <= TOL, worst
 
 

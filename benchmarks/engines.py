@@ -1,0 +1,168 @@
+"""Engine benchmark: the whole vector step (action map, RK4 advance, observation, reward,
+termination, info, NEXT_STEP autoreset) of the numpy engine against the torch engine, eager and
+compiled, in one run on one machine.
+
+    python benchmarks/engines.py [--sizes 256 4096 65536] [--threads 1 2] [--device cpu|cuda]
+                                 [--out benchmarks/engines.json]
+
+Uniform random actions in [−1, 1]³ (episodes end every few dozen steps, so autoresets are part
+of every measurement), float64 physics, 0.02 s period, 3 substeps, with and without the attitude
+lag. Each figure is the best of ``--repeats`` timed blocks of env-steps/s. Compile times: "cold"
+compiles into an empty inductor cache in a fresh process; "warm" is a second fresh process on
+the same cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _actions(n: int, count: int = 8) -> list[np.ndarray]:
+    rng = np.random.default_rng(0)
+    return [rng.uniform(-1.0, 1.0, (n, 3)) for _ in range(count)]
+
+
+def _time_env(env, actions, seconds: float, repeats: int) -> float:
+    env.reset(seed=0)
+    for a in actions[:3]:
+        env.step(a)
+    best = 0.0
+    n = env.num_envs
+    for _ in range(repeats):
+        steps, start = 0, time.perf_counter()
+        while True:
+            env.step(actions[steps % len(actions)])
+            steps += 1
+            elapsed = time.perf_counter() - start
+            if elapsed >= seconds and steps >= 3:
+                break
+        best = max(best, n * steps / elapsed)
+    return best
+
+
+def measure(sizes, threads, device: str, seconds: float, repeats: int, engines) -> list[dict]:
+    import torch
+
+    from slungload_gym import SlungLoadVectorEnv
+    from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+    rows = []
+    for lag in (False, True):
+        kwargs = {"attitude_gain": 3.0} if lag else {}
+        for n in sizes:
+            np_actions = _actions(n)
+            t_actions = [torch.as_tensor(a, device=device) for a in np_actions]
+            for thread_count in threads:
+                torch.set_num_threads(thread_count)
+                row = {"N": n, "lag": lag, "threads": thread_count, "device": device}
+                if "numpy" in engines and device == "cpu":
+                    row["numpy"] = _time_env(SlungLoadVectorEnv(n, **kwargs), np_actions, seconds, repeats)
+                if "eager" in engines:
+                    row["torch_eager"] = _time_env(TorchSlungLoadVectorEnv(n, device=device, **kwargs), t_actions,
+                                                   seconds, repeats)
+                if "compiled" in engines:
+                    env = TorchSlungLoadVectorEnv(n, device=device, compile=True, **kwargs)
+                    row["torch_compiled"] = _time_env(env, t_actions, seconds, repeats)
+                for key in ("torch_eager", "torch_compiled"):
+                    if key in row and "numpy" in row:
+                        row[f"{key}_vs_numpy"] = row[key] / row["numpy"]
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    return rows
+
+
+COMPILE_PROBE = """
+import time, torch, numpy as np
+torch.set_num_threads(1)
+from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+start = time.perf_counter()
+env = TorchSlungLoadVectorEnv({n}, compile=True, device={device!r})
+env.reset(seed=0)
+env.step(torch.zeros({n}, 3))
+env.step(torch.ones({n}, 3))
+print(time.perf_counter() - start)
+"""
+
+
+def compile_times(n: int, device: str) -> dict:
+    """Seconds to the first two compiled steps in a fresh process: cold cache, then warm."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, TORCHINDUCTOR_CACHE_DIR=cache)
+        for label in ("cold", "warm"):
+            result = subprocess.run([sys.executable, "-c", COMPILE_PROBE.format(n=n, device=device)], env=env,
+                                    capture_output=True, text=True, check=True, cwd=ROOT)
+            out[f"{label}_s"] = float(result.stdout.strip().splitlines()[-1])
+    return out
+
+
+def markdown(results: dict) -> str:
+    lines = [f"# Engine benchmark ({results['machine']['device']}, {results['machine']['cpu']})", "",
+             f"torch {results['machine']['torch']}, numpy {results['machine']['numpy']}, Python "
+             f"{results['machine']['python']}; float64, 0.02 s, 3 substeps, random actions, NEXT_STEP autoreset. "
+             "env-steps/s, best of the repeats.", "",
+             "| N | lag | threads | numpy | torch eager | torch compiled | compiled / numpy |",
+             "|---|---|---|---|---|---|---|"]
+    for row in results["rows"]:
+        def fmt(key):
+            return f"{row[key] / 1e3:,.0f}k" if key in row else "–"
+        ratio = f"{row['torch_compiled_vs_numpy']:.2f}×" if "torch_compiled_vs_numpy" in row else "–"
+        lines.append(f"| {row['N']} | {'yes' if row['lag'] else 'no'} | {row['threads']} | {fmt('numpy')} | "
+                     f"{fmt('torch_eager')} | {fmt('torch_compiled')} | {ratio} |")
+    if "compile" in results:
+        c = results["compile"]
+        lines += ["", f"Compile time to the first two steps (N={c['N']}): cold cache {c['cold_s']:.1f} s, "
+                      f"warm on-disk cache {c['warm_s']:.1f} s."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[256, 4096, 65536])
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--engines", nargs="+", default=["numpy", "eager", "compiled"],
+                        choices=["numpy", "eager", "compiled"])
+    parser.add_argument("--seconds", type=float, default=1.0, help="length of one timed block")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--no-compile-times", action="store_true")
+    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "engines.json"))
+    args = parser.parse_args(argv)
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    machine = {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+               "torch": torch.__version__,
+               "device": torch.cuda.get_device_name() if args.device.startswith("cuda") else "CPU"}
+    results = {"machine": machine, "rows": measure(args.sizes, args.threads, args.device, args.seconds,
+                                                   args.repeats, args.engines)}
+    if not args.no_compile_times and "compiled" in args.engines:
+        results["compile"] = dict(N=args.sizes[0], **compile_times(args.sizes[0], args.device))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=1))
+    out.with_suffix(".md").write_text(markdown(results))
+    print(markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
