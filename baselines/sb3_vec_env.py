@@ -394,7 +394,14 @@ class SB3VecEnvAdapter(VecEnv):
 
 def make_sb3_vec_env(env_id: str, num_envs: int, info_keys: Iterable[str] = (), **env_kwargs: Any) -> SB3VecEnvAdapter:
     """``SB3VecEnvAdapter(gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point",
-    autoreset_mode="same_step", **env_kwargs))``."""
+    autoreset_mode="same_step", **env_kwargs))``.
+
+    With ``backend="torch"`` (e.g. ``compile=True``) the torch engine is converted to numpy at the
+    boundary (:class:`slungload_gym.torch_env.NumpyView`)."""
     env_kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
     vector_env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
+    if env_kwargs.get("backend") == "torch":
+        from slungload_gym.torch_env import NumpyView
+
+        vector_env = NumpyView(vector_env)
     return SB3VecEnvAdapter(vector_env, info_keys=tuple(info_keys))

@@ -17,7 +17,7 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 from gymnasium import spaces
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
 from . import _validate, functional
@@ -27,7 +27,7 @@ from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 from .vector_env import parse_autoreset_mode
 
-__all__ = ["TorchSlungLoadVectorEnv"]
+__all__ = ["TorchSlungLoadVectorEnv", "NumpyView"]
 
 _TORCH_DTYPES = {torch.float64: torch.float64, torch.float32: torch.float32, "float64": torch.float64,
                  "float32": torch.float32, np.float64: torch.float64, np.float32: torch.float32}
@@ -457,3 +457,36 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 def _row_mask(rows: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
     """The (N,) row mask shaped to broadcast against an (N, ...) value."""
     return rows.reshape(rows.shape + (1,) * (value.dim() - 1))
+
+
+class NumpyView(VectorWrapper):
+    """A torch-engine vector env seen through numpy at the boundary (for SB3 and other numpy
+    clients): actions in as arrays, observations, rewards, flags and infos out as numpy arrays;
+    a SAME_STEP ``final_obs`` becomes Gymnasium's object array (row i set where it ended)."""
+
+    def __init__(self, env: VectorEnv) -> None:
+        super().__init__(env)
+
+    @staticmethod
+    def _array(value: Any) -> Any:
+        if isinstance(value, torch.Tensor):
+            return value.detach().cpu().numpy()
+        if isinstance(value, dict):
+            return {key: NumpyView._array(v) for key, v in value.items()}
+        return value
+
+    def reset(self, *, seed: Any = None, options: Any = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        return self._array(obs), self._array(info)
+
+    def step(self, actions: Any):
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        info = self._array(info)
+        if "final_obs" in info:
+            dense, rows = info["final_obs"], info["_final_obs"]
+            final = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(rows):
+                final[i] = dense[i]
+            info["final_obs"] = final
+        return (self._array(obs), self._array(reward).astype(np.float64), self._array(terminated),
+                self._array(truncated), info)

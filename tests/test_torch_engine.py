@@ -254,3 +254,31 @@ def test_cuda_equals_numpy(device, dtype):
     worst, ends = rollout_pair(SlungLoadVectorEnv(n, **kwargs),
                                TorchSlungLoadVectorEnv(n, device=device, dtype=dtype, **kwargs), 200, 1, n, scale=0.4)
     assert worst <= (TOL if dtype == torch.float64 else 2e-3), worst
+
+
+def test_sb3_adapter_runs_on_the_compiled_torch_engine_like_on_numpy():
+    pytest.importorskip("stable_baselines3")
+    from slungload_baselines.sb3_vec_env import make_sb3_vec_env
+
+    n = 8
+    numpy_adapter = make_sb3_vec_env(HOVER_ID, n, max_episode_steps=25, observation_dtype=np.float64)
+    torch_adapter = make_sb3_vec_env(HOVER_ID, n, max_episode_steps=25, observation_dtype=np.float64,
+                                     backend="torch", compile=False)
+    numpy_adapter.seed(2)
+    torch_adapter.seed(2)
+    np.testing.assert_allclose(numpy_adapter.reset(), torch_adapter.reset(), atol=TOL, rtol=0)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(60):
+        actions = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+        obs_a, rew_a, done_a, info_a = numpy_adapter.step(actions)
+        obs_b, rew_b, done_b, info_b = torch_adapter.step(actions)
+        assert isinstance(obs_b, np.ndarray)
+        np.testing.assert_allclose(obs_a, obs_b, atol=TOL, rtol=0)
+        np.testing.assert_allclose(rew_a, rew_b, atol=1e-6)
+        np.testing.assert_array_equal(done_a, done_b)
+        for i in np.flatnonzero(done_a):
+            ended += 1
+            np.testing.assert_allclose(info_a[i]["terminal_observation"], info_b[i]["terminal_observation"],
+                                       atol=TOL, rtol=0)
+    assert ended >= n
