@@ -17,7 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["FLOAT_OPS", "ARRAY_OPS", "ArrayOps", "FloatOps", "torch_ops", "FLOAT_MAX"]
+__all__ = ["FLOAT_OPS", "ARRAY_OPS", "ArrayOps", "FloatOps", "torch_ops", "FLOAT_MAX", "namespace_of"]
 
 FLOAT_MAX = float(np.finfo(np.float64).max)
 
@@ -162,3 +162,15 @@ def torch_ops(device: Any = None, dtype: Any = None) -> ArrayOps:
     import array_api_compat.torch as torch_xp
 
     return ArrayOps(torch_xp, device=device, dtype=dtype)
+
+
+def namespace_of(*values: Any) -> Any:
+    """The Array API namespace of the arrays among `values`: numpy for numbers, lists and numpy
+    arrays (the common case, no import), else ``array_api_compat``'s (torch, ...)."""
+    foreign = [v for v in values if v is not None
+               and not isinstance(v, (int, float, list, tuple, np.ndarray, np.generic))]
+    if not foreign:
+        return np
+    import array_api_compat
+
+    return array_api_compat.array_namespace(*foreign)

@@ -140,13 +140,17 @@ def _closed_loop_x_rates(w: np.ndarray, params: SlungLoadParams, controller: Pap
     """For minimal states w = (z̄, ξ) (..., n): the physical state x, ẋ and ξ̇ of the closed loop."""
     z, xi = w[..., :-1], w[..., -1]
     x = dynamics.z_to_x(z, params)
-    u = controller.force_from_state(x, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), xi)
+    # The force from the state with the target at the origin (force_from_state, written over the
+    # array namespace so that torch's autograd can differentiate it too).
+    u = controller.force(x[..., 0:3], x[..., 3:6], dynamics.cable_direction(x), dynamics.relative_velocity(x), xi)
     if attitude_gain is None:
         x_dot = dynamics.f_x(x, u, params)
     else:
         x_dot = dynamics.f_xbar(x, u, attitude_gain, params)
-    xi_dot = np.asarray(controller.integral_rate(x[..., 0:3], xi), dtype=np.float64)
-    return x, x_dot, np.broadcast_to(xi_dot, x.shape[:-1])
+    xi_dot = controller.integral_rate(x[..., 0:3], xi)
+    if isinstance(x, np.ndarray):
+        return x, x_dot, np.broadcast_to(np.asarray(xi_dot, dtype=np.float64), x.shape[:-1])
+    return x, x_dot, xi_dot
 
 
 def _central_jacobian(func, point: np.ndarray, step: float = _FD_STEP) -> np.ndarray:
@@ -165,14 +169,17 @@ def _central_jacobian(func, point: np.ndarray, step: float = _FD_STEP) -> np.nda
 
 def closed_loop_jacobian(params: SlungLoadParams = SlungLoadParams(), gains: PaperGains = PaperGains(),
                          attitude_gain: Any = None, *, nominal: SlungLoadParams | None = None,
-                         controller: PaperController | None = None, step: float = _FD_STEP) -> np.ndarray:
+                         controller: PaperController | None = None, step: float = _FD_STEP,
+                         method: str = "fd") -> np.ndarray:
     """The closed-loop Jacobian A of (16) (11×11) or Ā of Section VI (13×13) at the equilibrium.
 
     Built from the package's code: z̄ → x by ``dynamics.z_to_x``, the force by
     ``PaperController.force_from_state(x, 0, 0, ξ)`` (target at the origin), ẋ by ``f_x`` /
     ``f_xbar`` and ξ̇ by ``controller.integral_rate``; then ż̄ = d(x_to_z)(x)·ẋ. At the
     equilibrium ẋ = 0, so the product rule leaves A_z = d(x_to_z)(x*) · dẋ/dw exactly, and both
-    factors are taken by Richardson central differences (step ``step``, see ``_FD_STEP``).
+    factors are taken by Richardson central differences (step ``step``, see ``_FD_STEP``), or with
+    ``method="autograd"`` by torch's reverse-mode autodiff through the same code (exact to
+    rounding; imports torch).
 
     Args:
         params: the true physical parameters.
@@ -182,6 +189,7 @@ def closed_loop_jacobian(params: SlungLoadParams = SlungLoadParams(), gains: Pap
             linearization is taken at ξ* of :func:`closed_loop_equilibrium_integral`.
         controller: a ready controller (e.g. a subclass with another integral law).
         step: the finite-difference step.
+        method: "fd" (default, numpy only) or "autograd" (torch.func.jacrev).
 
     Raises:
         ValueError: bad attitude gain, or no equilibrium at the target (E8), or the computed
@@ -201,10 +209,20 @@ def closed_loop_jacobian(params: SlungLoadParams = SlungLoadParams(), gains: Pap
 
     def rates(w: np.ndarray) -> np.ndarray:
         _, x_dot, xi_dot = _closed_loop_x_rates(w, params, controller, k)
-        return np.concatenate([x_dot, xi_dot[..., None]], axis=-1)
+        xp = dynamics.namespace_of(x_dot)
+        return xp.concat([x_dot, xi_dot[..., None]], axis=-1)
 
-    d_rates = _central_jacobian(rates, w_star, step)  # (n_x + 1, n_z + 1)
-    d_chart = _central_jacobian(lambda x: dynamics.x_to_z(x, params), x_star, step)  # (n_z, n_x)
+    if method == "autograd":
+        import torch
+        from torch.func import jacrev
+
+        d_rates = jacrev(rates)(torch.as_tensor(w_star, dtype=torch.float64)).numpy()
+        d_chart = jacrev(lambda x: dynamics.x_to_z(x, params))(torch.as_tensor(x_star, dtype=torch.float64)).numpy()
+    elif method == "fd":
+        d_rates = _central_jacobian(rates, w_star, step)  # (n_x + 1, n_z + 1)
+        d_chart = _central_jacobian(lambda x: dynamics.x_to_z(x, params), x_star, step)  # (n_z, n_x)
+    else:
+        raise ValueError(f"method must be 'fd' or 'autograd', got {method!r}")
     jac = np.empty((n_z + 1, n_z + 1))
     jac[:n_z] = d_chart @ d_rates[:-1]
     jac[n_z] = d_rates[-1]

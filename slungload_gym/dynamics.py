@@ -30,6 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import _validate
+from ._ops import namespace_of
 
 __all__ = [
     "SlungLoadParams",
@@ -374,25 +375,33 @@ def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, p
 
 
 def _as_state(x: Any, dims: tuple[int, ...] = (STATE_DIM, AUGMENTED_STATE_DIM)) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64) if namespace_of(x) is np else x
     if x.ndim == 0 or x.shape[-1] not in dims:
         raise ValueError(f"state must have a last axis of size {' or '.join(map(str, dims))}, got shape {x.shape}")
     return x
 
 
 def _as_vec3(u: Any, name: str) -> np.ndarray:
-    u = np.asarray(u, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64) if namespace_of(u) is np else u
     if u.ndim == 0 or u.shape[-1] != 3:
         raise ValueError(f"{name} must have a last axis of size 3, got shape {u.shape}")
     return u
 
 
 def _split(a: np.ndarray) -> tuple[np.ndarray, ...]:
-    return tuple(np.moveaxis(a, -1, 0))
+    if isinstance(a, np.ndarray):
+        return tuple(np.moveaxis(a, -1, 0))
+    return tuple(a[..., i] for i in range(a.shape[-1]))
 
 
 def _join(components: Sequence[Any], batch_shape: tuple[int, ...]) -> np.ndarray:
     """Stack components (floats or arrays broadcastable to batch_shape) on a new last axis."""
+    xp = namespace_of(*components)
+    if xp is not np:  # e.g. torch: stack (keeps autograd), no in-place writes
+        like = next(c for c in components if namespace_of(c) is xp)
+        return xp.stack([xp.broadcast_to(c if namespace_of(c) is xp else xp.asarray(c, dtype=like.dtype,
+                                                                                    device=like.device),
+                                         tuple(batch_shape)) for c in components], axis=-1)
     out = np.empty(tuple(batch_shape) + (len(components),))
     for i, c in enumerate(components):
         out[..., i] = c
@@ -400,7 +409,8 @@ def _join(components: Sequence[Any], batch_shape: tuple[int, ...]) -> np.ndarray
 
 
 def _masses(params: SlungLoadParams, load_mass: Any = None) -> tuple[Any, Any, Any, Any]:
-    m = params.load_mass if load_mass is None else np.asarray(load_mass, dtype=np.float64)
+    m = params.load_mass if load_mass is None else (np.asarray(load_mass, dtype=np.float64)
+                                                     if namespace_of(load_mass) is np else load_mass)
     return params.quad_mass, m, params.cable_length, params.gravity
 
 
@@ -408,7 +418,7 @@ def cable_direction(x: Any, params: SlungLoadParams | None = None) -> np.ndarray
     """n = (P − p)/|P − p| (7), shape (..., 3). Equal to (P − p)/L on Ω_x."""
     x = _as_state(x)
     d = x[..., 6:9] - x[..., 0:3]
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return d / (d * d).sum(axis=-1, keepdims=True) ** 0.5
 
 
 def relative_velocity(x: Any) -> np.ndarray:
@@ -434,7 +444,7 @@ def f_x(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams(), *, load_for
     """The vector field f_x(x, u) of (5) with T of (6) corrected (E1); shape (..., 12)."""
     x = _as_state(x, (STATE_DIM,))
     u = _as_vec3(u, "force")
-    shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    shape = np.broadcast_shapes(tuple(x.shape[:-1]), tuple(u.shape[:-1]))
     M, m, L, g = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
     return _join(_fx_components(_split(x), _split(u), f_load, M, m, L, g), shape)
@@ -446,10 +456,13 @@ def f_xbar(xbar: Any, u: Any, attitude_gain: Any, params: SlungLoadParams = Slun
     shape (..., 15). ``quad_force`` is an external force on the quad (wind), not steered by r."""
     xbar = _as_state(xbar, (AUGMENTED_STATE_DIM,))
     u = _as_vec3(u, "force")
-    shape = np.broadcast_shapes(xbar.shape[:-1], u.shape[:-1])
+    shape = np.broadcast_shapes(tuple(xbar.shape[:-1]), tuple(u.shape[:-1]))
     M, m, L, g = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
-    gain = np.asarray(attitude_gain, dtype=np.float64)
+    if isinstance(attitude_gain, (int, float, np.generic)):
+        gain = float(attitude_gain)
+    else:
+        gain = np.asarray(attitude_gain, dtype=np.float64) if namespace_of(attitude_gain) is np else attitude_gain
     f_quad = None if quad_force is None else _split(_as_vec3(quad_force, "quad_force"))
     return _join(_fxbar_components(_split(xbar), _split(u), f_load, M, m, L, g, gain, f_quad), shape)
 
@@ -460,37 +473,41 @@ def cable_angles(n: Any) -> np.ndarray:
     Valid on the open upper hemisphere n_z > 0, where θ ∈ (−π/2, π/2).
     """
     n = _as_vec3(n, "direction")
-    phi = -np.arcsin(np.clip(n[..., 1], -1.0, 1.0))
-    theta = np.arctan2(n[..., 0], n[..., 2])
-    return np.stack([phi, theta], axis=-1)
+    xp = namespace_of(n)
+    phi = -xp.asin(xp.clip(n[..., 1], -1.0, 1.0))
+    theta = xp.atan2(n[..., 0], n[..., 2])
+    return xp.stack([phi, theta], axis=-1)
 
 
 def direction_from_angles(angles: Any) -> np.ndarray:
     """n̂(φ, θ) = (cos φ sin θ, −sin φ, cos φ cos θ) of (8); shape (..., 3)."""
-    angles = np.asarray(angles, dtype=np.float64)
+    xp = namespace_of(angles)
+    angles = np.asarray(angles, dtype=np.float64) if xp is np else angles
     phi, theta = angles[..., 0], angles[..., 1]
-    return np.stack([np.cos(phi) * np.sin(theta), -np.sin(phi), np.cos(phi) * np.cos(theta)], axis=-1)
+    return xp.stack([xp.cos(phi) * xp.sin(theta), -xp.sin(phi), xp.cos(phi) * xp.cos(theta)], axis=-1)
 
 
 def direction_rate_matrix(angles: Any) -> np.ndarray:
     """ω̂'s matrix in (9), i.e. the Jacobian dn̂/d(φ, θ); shape (..., 3, 2)."""
-    angles = np.asarray(angles, dtype=np.float64)
+    xp = namespace_of(angles)
+    angles = np.asarray(angles, dtype=np.float64) if xp is np else angles
     phi, theta = angles[..., 0], angles[..., 1]
-    sp, cp, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
-    zero = np.zeros_like(phi)
-    return np.stack([
-        np.stack([-sp * st, cp * ct], axis=-1),
-        np.stack([-cp, zero], axis=-1),
-        np.stack([-sp * ct, -cp * st], axis=-1),
+    sp, cp, st, ct = xp.sin(phi), xp.cos(phi), xp.sin(theta), xp.cos(theta)
+    zero = xp.zeros_like(phi)
+    return xp.stack([
+        xp.stack([-sp * st, cp * ct], axis=-1),
+        xp.stack([-cp, zero], axis=-1),
+        xp.stack([-sp * ct, -cp * st], axis=-1),
     ], axis=-2)
 
 
 def _angle_rates(n: np.ndarray, n_dot: np.ndarray) -> np.ndarray:
     """(10): (ω_φ, ω_θ) from n and dn/dt = S(ω)n."""
+    xp = namespace_of(n, n_dot)
     one_minus = 1.0 - n[..., 1] ** 2
-    omega_phi = -n_dot[..., 1] / np.sqrt(one_minus)
+    omega_phi = -n_dot[..., 1] / one_minus ** 0.5
     omega_theta = (n[..., 2] * n_dot[..., 0] - n[..., 0] * n_dot[..., 2]) / one_minus
-    return np.stack([omega_phi, omega_theta], axis=-1)
+    return xp.stack([omega_phi, omega_theta], axis=-1)
 
 
 def x_to_z(x: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:
@@ -499,13 +516,14 @@ def x_to_z(x: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:
     For the augmented state the angles of r, by the same chart, are appended (23).
     """
     x = _as_state(x)
+    xp = namespace_of(x)
     n = cable_direction(x)
     n_dot = relative_velocity(x) / params.cable_length
     parts = [x[..., 0:6], cable_angles(n), _angle_rates(n, n_dot)]
     if x.shape[-1] == AUGMENTED_STATE_DIM:
-        r = x[..., 12:15] / np.linalg.norm(x[..., 12:15], axis=-1, keepdims=True)
+        r = x[..., 12:15] / (x[..., 12:15] ** 2).sum(axis=-1, keepdims=True) ** 0.5
         parts.append(cable_angles(r))
-    return np.concatenate(parts, axis=-1)
+    return xp.concat(parts, axis=-1)
 
 
 def z_to_x(z: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:
@@ -513,17 +531,18 @@ def z_to_x(z: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:
 
     A 12-vector (z plus the angles of r) maps to the augmented 15-dimensional state.
     """
-    z = np.asarray(z, dtype=np.float64)
+    xp = namespace_of(z)
+    z = np.asarray(z, dtype=np.float64) if xp is np else z
     if z.ndim == 0 or z.shape[-1] not in (MINIMAL_DIM, MINIMAL_DIM + 2):
-        raise ValueError(f"z must have a last axis of size 10 or 12, got shape {z.shape}")
+        raise ValueError(f"z must have a last axis of size 10 or 12, got shape {tuple(z.shape)}")
     p, v, angles, rates = z[..., 0:3], z[..., 3:6], z[..., 6:8], z[..., 8:10]
     L = params.cable_length
     P = p + L * direction_from_angles(angles)
-    V = v + L * np.einsum("...ij,...j->...i", direction_rate_matrix(angles), rates)
+    V = v + L * (direction_rate_matrix(angles) * rates[..., None, :]).sum(axis=-1)
     parts = [p, v, P, V]
     if z.shape[-1] == MINIMAL_DIM + 2:
         parts.append(direction_from_angles(z[..., 10:12]))
-    return np.concatenate(parts, axis=-1)
+    return xp.concat(parts, axis=-1)
 
 
 def hover_state(load_position: Any = (0.0, 0.0, 0.0), params: SlungLoadParams = SlungLoadParams(),

@@ -282,3 +282,19 @@ def test_sb3_adapter_runs_on_the_compiled_torch_engine_like_on_numpy():
             np.testing.assert_allclose(info_a[i]["terminal_observation"], info_b[i]["terminal_observation"],
                                        atol=TOL, rtol=0)
     assert ended >= n
+
+
+@pytest.mark.parametrize("attitude_gain", [None, 3.0])
+def test_closed_loop_jacobian_by_autograd_matches_finite_differences(attitude_gain):
+    from slungload_gym.analysis import closed_loop_jacobian
+    from slungload_gym.dynamics import SlungLoadParams
+
+    for params in (SlungLoadParams(), SlungLoadParams(quad_mass=2.0, load_mass=0.5, cable_length=1.3)):
+        fd = closed_loop_jacobian(params, attitude_gain=attitude_gain)
+        ad = closed_loop_jacobian(params, attitude_gain=attitude_gain, method="autograd")
+        np.testing.assert_allclose(ad, fd, atol=1e-9, rtol=0)
+        # the eigenvalues (decay rates) agree too
+        np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(ad)), np.sort_complex(np.linalg.eigvals(fd)),
+                                   atol=1e-7)
+    with pytest.raises(ValueError, match="method"):
+        closed_loop_jacobian(method="spline")
