@@ -28,13 +28,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from slungload_baselines.metrics import METRIC_NAMES, EpisodeMetrics, EpisodeRecorder, summarize
+from slungload_baselines.metrics import METRIC_NAMES, EpisodeMetrics, EpisodeRecorder, episode_metrics, summarize
 from slungload_baselines.suite import SUITE, Scenario, get_scenario
 from slungload_gym import termination_name
 from slungload_gym.cli import HelpFormatter, argument_error, positive_int
 from slungload_gym.wrappers import AUGMENTED_FEATURES, ResidualPaperControlWrapper
 
-__all__ = ["LoadedPolicy", "load_policy", "evaluate_scenario", "evaluate", "main", "sidecar_path"]
+__all__ = ["LoadedPolicy", "load_policy", "evaluate_scenario", "evaluate_scenario_batched", "episode_starts",
+           "evaluate", "main", "sidecar_path"]
 
 ALGO_NAMES = ("ppo", "sac", "td3")
 
@@ -110,6 +111,32 @@ class LoadedPolicy:
                              f" (residual={residual}); wrong scenario?")
         return env, self.model
 
+    def prepare_vector(self, env):
+        """The batched counterpart of :meth:`prepare` for a SAME_STEP vector env: (vector env to step,
+        predictor). A residual model gets :class:`~slungload_gym.wrappers.ResidualPaperControlVectorWrapper`
+        with the sidecar's wrapper kwargs. Raises :class:`NotImplementedError` for a kind without a
+        batched path (the caller then runs the sequential evaluation)."""
+        if self.kind == "reference":
+            from slungload_baselines.reference import ReferencePolicy
+
+            return env, ReferencePolicy.from_env(env)
+        if self.kind != "sb3":
+            raise NotImplementedError(f"no batched evaluation for policy kind {self.kind!r}")
+        from slungload_gym.wrappers import ResidualPaperControlVectorWrapper
+
+        base_dim = int(np.prod(env.single_observation_space.shape))
+        model_dim = int(np.prod(self.model.observation_space.shape))
+        residual = self.meta.get("residual")
+        if residual is None:
+            residual = model_dim == base_dim + AUGMENTED_FEATURES
+        if residual:
+            env = ResidualPaperControlVectorWrapper(env, **self.meta.get("wrapper_kwargs", {}))
+        dim = int(np.prod(env.single_observation_space.shape))
+        if dim != model_dim:
+            raise ObservationMismatch(f"policy {self.label} expects observations of size {model_dim}, the env gives {dim}"
+                                      f" (residual={residual}); wrong scenario?")
+        return env, self.model
+
 
 def load_policy(spec: str) -> LoadedPolicy:
     """``"reference"`` or the path of an SB3 ``.zip`` (with optional sidecar JSON)."""
@@ -171,17 +198,145 @@ def evaluate_scenario(policy: LoadedPolicy, scenario: Scenario, episodes: int | 
     return results
 
 
+def episode_starts(scenario: Scenario, episodes: int | None = None, seeds: Sequence[int] | None = None
+                   ) -> list[dict]:
+    """The initial conditions of the scenario's evaluation episodes, drawn exactly as the sequential
+    evaluation draws them (a single env, ``reset(seed=s)`` then unseeded resets): one dict per
+    episode with ``seed``, ``state``, ``load_mass``, ``attitude_gain`` (None without the lag) and
+    ``task_params``. ``seeds`` instead gives one seeded episode per listed seed."""
+    env = scenario.make_env()
+    base = env.unwrapped
+    starts = []
+    plan = [(int(seed), True) for seed in seeds] if seeds is not None else _episode_seeds(scenario, episodes)
+    try:
+        for seed, seeded in plan:
+            env.reset(seed=seed) if seeded else env.reset()
+            params = base.episode_params
+            starts.append({"seed": seed, "state": base.state, "load_mass": float(base.load_mass),
+                           "attitude_gain": base.attitude_gain,
+                           "task_params": np.asarray(params.task_params, dtype=np.float64)})
+    finally:
+        env.close()
+    return starts
+
+
+def evaluate_scenario_batched(policy: LoadedPolicy, scenario: Scenario, episodes: int | None = None,
+                              batch_size: int = 128, seeds: Sequence[int] | None = None
+                              ) -> list[tuple[int, EpisodeMetrics]]:
+    """:func:`evaluate_scenario` on the native vector env: the same episodes (the sequential run's
+    initial conditions, passed as reset options), the policy predicting on the whole batch, SAME_STEP
+    autoreset (steps of a sub-env after its first episode ended are discarded), and the same metric
+    function (:func:`baselines.metrics.episode_metrics`). Falls back to the sequential evaluation for
+    policies without a batched path and for scenarios with random kicks (drawn during the episode
+    from the env's own generator). ``seeds``: one seeded episode per listed seed instead of the
+    scenario's set (e.g. a subset of it). Returns [(seed, metrics)] in the sequential order.
+
+    Equality with :func:`evaluate_scenario`: the states are bit-identical, so are the metrics of the
+    reference policy except ``episode_return`` (the vector env's reward uses numpy's ``exp``, the
+    single env's ``math.exp``: ≤ 1e-15 relative per step). An SB3 model's float32 network rounds
+    differently for a batch of 1 and of N rows (MKL kernels), so its metrics agree to ~1e-7
+    relative (``tests/test_suite_evaluate.py``)."""
+    from gymnasium.vector import AutoresetMode
+
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be ≥ 1, got {batch_size}")
+    if policy.kind not in ("reference", "sb3") or scenario.make_kwargs().get("random_impulse_rate", 0.0):
+        if seeds is not None:
+            return [r for seed in seeds for r in evaluate_scenario(policy, _single_seed(scenario, seed))]
+        return evaluate_scenario(policy, scenario, episodes)
+    starts = episode_starts(scenario, episodes, seeds)
+    results: list[tuple[int, EpisodeMetrics]] = []
+    for begin in range(0, len(starts), batch_size):
+        results += _run_batch(policy, scenario, starts[begin:begin + batch_size], AutoresetMode.SAME_STEP)
+    return results
+
+
+def _single_seed(scenario: Scenario, seed: int) -> Scenario:
+    from dataclasses import replace
+
+    return replace(scenario, seeds=(int(seed),), episodes=1)
+
+
+def _run_batch(policy: LoadedPolicy, scenario: Scenario, starts: list[dict], mode) -> list[tuple[int, EpisodeMetrics]]:
+    n = len(starts)
+    env, predictor = policy.prepare_vector(scenario.make_vec_env(n, autoreset_mode=mode))
+    base = env.unwrapped
+    try:
+        options: dict[str, Any] = {"state": np.stack([s["state"] for s in starts]),
+                                   "load_mass": np.array([s["load_mass"] for s in starts])}
+        if starts[0]["attitude_gain"] is not None:
+            options["attitude_gain"] = np.array([s["attitude_gain"] for s in starts])
+        task = base._cfg.task
+        if task.supports_target:
+            options["target"] = np.stack([s["task_params"][:3] for s in starts])
+        obs, _ = env.reset(options=options)
+        got = np.stack(base.episode_params.task_params, axis=1) if base.episode_params.task_params else np.zeros((n, 0))
+        want = np.stack([s["task_params"] for s in starts]).reshape(n, -1)
+        if not np.array_equal(got, want):
+            raise RuntimeError(f"{scenario.name}: the vector env's task parameters differ from the sequential run's")
+        horizon = int(base.max_episode_steps)
+        e_p = np.zeros((horizon + 1, n, 3))
+        nz = np.zeros((horizon + 1, n))
+        forces = np.zeros((horizon, n, 3))
+        rewards = np.zeros((horizon, n))
+        length = np.full(n, -1)
+        terminated_at = np.zeros(n, dtype=bool)
+        codes = np.zeros(n, dtype=np.int64)
+        state, start = None, np.ones(n, dtype=bool)
+        active = np.ones(n, dtype=bool)
+        t = 0
+        while active.any():
+            if t >= horizon:
+                raise RuntimeError(f"{scenario.name}: episodes ran past max_episode_steps={horizon}")
+            current = np.asarray(obs, dtype=np.float64)
+            action, state = predictor.predict(current, state=state, episode_start=start, deterministic=True)
+            action = np.asarray(action, dtype=np.float32).reshape(n, 3)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            base_action = base.action_from_force(np.asarray(info["applied_force"])) if "applied_force" in info \
+                else action
+            rows = np.flatnonzero(active)
+            e_p[t, rows] = current[rows, 0:3]
+            nz[t, rows] = current[rows, 8]
+            forces[t, rows] = base.force_from_action(np.clip(base_action, -1.0, 1.0))[rows]
+            rewards[t, rows] = np.asarray(reward, dtype=np.float64)[rows]
+            done = (np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)) & active
+            for i in np.flatnonzero(done):
+                final = np.asarray(info["final_obs"][i], dtype=np.float64)
+                e_p[t + 1, i] = final[0:3]
+                nz[t + 1, i] = final[8]
+                length[i] = t + 1
+                terminated_at[i] = bool(terminated[i])
+                codes[i] = int(info["final_info"]["termination"][i])
+            active &= ~done
+            start = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
+            obs = next_obs
+            t += 1
+    finally:
+        env.close()
+    results = []
+    for i, s in enumerate(starts):
+        steps = int(length[i])
+        hover_force = (base.params.quad_mass + s["load_mass"]) * base.params.gravity
+        metrics = episode_metrics(e_p[:steps + 1, i], nz[:steps + 1, i], forces[:steps, i], rewards[:steps, i],
+                                  dt=base.dt, hover_force=hover_force, success_threshold=scenario.success_threshold,
+                                  terminated=bool(terminated_at[i]), termination=termination_name(int(codes[i])))
+        results.append((s["seed"], metrics))
+    return results
+
+
 def evaluate(policies: Sequence[LoadedPolicy], scenarios: Sequence[Scenario], episodes: int | None = None,
-             log=print) -> dict:
-    """Evaluate every policy on every scenario. Returns a JSON-able dict with per-episode rows,
-    per-(policy, scenario) summaries, and per-(group, scenario) mean ± std over the group's members
-    (e.g. training seeds) of their per-policy means."""
+             log=print, batched: bool = True) -> dict:
+    """Evaluate every policy on every scenario (batched on the vector env unless ``batched=False``).
+    Returns a JSON-able dict with per-episode rows, per-(policy, scenario) summaries, and
+    per-(group, scenario) mean ± std over the group's members (e.g. training seeds) of their
+    per-policy means."""
     rows, summaries, skipped = [], [], []
+    episode_metrics_: dict[str, dict[str, dict[str, list]]] = {}
     for policy in policies:
         for scenario in scenarios:
             t0 = time.perf_counter()
             try:
-                results = evaluate_scenario(policy, scenario, episodes)
+                results = (evaluate_scenario_batched if batched else evaluate_scenario)(policy, scenario, episodes)
             except ObservationMismatch as error:  # e.g. a lag-trained model on an instant-thrust scenario
                 skipped.append({"policy": policy.label, "scenario": scenario.name, "reason": str(error)})
                 log(f"  {policy.label:>28s} {scenario.name:>14s}: skipped ({error})")
@@ -190,6 +345,9 @@ def evaluate(policies: Sequence[LoadedPolicy], scenarios: Sequence[Scenario], ep
             for k, (seed, m) in enumerate(results):
                 rows.append({"policy": policy.label, "group": policy.group, "scenario": scenario.name,
                              "episode": k, "seed": seed, **m.as_dict()})
+            episode_metrics_.setdefault(policy.label, {})[scenario.name] = {
+                **{name: [float(getattr(m, name)) for _, m in results] for name in METRIC_NAMES},
+                "termination": [m.termination for _, m in results]}
             summary = summarize(m for _, m in results)
             summaries.append({"policy": policy.label, "group": policy.group, "scenario": scenario.name,
                               "episodes": len(results), "wall_time_s": wall, "metrics": summary})
@@ -205,7 +363,10 @@ def evaluate(policies: Sequence[LoadedPolicy], scenarios: Sequence[Scenario], ep
             metrics[name] = {"mean": float(values.mean()), "std": float(values.std())}
         groups.append({"group": group, "scenario": scen, "members": [s["policy"] for s in members],
                        "metrics": metrics})
-    return {"episodes": rows, "summaries": summaries, "groups": groups, "skipped": skipped}
+    scenario_info = {sc.name: {"description": sc.description, "episodes": len(_episode_seeds(sc, episodes)),
+                               "seeds": [seed for seed, _ in _episode_seeds(sc, episodes)]} for sc in scenarios}
+    return {"episodes": rows, "summaries": summaries, "groups": groups, "skipped": skipped,
+            "scenarios": scenario_info, "episode_metrics": episode_metrics_}
 
 
 TABLE_METRICS = (("success", "succ", 2), ("rmse", "RMSE m", 3), ("final_error", "final m", 3),
@@ -283,6 +444,9 @@ def build_parser(prog: str = "slungload evaluate") -> argparse.ArgumentParser:
     parser.add_argument("--episodes", type=positive_int, default=None,
                         help="episodes per scenario (seeds[0], seeds[0]+1, …) (default: the scenario's fixed set)")
     parser.add_argument("--out", default="outputs/evaluate", help="output directory for CSV/JSON")
+    parser.add_argument("--sequential", action="store_true",
+                        help="run one episode at a time on the single env (default: all episodes of a scenario "
+                             "batched on the native vector env; same episodes, same metrics)")
     return parser
 
 
@@ -298,12 +462,23 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload evaluate") ->
         policies = [load_policy(spec) for spec in specs]
     except (ValueError, FileNotFoundError) as error:
         return argument_error(parser, f"argument --policy: {error}")
-    result = evaluate(policies, scenarios, args.episodes)
+    result = evaluate(policies, scenarios, args.episodes, batched=not args.sequential)
     write_outputs(result, Path(args.out))
     print(format_table(result["summaries"], "policy"))
     if any(len(g["members"]) > 1 for g in result["groups"]):
         print("\nmean ± std over the members (seeds) of each group:")
         print(format_table(result["groups"], "group"))
+    if result["summaries"]:
+        try:
+            from slungload_baselines.aggregate import episode_ci_table
+
+            table = episode_ci_table(result)
+        except ImportError as error:
+            print(f"\n(no confidence intervals: {error})")
+        else:
+            print("\nmean [95 % CI]: percentile stratified bootstrap (rliable); a single policy's CI is over its "
+                  "episodes (\"CI over: episodes\"), a group's over its members' means (\"seeds\"):")
+            print(table)
     print(f"\nwrote {args.out}/episodes.csv, summary.csv, summary.json")
     return 0
 
