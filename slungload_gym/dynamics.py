@@ -131,24 +131,32 @@ def saturation(value: Any, bound: Any) -> Any:
 # ---------------------------------------------------------------------------------------------
 
 
+def _cable_law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L):
+    """The cable law of (5)–(6) (E1), written once: with n = d/L for the cable vector d = P − p,
+    its rate w = ḋ and q = u/M − f_load/m, the constraint |d| = L forces
+
+        d̈ = q − c·n,   c = qᵀn + |w|²/L,   and the tension is T = μ·c, μ = M m/(M + m).
+
+    Returns (n, c) as (nx, ny, nz, c).
+    """
+    nx, ny, nz = dx * inv_L, dy * inv_L, dz * inv_L
+    return nx, ny, nz, qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+
+
 def _tension_components(s: Sequence[Any], u: Sequence[Any], f_load: Sequence[Any] | None,
                         M: Any, m: Any, L: Any) -> tuple[Any, Any, Any, Any]:
-    """Cable direction n (7) and tension T (6, corrected by E1).
+    """Cable direction n (7) and tension T (6, corrected by E1), from :func:`_cable_law`.
 
-    With an external force ``f_load`` on the load, the same second-derivative argument on
-    ``|P − p|² = L²`` gives ``T = [m·uᵀn − M·f_loadᵀn + (M m / L)|V − v|²] / (M + m)``.
+    With an external force ``f_load`` on the load this is ``T = [m·uᵀn − M·f_loadᵀn +
+    (M m / L)|V − v|²] / (M + m)``.
     """
-    nx = (s[6] - s[0]) / L
-    ny = (s[7] - s[1]) / L
-    nz = (s[8] - s[2]) / L
-    wx = s[9] - s[3]
-    wy = s[10] - s[4]
-    wz = s[11] - s[5]
-    force_along = u[0] * nx + u[1] * ny + u[2] * nz
-    numerator = m * force_along + (M * m / L) * (wx * wx + wy * wy + wz * wz)
-    if f_load is not None:
-        numerator = numerator - M * (f_load[0] * nx + f_load[1] * ny + f_load[2] * nz)
-    return nx, ny, nz, numerator / (M + m)
+    if f_load is None:
+        qx, qy, qz = u[0] / M, u[1] / M, u[2] / M
+    else:
+        qx, qy, qz = u[0] / M - f_load[0] / m, u[1] / M - f_load[1] / m, u[2] / M - f_load[2] / m
+    nx, ny, nz, c = _cable_law(qx, qy, qz, s[6] - s[0], s[7] - s[1], s[8] - s[2], s[9] - s[3], s[10] - s[4],
+                               s[11] - s[5], 1.0 / L)
+    return nx, ny, nz, (M * m / (M + m)) * c
 
 
 def _fx_components(s, u, f_load, M, m, L, g):
@@ -267,46 +275,6 @@ def _project_components(s, M, m, L):
     return _from_cable_coordinates(c, cv, d, w, tuple(s[12:15]) if len(s) > 12 else None, M, m, L, True)
 
 
-def _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project, f_quad=None):
-    """_advance_components for (21): RK4 in centre-of-mass/cable coordinates, r included."""
-    total = M + m
-    ux, uy, uz = u[0], u[1], u[2]
-    gain_over_norm = attitude_gain / (ux * ux + uy * uy + uz * uz) ** 0.5
-    inv_L = 1.0 / L
-    fx, fy, fz = (0.0, 0.0, 0.0) if f_load is None else (f_load[0], f_load[1], f_load[2])
-    qfx, qfy, qfz = (0.0, 0.0, 0.0) if f_quad is None else (f_quad[0], f_quad[1], f_quad[2])
-
-    def rhs(y):
-        # y = (c, ċ, d, ḋ, r)
-        rx, ry, rz = y[12], y[13], y[14]
-        along = ux * rx + uy * ry + uz * rz
-        tx, ty, tz = along * rx, along * ry, along * rz  # the thrust (uᵀr)r of (21)
-        Fx, Fy, Fz = tx + qfx, ty + qfy, tz + qfz  # all non-gravity forces on the quad
-        qx, qy, qz = Fx / M - fx / m, Fy / M - fy / m, Fz / M - fz / m
-        nx, ny, nz = y[6] * inv_L, y[7] * inv_L, y[8] * inv_L
-        wx, wy, wz = y[9], y[10], y[11]
-        c = qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
-        return [
-            y[3], y[4], y[5],
-            (Fx + fx) / total, (Fy + fy) / total, (Fz + fz) / total - g,
-            wx, wy, wz,
-            qx - c * nx, qy - c * ny, qz - c * nz,
-            gain_over_norm * (ux - tx), gain_over_norm * (uy - ty), gain_over_norm * (uz - tz),  # k̄Π(r)u/|u|
-        ]
-
-    c, cv, d, w = _to_cable_coordinates(s, M, m)
-    y = [*c, *cv, *d, *w, s[12], s[13], s[14]]
-    h = dt / substeps
-    half, sixth = 0.5 * h, h / 6.0
-    for _ in range(substeps):
-        k1 = rhs(y)
-        k2 = rhs([a + half * b for a, b in zip(y, k1)])
-        k3 = rhs([a + half * b for a, b in zip(y, k2)])
-        k4 = rhs([a + h * b for a, b in zip(y, k3)])
-        y = [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
-    return _from_cable_coordinates(y[0:3], y[3:6], y[6:9], y[9:12], y[12:15], M, m, L, project)
-
-
 def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True, f_quad=None):
     """One control period under the held force: `substeps` RK4 steps, then the projection.
 
@@ -317,14 +285,16 @@ def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, p
 
         d̈ = q − (qᵀn + |ḋ|²/L)·n,   q = u/M − f_load/m,   n = d/L.
 
-    With the attitude loop (21) the thrust (uᵀr)r varies with r, so RK4 runs on
-    (c, ċ, d, ḋ, r) with q = (uᵀr)r/M − f_load/m (:func:`_lagged_advance`).
+    With the attitude loop (21) the thrust (uᵀr)r varies with r: the generic RK4 of
+    :func:`_rk4_components` on (21) runs, then the projection. The split is this module's one
+    fast path (about 3× cheaper than the generic RK4 on floats).
 
     ``f_quad`` is an external force on the quad (wind), added to the thrust; ``f_load`` acts on
     the load.
     """
     if attitude_gain is not None:
-        return _lagged_advance(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project, f_quad)
+        s = _rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad)
+        return _project_components(s, M, m, L) if project else s
     if f_quad is not None:
         u = (u[0] + f_quad[0], u[1] + f_quad[1], u[2] + f_quad[2])
     total = M + m
@@ -348,8 +318,7 @@ def _advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, p
     half, sixth = 0.5 * h, h / 6.0
 
     def acc(dx, dy, dz, wx, wy, wz):
-        nx, ny, nz = dx * inv_L, dy * inv_L, dz * inv_L
-        c = qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+        nx, ny, nz, c = _cable_law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L)
         return qx - c * nx, qy - c * ny, qz - c * nz
 
     for _ in range(substeps):

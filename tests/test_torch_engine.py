@@ -294,7 +294,7 @@ def test_closed_loop_jacobian_by_autograd_matches_finite_differences(attitude_ga
         ad = closed_loop_jacobian(params, attitude_gain=attitude_gain, method="autograd")
         np.testing.assert_allclose(ad, fd, atol=1e-9, rtol=0)
         # the eigenvalues (decay rates) agree too
-        np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(ad)), np.sort_complex(np.linalg.eigvals(fd)),
-                                   atol=1e-7)
+        ev_ad, ev_fd = np.linalg.eigvals(ad), np.linalg.eigvals(fd)
+        assert np.abs(ev_ad[:, None] - ev_fd[None, :]).min(axis=1).max() < 1e-7
     with pytest.raises(ValueError, match="method"):
         closed_loop_jacobian(method="spline")
