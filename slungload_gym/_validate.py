@@ -18,7 +18,7 @@ import numpy as np
 __all__ = [
     "MAX_POSITION", "MAX_SPEED", "MAX_FORCE", "MASS_RANGE", "CABLE_LENGTH_RANGE", "MAX_GRAVITY",
     "MAX_WEIGHT", "MAX_RATE", "CONTROL_PERIOD_RANGE", "MAX_SUBSTEPS", "MAX_FPS",
-    "number", "real_array", "integer", "mapping",
+    "number", "real_array", "integer", "mapping", "UnknownOptionError",
 ]
 
 MAX_POSITION = 1e4  # [m] targets, centres, waypoints, position ranges and limits, state positions
@@ -109,3 +109,9 @@ def mapping(value: Any, name: str) -> dict:
     if not isinstance(value, Mapping):
         raise ValueError(f"{name} must be a dict, got {type(value).__name__} {value!r}")
     return dict(value)
+
+
+class UnknownOptionError(TypeError, ValueError):
+    """An unknown keyword option: a ValueError by this package's rule, and a TypeError with
+    Python's "unexpected keyword argument 'name'" wording, which clients (TorchRL's ``GymEnv``)
+    catch to drop options an env does not take."""

@@ -8,6 +8,7 @@ n = 1, so a vector env of one sub-env seeded like a single env draws the same ep
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import Any, Mapping, Sequence
 
@@ -249,6 +250,28 @@ class EnvConfig:
                                                   positive=True, maximum=MAX_SPEED)
         self.inside_position_sq = self.observation_position_bound ** 2
         self.inside_velocity_sq = self.observation_velocity_bound ** 2
+
+    @classmethod
+    def from_options(cls, options: Mapping[str, Any]) -> "EnvConfig":
+        """Build from the envs' keyword options; an unknown name is a ValueError naming it."""
+        names = cls.option_names()
+        unknown = sorted(set(options) - set(names))
+        if unknown:
+            raise _validate.UnknownOptionError(
+                f"unexpected keyword argument {unknown[0]!r}: unknown option(s) {unknown}; the options are "
+                f"{list(names)} (see help(slungload_gym.SlungLoadEnv))")
+        return cls(**options)
+
+    @classmethod
+    def option_names(cls) -> tuple[str, ...]:
+        return tuple(name for name in inspect.signature(cls.__init__).parameters if name != "self")
+
+    @classmethod
+    def signature(cls, first: Sequence[inspect.Parameter] = (), last: Sequence[inspect.Parameter] = ()
+                  ) -> inspect.Signature:
+        """The options as an ``inspect.Signature`` (keyword-only), between `first` and `last`."""
+        options = [p for name, p in inspect.signature(cls.__init__).parameters.items() if name != "self"]
+        return inspect.Signature([*first, *options, *last], return_annotation=None)
 
     # -- spaces ---------------------------------------------------------------------------------
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections import deque
 from typing import Any, Mapping, Sequence
@@ -185,53 +186,9 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
 
-    def __init__(
-        self,
-        params: SlungLoadParams | None = None,
-        load_mass: float | tuple[float, float] | None = None,
-        nominal_params: SlungLoadParams | None = None,
-        attitude_gain: float | tuple[float, float] | None = None,
-        task: str | Task = "hover",
-        task_kwargs: Mapping[str, Any] | None = None,
-        control_period: float = 0.02,
-        substeps: int = DEFAULT_SUBSTEPS,
-        battery_drain_rate: float = 0.0,
-        min_thrust_efficiency: float = 0.0,
-        wind_force: Any = (0.0, 0.0, 0.0),
-        quad_wind_force: Any = (0.0, 0.0, 0.0),
-        impulses: Sequence[Mapping[str, Any]] | None = None,
-        random_impulse_rate: float = 0.0,
-        random_impulse_scale: float = 0.5,
-        initial_position_range: float | None = None,
-        initial_swing_range: float | None = None,
-        initial_velocity_range: float | None = None,
-        position_weight: float = 1.0,
-        velocity_weight: float = 0.1,
-        swing_weight: float = 1.0,
-        effort_weight: float = 0.1,
-        alive_bonus: float = 1.0,
-        max_cable_angle: float = math.radians(60.0),
-        max_position_error: float = 3.0,
-        horizontal_force_ratio: float = 0.75,
-        vertical_force_ratio: tuple[float, float] = (0.05, 2.0),
-        observation_dtype: Any = np.float32,
-        observation_velocity_bound: float = 50.0,
-        render_mode: str | None = None,
-        render_fps: float | None = None,
-    ) -> None:
-        self._cfg = EnvConfig(
-            params=params, load_mass=load_mass, nominal_params=nominal_params, attitude_gain=attitude_gain,
-            task=task, task_kwargs=task_kwargs, control_period=control_period, substeps=substeps,
-            battery_drain_rate=battery_drain_rate, min_thrust_efficiency=min_thrust_efficiency,
-            wind_force=wind_force, quad_wind_force=quad_wind_force, impulses=impulses, random_impulse_rate=random_impulse_rate,
-            random_impulse_scale=random_impulse_scale, initial_position_range=initial_position_range,
-            initial_swing_range=initial_swing_range, initial_velocity_range=initial_velocity_range,
-            position_weight=position_weight, velocity_weight=velocity_weight, swing_weight=swing_weight,
-            effort_weight=effort_weight, alive_bonus=alive_bonus, max_cable_angle=max_cable_angle,
-            max_position_error=max_position_error, horizontal_force_ratio=horizontal_force_ratio,
-            vertical_force_ratio=vertical_force_ratio, observation_dtype=observation_dtype,
-            observation_velocity_bound=observation_velocity_bound,
-        )
+    def __init__(self, *, render_mode: str | None = None, render_fps: float | None = None, **options: Any) -> None:
+        # Every option is declared once, by EnvConfig (the signature below is built from it).
+        self._cfg = EnvConfig.from_options(options)
         cfg = self._cfg
         low, high = cfg.observation_bounds()
         self.observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
@@ -440,3 +397,9 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         state = self.__dict__.copy()
         state["_renderer"] = None  # pygame surfaces are neither needed nor picklable
         return state
+
+
+SlungLoadEnv.__init__.__signature__ = EnvConfig.signature(  # type: ignore[attr-defined]
+    first=[inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)],
+    last=[inspect.Parameter("render_mode", inspect.Parameter.KEYWORD_ONLY, default=None, annotation="str | None"),
+          inspect.Parameter("render_fps", inspect.Parameter.KEYWORD_ONLY, default=None, annotation="float | None")])

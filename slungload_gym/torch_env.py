@@ -97,7 +97,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if not isinstance(compile, bool) or not isinstance(differentiable, bool):
             raise ValueError(f"compile and differentiable must be bools, got {compile!r}, {differentiable!r}")
         self.differentiable = differentiable
-        self._cfg = cfg = EnvConfig(**env_kwargs)
+        self._cfg = cfg = EnvConfig.from_options(env_kwargs)
         if max_episode_steps is None:
             max_episode_steps = cfg.task.max_episode_steps
         self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)

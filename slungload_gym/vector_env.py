@@ -95,7 +95,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1)
         self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
-        self._cfg = cfg = EnvConfig(**env_kwargs)
+        self._cfg = cfg = EnvConfig.from_options(env_kwargs)
         if max_episode_steps is None:
             max_episode_steps = cfg.task.max_episode_steps
         if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) \

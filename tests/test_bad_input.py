@@ -231,3 +231,18 @@ def test_extreme_states_are_refused_or_stay_finite(scale, axis):
         assert "state" in str(error)
         return
     assert np.all(np.isfinite(obs))
+
+
+def test_unknown_options_are_refused_by_name_in_every_engine():
+    import inspect
+
+    from slungload_gym.core import EnvConfig
+
+    # The options are declared once (EnvConfig) and the env's signature is built from them.
+    assert [p for p in inspect.signature(SlungLoadEnv).parameters][:-2] == list(EnvConfig.option_names())
+    for make in (SlungLoadEnv, lambda **kw: SlungLoadVectorEnv(2, **kw),
+                 lambda **kw: gym.make(HOVER_ID, **kw)):
+        with pytest.raises(ValueError, match="load_mas"):
+            make(load_mas=0.2)
+        with pytest.raises(TypeError, match="unexpected keyword argument 'frameskip'"):  # clients rely on it
+            make(frameskip=2)
