@@ -19,7 +19,9 @@ from ._validate import (CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_POSITION, MAX_RATE
                         MAX_WEIGHT, real_array)
 from .control import PaperController, PaperGains
 from .disturbances import Disturbances
-from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams, _number
+from ._kernel import join, project_components
+from ._validate import number as _number
+from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
 from .functional import TERMINATION_REASONS
 from ._ops import ARRAY_OPS
 from .tasks import Task, make_task
@@ -418,7 +420,7 @@ class EnvConfig:
                           *[v[i] + (sv[i] - radial * direction[i]) for i in range(3)])
             if self.lagged:
                 components += (0.0, 0.0, 1.0)  # r starts at e3, the hover thrust direction
-            x = dynamics._join(dynamics._project_components(components, p.quad_mass, mass, L), (n,))
+            x = join(project_components(components, p.quad_mass, mass, L), (n,))
         return {"load_mass": mass, "attitude_gain": gain, "task_params": q, "state": x}
 
 class ConfigAccessors:

@@ -23,7 +23,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ._validate import MAX_FORCE, MAX_RATE, MAX_SPEED, real_array
-from .dynamics import _number
+from ._validate import number as _number
 
 __all__ = ["Impulse", "parse_impulses", "Disturbances", "IMPULSE_TIME_TOLERANCE", "BODIES"]
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 from typing import Any, NamedTuple, Sequence
 
 from ._ops import FLOAT_OPS
-from .dynamics import _advance_components, _project_components, _tension_components
+from ._kernel import advance_components, project_components, tension_components
 
 __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "step", "observe", "command", "advance", "kick",
            "scheduled_kicks", "evaluate", "cable_angles", "TERMINATION_REASONS"]
@@ -81,7 +81,7 @@ def advance(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta:
     projection onto Ω_x."""
     if config.disturbances.battery_drain_rate != 0.0:
         u = (eta * u[0], eta * u[1], eta * u[2])
-    return _advance_components(x, u, config.load_force, params.quad_mass, params.load_mass, params.cable_length,
+    return advance_components(x, u, config.load_force, params.quad_mass, params.load_mass, params.cable_length,
                                config.params.gravity, params.attitude_gain if config.lagged else None, config.dt,
                                config.substeps, True, config.quad_force)
 
@@ -92,7 +92,7 @@ def kick(params: EpisodeParams, x: tuple, load_dv: Sequence[Any], quad_dv: Seque
     for i in range(3):
         x[3 + i] = x[3 + i] + load_dv[i]
         x[9 + i] = x[9 + i] + quad_dv[i]
-    return _project_components(tuple(x), params.quad_mass, params.load_mass, params.cable_length)
+    return project_components(tuple(x), params.quad_mass, params.load_mass, params.cable_length)
 
 
 def scheduled_kicks(config: Any, pointer: Any, t: Any, ops: Any) -> tuple[list, list, Any, Any]:
@@ -162,7 +162,7 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
     if config.quad_force is not None:
         f = config.quad_force
         delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
-    tension = _tension_components(x, delivered, config.load_force, M, m, L)[3]  # (6), E1
+    tension = tension_components(x, delivered, config.load_force, M, m, L)[3]  # (6), E1
 
     ep2 = epx * epx + epy * epy + epz * epz
     ev2 = evx * evx + evy * evy + evz * evz

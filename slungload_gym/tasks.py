@@ -24,7 +24,8 @@ import numpy as np
 
 from ._ops import ARRAY_OPS, FLOAT_OPS  # noqa: F401  (re-exported: the helpers the tasks' references use)
 from ._validate import MAX_POSITION, MAX_SPEED, real_array
-from .dynamics import _join, _number
+from ._kernel import join as _join
+from ._validate import number as _number
 
 __all__ = [
     "FLOAT_OPS",

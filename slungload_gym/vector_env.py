@@ -13,7 +13,8 @@ from gymnasium.vector.utils import batch_space
 
 from . import _validate, functional
 from .core import ConfigAccessors, EnvConfig, observation_slices
-from .dynamics import SlungLoadParams, _join
+from ._kernel import join
+from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 from ._ops import ARRAY_OPS
 
@@ -269,20 +270,20 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         phi, theta = functional.cable_angles(obs_c[6], obs_c[7], obs_c[8], ARRAY_OPS)
         gain = params.attitude_gain
         return {
-            "tension": _join([result.tension], (n,))[:, 0],
-            "cable_angles": _join([phi, theta], (n,)),
+            "tension": join([result.tension], (n,))[:, 0],
+            "cable_angles": join([phi, theta], (n,)),
             "load_mass": np.array(params.load_mass, dtype=np.float64),
             "attitude_gain": np.zeros(n) if gain is None else np.array(gain, dtype=np.float64),
-            "thrust_efficiency": _join([result.thrust_efficiency], (n,))[:, 0],
-            "time": _join([result.time], (n,))[:, 0],
-            "reference_position": _join(result.reference_position, (n,)),
-            "reference_velocity": _join(result.reference_velocity, (n,)),
+            "thrust_efficiency": join([result.thrust_efficiency], (n,))[:, 0],
+            "time": join([result.time], (n,))[:, 0],
+            "reference_position": join(result.reference_position, (n,)),
+            "reference_velocity": join(result.reference_velocity, (n,)),
             "reward_alive": np.full(n, cfg.alive_bonus),
-            "reward_position": _join([terms[0]], (n,))[:, 0],
-            "reward_velocity": _join([terms[1]], (n,))[:, 0],
-            "reward_swing": _join([terms[2]], (n,))[:, 0],
-            "reward_effort": _join([terms[3]], (n,))[:, 0],
-            "termination": _join([result.termination], (n,))[:, 0].astype(np.int64),
+            "reward_position": join([terms[0]], (n,))[:, 0],
+            "reward_velocity": join([terms[1]], (n,))[:, 0],
+            "reward_swing": join([terms[2]], (n,))[:, 0],
+            "reward_effort": join([terms[3]], (n,))[:, 0],
+            "termination": join([result.termination], (n,))[:, 0].astype(np.int64),
         }
 
     def _reset_info_template(self, idx: np.ndarray, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:

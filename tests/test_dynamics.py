@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from slungload_gym import _kernel as K
 from slungload_gym import dynamics as D
 from slungload_gym.dynamics import SlungLoadParams
 
@@ -405,13 +406,13 @@ def test_centre_of_mass_split_is_the_same_rk4_as_on_the_full_field():
     M, m, L, g = PARAMS.M, PARAMS.m, PARAMS.L, PARAMS.g
     for substeps in (1, 3):
         split = D.integrate(xs, us, 0.02, PARAMS, substeps=substeps, load_force=wind, project=False)
-        full = D._rk4_components(D._split(xs), D._split(us), D._split(wind), M, m, L, g, None, 0.02, substeps)
-        np.testing.assert_allclose(split, D._join(full, (8,)), atol=1e-13)
+        full = K.rk4_components(K.split(xs), K.split(us), K.split(wind), M, m, L, g, None, 0.02, substeps)
+        np.testing.assert_allclose(split, K.join(full, (8,)), atol=1e-13)
     r = D.direction_from_angles(rng.uniform(-0.6, 0.6, (8, 2)))
     xbar = np.concatenate([xs, r], axis=1)
     split = D.integrate(xbar, us, 0.02, PARAMS, attitude_gain=2.5, load_force=wind, project=False)
-    full = D._rk4_components(D._split(xbar), D._split(us), D._split(wind), M, m, L, g, 2.5, 0.02, 3)
-    np.testing.assert_allclose(split, D._join(full, (8,)), atol=1e-13)
+    full = K.rk4_components(K.split(xbar), K.split(us), K.split(wind), M, m, L, g, 2.5, 0.02, 3)
+    np.testing.assert_allclose(split, K.join(full, (8,)), atol=1e-13)
 
 
 def test_wind_on_the_load_agrees_with_dop853():
