@@ -28,7 +28,7 @@ __all__ = ["main", "build_parser", "HelpFormatter", "positive_int", "non_negativ
 # name -> (module, one-line help)
 SUBCOMMANDS = {
     "demo": ("slungload_baselines.demo", "fly the paper's controller on the default task, print metrics, write a plot"),
-    "analyze": ("slungload_gym.analysis", "eigenvalues, Routh tables, critical attitude gain, root-locus figures"),
+    "analyze": ("slungload_baselines.analysis_report", "eigenvalues, Routh tables, critical attitude gain, root-locus figures"),
     "reproduce": ("slungload_baselines.reproduce", "reproduce a Section VII study (fig5, fig6, fig7, circle, unknown-mass, all)"),
     "evaluate": ("slungload_baselines.evaluate", "evaluate a policy (reference or an SB3 .zip) on the benchmark suite"),
     "bench": ("slungload_baselines.bench", "measure steps/s against Gymnasium peers, write JSON and a markdown table"),

@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from slungload_baselines import analysis_report
 from slungload_gym import analysis, dynamics
+from slungload_gym.analysis import attitude_gain as attitude_gain_module
 from slungload_gym.analysis import (
     chain_polynomials,
     closed_loop_jacobian,
@@ -456,7 +458,7 @@ def test_negative_set_scan_finds_crossings_inside_one_grid_cell():
     def margin(k):
         return (math.log(k / centre) ** 2 - half_width ** 2) * (1.0 if k < 50.0 else -1.0)
 
-    intervals, at_start, at_end = analysis._negative_set_by_scan(margin, 0.1, 100.0, 50, 1e-12)
+    intervals, at_start, at_end = attitude_gain_module._negative_set_by_scan(margin, 0.1, 100.0, 50, 1e-12)
     assert not at_start and at_end
     assert len(intervals) == 2
     (a, b), (c, d) = intervals
@@ -511,7 +513,7 @@ def test_printed_tension_drifts_corrected_does_not():
 
 
 def test_cli_writes_json_and_figures(tmp_path, capsys):
-    assert analysis.main(["--out", str(tmp_path), "--attitude-gain", "3"]) == 0
+    assert analysis_report.main(["--out", str(tmp_path), "--attitude-gain", "3"]) == 0
     printed = capsys.readouterr().out
     assert "Critical attitude gain" in printed and "1.98" in printed
     report = json.loads((tmp_path / "analysis.json").read_text())
@@ -528,15 +530,15 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
 
 
 def test_cli_options_and_errors(tmp_path, capsys):
-    assert analysis.main(["--no-plots", "--out", str(tmp_path), "--k-theta", "0", "--attitude-gain", "0.5",
+    assert analysis_report.main(["--no-plots", "--out", str(tmp_path), "--k-theta", "0", "--attitude-gain", "0.5",
                           "--dt", "0"]) == 0
     report = json.loads((tmp_path / "analysis.json").read_text())
     assert report["attitude_gain_window"]["lower"] == pytest.approx(3.5 / 5.5, rel=1e-7)
     assert not report["lag"]["stable"]  # 0.5 < k_p/k_v (Theorem 3)
     assert not (tmp_path / "fig3_root_locus_k_theta.png").exists() and "sampled_data" not in report
-    assert analysis.main(["--no-plots", "--out", str(tmp_path), "--kv-h", "-1"]) == 2
+    assert analysis_report.main(["--no-plots", "--out", str(tmp_path), "--kv-h", "-1"]) == 2
     assert "kv_h" in capsys.readouterr().err
-    assert analysis.main(["--no-plots", "--out", str(tmp_path), "--nominal-load-mass", "0.01"]) == 2
+    assert analysis_report.main(["--no-plots", "--out", str(tmp_path), "--nominal-load-mass", "0.01"]) == 2
     assert "authority" in capsys.readouterr().err
 
 
@@ -562,7 +564,7 @@ def test_e2_printed_chart_is_not_the_inverse_of_the_parametrization():
 
 def test_cli_prints_every_sampled_interval_for_positive_k_theta(tmp_path, capsys):
     """`slungload analyze --k-theta 2` used to print only "k̄ > 0.927811"; it must print the bounded set."""
-    assert analysis.main(["--no-plots", "--out", str(tmp_path), "--k-theta", "2"]) == 0
+    assert analysis_report.main(["--no-plots", "--out", str(tmp_path), "--k-theta", "2"]) == 0
     printed = capsys.readouterr().out
     report = json.loads((tmp_path / "analysis.json").read_text())
     (lo, hi), = report["sampled_data"]["stable_set"]["intervals"]
@@ -577,8 +579,8 @@ def test_fig4_draws_the_sampled_stable_sets(tmp_path, monkeypatch):
     import matplotlib.pyplot as plt
 
     captured = {}
-    monkeypatch.setattr(analysis, "_save_figure", lambda fig, plt_, out_dir, filename: captured.setdefault("fig", fig))
-    analysis.plot_root_locus_attitude_gain(PARAMS, GAINS, k_theta_values=(2.0,), out_dir=tmp_path)
+    monkeypatch.setattr(analysis_report, "_save_figure", lambda fig, plt_, out_dir, filename: captured.setdefault("fig", fig))
+    analysis_report.plot_root_locus_attitude_gain(PARAMS, GAINS, k_theta_values=(2.0,), out_dir=tmp_path)
     fig = captured["fig"]
     try:
         bars = fig.axes[1]
