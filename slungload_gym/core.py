@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import inspect
 import math
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -28,6 +29,10 @@ from .tasks import Task, make_task
 
 __all__ = [
     "EnvConfig",
+    "RewardWeights",
+    "TerminationLimits",
+    "ForceBox",
+    "InitialRanges",
     "TERMINATION_REASONS",
     "TERMINATION_CODES",
     "termination_name",
@@ -124,6 +129,87 @@ def _pair(value: Any, name: str) -> tuple[Any, Any]:
     return value[0], value[1]
 
 
+@dataclass(frozen=True)
+class RewardWeights:
+    """The reward's weights: reward = alive_bonus·exp(−position·|e_p|² − velocity·|e_v|² −
+    swing·(1 − n_z) − effort·|u − F̂e3|²/F̂²)."""
+
+    position: float = 1.0
+    velocity: float = 0.1
+    swing: float = 1.0
+    effort: float = 0.1
+    alive_bonus: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name, option in (("position", "position_weight"), ("velocity", "velocity_weight"),
+                             ("swing", "swing_weight"), ("effort", "effort_weight")):
+            object.__setattr__(self, name, _number(getattr(self, name), option, nonneg=True, maximum=MAX_WEIGHT))
+        object.__setattr__(self, "alive_bonus", _number(self.alive_bonus, "alive_bonus", positive=True,
+                                                        maximum=MAX_WEIGHT))
+
+
+@dataclass(frozen=True)
+class TerminationLimits:
+    """The cable-angle and position-error limits of the termination."""
+
+    max_cable_angle: float = math.radians(60.0)  # [rad]
+    max_position_error: float = 3.0  # [m]
+
+    def __post_init__(self) -> None:
+        angle = _number(self.max_cable_angle, "max_cable_angle", positive=True)
+        if angle > math.pi:
+            raise ValueError(f"max_cable_angle must lie in (0, pi], got {self.max_cable_angle!r}")
+        object.__setattr__(self, "max_cable_angle", angle)
+        object.__setattr__(self, "max_position_error", _number(self.max_position_error, "max_position_error",
+                                                               positive=True, maximum=MAX_POSITION))
+        object.__setattr__(self, "min_cable_cos", math.cos(angle))
+        object.__setattr__(self, "max_position_error_sq", self.max_position_error ** 2)
+
+
+@dataclass(frozen=True)
+class ForceBox:
+    """The action map's box (the affine image of [−1, 1]³) in units of the nominal hover force F̂."""
+
+    nominal_hover_force: float  # F̂ = (M + m̂)g [N]
+    horizontal_ratio: float = 0.75
+    vertical_ratio: tuple[float, float] = (0.05, 2.0)
+
+    def __post_init__(self) -> None:
+        horizontal = _number(self.horizontal_ratio, "horizontal_force_ratio", positive=True, maximum=1e3)
+        low_value, high_value = _pair(self.vertical_ratio, "vertical_force_ratio")
+        low = _number(low_value, "vertical_force_ratio low", positive=True, maximum=1e3)
+        high = _number(high_value, "vertical_force_ratio high", positive=True, maximum=1e3)
+        if low >= high:
+            raise ValueError(f"vertical_force_ratio must have low < high, got {self.vertical_ratio!r}")
+        F = float(self.nominal_hover_force)
+        h = horizontal * F
+        box_low, box_high = (-h, -h, low * F), (h, h, high * F)
+        for name, value in (("horizontal_ratio", horizontal), ("vertical_ratio", (low, high)), ("low", box_low),
+                            ("high", box_high),
+                            ("offset", tuple(0.5 * (lo + hi) for lo, hi in zip(box_low, box_high))),
+                            ("scale", tuple(0.5 * (hi - lo) for lo, hi in zip(box_low, box_high)))):
+            object.__setattr__(self, name, value)
+
+
+@dataclass(frozen=True)
+class InitialRanges:
+    """The random start: uniform ±position [m] per axis, ±swing [rad] per angle, ±velocity [m/s]."""
+
+    position: float
+    swing: float
+    velocity: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _number(self.position, "initial_position_range", nonneg=True,
+                                                     maximum=MAX_POSITION))
+        swing = _number(self.swing, "initial_swing_range", nonneg=True)
+        if swing >= 0.5 * math.pi:
+            raise ValueError(f"initial_swing_range must be < pi/2 (angle chart), got {self.swing!r}")
+        object.__setattr__(self, "swing", swing)
+        object.__setattr__(self, "velocity", _number(self.velocity, "initial_velocity_range", nonneg=True,
+                                                     maximum=MAX_SPEED))
+
+
 class EnvConfig:
     """Every constructor option of the environments, validated, plus derived constants."""
 
@@ -191,49 +277,18 @@ class EnvConfig:
         self.quad_force = self.disturbances.quad_force
 
         defaults = self.task.initial_ranges
-        self.initial_position_range = _number(defaults[0] if initial_position_range is None else initial_position_range,
-                                              "initial_position_range", nonneg=True, maximum=MAX_POSITION)
-        self.initial_swing_range = _number(defaults[1] if initial_swing_range is None else initial_swing_range,
-                                           "initial_swing_range", nonneg=True)
-        if self.initial_swing_range >= 0.5 * math.pi:
-            raise ValueError(f"initial_swing_range must be < pi/2 (angle chart), got {initial_swing_range!r}")
-        self.initial_velocity_range = _number(defaults[2] if initial_velocity_range is None else initial_velocity_range,
-                                              "initial_velocity_range", nonneg=True, maximum=MAX_SPEED)
-
-        self.position_weight = _number(position_weight, "position_weight", nonneg=True, maximum=MAX_WEIGHT)
-        self.velocity_weight = _number(velocity_weight, "velocity_weight", nonneg=True, maximum=MAX_WEIGHT)
-        self.swing_weight = _number(swing_weight, "swing_weight", nonneg=True, maximum=MAX_WEIGHT)
-        self.effort_weight = _number(effort_weight, "effort_weight", nonneg=True, maximum=MAX_WEIGHT)
-        self.alive_bonus = _number(alive_bonus, "alive_bonus", positive=True, maximum=MAX_WEIGHT)
-
-        self.max_cable_angle = _number(max_cable_angle, "max_cable_angle", positive=True)
-        if self.max_cable_angle > math.pi:
-            raise ValueError(f"max_cable_angle must lie in (0, pi], got {max_cable_angle!r}")
-        self.min_cable_cos = math.cos(self.max_cable_angle)
-        self.max_position_error = _number(max_position_error, "max_position_error", positive=True,
-                                          maximum=MAX_POSITION)
-        self.max_position_error_sq = self.max_position_error ** 2
-
-        # Force box (affine image of [-1, 1]^3), from the nominal parameters.
-        self.horizontal_force_ratio = _number(horizontal_force_ratio, "horizontal_force_ratio", positive=True,
-                                              maximum=1e3)
-        low_value, high_value = _pair(vertical_force_ratio, "vertical_force_ratio")
-        low_ratio = _number(low_value, "vertical_force_ratio low", positive=True, maximum=1e3)
-        high_ratio = _number(high_value, "vertical_force_ratio high", positive=True, maximum=1e3)
-        if low_ratio >= high_ratio:
-            raise ValueError(f"vertical_force_ratio must have low < high, got {vertical_force_ratio!r}")
-        self.vertical_force_ratio = (low_ratio, high_ratio)
-        self.nominal_hover_force = nominal_params.hover_force
-        F = self.nominal_hover_force
-        h = self.horizontal_force_ratio * F
-        self.force_low = (-h, -h, low_ratio * F)
-        self.force_high = (h, h, high_ratio * F)
-        self.force_offset = tuple(0.5 * (lo + hi) for lo, hi in zip(self.force_low, self.force_high))
-        self.force_scale = tuple(0.5 * (hi - lo) for lo, hi in zip(self.force_low, self.force_high))
+        self.initial_ranges = InitialRanges(
+            defaults[0] if initial_position_range is None else initial_position_range,
+            defaults[1] if initial_swing_range is None else initial_swing_range,
+            defaults[2] if initial_velocity_range is None else initial_velocity_range)
+        self.reward = RewardWeights(position_weight, velocity_weight, swing_weight, effort_weight, alive_bonus)
+        self.termination = TerminationLimits(max_cable_angle, max_position_error)
+        self.force_box = ForceBox(nominal_params.hover_force, horizontal_force_ratio, vertical_force_ratio)
         ctrl_low, ctrl_high = PaperController(PaperGains(), nominal_params).force_bounds()
-        if np.any(ctrl_low < np.array(self.force_low)) or np.any(ctrl_high > np.array(self.force_high)):
+        box = self.force_box
+        if np.any(ctrl_low < np.array(box.low)) or np.any(ctrl_high > np.array(box.high)):
             raise ValueError(
-                f"the force box [{self.force_low}, {self.force_high}] N must contain the paper controller's "
+                f"the force box [{box.low}, {box.high}] N must contain the paper controller's "
                 f"range [{tuple(ctrl_low)}, {tuple(ctrl_high)}] N; enlarge horizontal_force_ratio/vertical_force_ratio")
 
         try:
@@ -247,11 +302,22 @@ class EnvConfig:
         # Box bounds: e_p within ±2·max_position_error (the termination limit keeps it inside
         # except after a jump of more than max_position_error in one step), e_v and w within
         # ±observation_velocity_bound; outside values are clipped to the box.
-        self.observation_position_bound = 2.0 * self.max_position_error
+        self.observation_position_bound = 2.0 * self.termination.max_position_error
         self.observation_velocity_bound = _number(observation_velocity_bound, "observation_velocity_bound",
                                                   positive=True, maximum=MAX_SPEED)
         self.inside_position_sq = self.observation_position_bound ** 2
         self.inside_velocity_sq = self.observation_velocity_bound ** 2
+
+    # The topics' values under their option names (read-only; the step reads the topic objects).
+    nominal_hover_force = property(lambda self: self.force_box.nominal_hover_force)
+    force_low = property(lambda self: self.force_box.low)
+    force_high = property(lambda self: self.force_box.high)
+    force_offset = property(lambda self: self.force_box.offset)
+    force_scale = property(lambda self: self.force_box.scale)
+    alive_bonus = property(lambda self: self.reward.alive_bonus)
+    max_cable_angle = property(lambda self: self.termination.max_cable_angle)
+    max_position_error = property(lambda self: self.termination.max_position_error)
+    min_cable_cos = property(lambda self: self.termination.min_cable_cos)
 
     @classmethod
     def from_options(cls, options: Mapping[str, Any]) -> "EnvConfig":
@@ -289,7 +355,7 @@ class EnvConfig:
         a = np.asarray(action, dtype=np.float64)
         if a.ndim == 0 or a.shape[-1] != 3:
             raise ValueError(f"action must have a last axis of size 3, got shape {a.shape}")
-        return np.asarray(self.force_offset) + np.asarray(self.force_scale) * np.clip(a, -1.0, 1.0)
+        return np.asarray(self.force_box.offset) + np.asarray(self.force_box.scale) * np.clip(a, -1.0, 1.0)
 
     def action_from_force(self, force: Any) -> np.ndarray:
         """The inverse map a = (u − offset)/scale (float64, not clipped: forces outside the box give
@@ -297,7 +363,7 @@ class EnvConfig:
         u = np.asarray(force, dtype=np.float64)
         if u.ndim == 0 or u.shape[-1] != 3:
             raise ValueError(f"force must have a last axis of size 3, got shape {u.shape}")
-        return (u - np.asarray(self.force_offset)) / np.asarray(self.force_scale)
+        return (u - np.asarray(self.force_box.offset)) / np.asarray(self.force_box.scale)
 
     # -- reset-time work (batched numpy, n rows) -----------------------------------------------
     def parse_options(self, options: Mapping[str, Any] | None, n: int, extra_keys: Sequence[str] = ()
@@ -399,10 +465,11 @@ class EnvConfig:
             q = self.task.with_target(q, overrides["target"])
 
         # Random start about the reference at t = 0.
-        offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.initial_position_range
-        angles = rng.uniform(-1.0, 1.0, size=(n, 2)) * self.initial_swing_range
-        load_velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.initial_velocity_range
-        swing_velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.initial_velocity_range
+        ranges = self.initial_ranges
+        offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * ranges.position
+        angles = rng.uniform(-1.0, 1.0, size=(n, 2)) * ranges.swing
+        load_velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * ranges.velocity
+        swing_velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * ranges.velocity
         if "state" in overrides:
             x = overrides["state"].copy()
         else:

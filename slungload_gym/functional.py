@@ -70,7 +70,7 @@ class StepResult(NamedTuple):
 
 def command(config: Any, action: Sequence[Any], ops: Any) -> tuple[Any, Any, Any]:
     """Commanded force components from action components (clipped to [−1, 1])."""
-    off, sc = config.force_offset, config.force_scale
+    off, sc = config.force_box.offset, config.force_box.scale
     return (off[0] + sc[0] * ops.clip(action[0], -1.0, 1.0),
             off[1] + sc[1] * ops.clip(action[1], -1.0, 1.0),
             off[2] + sc[2] * ops.clip(action[2], -1.0, 1.0))
@@ -168,17 +168,18 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
     ev2 = evx * evx + evy * evy + evz * evz
     w2 = wx * wx + wy * wy + wz * wz
     inside = (ep2 <= config.inside_position_sq) & (ev2 <= config.inside_velocity_sq) & (w2 <= config.inside_velocity_sq)
-    position = -config.position_weight * ep2
-    velocity = -config.velocity_weight * ev2
-    swing = -config.swing_weight * (1.0 - nz)
-    F = config.nominal_hover_force
+    weights, limits = config.reward, config.termination
+    position = -weights.position * ep2
+    velocity = -weights.velocity * ev2
+    swing = -weights.swing * (1.0 - nz)
+    F = config.force_box.nominal_hover_force
     dz = u[2] - F
-    effort = -config.effort_weight * (u[0] * u[0] + u[1] * u[1] + dz * dz) / (F * F)
-    reward = config.alive_bonus * ops.exp(position + velocity + swing + effort)
+    effort = -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz * dz) / (F * F)
+    reward = weights.alive_bonus * ops.exp(position + velocity + swing + effort)
 
     code = ops.select(
-        [finite == False, nz <= 0.0, tension <= 0.0, nz < config.min_cable_cos,  # noqa: E712
-         ep2 > config.max_position_error_sq],
+        [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
+         ep2 > limits.max_position_error_sq],
         [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
     reward = ops.where(finite, reward, 0.0)
     terms = (position, velocity, swing, effort)
