@@ -6,6 +6,10 @@ rliable's; nothing here resamples by hand):
 
 * **Per (group, scenario)**: mean, median and IQM (interquartile mean, 25 % trimmed) of a metric
   with 95 % percentile stratified-bootstrap CIs (:func:`rliable.library.get_interval_estimates`).
+  Mean and IQM are rliable's ``aggregate_mean``/``aggregate_iqm`` (the IQM re-implemented without
+  scipy's per-call overhead, checked equal); the median is over the samples, since rliable's
+  ``aggregate_median`` is a median over tasks (with one scenario: the mean). With 3 seeds the IQM
+  trims ⌊3/4⌋ = 0 runs and equals the mean; with ≥ 4 seeds it trims.
   For a group of training seeds the bootstrap is **over seeds (runs)**, a run's score being its
   mean over the scenario's held-out episodes. A single policy (the deterministic reference, or
   one checkpoint) has one run: its CIs are **over episodes** (each episode's value a sample).
@@ -73,6 +77,27 @@ def _seeded(seed: int):
         np.random.set_state(saved)
 
 
+def _mean(x: np.ndarray) -> float:
+    """rliable's ``aggregate_mean`` for one task (the mean over runs)."""
+    return float(np.mean(x))
+
+
+def _median(x: np.ndarray) -> float:
+    """The median over the samples. (rliable's ``aggregate_median`` is the median over *tasks* of the
+    per-task means: with one scenario it would be the mean.)"""
+    return float(np.median(x))
+
+
+def _iqm(x: np.ndarray) -> float:
+    """rliable's ``aggregate_iqm`` (``scipy.stats.trim_mean(x, 0.25, axis=None)``: drop
+    ⌊n/4⌋ samples at each end, mean of the rest) without scipy's per-call overhead, which would
+    dominate thousands of bootstrap resamples; ``tests/test_suite_evaluate.py`` checks it equals
+    rliable's."""
+    a = np.sort(np.asarray(x, dtype=np.float64).reshape(-1))
+    cut = int(0.25 * a.size)
+    return float(np.mean(a[cut:a.size - cut]))
+
+
 def interval_estimates(scores: np.ndarray, metrics: Sequence[str], statistics: Sequence[str] = STATISTICS,
                        reps: int = REPS, seed: int = BOOTSTRAP_SEED) -> dict[str, dict[str, list[float]]]:
     """Point estimates and 95 % CIs of ``statistics`` for each metric.
@@ -80,9 +105,8 @@ def interval_estimates(scores: np.ndarray, metrics: Sequence[str], statistics: S
     ``scores`` (n, len(metrics)): one row per sample (a run, or an episode for a single policy).
     Returns {metric: {statistic: [point, low, high]}}. With one sample the CI is the point.
     """
-    library, rly_metrics = require_rliable()
-    aggregate = {"mean": rly_metrics.aggregate_mean, "median": rly_metrics.aggregate_median,
-                 "iqm": rly_metrics.aggregate_iqm}
+    library, _ = require_rliable()
+    aggregate = {"mean": _mean, "median": _median, "iqm": _iqm}
     scores = np.asarray(scores, dtype=np.float64)
     n, m = scores.shape
     if m != len(metrics):
@@ -118,10 +142,18 @@ def _probability_of_improvement(x: np.ndarray, y: np.ndarray, higher_is_better: 
     point = float(rly_metrics.probability_of_improvement(sx, sy))
     if sx.shape[0] < 2:
         return [point, point, point]
+    cache: dict[tuple[bytes, bytes], float] = {}
+
+    def func(a, b):
+        # P(I) does not depend on the order of the runs: a resample's value is cached under its
+        # sorted runs, so scipy's Mann–Whitney runs once per distinct multiset, not once per resample
+        key = (np.sort(a, axis=0).tobytes(), np.sort(b, axis=0).tobytes())
+        if key not in cache:
+            cache[key] = float(rly_metrics.probability_of_improvement(a, b))
+        return np.array([cache[key]])
+
     with _seeded(seed):
-        _, cis = library.get_interval_estimates(
-            {"p": [sx, sy]}, lambda a, b: np.array([rly_metrics.probability_of_improvement(a, b)]), reps=reps,
-            confidence_interval_size=CONFIDENCE)
+        _, cis = library.get_interval_estimates({"p": [sx, sy]}, func, reps=reps, confidence_interval_size=CONFIDENCE)
     return [point, float(cis["p"][0][0]), float(cis["p"][1][0])]
 
 
@@ -146,7 +178,8 @@ def _episode_table(suite_result: Mapping[str, Any]) -> dict[tuple[str, str], dic
     table: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     for policy, by_scenario in suite_result["episode_metrics"].items():
         for scenario, values in by_scenario.items():
-            table[(policy, scenario)] = {k: np.asarray(v, dtype=np.float64) for k, v in values.items()}
+            table[(policy, scenario)] = {k: (np.asarray(v, dtype=np.float64) if k != "termination" else list(v))
+                                         for k, v in values.items()}
     return table
 
 
@@ -169,7 +202,11 @@ def suite_aggregates(suite_result: Mapping[str, Any], reps: int = REPS, seed: in
             unit, scores = "episodes", per_episode[0]
         else:
             unit, scores = "seeds", np.stack([e.mean(axis=0) for e in per_episode])
-        stats = interval_estimates(scores, metrics, reps=reps, seed=seed)
+        stats = interval_estimates(scores, metrics, ("mean",), reps=reps, seed=seed)
+        head = [metrics.index(k) for k in HEADLINE_METRICS]
+        for k, more in interval_estimates(scores[:, head], list(HEADLINE_METRICS), ("median", "iqm"), reps=reps,
+                                          seed=seed).items():
+            stats[k].update(more)
         groups.append({"group": group, "scenario": scenario, "members": policies, "unit": unit,
                        "n": int(scores.shape[0]), "episodes": int(per_episode[0].shape[0]), "stats": stats})
         if group == reference or (reference, scenario) not in members:
@@ -285,9 +322,13 @@ def plot_profiles(suite_result: Mapping[str, Any], out_dir: Path, scenarios: Ite
             data = {g: np.stack([transform(episodes[(p, scenario)][metric]) for p in sorted(members[(g, scenario)])])
                     for g in here}  # (runs, episodes)
             values = np.concatenate([d.reshape(-1) for d in data.values()])
-            lo, hi = np.quantile(values, [0.0, 1.0])
-            pad = 0.05 * (hi - lo if hi > lo else 1.0)
-            taus = np.linspace(lo - pad, hi + pad, 201)
+            lo, hi = float(values.min()), float(values.max())
+            log_scale = metric == "rmse" and lo > 0 and hi > 5 * np.median(values)
+            if log_scale:
+                taus = np.geomspace(lo / 1.1, hi * 1.1, 201)
+            else:
+                pad = 0.05 * (hi - lo if hi > lo else 1.0)
+                taus = np.linspace(lo - pad, hi + pad, 201)
             with _seeded(seed):
                 profiles, cis = library.create_performance_profile(
                     data, taus, custom_profile_func=func, task_bootstrap=True, reps=reps)
@@ -296,7 +337,7 @@ def plot_profiles(suite_result: Mapping[str, Any], out_dir: Path, scenarios: Ite
                 ylabel="fraction of episodes " + ("with RMSE < τ" if metric == "rmse" else "with score > τ"),
                 labelsize="medium", ticklabelsize="small")
             ax.set_title(f"{scenario}: {'RMSE' if metric == 'rmse' else 'normalised return'}", fontsize="medium")
-            if metric == "rmse" and values.max() > 5 * np.median(values):
+            if log_scale:
                 ax.set_xscale("log")
         handles = [plt.Line2D([0], [0], color=colors[g], lw=2) for g in here]
         labels = [f"{g} ({len(members[(g, scenario)])} {'run' if len(members[(g, scenario)]) == 1 else 'seeds'})"
@@ -322,13 +363,13 @@ def plot_profiles(suite_result: Mapping[str, Any], out_dir: Path, scenarios: Ite
                                 for p in runs])  # (runs, scenarios)
         taus = np.linspace(0.0, 1.0, 201)
         with _seeded(seed):
-            profiles, cis = library.create_performance_profile(data, taus, reps=reps)
+            profiles, cis = library.create_performance_profile(data, taus, custom_profile_func=above, reps=reps)
         fig, ax = plt.subplots(figsize=(8, 4.8))
         plot_utils.plot_performance_profiles(
             profiles, taus, performance_profile_cis=cis, ax=ax, colors=colors,
             xlabel="normalised return τ (mean return / episode steps)",
             ylabel="fraction of (run, scenario) with score > τ", labelsize="medium", ticklabelsize="small")
-        ax.set_xlim(0.5, 1.0)
+        ax.set_xlim(max(0.0, min(float(d.min()) for d in data.values()) - 0.02), 1.0)
         ax.legend([plt.Line2D([0], [0], color=colors[g], lw=2) for g in data],
                   [f"{g} ({data[g].shape[0]} {'run' if data[g].shape[0] == 1 else 'seeds'})" for g in data],
                   fontsize="small", loc="lower left")

@@ -330,6 +330,33 @@ def evaluate(policies: Sequence[LoadedPolicy], scenarios: Sequence[Scenario], ep
     Returns a JSON-able dict with per-episode rows, per-(policy, scenario) summaries, and
     per-(group, scenario) mean ± std over the group's members (e.g. training seeds) of their
     per-policy means."""
+    with _torch_threads(1):  # small MLPs on a shared machine: more threads only contend
+        return _evaluate(policies, scenarios, episodes, log, batched)
+
+
+class _torch_threads:
+    """Context manager: torch's intra-op threads set to ``n`` if torch is already imported."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.saved = n, None
+
+    def __enter__(self):
+        import sys
+
+        torch = sys.modules.get("torch")
+        if torch is not None:
+            self.saved = torch.get_num_threads()
+            torch.set_num_threads(self.n)
+        return self
+
+    def __exit__(self, *exc):
+        import sys
+
+        if self.saved is not None:
+            sys.modules["torch"].set_num_threads(self.saved)
+
+
+def _evaluate(policies, scenarios, episodes, log, batched) -> dict:
     rows, summaries, skipped = [], [], []
     episode_metrics_: dict[str, dict[str, dict[str, list]]] = {}
     for policy in policies:

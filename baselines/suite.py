@@ -10,6 +10,13 @@ stable window, computed from the lag quintic (E7) by
 :func:`slungload_gym.analysis.critical_attitude_gain` on first use (never hard-coded): the paper's
 controller is stable there, but barely damped.
 
+Seeds: scenario k of the suite (hover, hover-lag, unknown-mass, square, impulse, battery-drain,
+circle) resets its :data:`EPISODES` = 100 episodes with seeds (k + 1)·100 000 + 0 … 99, all ≥
+:data:`HELD_OUT_SEED_MIN`, so they are disjoint from every training seed ([0, 10 000)) and validation
+seed (10 000 + training seed, [10 000, 20 000)) of ``slungload train`` / ``slungload sweep``. ``square`` and
+``circle`` start at rest on the reference (their tasks have no random start), so their 100
+episodes are identical for a deterministic policy.
+
 ``unknown-mass`` samples the true load mass in (0.05, 0.40) kg while the controller (and the
 action box) assume m̂ = 0.145 kg. By E8 the integral can only absorb g|m − m̂|/(M + m̂) < σ_i,z,
 i.e. |m − m̂| ≲ 0.08 kg; for heavier loads the reference settles low and ξ winds up.
@@ -26,7 +33,7 @@ from slungload_gym.control import PaperGains
 from slungload_gym.dynamics import SlungLoadParams
 
 __all__ = ["Scenario", "SUITE", "get_scenario", "hover_lag_attitude_gain", "HOVER_LAG_FACTOR",
-           "scenario_names"]
+           "scenario_names", "EPISODES", "HELD_OUT_SEED_MIN", "TRAINING_SEED_RANGE", "VALIDATION_SEED_RANGE"]
 
 HOVER_LAG_FACTOR = 1.15
 UNKNOWN_MASS_RANGE = (0.05, 0.40)
@@ -98,6 +105,17 @@ class Scenario:
         return len(self.seeds) * self.episodes
 
 
+#: Held-out evaluation episodes per scenario (one seeded reset each).
+EPISODES = 100
+#: Every suite seed is ≥ this. ``slungload train --seed s`` seeds the training env's generator(s)
+#: s … s + n_envs − 1 and the validation env (EvalCallback; ``slungload sweep`` likewise)
+#: 10 000 + s, so any training seed s + n_envs ≤ 10 000 keeps both below 20 000.
+HELD_OUT_SEED_MIN = 100_000
+#: The seed ranges of the training side (half-open): training envs, validation envs.
+TRAINING_SEED_RANGE = (0, 10_000)
+VALIDATION_SEED_RANGE = (10_000, 20_000)
+
+
 def _seeds(base: int, count: int) -> tuple[int, ...]:
     return tuple(range(base, base + count))
 
@@ -108,30 +126,30 @@ CIRCLE = "slungload_gym/SlungLoadCircle-v1"
 
 SUITE: dict[str, Scenario] = {
     s.name: s for s in (
-        Scenario("hover", HOVER, {}, _seeds(10_000, 10), 1,
+        Scenario("hover", HOVER, {}, _seeds(100_000, EPISODES), 1,
                  "hover at (0,0,0.5) from a random 0.5 m offset and 0.3 rad swing, instant thrust (5)"),
-        Scenario("hover-lag", HOVER, {}, _seeds(20_000, 10), 1,
+        Scenario("hover-lag", HOVER, {}, _seeds(200_000, EPISODES), 1,
                  f"hover with the attitude loop (21), k̄ = {HOVER_LAG_FACTOR}× the reference's critical gain",
                  lazy_kwargs={"attitude_gain": hover_lag_attitude_gain}),
         Scenario("unknown-mass", HOVER,
                  {"load_mass": UNKNOWN_MASS_RANGE, "nominal_params": SlungLoadParams()},
-                 _seeds(30_000, 10), 1,
+                 _seeds(300_000, EPISODES), 1,
                  "hover with true load mass ~ U(0.05, 0.40) kg, controller assumes 0.145 kg (E8)"),
-        Scenario("square", SQUARE, {}, _seeds(40_000, 2), 1,
+        Scenario("square", SQUARE, {}, _seeds(400_000, EPISODES), 1,
                  "Fig. 6 square of waypoints, 10 s each (60 s)", success_threshold=0.1),
         Scenario("impulse", HOVER,
                  {"impulses": ({"time": 8.0, "body": "load", "delta_velocity": (1.0, 0.0, 0.0)},
                                {"time": 18.0, "body": "load", "delta_velocity": (0.0, 1.0, 0.0)},
                                {"time": 28.0, "body": "quad", "delta_velocity": (1.0, 0.0, 0.0)}),
                   "max_episode_steps": 2000},
-                 _seeds(50_000, 3), 1,
+                 _seeds(500_000, EPISODES), 1,
                  "Fig. 5 kicks: load x at 8 s, load y at 18 s, quad x at 28 s (1 m/s each), 40 s"),
         Scenario("battery-drain", HOVER, {"battery_drain_rate": 0.0015, "max_episode_steps": 1500},
-                 _seeds(60_000, 3), 1,
+                 _seeds(600_000, EPISODES), 1,
                  "hover for 30 s while thrust efficiency decays as exp(−0.0015 t) (4.4 % at 30 s, inside the integral's reach)",
                  # the integral follows the ramp-like thrust loss with a lag: e_z ≈ g·rate/k_i,z ≈ 0.06 m
                  success_threshold=0.15),
-        Scenario("circle", CIRCLE, {}, _seeds(70_000, 2), 1,
+        Scenario("circle", CIRCLE, {}, _seeds(700_000, EPISODES), 1,
                  "track a 1 m radius circle at 0.5 m height (position and velocity reference)",
                  success_threshold=0.3),
     )

@@ -117,3 +117,169 @@ def test_evaluate_cli_writes_outputs(tmp_path, capsys):
     assert "| hover | reference |" in capsys.readouterr().out
     assert main(["--policy", "reference", "--suite", "nope", "--out", str(tmp_path)]) == 2
     assert main(["--policy", str(tmp_path / "missing.zip"), "--suite", "hover", "--out", str(tmp_path)]) == 2
+
+
+# --- held-out seeds, batched evaluation, confidence intervals (issue 12) ----------------------------
+
+from pathlib import Path  # noqa: E402
+
+from slungload_baselines.evaluate import LoadedPolicy, evaluate_scenario_batched  # noqa: E402
+from slungload_baselines.suite import (EPISODES, HELD_OUT_SEED_MIN, TRAINING_SEED_RANGE,  # noqa: E402
+                                       VALIDATION_SEED_RANGE)
+
+CHECKPOINTS = Path(__file__).resolve().parents[1] / "baselines" / "checkpoints"
+
+
+def test_suite_seeds_are_held_out_from_training_and_validation():
+    assert EPISODES >= 100
+    for scenario in SUITE.values():
+        assert scenario.num_episodes >= 100
+        assert min(scenario.seeds) >= HELD_OUT_SEED_MIN
+    assert TRAINING_SEED_RANGE[1] <= VALIDATION_SEED_RANGE[0] and VALIDATION_SEED_RANGE[1] <= HELD_OUT_SEED_MIN
+    from slungload_train.ship import check_seed_ranges, seed_ranges
+
+    sidecars = sorted(CHECKPOINTS.glob("*.json"))
+    suite_seeds = {s for sc in SUITE.values() for s in sc.seeds}
+    for side in sidecars:
+        meta = json.loads(side.read_text())
+        if "seed" not in meta:  # results.json, suite_results.json, aggregates.json
+            continue
+        check_seed_ranges(meta)
+        used = seed_ranges(meta)
+        for low, high in used.values():
+            assert not suite_seeds & set(range(low, high + 1)), side.name
+    # the training CLI's validation env: seed + 10 000 (train/train.py, train/sweep.py)
+    train_src = (Path(__file__).resolve().parents[1] / "train" / "train.py").read_text()
+    assert "eval_env.seed(args.seed + 10_000)" in train_src
+
+
+def _assert_same_episodes(sequential, batched, return_rel=1e-12, rel=0.0):
+    assert [s for s, _ in sequential] == [s for s, _ in batched]
+    for (seed, a), (_, b) in zip(sequential, batched):
+        da, db = a.as_dict(), b.as_dict()
+        for key in da:
+            if key == "termination":
+                assert da[key] == db[key], (seed, key)
+            elif key == "episode_return" or rel:
+                assert db[key] == pytest.approx(da[key], rel=max(rel, return_rel) if key == "episode_return" else rel,
+                                                abs=1e-12), (seed, key)
+            else:
+                assert da[key] == db[key], (seed, key, da[key], db[key])
+
+
+@pytest.mark.parametrize("name", list(SUITE))
+def test_batched_evaluation_equals_sequential_for_the_reference(name):
+    """Same episodes, bit-identical metrics (the return to 1e-12: the vector env's reward uses numpy's
+    exp, the single env's math.exp)."""
+    episodes = 2 if name in ("square", "impulse") else 4
+    policy = load_policy("reference")
+    _assert_same_episodes(evaluate_scenario(policy, SUITE[name], episodes),
+                          evaluate_scenario_batched(policy, SUITE[name], episodes))
+
+
+class _ElementwisePolicy:
+    """An SB3-like deterministic policy with no reductions over a row (so a batch computes exactly
+    what single rows do): a = tanh(−0.8 e_p − 0.3 e_v + 0.5 · last three features)."""
+
+    def __init__(self, dim):
+        import gymnasium as gym
+
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        o = np.asarray(obs, dtype=np.float64)
+        return np.tanh(-0.8 * o[..., 0:3] - 0.3 * o[..., 3:6] + 0.5 * o[..., -3:]).astype(np.float32), None
+
+
+@pytest.mark.parametrize("name", ["hover-lag", "unknown-mass", "impulse"])
+@pytest.mark.parametrize("residual", [True, False])
+def test_batched_evaluation_equals_sequential_for_a_model(name, residual):
+    """The SB3 path (plain and residual: ResidualPaperControlWrapper vs its vector counterpart with the
+    sidecar's wrapper kwargs) gives the same per-episode metrics."""
+    dim = SUITE[name].make_env().observation_space.shape[0] + (4 if residual else 0)
+    policy = LoadedPolicy(label="stub", kind="sb3", model=_ElementwisePolicy(dim),
+                          meta={"residual": residual, "wrapper_kwargs": {"residual_bound": 2.0,
+                                                                         "augment_observation": True}})
+    episodes = 2 if name == "impulse" else 5
+    _assert_same_episodes(evaluate_scenario(policy, SUITE[name], episodes),
+                          evaluate_scenario_batched(policy, SUITE[name], episodes, batch_size=3))
+
+
+def test_batched_evaluation_of_a_shipped_checkpoint_matches_sequential():
+    """A real SB3 network: float32 matmuls round differently for 1 and N rows (MKL), so the metrics
+    agree to ~1e-7 relative rather than bit for bit."""
+    pytest.importorskip("stable_baselines3")
+    policy = load_policy(str(CHECKPOINTS / "ppo-residual_hover-lag_s0.zip"))
+    scenario = SUITE["hover-lag"]
+    _assert_same_episodes(evaluate_scenario(policy, scenario, 3), evaluate_scenario_batched(policy, scenario, 3),
+                          rel=1e-5)
+
+
+def test_batched_evaluation_on_chosen_seeds():
+    policy = load_policy("reference")
+    scenario = SUITE["hover"]
+    picked = [scenario.seeds[7], scenario.seeds[3]]
+    batched = evaluate_scenario_batched(policy, scenario, seeds=picked)
+    assert [s for s, _ in batched] == picked
+    full = dict(evaluate_scenario_batched(policy, scenario, 8))
+    for seed, m in batched:
+        assert m == full[seed]
+
+
+def test_evaluate_cli_reports_confidence_intervals_over_episodes(tmp_path, capsys):
+    pytest.importorskip("rliable")
+    assert main(["--policy", "reference", "--suite", "hover-lag", "--episodes", "20", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "CI over" in out and "over its episodes" in out
+    row = next(line for line in out.splitlines() if line.startswith("| hover-lag | reference | episodes | 20 |"))
+    cells = row.strip("|").split("|")
+    point, low, high = (float(v) for v in cells[5].replace("[", " ").replace("]", " ").replace(",", " ").split())
+    assert low < point < high  # the RMSE column: a real interval
+
+
+def _synthetic_suite(rng):
+    episodes = 100
+    ref = {"rmse": rng.uniform(0.15, 0.35, episodes), "success": (rng.uniform(size=episodes) < 0.5).astype(float)}
+    result = {"summaries": [{"policy": "reference", "group": "reference", "scenario": "hover-lag"}],
+              "episode_metrics": {}, "scenarios": {}}
+    members = {}
+    for j, shift in enumerate((0.70, 0.72, 0.75)):
+        members[f"algo_s{j}"] = {"rmse": ref["rmse"] * shift, "success": np.ones(episodes)}
+        result["summaries"].append({"policy": f"algo_s{j}", "group": "algo", "scenario": "hover-lag"})
+    for name, values in {"reference": ref, **members}.items():
+        row = {k: rng.uniform(0, 1, episodes) for k in ("final_error", "settling_time", "effort")}
+        row.update(values)
+        row["episode_return"] = 500 - 100 * row["rmse"]
+        result["episode_metrics"].setdefault(name, {})["hover-lag"] = {k: list(v) for k, v in row.items()}
+    return result, ref, members
+
+
+def test_suite_aggregates_with_rliable():
+    pytest.importorskip("rliable")
+    from slungload_baselines.aggregate import suite_aggregates
+
+    result, ref, members = _synthetic_suite(np.random.default_rng(3))
+    state = np.random.get_state()
+    first = suite_aggregates(result, reps=300)
+    assert json.dumps(first) == json.dumps(suite_aggregates(result, reps=300))  # seeded: reproducible
+    assert all(a == b for a, b in zip(state[1], np.random.get_state()[1]))  # the global generator is restored
+    groups = {g["group"]: g for g in first["groups"]}
+    assert groups["reference"]["unit"] == "episodes" and groups["reference"]["n"] == 100
+    assert groups["algo"]["unit"] == "seeds" and groups["algo"]["n"] == 3
+    for g in groups.values():
+        for metric in ("episode_return", "rmse", "success"):
+            for stat in ("mean", "median", "iqm"):
+                point, low, high = g["stats"][metric][stat]
+                assert low <= point + 1e-12 and point <= high + 1e-12, (g["group"], metric, stat)
+    point, low, high = groups["reference"]["stats"]["rmse"]["mean"]
+    assert point == pytest.approx(ref["rmse"].mean()) and high - low > 0.01
+    seed_means = [members[f"algo_s{j}"]["rmse"].mean() for j in range(3)]
+    assert groups["algo"]["stats"]["rmse"]["mean"][0] == pytest.approx(np.mean(seed_means))
+    assert groups["algo"]["stats"]["rmse"]["median"][0] == pytest.approx(np.median(seed_means))
+    [comp] = first["comparisons"]
+    assert comp["improvement"]["rmse"][0] == 1.0  # every seed's RMSE is below the reference's
+    reduction = comp["rmse_reduction"]
+    assert reduction["over_seeds"]["mean"][0] == pytest.approx(1 - np.mean([0.70, 0.72, 0.75]))
+    low, high = reduction["over_seeds"]["mean"][1:]
+    assert 1 - 0.75 - 1e-9 <= low <= high <= 1 - 0.70 + 1e-9  # a bootstrap over the three seeds
+    assert reduction["over_episodes"][0] == pytest.approx(1 - np.mean([0.70, 0.72, 0.75]))

@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
-from slungload_baselines.evaluate import evaluate_scenario, load_policy  # noqa: E402
+from slungload_baselines.evaluate import evaluate_scenario, evaluate_scenario_batched, load_policy  # noqa: E402
 from slungload_baselines.suite import get_scenario  # noqa: E402
 from slungload_gym.wrappers import ResidualPaperControlWrapper  # noqa: E402
 from slungload_train.train import load_hyperparams, main  # noqa: E402
@@ -65,12 +65,25 @@ def _shipped():
     return json.loads(RESULTS.read_text())["checkpoints"]
 
 
+SUBSET = 10  # episodes re-evaluated per checkpoint: every 10th of the 100 documented ones
+
+
 @pytest.mark.parametrize("entry", _shipped(), ids=lambda e: e["file"])
 def test_shipped_checkpoint_reproduces_documented_metrics(entry):
-    policy = load_policy(str(CHECKPOINTS / entry["file"]))
+    """A subset of the held-out episodes, re-run batched, reproduces the stored per-episode values;
+    the documented means are the means of all stored episodes (the full numbers: docs/results.md)."""
     scenario = get_scenario(entry["scenario"])
-    results = evaluate_scenario(policy, scenario)
-    assert [seed for seed, _ in results] == entry["seeds"]
+    assert entry["seeds"] == list(scenario.seeds) and len(entry["seeds"]) >= 100
     for key, documented in entry["metrics"].items():
-        got = sum(getattr(m, key) for _, m in results) / len(results)
-        assert got == pytest.approx(documented, rel=1e-4, abs=1e-4), key
+        assert len(entry["episodes"][key]) == len(entry["seeds"])
+        assert sum(entry["episodes"][key]) / len(entry["seeds"]) == pytest.approx(documented, rel=1e-12), key
+    policy = load_policy(str(CHECKPOINTS / entry["file"]))
+    step = len(entry["seeds"]) // SUBSET
+    picked = entry["seeds"][::step][:SUBSET]
+    results = evaluate_scenario_batched(policy, scenario, seeds=picked)
+    assert [seed for seed, _ in results] == picked
+    for k, (_, metrics) in enumerate(results):
+        index = k * step
+        for key in entry["metrics"]:
+            assert getattr(metrics, key) == pytest.approx(entry["episodes"][key][index], rel=1e-4, abs=1e-4), \
+                (entry["seeds"][index], key)
