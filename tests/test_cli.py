@@ -180,7 +180,7 @@ def test_demo_says_when_the_attitude_loop_is_off(capsys, tmp_path):
 # --- bench's row label -----------------------------------------------------------------------------------------
 
 def test_bench_labels_the_measured_env_by_its_id():
-    from slungload_baselines import bench
+    from slungload_benchmarks import bench
 
     entry = {"best": 1000.0, "median": 900.0}
     results = {

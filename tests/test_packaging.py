@@ -25,12 +25,12 @@ def test_wheel_top_level_names_are_the_projects_own(wheel):
     names = wheel.namelist()
     top = {name.split("/")[0] for name in names}
     dist_info = {t for t in top if t.endswith(".dist-info")}
-    assert top - dist_info == {"slungload_gym", "slungload_baselines", "slungload_train"}
+    assert top - dist_info == {"slungload_gym", "slungload_baselines", "slungload_train", "slungload_benchmarks"}
     # No generic top-level module (another PyPI project already installs ``baselines``).
     assert not top & {"baselines", "train", "tests", "benchmarks"}
     (info,) = dist_info
     top_level = wheel.read(f"{info}/top_level.txt").decode().split() if f"{info}/top_level.txt" in names else []
-    assert set(top_level) <= {"slungload_gym", "slungload_baselines", "slungload_train"}
+    assert set(top_level) <= {"slungload_gym", "slungload_baselines", "slungload_train", "slungload_benchmarks"}
 
 
 def test_wheel_carries_checkpoints_and_hyperparameters(wheel):
@@ -39,3 +39,4 @@ def test_wheel_carries_checkpoints_and_hyperparameters(wheel):
     assert any(n.startswith("slungload_baselines/checkpoints/") and n.endswith(".zip") for n in names)
     assert any(n.startswith("slungload_train/hyperparams/") and n.endswith(".yml") for n in names)
     assert "slungload_gym/py.typed" in names
+    assert "slungload_gym/analysis/attitude_gain.py" in names and "slungload_benchmarks/bench.py" in names

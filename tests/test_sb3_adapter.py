@@ -328,7 +328,7 @@ def test_bench_quick_smoke(tmp_path):
     """`slungload bench --quick` runs end to end and writes consistent JSON + markdown (no timing asserts)."""
     import json
 
-    from slungload_baselines import bench
+    from slungload_benchmarks import bench
 
     env_id = "slungload_gym/SlungLoad-v1" if _slungload_available() else "Pendulum-v1"
     out = tmp_path / "bench"

@@ -272,7 +272,7 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.utils import set_random_seed
 
-    from slungload_baselines.bench import cpu_model
+    from slungload_baselines.machine import cpu_model
     from slungload_baselines.evaluate import _algo_class
     from slungload_baselines.suite import get_scenario
 

@@ -41,6 +41,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import slungload_gym  # noqa: F401  (registers the slungload_gym/* ids)
+from slungload_baselines.machine import cpu_model
 from slungload_gym.cli import HelpFormatter, non_negative_int, positive_float, positive_int, registered_env_id
 
 OUR_ID = "slungload_gym/SlungLoad-v1"
@@ -371,17 +372,6 @@ def run_profiles(env_id: str, out: Path, seed: int, num_envs: int) -> dict[str, 
 
 
 # --- report -----------------------------------------------------------------------------------------
-
-def cpu_model() -> str:
-    """The CPU's model name (Linux /proc/cpuinfo), else platform.processor(), else "unknown"."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
 
 def machine_info() -> dict[str, Any]:
     cpu = cpu_model()
