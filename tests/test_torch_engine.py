@@ -298,3 +298,14 @@ def test_closed_loop_jacobian_by_autograd_matches_finite_differences(attitude_ga
         assert np.abs(ev_ad[:, None] - ev_fd[None, :]).min(axis=1).max() < 1e-7
     with pytest.raises(ValueError, match="method"):
         closed_loop_jacobian(method="spline")
+
+
+def test_compile_without_a_cpp_compiler_warns_and_runs_eager(monkeypatch):
+    import slungload_gym.torch_env as torch_env
+
+    monkeypatch.setattr(torch_env.shutil, "which", lambda name: None)
+    with pytest.warns(RuntimeWarning, match="C\\+\\+ compiler"):
+        env = TorchSlungLoadVectorEnv(2, compile=True)
+    assert not env.compiled
+    env.reset(seed=0)
+    env.step(torch.zeros(2, 3))
