@@ -283,3 +283,58 @@ def test_suite_aggregates_with_rliable():
     low, high = reduction["over_seeds"]["mean"][1:]
     assert 1 - 0.75 - 1e-9 <= low <= high <= 1 - 0.70 + 1e-9  # a bootstrap over the three seeds
     assert reduction["over_episodes"][0] == pytest.approx(1 - np.mean([0.70, 0.72, 0.75]))
+
+
+def test_iqm_equals_rliables():
+    pytest.importorskip("rliable")
+    from rliable import metrics as rly_metrics
+
+    from slungload_baselines.aggregate import _iqm
+
+    rng = np.random.default_rng(1)
+    for n in (1, 3, 4, 5, 7, 100):
+        x = rng.normal(size=(n, 1))
+        assert _iqm(x) == pytest.approx(float(rly_metrics.aggregate_iqm(x)), rel=1e-12, abs=1e-15)
+
+
+def test_published_tables_match_the_stored_results():
+    """The README's generated table is what ship --tables makes of the committed JSON."""
+    from slungload_train.ship import BEGIN, END, readme_table
+
+    aggregates = json.loads((CHECKPOINTS / "aggregates.json").read_text())
+    checkpoints = json.loads((CHECKPOINTS / "results.json").read_text())["checkpoints"]
+    readme = (CHECKPOINTS.parents[1] / "README.md").read_text()
+    block = readme.split(BEGIN.format(name="readme"))[1].split(END.format(name="readme"))[0].strip()
+    assert block == readme_table(aggregates, checkpoints).strip()
+    suite_result = json.loads((CHECKPOINTS / "suite_results.json").read_text())
+    for policy, by_scenario in suite_result["episode_metrics"].items():
+        for scenario, values in by_scenario.items():
+            assert len(values["rmse"]) == SUITE[scenario].num_episodes >= 100, (policy, scenario)
+
+
+def test_ship_tables_regenerates_docs_blocks(tmp_path):
+    pytest.importorskip("rliable")
+    pytest.importorskip("matplotlib")
+    import shutil
+
+    from slungload_train.ship import BEGIN, END, tables
+
+    dest = tmp_path / "checkpoints"
+    dest.mkdir()
+    for name in ("suite_results.json", "results.json"):
+        shutil.copy(CHECKPOINTS / name, dest / name)
+    docs = {}
+    for name in ("readme", "results"):
+        docs[name] = tmp_path / f"{name}.md"
+        docs[name].write_text(f"intro\n{BEGIN.format(name=name)}\nold\n{END.format(name=name)}\noutro\n")
+    aggregates = tables(dest, readme=docs["readme"], results_md=docs["results"], figures_dir=tmp_path / "figures",
+                        reps=50)
+    assert (dest / "aggregates.json").exists() and aggregates["reps"] == 50
+    for name, text in ((n, p.read_text()) for n, p in docs.items()):
+        assert text.startswith("intro\n") and text.endswith("outro\n") and "\nold\n" not in text
+    assert "| hover-lag | ppo-residual_hover-lag | 3 seeds |" in docs["readme"].read_text()
+    results = docs["results"].read_text()
+    assert "### Performance profiles" in results and "IQM" in results
+    for png in ("profile_hover-lag.png", "profile_unknown-mass.png", "profile_suite.png"):
+        assert (tmp_path / "figures" / png).stat().st_size > 10_000
+        assert f"]({(tmp_path / 'figures' / png).as_posix()})" in results or f"figures/{png}" in results

@@ -288,10 +288,15 @@ def results_tables(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any
             lines.append("\nTerminated episodes (all seeds): " + ", ".join(
                 f"{g} {n}× {name}" for (g, name), n in sorted(terminations.items())) + ".")
         lines.append("")
-    skipped = sorted({(s["policy"].rsplit("_s", 1)[0], s["scenario"]) for s in suite_result.get("skipped", [])})
+    group_of = {s["policy"]: s["group"] for s in suite_result["summaries"]}
+    skipped = defaultdict(set)
+    for s in suite_result.get("skipped", []):
+        skipped[group_of.get(s["policy"], s["policy"].rsplit("_s", 1)[0])].add(s["scenario"])
     if skipped:
-        lines.append("Not evaluated (observation size differs: lag-trained agents need the attitude loop): "
-                     + ", ".join(f"{g} on {sc}" for g, sc in skipped) + ".\n")
+        lines.append("Not evaluated (the observation sizes differ: the hover-lag agents observe the thrust "
+                     "direction r, the others do not): " + "; ".join(
+                         f"{g} on {', '.join(sc for sc in SUITE if sc in scs)}" for g, scs in sorted(skipped.items()))
+                     + ".\n")
     lines.append("### Training runs\n")
     lines.append("| checkpoint | scenario | steps | wall time [s] | steps/s |")
     lines.append("|---|---|---|---|---|")
