@@ -8,8 +8,15 @@ residual model is evaluated inside the same :class:`~slungload_gym.wrappers.Resi
 automatically. Without a sidecar the algorithm is read from the zip and a residual model is
 recognised by its observation size (base + 4).
 
-Each scenario runs its fixed seeds (``env.reset(seed=s)``, then ``episodes − 1`` unseeded resets);
-``--episodes N`` instead uses N seeds ``seeds[0], seeds[0]+1, …`` with one episode each.
+Each scenario runs its fixed held-out seeds (``baselines/suite.py``: 100 per scenario, ≥ 100 000,
+disjoint from training and validation seeds; ``env.reset(seed=s)``, then ``episodes − 1``
+unseeded resets); ``--episodes N`` instead uses N seeds ``seeds[0], seeds[0]+1, …`` with one
+episode each. By default all episodes of a scenario run at once on the native vector env
+(:func:`evaluate_scenario_batched`: the same initial conditions as the sequential loop, passed
+as reset options; SAME_STEP autoreset; residual models in
+:class:`~slungload_gym.wrappers.ResidualPaperControlVectorWrapper`); ``--sequential`` runs the
+single-env loop (:func:`evaluate_scenario`). Prints means with 95 % bootstrap CIs (rliable,
+:mod:`baselines.aggregate`): over the episodes for a single policy, over the members for a group.
 Writes ``episodes.csv`` (one row per episode), ``summary.csv`` and ``summary.json`` into ``--out``.
 Metric definitions: :mod:`baselines.metrics`.
 """
