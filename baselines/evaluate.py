@@ -273,7 +273,7 @@ def _run_batch(policy: LoadedPolicy, scenario: Scenario, starts: list[dict], mod
                                    "load_mass": np.array([s["load_mass"] for s in starts])}
         if starts[0]["attitude_gain"] is not None:
             options["attitude_gain"] = np.array([s["attitude_gain"] for s in starts])
-        task = base._cfg.task
+        task = base.task
         if task.supports_target:
             options["target"] = np.stack([s["task_params"][:3] for s in starts])
         obs, _ = env.reset(options=options)
