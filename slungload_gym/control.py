@@ -11,6 +11,11 @@ Errata applied (see ``docs/ERRATA.md``):
 The horizontal channels of (14) feed back the *quad* position and velocity, the vertical
 channel the *load*'s. Both come from the observation: ``P − p_ref = e_p + L̂·n`` and
 ``V − v_ref = e_v + (V − v)``, with L̂ the controller's nominal cable length.
+
+:meth:`PaperController.force` and :meth:`PaperController.integral_rate` are written once over
+an Array API namespace: numbers, lists and numpy arrays run on numpy (float64), any other array
+(torch tensors, through ``array_api_compat``) on its own namespace, dtype and device, and keeps
+its autograd graph (the differentiable trainer of ``slungload_train.apg`` uses the same law).
 """
 
 from __future__ import annotations
@@ -21,9 +26,21 @@ from typing import Any
 
 import numpy as np
 
-from .dynamics import SlungLoadParams, _number, saturation
+from ._validate import number as _number
+from .dynamics import SlungLoadParams, saturation
 
 __all__ = ["PaperGains", "PaperController"]
+
+
+def _arrays(*values: Any) -> tuple[Any, list]:
+    """(namespace, arrays): numpy and float64 arrays for numbers, lists and numpy arrays; the
+    inputs themselves and their Array API namespace when any is another array type (torch)."""
+    foreign = [v for v in values if not isinstance(v, (int, float, list, tuple, np.ndarray, np.generic))]
+    if not foreign:
+        return np, [np.asarray(v, dtype=np.float64) for v in values]
+    import array_api_compat
+
+    return array_api_compat.array_namespace(*foreign), list(values)
 
 
 @dataclass(frozen=True)
@@ -123,11 +140,8 @@ class PaperController:
             integral: ξ, (...) [m·s].
         """
         gains = self.gains
-        e_p = np.asarray(load_position_error, dtype=np.float64)
-        e_v = np.asarray(load_velocity_error, dtype=np.float64)
-        n = np.asarray(cable_direction, dtype=np.float64)
-        w = np.asarray(relative_velocity, dtype=np.float64)
-        xi = np.asarray(integral, dtype=np.float64)
+        xp, (e_p, e_v, n, w, xi) = _arrays(load_position_error, load_velocity_error, cable_direction,
+                                            relative_velocity, integral)
         # Horizontal channels feed back the quad: P − p_ref = e_p + L̂ n, V − v_ref = e_v + (V − v).
         quad_pos = e_p[..., :2] + self.cable_length * n[..., :2]
         quad_vel = e_v[..., :2] + w[..., :2]
@@ -135,17 +149,17 @@ class PaperController:
         horizontal = self.quad_mass * (u_h + self.cable_length * gains.k_theta * n[..., :2])  # (14), E4
         u_z = -gains.kp_z * saturation(e_p[..., 2], gains.sigma_p_z) - gains.kv_z * saturation(e_v[..., 2], gains.sigma_v_z)
         vertical = self.total_mass * (self.gravity + u_z + saturation(gains.ki_z * xi, gains.sigma_i_z))  # (14)+(15)
-        return np.concatenate([horizontal, vertical[..., None]], axis=-1)
+        return xp.concat([horizontal, vertical[..., None]], axis=-1)
 
     def integral_rate(self, load_position_error: Any, integral: Any = 0.0) -> np.ndarray:
         """ξ̇ = −(p_z − p_ref,z) (E6), with the optional anti-windup clamp; shape (...)."""
-        e_z = np.asarray(load_position_error, dtype=np.float64)[..., 2]
-        rate = -e_z
+        xp, (e_p, xi) = _arrays(load_position_error, integral)
+        rate = -e_p[..., 2]
         if self.anti_windup:
-            xi = np.asarray(integral, dtype=np.float64)
             limit = self.anti_windup_level * self.gains.sigma_i_z
-            saturated = np.abs(self.gains.ki_z * xi) >= limit
-            rate = np.where(saturated & (np.sign(rate) == np.sign(xi)), 0.0, rate)
+            xi = xi if hasattr(xi, "shape") else xp.zeros_like(rate) + xi  # a number ξ on another namespace
+            saturated = xp.abs(self.gains.ki_z * xi) >= limit
+            rate = xp.where(saturated & (xp.sign(rate) == xp.sign(xi)), xp.zeros_like(rate), rate)
         return rate
 
     def force_from_state(self, x: Any, target_position: Any = (0.0, 0.0, 0.0),
