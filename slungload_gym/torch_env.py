@@ -120,7 +120,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._renderer = None
         self._all_rows = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = False
-        self._kernel, self._refresh = self._step_kernel, self._refresh_kernel
+        self._kernel, self._refresh, self._reset_step = self._step_kernel, self._refresh_kernel, self._step_reset_kernel
         if compile:
             if self.device.type == "cpu" and not _have_cpp_compiler():
                 warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): "
@@ -128,6 +128,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             else:
                 self._kernel = torch.compile(self._step_kernel, dynamic=False)
                 self._refresh = torch.compile(self._refresh_kernel, dynamic=False)
+                self._reset_step = torch.compile(self._step_reset_kernel, dynamic=False)
                 self.compiled = True
 
     # -- conversion ------------------------------------------------------------------------------
@@ -343,6 +344,21 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         reward = torch.broadcast_to(result.reward, (n,)).to(self.dtype)
         return new_state, obs, reward, terminated, truncated, self._info_values(result, params)
 
+    def _step_reset_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
+                           old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor) -> tuple:
+        """NEXT_STEP's step when `rows` were just reset to fresh episodes: those rows report their
+        first observation (reward 0, flags False) and keep the fresh state; the others step. One
+        pure, compiled call."""
+        new_state, obs, reward, terminated, truncated, info = self._step_kernel(state, params, action, old_obs,
+                                                                              random_kicks)
+        obs, info = self._refresh_kernel(state, params, rows, obs, info)
+        keep = rows
+        new_state = EpisodeState(tuple(torch.where(keep, a, b) for a, b in zip(state.x, new_state.x)),
+                                 torch.where(keep, state.step, new_state.step),
+                                 torch.where(keep, state.impulse_pointer, new_state.impulse_pointer))
+        reward = torch.where(keep, torch.zeros_like(reward), reward)
+        return new_state, obs, reward, terminated & ~keep, truncated & ~keep, info
+
     def _refresh_kernel(self, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor, obs: torch.Tensor,
                         info: dict) -> tuple:
         """Observation and info of the fresh episodes in `rows`, merged into obs and info (pure;
@@ -382,15 +398,16 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             random_kicks = (self._tensor(kicked, torch.bool), tuple(self._tensor(c) for c in load_dv.T),
                             tuple(self._tensor(c) for c in quad_dv.T))
         with self._grad_context():
-            self._state, obs, reward, terminated, truncated, info = self._kernel(
-                self._state, self._params, a, self._obs, random_kicks)
-            done = terminated | truncated
             if mode == AutoresetMode.NEXT_STEP and any_pending:
-                # The sub-envs that ended at the previous step start their next episode now.
+                # The sub-envs that ended at the previous step start their next episode now (drawn
+                # after this period's random kicks, as the numpy engine draws them).
                 self._reset_rows(pending.cpu().numpy(), {})
-                obs, info = self._refresh(self._state, self._params, pending, obs, info)
-                reward = torch.where(pending, torch.zeros_like(reward), reward)
-                terminated, truncated, done = terminated & ~pending, truncated & ~pending, done & ~pending
+                self._state, obs, reward, terminated, truncated, info = self._reset_step(
+                    self._state, self._params, a, self._obs, random_kicks, pending)
+            else:
+                self._state, obs, reward, terminated, truncated, info = self._kernel(
+                    self._state, self._params, a, self._obs, random_kicks)
+            done = terminated | truncated
             final = None
             if mode != AutoresetMode.SAME_STEP:
                 self._needs_reset = done
