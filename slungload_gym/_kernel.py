@@ -35,10 +35,11 @@ def cable_law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L):
 
         d̈ = q − c·n,   c = qᵀn + |w|²/L,   and the tension is T = μ·c, μ = M m/(M + m).
 
-    Returns (n, c) as (nx, ny, nz, c).
+    Returns (d̈, n, c) as (ax, ay, az, nx, ny, nz, c).
     """
     nx, ny, nz = dx * inv_L, dy * inv_L, dz * inv_L
-    return nx, ny, nz, qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+    c = qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+    return qx - c * nx, qy - c * ny, qz - c * nz, nx, ny, nz, c
 
 
 def tension_components(s: Sequence[Any], u: Sequence[Any], f_load: Sequence[Any] | None,
@@ -52,7 +53,7 @@ def tension_components(s: Sequence[Any], u: Sequence[Any], f_load: Sequence[Any]
         qx, qy, qz = u[0] / M, u[1] / M, u[2] / M
     else:
         qx, qy, qz = u[0] / M - f_load[0] / m, u[1] / M - f_load[1] / m, u[2] / M - f_load[2] / m
-    nx, ny, nz, c = cable_law(qx, qy, qz, s[6] - s[0], s[7] - s[1], s[8] - s[2], s[9] - s[3], s[10] - s[4],
+    _, _, _, nx, ny, nz, c = cable_law(qx, qy, qz, s[6] - s[0], s[7] - s[1], s[8] - s[2], s[9] - s[3], s[10] - s[4],
                                s[11] - s[5], 1.0 / L)
     return nx, ny, nz, (M * m / (M + m)) * c
 
@@ -215,18 +216,17 @@ def advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, pr
     h = dt / substeps
     half, sixth = 0.5 * h, h / 6.0
 
-    def acc(dx, dy, dz, wx, wy, wz):
-        nx, ny, nz, c = cable_law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L)
-        return qx - c * nx, qy - c * ny, qz - c * nz
-
+    law = cable_law
     for _ in range(substeps):
-        a1x, a1y, a1z = acc(dx, dy, dz, wx, wy, wz)
+        a1x, a1y, a1z, _, _, _, _ = law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L)
         w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
-        a2x, a2y, a2z = acc(dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z)
+        a2x, a2y, a2z, _, _, _, _ = law(qx, qy, qz, dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
+                                       inv_L)
         w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
-        a3x, a3y, a3z = acc(dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y, w3z)
+        a3x, a3y, a3z, _, _, _, _ = law(qx, qy, qz, dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y,
+                                       w3z, inv_L)
         w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
-        a4x, a4y, a4z = acc(dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z)
+        a4x, a4y, a4z, _, _, _, _ = law(qx, qy, qz, dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z, inv_L)
         dx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x)
         dy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y)
         dz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z)

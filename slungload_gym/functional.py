@@ -140,9 +140,9 @@ def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
 
 
 def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any, t: Any, finite: Any,
-             ops: Any) -> StepResult:
-    """Observation, reward and termination at state x after the held command u (StepResult with
-    ``thrust_efficiency`` = η and ``time`` = t as given)."""
+             ops: Any, eta_next: Any = None) -> StepResult:
+    """Observation, reward and termination at state x after the held command u, delivered as η·u
+    (StepResult with ``time`` = t and ``thrust_efficiency`` = eta_next, default η)."""
     M, m, L = params.quad_mass, params.load_mass, params.cable_length
     p_ref, v_ref = config.task.reference(t, params.task_params, ops)
     epx, epy, epz = x[0] - p_ref[0], x[1] - p_ref[1], x[2] - p_ref[2]
@@ -190,7 +190,8 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         clamp = ops.clamp_finite
         reward, tension = clamp(reward), clamp(tension)
         terms = tuple(clamp(term) for term in terms)
-    return StepResult(obs, reward, terms, tension, code, p_ref, v_ref, inside, finite, t, eta, tuple(u))
+    return StepResult(obs, reward, terms, tension, code, p_ref, v_ref, inside, finite, t,
+                      eta if eta_next is None else eta_next, tuple(u))
 
 
 def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequence[Any], ops: Any,
@@ -218,9 +219,8 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
         x, pointer = _apply_kicks(config, params, x, t, pointer, random_kicks, ops)
     finite = ops.all_finite(x)
     x = ops.restore(finite, x, state.x)
-    result = evaluate(config, params, x, u, eta, t, finite, ops)
     eta_next = config.disturbances.thrust_efficiency(t, ops) if drains else 1.0
-    return EpisodeState(x, k, pointer), result._replace(thrust_efficiency=eta_next)
+    return EpisodeState(x, k, pointer), evaluate(config, params, x, u, eta, t, finite, ops, eta_next)
 
 
 def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -> StepResult:
