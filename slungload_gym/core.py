@@ -502,6 +502,34 @@ class ConfigAccessors:
         return self._cfg
 
     @property
+    def episode_state(self) -> Any:
+        """The frozen :class:`~slungload_gym.functional.EpisodeState` of the current episode(s):
+        Python floats, (N,) numpy rows, or (N,) tensors (whose step counter is a float tensor of
+        the engine's dtype, so that k·dt keeps that precision)."""
+        self._require_reset()
+        return self._state
+
+    @property
+    def episode_params(self) -> Any:
+        """The frozen :class:`~slungload_gym.functional.EpisodeParams` of the current episode(s)."""
+        self._require_reset()
+        return self._params
+
+    def _pop_reset_mask(self, options: dict) -> np.ndarray:
+        """A vector env's ``reset_mask`` option (array or tensor) as an (N,) bool numpy array,
+        all True when absent."""
+        n = self.num_envs
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            return np.ones(n, dtype=bool)
+        mask = mask.detach().cpu().numpy() if hasattr(mask, "detach") else np.asarray(mask)
+        if mask.shape != (n,) or mask.dtype != np.bool_:
+            raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
+        if self._state is None and not mask.all():
+            raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
+        return mask
+
+    @property
     def task(self) -> Task:
         return self._cfg.task
 

@@ -23,9 +23,8 @@ velocity map (12) is ``V = v + L·ω̂(θ, ω_θ)``, with ω̂ of (9) being dn̂
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

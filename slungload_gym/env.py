@@ -5,7 +5,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections import deque
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import gymnasium as gym
 import numpy as np
@@ -20,11 +20,10 @@ from .core import (
     split_observation,
 )
 from ._validate import real_array
-from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
+from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 from . import functional
 from ._ops import FLOAT_OPS
-from .tasks import Task
 
 __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
            "observation_slices"]
@@ -208,18 +207,6 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._drawn_force: tuple[float, float, float] | None = None  # last commanded force, for render
 
     # ------------------------------------------------------------------------------------------
-    @property
-    def episode_state(self) -> EpisodeState:
-        """The frozen episode state of :mod:`slungload_gym.functional` (Python floats)."""
-        self._require_reset()
-        return self._state
-
-    @property
-    def episode_params(self) -> EpisodeParams:
-        """The frozen episode parameters of :mod:`slungload_gym.functional` (Python floats)."""
-        self._require_reset()
-        return self._params
-
     @property
     def params(self) -> SlungLoadParams:
         """The true physical parameters, with this episode's load mass once reset."""

@@ -147,18 +147,6 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if self._state is None:
             raise RuntimeError("call reset() before using the vector environment's state")
 
-    @property
-    def episode_state(self) -> EpisodeState:
-        """The frozen episode state of :mod:`slungload_gym.functional` ((N,) tensors; the step
-        counter is a float tensor of ``dtype`` so that k·dt stays in that precision)."""
-        self._require_reset()
-        return self._state
-
-    @property
-    def episode_params(self) -> EpisodeParams:
-        self._require_reset()
-        return self._params
-
     def set_episode_params(self, *, quad_mass: Any = None, load_mass: Any = None, cable_length: Any = None,
                            attitude_gain: Any = None) -> None:
         """Replace physical parameters of the current episodes by tensors (scalars or (N,)),
@@ -227,15 +215,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         super().reset(seed=seed)
         cfg, n = self._cfg, self.num_envs
         options = _validate.mapping(options, "reset options")
-        mask = options.pop("reset_mask", None)
-        if mask is None:
-            mask = np.ones(n, dtype=bool)
-        else:
-            mask = mask.detach().cpu().numpy() if isinstance(mask, torch.Tensor) else np.asarray(mask)
-            if mask.shape != (n,) or mask.dtype != np.bool_:
-                raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
-            if self._state is None and not mask.all():
-                raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
+        mask = self._pop_reset_mask(options)
         state_tensor = options.get("state")
         if isinstance(state_tensor, torch.Tensor):
             options["state"] = state_tensor.detach().cpu().numpy()  # validated on the host

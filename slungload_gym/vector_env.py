@@ -126,18 +126,6 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         """The true parameters (the per-sub-env load masses are ``load_mass``)."""
         return self._cfg.params
 
-    @property
-    def episode_state(self) -> EpisodeState:
-        """The frozen episode state of :mod:`slungload_gym.functional` ((N,) numpy rows)."""
-        self._require_reset()
-        return self._state
-
-    @property
-    def episode_params(self) -> EpisodeParams:
-        """The frozen episode parameters of :mod:`slungload_gym.functional` ((N,) numpy rows)."""
-        self._require_reset()
-        return self._params
-
     def _require_reset(self) -> None:
         if self._state is None:
             raise RuntimeError("call reset() before using the vector environment's state")
@@ -187,15 +175,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         super().reset(seed=seed)
         cfg, n = self._cfg, self.num_envs
         options = _validate.mapping(options, "reset options")
-        mask = options.pop("reset_mask", None)
-        if mask is None:
-            mask = np.ones(n, dtype=bool)
-        else:
-            mask = np.asarray(mask)
-            if mask.shape != (n,) or mask.dtype != np.bool_:
-                raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
-            if self._state is None and not mask.all():
-                raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
+        mask = self._pop_reset_mask(options)
         overrides = cfg.parse_options(options, n)
         if self._state is None:
             self._allocate()
