@@ -515,6 +515,14 @@ class ConfigAccessors:
         self._require_reset()
         return self._params
 
+    def _open_renderer(self) -> None:
+        """Create the pygame renderer on first use (imported lazily: the ``render`` extra)."""
+        if self._renderer is None:
+            from .render import SlungLoadRenderer
+
+            self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
+                                               fps=self.metadata["render_fps"])
+
     def _pop_reset_mask(self, options: dict) -> np.ndarray:
         """A vector env's ``reset_mask`` option (array or tensor) as an (N,) bool numpy array,
         all True when absent."""

@@ -358,11 +358,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
         self._require_reset()
-        if self._renderer is None:
-            from .render import SlungLoadRenderer
-
-            self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
-                                               fps=self.metadata["render_fps"])
+        self._open_renderer()
         p_ref, _ = self.reference()
         x = self._state.x
         if self._cfg.lagged:

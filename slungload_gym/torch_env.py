@@ -434,11 +434,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if self.render_mode is None:
             return None
         self._require_reset()
-        if self._renderer is None:
-            from .render import SlungLoadRenderer
-
-            self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
-                                               fps=self.metadata["render_fps"])
+        self._open_renderer()
         x = self.state[0].detach().cpu().numpy().astype(np.float64)
         p_ref = self.reference()[0][0].detach().cpu().numpy()
         r = x[12:15] if self._cfg.lagged else None

@@ -378,11 +378,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if self.render_mode is None:
             return None
         self._require_reset()
-        if self._renderer is None:
-            from .render import SlungLoadRenderer
-
-            self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
-                                               fps=self.metadata["render_fps"])
+        self._open_renderer()
         p_ref = self.reference()[0][0]
         x = self.state[0]
         r = x[12:15] if self._cfg.lagged else None
