@@ -309,3 +309,13 @@ def test_compile_without_a_cpp_compiler_warns_and_runs_eager(monkeypatch):
     assert not env.compiled
     env.reset(seed=0)
     env.step(torch.zeros(2, 3))
+
+
+def test_torch_engine_renders_sub_env_zero():
+    pytest.importorskip("pygame")
+    env = TorchSlungLoadVectorEnv(2, render_mode="rgb_array", attitude_gain=3.0)
+    env.reset(seed=0)
+    env.step(torch.zeros(2, 3))
+    frame = env.render()
+    assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    env.close()
