@@ -244,7 +244,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         n, cfg = self.num_envs, self._cfg
         p = cfg.params
         zeros = torch.zeros(n, dtype=self.dtype, device=self.device)
-        self._state = EpisodeState(tuple(zeros for _ in range(cfg.state_dim)), zeros,
+        self._state = EpisodeState(tuple(torch.zeros_like(zeros) for _ in range(cfg.state_dim)), zeros,
                                    torch.zeros(n, dtype=torch.int64, device=self.device))
         self._params = EpisodeParams(p.quad_mass, zeros + p.load_mass, p.cable_length,
                                      zeros + 1.0 if cfg.lagged else None,
@@ -262,11 +262,18 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         idx = torch.as_tensor(np.flatnonzero(mask), device=self.device)
         keep = self._tensor(mask, torch.bool)
 
-        def scatter(old: list, rows: np.ndarray) -> tuple:
+        def scatter(old: list, rows: np.ndarray, in_place: bool = False) -> tuple:
+            values = self._tensor(np.ascontiguousarray(np.asarray(rows, dtype=np.float64).reshape(count, -1).T))
+            if in_place and not self.differentiable:
+                # Graph-free: write the k rows in place (these tensors belong to this env alone).
+                out = tuple(c if c._base is None and c.is_contiguous() else c.contiguous() for c in old)
+                for c, v in zip(out, values):
+                    c.index_copy_(0, idx, v)
+                return out
             table = torch.stack(old, dim=0)  # (k, N): one scatter for k components, contiguous rows
             fresh = table.detach().clone()
-            fresh[:, idx] = self._tensor(np.ascontiguousarray(np.asarray(rows, dtype=np.float64).reshape(count, -1).T))
-            return torch.where(keep[None, :], fresh, table).unbind(0)
+            fresh[:, idx] = values
+            return torch.where(keep[None, :], fresh, table).unbind(0)  # gradients stop at the reset rows
 
         params = self._params
         gain = params.attitude_gain
@@ -277,7 +284,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         new_gain = None if gain is None else new[1]
         q = tuple(new[1 if gain is None else 2:])
         self._params = params._replace(load_mass=new[0], attitude_gain=new_gain, task_params=q)
-        x = scatter(list(self._state.x), episode["state"])
+        # The state's components are this env's own buffers (never handed out: observations and
+        # infos are fresh tensors), so without autograd their reset rows are written in place.
+        x = scatter(list(self._state.x), episode["state"], in_place=True)
         pointer = self._state.impulse_pointer
         if cfg.disturbances.impulses:
             kicked, reset_pointer = functional.reset_kicks(cfg, self._params, x, self.ops)
