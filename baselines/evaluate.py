@@ -86,7 +86,7 @@ class LoadedPolicy:
     """A policy ready for evaluation: ``prepare(env)`` returns (env to step, predictor)."""
 
     label: str
-    kind: str  # "reference" | "sb3"
+    kind: str  # "reference" | "sb3" | "apg" (an APG policy: the same predict interface as an SB3 model)
     path: str | None = None
     model: Any = None
     meta: dict = field(default_factory=dict)
@@ -127,7 +127,7 @@ class LoadedPolicy:
             from slungload_baselines.reference import ReferencePolicy
 
             return env, ReferencePolicy.from_env(env)
-        if self.kind != "sb3":
+        if self.kind not in ("sb3", "apg"):
             raise NotImplementedError(f"no batched evaluation for policy kind {self.kind!r}")
         from slungload_gym.wrappers import ResidualPaperControlVectorWrapper
 
@@ -146,7 +146,9 @@ class LoadedPolicy:
 
 
 def load_policy(spec: str) -> LoadedPolicy:
-    """``"reference"`` or the path of an SB3 ``.zip`` (with optional sidecar JSON)."""
+    """``"reference"`` or the path of an SB3 ``.zip`` (with optional sidecar JSON), or of an APG
+    policy ``.zip`` (``slungload train --algo apg``: sidecar ``"algo": "apg"``, or recognised by its
+    torch archive), loaded on CPU by :func:`slungload_train.apg.load_apg_policy`."""
     if spec == "reference":
         return LoadedPolicy(label="reference", kind="reference", meta={"group": "reference"})
     path = Path(spec)
@@ -158,10 +160,26 @@ def load_policy(spec: str) -> LoadedPolicy:
     side = sidecar_path(path)
     if side.exists():
         meta = json.loads(side.read_text())
+    if meta.get("algo") == "apg" or (not meta.get("algo") and _is_apg_zip(path)):
+        from slungload_train.apg import load_apg_policy
+
+        model = load_apg_policy(path)
+        meta.setdefault("residual", model.residual)
+        return LoadedPolicy(label=meta.get("label") or path.stem, kind="apg", path=str(path), model=model, meta=meta)
     algo = meta.get("algo") or _algo_from_zip(path)
     model = _algo_class(algo).load(str(path), device="cpu")
     label = meta.get("label") or path.stem
     return LoadedPolicy(label=label, kind="sb3", path=str(path), model=model, meta=meta)
+
+
+def _is_apg_zip(path: Path) -> bool:
+    """A torch archive (``torch.save``) rather than an SB3 zip (which holds a ``data`` entry)."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return False
+    return "data" not in names and any(name.endswith("/data.pkl") for name in names)
 
 
 def _episode_seeds(scenario: Scenario, episodes: int | None) -> list[tuple[int, bool]]:
@@ -247,7 +265,7 @@ def evaluate_scenario_batched(policy: LoadedPolicy, scenario: Scenario, episodes
 
     if batch_size < 1:
         raise ValueError(f"batch_size must be ≥ 1, got {batch_size}")
-    if policy.kind not in ("reference", "sb3") or scenario.make_kwargs().get("random_impulse_rate", 0.0):
+    if policy.kind not in ("reference", "sb3", "apg") or scenario.make_kwargs().get("random_impulse_rate", 0.0):
         if seeds is not None:
             return [r for seed in seeds for r in evaluate_scenario(policy, _single_seed(scenario, seed))]
         return evaluate_scenario(policy, scenario, episodes)

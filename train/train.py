@@ -31,7 +31,7 @@ from typing import Any, Sequence
 import numpy as np
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "apg")  # apg: analytic policy gradients on the torch engine (train/apg.py)
 # yml keys that configure the run, not the SB3 constructor
 RUN_KEYS = ("n_envs", "n_timesteps", "residual_bound", "augment_observation", "eval_freq",
             "n_eval_episodes", "checkpoint_freq", "action_noise_std")
@@ -41,7 +41,7 @@ ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "Leak
 @dataclass
 class Args:
     algo: str = "ppo"
-    """the SB3 algorithm: ppo, sac or td3"""
+    """the SB3 algorithm: ppo, sac or td3; or apg (analytic policy gradients through the differentiable torch engine, train/apg.py)"""
     scenario: str = "hover-lag"
     """the benchmark-suite scenario to train on (baselines.suite.SUITE key)"""
     seed: int = 0
@@ -268,6 +268,10 @@ def _wrapper_kwargs(hp: dict) -> dict:
 
 def train(args: Args) -> Path:
     """Run one training; returns the run directory."""
+    if args.algo == "apg":  # not SB3: short-horizon analytic policy gradients (train/apg.py)
+        from slungload_train.apg import train_from_args
+
+        return train_from_args(args)
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.utils import set_random_seed
