@@ -185,15 +185,19 @@ def test_save_load_predict_bit_identical(tmp_path):
 
 
 def _shipped():
+    """The first shipped checkpoint of every APG group (hover, hover-lag, unknown-mass residual)."""
     if not APG_RESULTS.exists():
         return []
-    return json.loads(APG_RESULTS.read_text())["checkpoints"]
+    first: dict = {}
+    for entry in json.loads(APG_RESULTS.read_text())["checkpoints"]:
+        first.setdefault(entry["group"], entry)
+    return list(first.values())
 
 
-@pytest.mark.parametrize("entry", _shipped()[:1], ids=lambda e: e["file"])
+@pytest.mark.parametrize("entry", _shipped(), ids=lambda e: e["file"])
 def test_shipped_apg_checkpoint_reproduces_its_row(entry):
-    """The first shipped APG checkpoint, evaluated on all 100 held-out episodes of its scenario
-    (batched, 1 torch thread), gives its documented means."""
+    """A shipped APG checkpoint, evaluated on all 100 held-out episodes of its scenario
+    (batched, 1 torch thread), gives its documented means (README rows, apg_results.json)."""
     policy = load_policy(str(CHECKPOINTS / entry["file"]))
     assert policy.kind == "apg"
     results = evaluate_scenario_batched(policy, get_scenario(entry["scenario"]))

@@ -672,3 +672,105 @@ def train_from_args(args: Any) -> Path:
                  hyperparams=args.hyperparams, progress_bar=args.progress_bar, tensorboard=args.tensorboard,
                  torch_threads=args.torch_threads, label=args.label, n_envs=args.n_envs, eval_freq=args.eval_freq,
                  n_eval_episodes=args.n_eval_episodes)
+
+
+# ------------------------------------------------------------------------------------------------
+# Shipping
+# ------------------------------------------------------------------------------------------------
+
+SHIPPED_METRICS = ("rmse", "final_error", "max_swing_deg", "settling_time", "effort", "success", "episode_return")
+
+
+def ship(run_dirs: Sequence[str | os.PathLike], dest: str | os.PathLike, which: str = "best") -> dict:
+    """Copy APG runs to ``dest/<label>.zip/.json``, evaluate each on its scenario's 100 held-out
+    episodes (batched, as ``slungload evaluate``) and write ``dest/apg_results.json`` (the layout
+    of ``results.json``: per-checkpoint means and per-episode values) and one learning-curve PNG
+    (return against training wall time) per group."""
+    import shutil
+    from collections import defaultdict
+
+    from slungload_baselines.evaluate import evaluate_scenario_batched, load_policy
+
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    results_path = dest / "apg_results.json"
+    previous = json.loads(results_path.read_text())["checkpoints"] if results_path.exists() else []
+    entries = {e["file"]: e for e in previous}
+    groups: dict[str, list[Path]] = defaultdict(list)
+    for run in map(Path, run_dirs):
+        meta = json.loads((run / "model.json").read_text())
+        source = run / "best" / "best_model.zip" if which == "best" and (run / "best" / "best_model.zip").exists() \
+            else run / "model.zip"
+        meta["shipped_model"] = "best" if source.parent.name == "best" else "final"
+        label = meta["label"]
+        shutil.copyfile(source, dest / f"{label}.zip")
+        (dest / f"{label}.json").write_text(json.dumps(meta, indent=1))
+        policy = load_policy(str(dest / f"{label}.zip"))
+        results = evaluate_scenario_batched(policy, get_scenario(meta["scenario"]))
+        metrics = {k: float(np.mean([getattr(m, k) for _, m in results])) for k in SHIPPED_METRICS}
+        entries[f"{label}.zip"] = {
+            "file": f"{label}.zip", "label": label, "group": meta["group"], "scenario": meta["scenario"],
+            "seeds": [s for s, _ in results], "metrics": metrics,
+            "episodes": {k: [float(getattr(m, k)) for _, m in results] for k in SHIPPED_METRICS},
+            "timesteps": meta["timesteps"], "wall_time_s": meta["wall_time_s"], "shipped_model": meta["shipped_model"]}
+        groups[meta["group"]].append(run)
+        print(f"{label}: " + ", ".join(f"{k} {v:.3f}" for k, v in metrics.items()))
+    results_path.write_text(json.dumps({"checkpoints": sorted(entries.values(), key=lambda e: e["file"])}, indent=1))
+    for group, runs in groups.items():
+        _plot_wall_time(sorted(runs), dest / f"{group}_learning_curve.png", group)
+    return {"checkpoints": sorted(entries.values(), key=lambda e: e["file"])}
+
+
+def _plot_wall_time(runs: Sequence[Path], png: Path, title: str) -> None:
+    """Training-episode return (moving mean) and validation mean return against training wall time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for k, run in enumerate(runs):
+        colour = f"C{k % 10}"
+        rows = [line.split(",") for line in (run / "monitor.csv").read_text().splitlines()[2:] if line]
+        if rows:
+            r = np.array([float(x[0]) for x in rows])
+            t = np.array([float(x[2]) for x in rows])
+            window = max(1, r.size // 50)
+            ax.plot(t[window - 1:], np.convolve(r, np.ones(window) / window, mode="valid"), color=colour, alpha=0.5,
+                    lw=1, label=f"{run.name} (training episodes)")
+        meta = json.loads((run / "model.json").read_text())
+        evals = run / "evaluations.npz"
+        if evals.exists():
+            data = np.load(evals)
+            seconds = data["timesteps"] / meta["steps_per_s"]  # the run's mean rate: steps → training seconds
+            ax.plot(seconds, data["results"].mean(axis=1), color=colour, lw=2, marker="o", ms=3,
+                    label=f"{run.name} (validation)")
+    ax.set_xlabel("training wall time [s] (1 torch thread)")
+    ax.set_ylabel("episode return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(png)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m slungload_train.apg ship RUN_DIR... [--dest baselines/checkpoints] [--which best|final]``;
+    training itself is ``slungload train --algo apg``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m slungload_train.apg", description=main.__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("ship", help="copy, evaluate and document APG runs")
+    p.add_argument("runs", nargs="+")
+    p.add_argument("--dest", default=str(Path(__file__).resolve().parents[1] / "baselines" / "checkpoints"))
+    p.add_argument("--which", choices=("best", "final"), default="best")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    ship(args.runs, args.dest, args.which)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
