@@ -117,7 +117,8 @@ def test_detach_cuts_the_graph_between_windows():
     assert trainer.env.state.requires_grad
     loss.backward()
     trainer.detach()
-    assert not trainer.env.state.requires_grad and not trainer.obs.requires_grad and not trainer.xi.requires_grad
+    for tensor in (*trainer.env.episode_state.x, trainer.obs, trainer.xi):  # fresh leaves: no history
+        assert tensor.grad_fn is None
     loss, _ = trainer.rollout_loss()  # the next window backpropagates on its own graph
     loss.backward()
 

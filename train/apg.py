@@ -222,18 +222,23 @@ class TorchReference:
 # ------------------------------------------------------------------------------------------------
 
 
-def detach_env(env: Any) -> None:
+def detach_env(env: Any, leaves: bool = False) -> torch.Tensor:
     """Cut the autograd graph of the torch engine's state, observation and parameters in place
     (truncated BPTT between windows), without moving or re-validating anything.
 
-    Uses ``env.detach()`` when the engine has it. ``set_state(state.detach())`` is not usable
+    ``leaves=True`` makes the detached physical state and observation fresh leaves that require
+    grad: every step of a window then has inputs that require grad, so a compiled step kernel
+    needs one graph, not a second one for the first step of each window (dynamo traces each
+    graph anew in every process, ≈ 2 s here, even with a warm inductor cache).
+
+    Returns the (new) current observation tensor. Uses ``env.detach()`` when the engine has it
+    (and ``leaves`` is false). ``set_state(state.detach())`` is not usable
     here: it re-validates |P − p| = L to 1e-9 m, which float32 states miss by ~1e-7, and
     recomputes the observation with the reset-time convention. Until the engine offers a public
     ``detach()``, the frozen episode containers are replaced by detached copies.
     """
-    if hasattr(env, "detach"):
-        env.detach()
-        return
+    if hasattr(env, "detach") and not leaves:
+        return env.detach()
     from slungload_gym.functional import EpisodeParams, EpisodeState
 
     def cut(value: Any) -> Any:
@@ -245,9 +250,15 @@ def detach_env(env: Any) -> None:
 
     state: EpisodeState = env._state  # noqa: SLF001 (see the docstring)
     params: EpisodeParams = env._params  # noqa: SLF001
-    env._state = cut(state)  # noqa: SLF001
+    state = cut(state)
+    obs = env._obs.detach()  # noqa: SLF001
+    if leaves:
+        state = state._replace(x=tuple(c.requires_grad_() for c in state.x))
+        obs = obs.requires_grad_()
+    env._state = state  # noqa: SLF001
     env._params = cut(params)  # noqa: SLF001
-    env._obs = env._obs.detach()  # noqa: SLF001
+    env._obs = obs  # noqa: SLF001
+    return obs
 
 
 def make_train_env(scenario: Scenario, num_envs: int, dtype: Any = torch.float32, compile: bool = False,
@@ -273,7 +284,8 @@ class APGConfig:
     long_horizon_after: int = 0
     n_timesteps: int = 3_000_000
     learning_rate: float = 3e-3
-    lr_final_fraction: float = 1.0  # linear decay of the learning rate to this fraction at the end
+    lr_final_fraction: float = 1.0  # linear decay of the learning rate to this fraction ...
+    lr_decay_steps: int = 0  # ... over this many env steps (0: n_timesteps); independent of --timesteps
     max_grad_norm: float = 1.0
     adam_betas: tuple = (0.9, 0.999)
     hidden: tuple = (64, 64)
@@ -365,7 +377,8 @@ class APGTrainer:
                                 zero_last=residual, residual=residual)
         # compile_policy: the policy with the reference law and its features (one graph per step)
         self._act = torch.compile(self._act_eager, dynamic=False) if cfg.compile_policy else self._act_eager
-        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.learning_rate, betas=cfg.adam_betas)
+        self._parameters = list(self.policy.parameters())
+        self.optimizer = torch.optim.Adam(self._parameters, lr=cfg.learning_rate, betas=cfg.adam_betas)
         self.iteration_count = 0
         self.num_timesteps = 0
         self._last_horizon = int(cfg.horizon)
@@ -376,6 +389,7 @@ class APGTrainer:
         self.obs, _ = env.reset(seed=self.seed)
         dtype = cfg.torch_dtype
         self.xi = torch.zeros(cfg.n_envs, dtype=dtype)
+        self.detach()
         self._episode_return = torch.zeros(cfg.n_envs, dtype=torch.float64)
         self._episode_length = torch.zeros(cfg.n_envs, dtype=torch.int64)
         self.finished: list[tuple[float, int]] = []  # (return, length) of finished training episodes
@@ -430,13 +444,13 @@ class APGTrainer:
         """One window: rollout, backward, clip, Adam step, detach. Returns its statistics."""
         cfg = self.config
         if cfg.lr_final_fraction != 1.0:
-            progress = min(1.0, self.num_timesteps / cfg.n_timesteps)
+            progress = min(1.0, self.num_timesteps / (cfg.lr_decay_steps or cfg.n_timesteps))
             for group in self.optimizer.param_groups:
                 group["lr"] = cfg.learning_rate * (1.0 - (1.0 - cfg.lr_final_fraction) * progress)
         self._last_horizon = self.current_horizon
         loss, stats = self.rollout_loss(self._last_horizon)
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        loss.backward(inputs=self._parameters)
         grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
         self.optimizer.step()
         self.detach()
@@ -458,9 +472,10 @@ class APGTrainer:
         return self.num_timesteps >= self.config.n_timesteps
 
     def detach(self) -> None:
-        detach_env(self.env)
-        self.obs = self.obs.detach()
-        self.xi = self.xi.detach()
+        """Cut the graph between windows: the engine's state and observation (and ξ) become
+        fresh leaves (see :func:`detach_env`); only the policy's parameters receive gradients."""
+        self.obs = detach_env(self.env, leaves=True)
+        self.xi = self.xi.detach().requires_grad_()
 
     def warmup(self) -> float:
         """Untimed steps that compile (or load from the on-disk cache) every graph a window
@@ -479,19 +494,18 @@ class APGTrainer:
         """Warm-up body: a short window with its backward, then one autoreset with its backward;
         afterwards a fresh reset (same seed) and empty episode statistics."""
         loss, _ = self.rollout_loss(horizon=steps)
-        loss.backward()
+        loss.backward(inputs=self._parameters)
         self.detach()
         # The autoreset path (the fresh-episode refresh kernel) compiles on the first
         # termination: provoke one now, with a full sideways thrust that carries the load
         # out of the valid region (≈ 1.5 s), the actions still in the graph like in training.
         push = torch.tensor([1.0, 0.0, 0.0], dtype=self.config.torch_dtype)
-        obs = self.obs
         for _ in range(self.env.max_episode_steps):
-            detach_env(self.env)  # no graph is kept across these steps
-            action = self._act(obs.detach(), self.xi) * 0.0 + push
+            self.detach()  # no graph is kept across these steps
+            action = self._act(self.obs, self.xi) * 0.0 + push
             obs, reward, terminated, truncated, _ = self.env.step(action)
             if bool((terminated | truncated).any()):
-                (reward.sum() + obs.sum()).backward()  # AOT autograd compiles backwards lazily
+                (reward.sum() + obs.sum()).backward(inputs=self._parameters)  # AOT autograd compiles backwards lazily
                 break
         self.policy.zero_grad(set_to_none=True)
         self.obs, _ = self.env.reset(seed=self.seed)

@@ -9,7 +9,8 @@ default:
   long_horizon_after: 600000
   n_timesteps: 3000000
   learning_rate: 0.005    # Adam
-  lr_final_fraction: 0.1  # linear decay to 0.1 x learning_rate at n_timesteps
+  lr_final_fraction: 0.1  # linear decay to 0.1 x learning_rate over lr_decay_steps env steps
+  lr_decay_steps: 3000000 # (the schedule of a full run; a shorter --timesteps run follows its start)
   max_grad_norm: 1.0      # global-norm gradient clipping
   hidden: [64, 64]
   activation: tanh
@@ -30,6 +31,8 @@ default-residual:
 hover:
   horizon: 24
   n_timesteps: 1500000
+  lr_decay_steps: 1500000
 hover-lag: {}
 unknown-mass:
   n_timesteps: 2000000
+  lr_decay_steps: 2000000
