@@ -19,15 +19,19 @@ wall time and env-steps until the policy first reaches
 
 each only at an evaluation mark (resolution: the marks, 0.5 s apart for APG up to 10 s; PPO
 every 2 s, one rollout = 4096 steps ≈ 1 s). A run stops at its budget or once (a)–(d) all
-hold. Learners: APG scratch on hover and hover-lag and APG residual on unknown-mass, against PPO
+hold. "sustained" is the first mark from which every later mark of the run still meets the
+target (the return of a policy near the reference's level can dip below it again). Learners: APG scratch on hover and hover-lag and APG residual on unknown-mass, against PPO
 scratch / PPO residual on the same scenarios with ``train/hyperparams/ppo.yml`` (16 native
 envs). Both use 1 torch thread (stated in the output); APG's compile warm-up is excluded from
 its training time and reported separately (cold on the first run of a process whose inductor
 cache is empty, near zero for the next seeds of the same shapes).
 
-``--end-to-end`` also times ``slungload train --algo apg --scenario hover-lag`` as a fresh
-process with a warm compile cache (import, engine build, warm-up, training to the step count the
-seeds needed for (a), saving), and evaluates what it saved. Writes JSON, a markdown table beside
+``--end-to-end`` also times ``slungload train --algo apg --scenario hover-lag --seed 0`` as a fresh
+process with a warm compile cache (import, engine build, warm-up, training to the env-steps at
+which seed 0 reached (a) for good, i.e. its sustained (a), saving), and evaluates what it saved
+(training is deterministic: the same policy as the benchmark's at that step count).
+``--reuse JSON`` takes the learning runs from an earlier output and redoes only the tables and
+the end-to-end timing. Writes JSON, a markdown table beside
 it and a PNG of the learning curves against wall time.
 """
 
@@ -228,6 +232,19 @@ def end_to_end(timesteps: int, seed: int = 0) -> dict:
             "rmse": float(np.mean([m.rmse for _, m in results]))}
 
 
+def sustained(run: dict, target: dict) -> dict | None:
+    """The first mark from which all later marks of the run meet the target."""
+    curve, value = run["curve"], target["value"]
+    if value is None:
+        return None
+    ok = [(p[target["metric"]] >= value) if target["better"] == "higher" else (p[target["metric"]] <= value)
+          for p in curve]
+    for i in range(len(curve)):
+        if all(ok[i:]):
+            return {"train_s": curve[i]["train_s"], "steps": curve[i]["steps"]}
+    return None
+
+
 def _fmt(hit: dict | None, budget: float) -> str:
     return f"{hit['train_s']:.1f} s / {hit['steps'] / 1e3:.0f} k" if hit else f"> {budget:.0f} s"
 
@@ -245,14 +262,15 @@ def markdown(result: dict) -> str:
                   f"reference: return {src['reference']['episode_return']:.1f}, RMSE {src['reference']['rmse']:.3f} m, "
                   f"success {src['reference']['success']:.2f}; shipped PPO residual RMSE "
                   + (f"{ppo_rmse:.3f} m" if ppo_rmse is not None else "— (none shipped)"), "",
-                  "| learner | seed | (a) return ≥ ref | (b) RMSE ≤ PPO-res | (c) RMSE ≤ 0.7·ref | (d) success 1.00 | "
-                  "final return | final RMSE | steps/s | warm-up s |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| learner | seed | (a) return ≥ ref | (a) sustained | (b) RMSE ≤ PPO-res | (c) RMSE ≤ 0.7·ref | "
+                  "(d) success 1.00 | final return | final RMSE | steps/s | warm-up s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for run in block["runs"]:
             budget = result["budgets"]["apg_s" if run["learner"].startswith("apg") else "ppo_s"]
             h = run["hits"]
             last = run["curve"][-1]
             cells = [_fmt(h["a_reference_return"], budget),
+                     _fmt(run["sustained"]["a_reference_return"], budget),
                      "—" if ppo_rmse is None else _fmt(h["b_ppo_residual_rmse"], budget),
                      _fmt(h["c_rmse_30pct_below_reference"], budget), _fmt(h["d_success_1"], budget)]
             lines.append(f"| {run['learner']} | {run['seed']} | " + " | ".join(cells)
@@ -261,20 +279,36 @@ def markdown(result: dict) -> str:
         speed = block.get("speedup_a")
         if speed:
             lines += ["", f"Time to (a), median over seeds: APG {speed['apg_s']}, PPO {speed['ppo_s']}: "
-                          f"{speed['ratio']}."]
+                          f"{speed['ratio']}; sustained: APG {speed['sustained_apg_s']}, PPO "
+                          f"{speed['sustained_ppo_s']}: {speed['sustained_ratio']}."]
         lines.append("")
     if result.get("end_to_end"):
         e = result["end_to_end"]
         lines += ["## End to end (hover-lag, warm compile cache)", "",
+                  f"training to seed 0's sustained (a): {e['timesteps']:,} env-steps; reference return "
+                  f"{e['reference_return']:.1f}", "",
                   f"`{e['command']}`: {e['wall_s']:.1f} s in all (training {e['train_s']:.1f} s, warm-up "
                   f"{e['warmup_s']:.1f} s, {e['timesteps']:,} steps); the saved policy: return {e['return']:.1f}, "
                   f"RMSE {e['rmse']:.3f} m on the 100 test episodes.", ""]
     return "\n".join(lines)
 
 
-def _median_hit(runs: list[dict], key: str) -> float | None:
-    values = [r["hits"][key]["train_s"] if r["hits"][key] else math.inf for r in runs]
+def _median_hit(runs: list[dict], key: str, field: str = "hits") -> float | None:
+    values = [r[field][key]["train_s"] if r[field][key] else math.inf for r in runs]
     return float(np.median(values)) if values else None
+
+
+def _speedup(apg_runs: list[dict], ppo_runs: list[dict], ppo_budget: float) -> dict:
+    out = {}
+    for field, prefix in (("hits", ""), ("sustained", "sustained_")):
+        a = _median_hit(apg_runs, "a_reference_return", field)
+        p = _median_hit(ppo_runs, "a_reference_return", field)
+        ratio = (f"{p / a:.1f}x faster" if math.isfinite(p) else f"> {ppo_budget / a:.1f}x faster "
+                 "(PPO did not reach it within its budget)") if math.isfinite(a) else "APG did not reach it"
+        out.update({f"{prefix}apg_s": f"{a:.1f} s" if math.isfinite(a) else "—",
+                    f"{prefix}ppo_s": f"{p:.1f} s" if math.isfinite(p) else f"> {ppo_budget:.0f} s",
+                    f"{prefix}ratio": ratio})
+    return out
 
 
 def plot(result: dict, png: Path) -> None:
@@ -317,6 +351,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-ppo", action="store_true", help="APG only")
     parser.add_argument("--end-to-end", action="store_true", help="also time a fresh `slungload train --algo apg` "
                         "process on hover-lag (warm cache)")
+    parser.add_argument("--reuse", default=None, help="JSON of an earlier run: keep its learning runs, redo the "
+                        "tables and (with --end-to-end) the end-to-end timing")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "learning_speed.json"))
     args = parser.parse_args(argv)
 
@@ -331,6 +367,11 @@ def main(argv: list[str] | None = None) -> int:
                                 "python": platform.python_version(), "torch": torch.__version__},
                     "budgets": {"apg_s": args.apg_seconds, "ppo_s": args.ppo_seconds}, "scenarios": {}}
     workdir = Path(tempfile.mkdtemp(prefix="learning_speed_"))
+    if args.reuse:
+        previous = json.loads(Path(args.reuse).read_text())
+        result.update(machine=previous["machine"], budgets=previous["budgets"], scenarios=previous["scenarios"],
+                      learning_runs_s=previous.get("learning_runs_s", previous.get("total_s")))
+        args.scenarios = []
     for name in args.scenarios:
         targets, source = scenario_targets(name)
         runs = []
@@ -347,21 +388,24 @@ def main(argv: list[str] | None = None) -> int:
                 runs.append(run)
         block = {"targets": {k: {"metric": m, "better": b, "value": v} for k, (m, b, v) in targets.items()},
                  "targets_from": source, "runs": runs}
-        apg_runs = [r for r in runs if r["learner"].startswith("apg")]
-        ppo_runs = [r for r in runs if r["learner"].startswith("ppo")]
-        if apg_runs and ppo_runs:
-            a, p = _median_hit(apg_runs, "a_reference_return"), _median_hit(ppo_runs, "a_reference_return")
-            ratio = (f"{p / a:.1f}x faster" if math.isfinite(p) else f"> {args.ppo_seconds / a:.1f}x faster "
-                     "(PPO did not reach it within its budget)") if math.isfinite(a) else "APG did not reach it"
-            block["speedup_a"] = {"apg_s": f"{a:.1f} s" if math.isfinite(a) else "—",
-                                  "ppo_s": f"{p:.1f} s" if math.isfinite(p) else f"> {args.ppo_seconds:.0f} s",
-                                  "ratio": ratio}
         result["scenarios"][name] = block
+    if not args.reuse:
+        result["learning_runs_s"] = time.perf_counter() - started
+    for block in result["scenarios"].values():
+        for run in block["runs"]:
+            run["sustained"] = {k: sustained(run, t) for k, t in block["targets"].items()}
+        apg_runs = [r for r in block["runs"] if r["learner"].startswith("apg")]
+        ppo_runs = [r for r in block["runs"] if r["learner"].startswith("ppo")]
+        if apg_runs and ppo_runs:
+            block["speedup_a"] = _speedup(apg_runs, ppo_runs, result["budgets"]["ppo_s"])
     if args.end_to_end:
-        needed = [r["hits"]["a_reference_return"]["steps"] for r in result["scenarios"].get("hover-lag", {}).get("runs", [])
-                  if r["learner"] == "apg" and r["hits"]["a_reference_return"]]
-        steps = int(max(needed)) if needed else 600_000
+        lag = result["scenarios"].get("hover-lag", {})
+        seed0 = [r for r in lag.get("runs", []) if r["learner"] == "apg" and r["seed"] == 0]
+        hit = seed0[0]["sustained"]["a_reference_return"] if seed0 else None
+        steps = int(hit["steps"]) if hit else 600_000
         result["end_to_end"] = end_to_end(steps)
+        if lag:
+            result["end_to_end"]["reference_return"] = lag["targets"]["a_reference_return"]["value"]
     result["total_s"] = time.perf_counter() - started
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
