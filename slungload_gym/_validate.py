@@ -18,7 +18,7 @@ import numpy as np
 __all__ = [
     "MAX_POSITION", "MAX_SPEED", "MAX_FORCE", "MASS_RANGE", "CABLE_LENGTH_RANGE", "MAX_GRAVITY",
     "MAX_WEIGHT", "MAX_RATE", "CONTROL_PERIOD_RANGE", "MAX_SUBSTEPS", "MAX_FPS",
-    "number", "real_array", "integer", "mapping", "UnknownOptionError",
+    "number", "real_array", "vector3", "integer", "mapping", "UnknownOptionError",
 ]
 
 MAX_POSITION = 1e4  # [m] targets, centres, waypoints, position ranges and limits, state positions
@@ -86,6 +86,14 @@ def real_array(value: Any, name: str, *, max_abs: float | None = None, allow_mas
         raise ValueError(f"{name} must be finite, got {value!r}")
     if max_abs is not None and out.size and np.max(np.abs(out)) > max_abs:
         raise ValueError(f"{name} must have every entry within ±{max_abs:g}, got {value!r}")
+    return out
+
+
+def vector3(value: Any, name: str, max_abs: float) -> np.ndarray:
+    """A real, finite 3-vector within ±max_abs (float64), or a ValueError naming `name`."""
+    out = real_array(value, name, max_abs=max_abs)
+    if out.shape != (3,):
+        raise ValueError(f"{name} must be a 3-vector of numbers, got shape {out.shape}: {value!r}")
     return out
 
 

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ._ops import namespace_of
 from ._validate import number as _number
 from .dynamics import SlungLoadParams, saturation
 
@@ -35,12 +36,10 @@ __all__ = ["PaperGains", "PaperController"]
 def _arrays(*values: Any) -> tuple[Any, list]:
     """(namespace, arrays): numpy and float64 arrays for numbers, lists and numpy arrays; the
     inputs themselves and their Array API namespace when any is another array type (torch)."""
-    foreign = [v for v in values if not isinstance(v, (int, float, list, tuple, np.ndarray, np.generic))]
-    if not foreign:
+    xp = namespace_of(*values)
+    if xp is np:
         return np, [np.asarray(v, dtype=np.float64) for v in values]
-    import array_api_compat
-
-    return array_api_compat.array_namespace(*foreign), list(values)
+    return xp, list(values)
 
 
 @dataclass(frozen=True)

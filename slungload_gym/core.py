@@ -523,6 +523,16 @@ class ConfigAccessors:
             self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
                                                fps=self.metadata["render_fps"])
 
+    def _require_reset(self) -> None:
+        if self._state is None:
+            raise RuntimeError("call reset() before using the environment's state")
+
+    @property
+    def time(self) -> Any:
+        """t = k·dt of the current episode(s) [s] (the single env overrides it: 0 before reset)."""
+        self._require_reset()
+        return self._state.step * self._cfg.dt
+
     def _pop_reset_mask(self, options: dict) -> np.ndarray:
         """A vector env's ``reset_mask`` option (array or tensor) as an (N,) bool numpy array,
         all True when absent."""

@@ -22,7 +22,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ._validate import MAX_FORCE, MAX_RATE, MAX_SPEED, real_array
+from ._validate import MAX_FORCE, MAX_RATE, MAX_SPEED, vector3
 from ._validate import number as _number
 
 __all__ = ["Impulse", "parse_impulses", "Disturbances", "IMPULSE_TIME_TOLERANCE", "BODIES"]
@@ -69,10 +69,7 @@ def parse_impulses(impulses: Sequence[Mapping[str, Any] | Impulse] | None) -> tu
 
 def _vec3(value: Any, name: str, max_abs: float) -> tuple[float, float, float]:
     """A finite 3-vector within ±max_abs as a tuple of floats."""
-    out = real_array(value, name, max_abs=max_abs)
-    if out.shape != (3,):
-        raise ValueError(f"{name} must be a 3-vector of numbers, got shape {out.shape}: {value!r}")
-    return tuple(float(c) for c in out)
+    return tuple(float(c) for c in vector3(value, name, max_abs))
 
 
 class Disturbances:

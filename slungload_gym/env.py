@@ -249,10 +249,6 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
         return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
 
-    def _require_reset(self) -> None:
-        if self._state is None:
-            raise RuntimeError("call reset() before using the environment's state")
-
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:

@@ -23,7 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ._ops import ARRAY_OPS, FLOAT_OPS  # noqa: F401  (re-exported: the helpers the tasks' references use)
-from ._validate import MAX_POSITION, MAX_SPEED, real_array
+from ._validate import MAX_POSITION, MAX_SPEED, real_array, vector3
 from ._kernel import join as _join
 from ._validate import number as _number
 
@@ -44,10 +44,7 @@ __all__ = [
 
 
 def _vec3(value: Any, name: str, max_abs: float = MAX_POSITION) -> np.ndarray:
-    out = real_array(value, name, max_abs=max_abs)
-    if out.shape != (3,):
-        raise ValueError(f"{name} must be a 3-vector of numbers, got shape {out.shape}: {value!r}")
-    return out
+    return vector3(value, name, max_abs)
 
 
 class Task:

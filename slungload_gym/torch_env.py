@@ -143,10 +143,6 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     def params(self) -> SlungLoadParams:
         return self._cfg.params
 
-    def _require_reset(self) -> None:
-        if self._state is None:
-            raise RuntimeError("call reset() before using the vector environment's state")
-
     def set_episode_params(self, *, quad_mass: Any = None, load_mass: Any = None, cable_length: Any = None,
                            attitude_gain: Any = None) -> None:
         """Replace physical parameters of the current episodes by tensors (scalars or (N,)),
@@ -168,11 +164,6 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                 tensor = torch.broadcast_to(tensor, (self.num_envs,))
             updates[name] = tensor
         self._params = params._replace(**updates)
-
-    @property
-    def time(self) -> torch.Tensor:
-        self._require_reset()
-        return self._state.step * self._cfg.dt
 
     @property
     def elapsed_steps(self) -> torch.Tensor:

@@ -126,15 +126,6 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         """The true parameters (the per-sub-env load masses are ``load_mass``)."""
         return self._cfg.params
 
-    def _require_reset(self) -> None:
-        if self._state is None:
-            raise RuntimeError("call reset() before using the vector environment's state")
-
-    @property
-    def time(self) -> np.ndarray:
-        self._require_reset()
-        return self._state.step * self._cfg.dt
-
     @property
     def elapsed_steps(self) -> np.ndarray:
         self._require_reset()
