@@ -18,7 +18,8 @@ import numpy as np
 
 from ._ops import namespace_of
 
-__all__ = ["cable_law", "tension_components", "fx_components", "fxbar_components", "rk4_components",
+__all__ = ["cable_law", "tension_components", "fx_components", "fxbar_components", "rk4_step", "rk4_components",
+           "cable_inputs", "com_advance", "cable_rk4_step",
            "from_cable_coordinates", "to_cable_coordinates", "project_components", "advance_components",
            "split", "join"]
 
@@ -29,21 +30,25 @@ __all__ = ["cable_law", "tension_components", "fx_components", "fxbar_components
 # ---------------------------------------------------------------------------------------------
 
 
-def cable_law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L):
+def cable_law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L, on=None):
     """The cable law of (5)–(6) (E1), written once: with n = d/L for the cable vector d = P − p,
     its rate w = ḋ and q = u/M − f_load/m, the constraint |d| = L forces
 
         d̈ = q − c·n,   c = qᵀn + |w|²/L,   and the tension is T = μ·c, μ = M m/(M + m).
 
-    Returns (d̈, n, c) as (ax, ay, az, nx, ny, nz, c).
+    ``on`` (hybrid cable): a multiplier of c, 1.0 where the cable is taut and 0.0 where it is
+    slack (then d̈ = q, free flight); None is taut everywhere. Returns (d̈, n, c) as
+    (ax, ay, az, nx, ny, nz, c), c already multiplied.
     """
     nx, ny, nz = dx * inv_L, dy * inv_L, dz * inv_L
     c = qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+    if on is not None:
+        c = c * on
     return qx - c * nx, qy - c * ny, qz - c * nz, nx, ny, nz, c
 
 
 def tension_components(s: Sequence[Any], u: Sequence[Any], f_load: Sequence[Any] | None,
-                        M: Any, m: Any, L: Any) -> tuple[Any, Any, Any, Any]:
+                        M: Any, m: Any, L: Any, on: Any = None) -> tuple[Any, Any, Any, Any]:
     """Cable direction n (7) and tension T (6, corrected by E1), from :func:`cable_law`.
 
     With an external force ``f_load`` on the load this is ``T = [m·uᵀn − M·f_loadᵀn +
@@ -54,13 +59,14 @@ def tension_components(s: Sequence[Any], u: Sequence[Any], f_load: Sequence[Any]
     else:
         qx, qy, qz = u[0] / M - f_load[0] / m, u[1] / M - f_load[1] / m, u[2] / M - f_load[2] / m
     _, _, _, nx, ny, nz, c = cable_law(qx, qy, qz, s[6] - s[0], s[7] - s[1], s[8] - s[2], s[9] - s[3], s[10] - s[4],
-                               s[11] - s[5], 1.0 / L)
+                                       s[11] - s[5], 1.0 / L, on)
     return nx, ny, nz, (M * m / (M + m)) * c
 
 
-def fx_components(s, u, f_load, M, m, L, g):
-    """The vector field (5): returns the 12 derivatives as a tuple."""
-    nx, ny, nz, T = tension_components(s, u, f_load, M, m, L)
+def fx_components(s, u, f_load, M, m, L, g, on=None):
+    """The vector field (5): returns the 12 derivatives as a tuple (``on``: see :func:`cable_law`;
+    0.0 gives the slack cable's free flight)."""
+    nx, ny, nz, T = tension_components(s, u, f_load, M, m, L, on)
     load_acc = T / m
     quad_acc = T / M
     if f_load is None:
@@ -77,7 +83,7 @@ def fx_components(s, u, f_load, M, m, L, g):
     )
 
 
-def fxbar_components(s, u, f_load, M, m, L, g, attitude_gain, f_quad=None):
+def fxbar_components(s, u, f_load, M, m, L, g, attitude_gain, f_quad=None, on=None):
     """The augmented vector field (21): thrust (uᵀr)r (plus an external force f_quad on the
     quad, e.g. wind) and ṙ = k̄·Π(r)·u/|u|."""
     rx, ry, rz = s[12], s[13], s[14]
@@ -85,7 +91,7 @@ def fxbar_components(s, u, f_load, M, m, L, g, attitude_gain, f_quad=None):
     thrust = (along * rx, along * ry, along * rz)
     if f_quad is not None:
         thrust = (thrust[0] + f_quad[0], thrust[1] + f_quad[1], thrust[2] + f_quad[2])
-    derivs = fx_components(s, thrust, f_load, M, m, L, g)
+    derivs = fx_components(s, thrust, f_load, M, m, L, g, on)
     gain_over_norm = attitude_gain / (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) ** 0.5
     # Π(r)u = u − (rᵀu) r
     return derivs + (
@@ -95,24 +101,30 @@ def fxbar_components(s, u, f_load, M, m, L, g, attitude_gain, f_quad=None):
     )
 
 
-def rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad=None):
-    """Fixed-step RK4 with zero-order-hold inputs, over `substeps` steps of dt/substeps.
+def rk4_step(s, h, rhs, args):
+    """One classical RK4 step of length h (a float or per-row array) of ṡ = rhs(s, *args).
 
     List comprehensions, no closures: this loop is the single env's hot path on Python floats.
     """
-    h = dt / substeps
     half = 0.5 * h
     sixth = h / 6.0
+    k1 = rhs(s, *args)
+    k2 = rhs([a + half * b for a, b in zip(s, k1)], *args)
+    k3 = rhs([a + half * b for a, b in zip(s, k2)], *args)
+    k4 = rhs([a + h * b for a, b in zip(s, k3)], *args)
+    return tuple([a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)])
+
+
+def rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad=None):
+    """Fixed-step RK4 with zero-order-hold inputs, over `substeps` steps of dt/substeps: the
+    package's one generic RK4 (:func:`rk4_step`) on (5), or on (21) with the attitude loop."""
+    h = dt / substeps
     if attitude_gain is None:
-        rhs, extra = fx_components, ()
+        rhs, args = fx_components, (u, f_load, M, m, L, g)
     else:
-        rhs, extra = fxbar_components, (attitude_gain, f_quad)
+        rhs, args = fxbar_components, (u, f_load, M, m, L, g, attitude_gain, f_quad)
     for _ in range(substeps):
-        k1 = rhs(s, u, f_load, M, m, L, g, *extra)
-        k2 = rhs([a + half * b for a, b in zip(s, k1)], u, f_load, M, m, L, g, *extra)
-        k3 = rhs([a + half * b for a, b in zip(s, k2)], u, f_load, M, m, L, g, *extra)
-        k4 = rhs([a + h * b for a, b in zip(s, k3)], u, f_load, M, m, L, g, *extra)
-        s = tuple([a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)])
+        s = rk4_step(s, h, rhs, args)
     return s
 
 
@@ -174,6 +186,51 @@ def project_components(s, M, m, L):
     return from_cable_coordinates(c, cv, d, w, tuple(s[12:15]) if len(s) > 12 else None, M, m, L, True)
 
 
+def cable_inputs(u, f_load, M, m, g, f_quad=None):
+    """The no-lag split's constant inputs: q = (u + f_quad)/M − f_load/m of the cable law and the
+    centre of mass's acceleration (u + f_quad + f_load)/(M + m) − g e3."""
+    if f_quad is not None:
+        u = (u[0] + f_quad[0], u[1] + f_quad[1], u[2] + f_quad[2])
+    total = M + m
+    ux, uy, uz = u[0], u[1], u[2]
+    if f_load is None:
+        return (ux / M, uy / M, uz / M), (ux / total, uy / total, uz / total - g)
+    return ((ux / M - f_load[0] / m, uy / M - f_load[1] / m, uz / M - f_load[2] / m),
+            ((ux + f_load[0]) / total, (uy + f_load[1]) / total, (uz + f_load[2]) / total - g))
+
+
+def com_advance(c, cv, a, t):
+    """The centre of mass after time t under the constant acceleration a (exact)."""
+    half_t2 = 0.5 * t * t
+    return ((c[0] + cv[0] * t + a[0] * half_t2, c[1] + cv[1] * t + a[1] * half_t2, c[2] + cv[2] * t + a[2] * half_t2),
+            (cv[0] + a[0] * t, cv[1] + a[1] * t, cv[2] + a[2] * t))
+
+
+def cable_rk4_step(q, z, h, inv_L, on=None):
+    """One RK4 step of length h of the cable vector z = (d, w) under d̈ = q − c·n (the cable law;
+    ``on`` as in :func:`cable_law`). The same RK4 as :func:`rk4_step` on (5), written out for the
+    single env's speed."""
+    qx, qy, qz = q
+    dx, dy, dz, wx, wy, wz = z
+    half, sixth = 0.5 * h, h / 6.0
+    law = cable_law
+    a1x, a1y, a1z, _, _, _, _ = law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L, on)
+    w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
+    a2x, a2y, a2z, _, _, _, _ = law(qx, qy, qz, dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
+                                   inv_L, on)
+    w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
+    a3x, a3y, a3z, _, _, _, _ = law(qx, qy, qz, dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y,
+                                   w3z, inv_L, on)
+    w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
+    a4x, a4y, a4z, _, _, _, _ = law(qx, qy, qz, dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z, inv_L, on)
+    return (dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x),
+            dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y),
+            dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z),
+            wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x),
+            wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y),
+            wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z))
+
+
 def advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True, f_quad=None):
     """One control period under the held force: `substeps` RK4 steps, then the projection.
 
@@ -194,46 +251,15 @@ def advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, pr
     if attitude_gain is not None:
         s = rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad)
         return project_components(s, M, m, L) if project else s
-    if f_quad is not None:
-        u = (u[0] + f_quad[0], u[1] + f_quad[1], u[2] + f_quad[2])
-    total = M + m
-    ux, uy, uz = u[0], u[1], u[2]
-    if f_load is None:
-        qx, qy, qz = ux / M, uy / M, uz / M
-        ax, ay, az = ux / total, uy / total, uz / total - g
-    else:
-        qx, qy, qz = ux / M - f_load[0] / m, uy / M - f_load[1] / m, uz / M - f_load[2] / m
-        ax = (ux + f_load[0]) / total
-        ay = (uy + f_load[1]) / total
-        az = (uz + f_load[2]) / total - g
-    (cx, cy, cz), (cvx, cvy, cvz), (dx, dy, dz), (wx, wy, wz) = to_cable_coordinates(s, M, m)
-    # Centre of mass: exact under constant acceleration.
-    half_dt2 = 0.5 * dt * dt
-    cx, cy, cz = cx + cvx * dt + ax * half_dt2, cy + cvy * dt + ay * half_dt2, cz + cvz * dt + az * half_dt2
-    cvx, cvy, cvz = cvx + ax * dt, cvy + ay * dt, cvz + az * dt
-    # Cable vector: RK4 on (d, w).
+    q, a = cable_inputs(u, f_load, M, m, g, f_quad)
+    c, cv, d, w = to_cable_coordinates(s, M, m)
+    c, cv = com_advance(c, cv, a, dt)  # exact under constant acceleration
+    z = d + w
     inv_L = 1.0 / L
     h = dt / substeps
-    half, sixth = 0.5 * h, h / 6.0
-
-    law = cable_law
     for _ in range(substeps):
-        a1x, a1y, a1z, _, _, _, _ = law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L)
-        w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
-        a2x, a2y, a2z, _, _, _, _ = law(qx, qy, qz, dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
-                                       inv_L)
-        w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
-        a3x, a3y, a3z, _, _, _, _ = law(qx, qy, qz, dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y,
-                                       w3z, inv_L)
-        w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
-        a4x, a4y, a4z, _, _, _, _ = law(qx, qy, qz, dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z, inv_L)
-        dx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x)
-        dy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y)
-        dz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z)
-        wx = wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x)
-        wy = wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y)
-        wz = wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z)
-    return from_cable_coordinates((cx, cy, cz), (cvx, cvy, cvz), (dx, dy, dz), (wx, wy, wz), None, M, m, L, project)
+        z = cable_rk4_step(q, z, h, inv_L)
+    return from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, project)
 
 
 def split(a: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -41,6 +41,12 @@ class FloatOps:
         return a if a > b else b
 
     @staticmethod
+    def minimum(a: float, b: float) -> float:
+        return a if a < b else b
+
+    any = staticmethod(bool)
+
+    @staticmethod
     def clip(x: float, low: float, high: float) -> float:
         return low if x < low else high if x > high else x
 
@@ -102,6 +108,13 @@ class ArrayOps:
 
     def maximum(self, a: Any, b: float) -> Any:
         return self.xp.clip(a, min=b)
+
+    def minimum(self, a: Any, b: Any) -> Any:
+        return self.xp.minimum(a, b)
+
+    def any(self, x: Any) -> bool:
+        """Host-side test (a sync on accelerators; a graph break under torch.compile)."""
+        return x if isinstance(x, bool) else bool(self.xp.any(x))
 
     def clip(self, x: Any, low: float, high: float) -> Any:
         return self.xp.clip(x, low, high)

@@ -24,6 +24,7 @@ from ._kernel import join, project_components
 from ._validate import number as _number
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
 from .functional import TERMINATION_REASONS
+from ._hybrid import MIN_LENGTH_RATIO
 from ._ops import ARRAY_OPS
 from .tasks import Task, make_task
 
@@ -69,6 +70,7 @@ OBSERVATION_SLICES = {
     "relative_velocity": slice(9, 12),
 }
 OBSERVATION_SLICES_LAG = dict(OBSERVATION_SLICES, thrust_direction=slice(12, 15))
+CABLE_MODELS = ("taut", "hybrid")
 
 REWARD_TERMS = ("alive", "position", "velocity", "swing", "effort")
 
@@ -91,17 +93,24 @@ def controller_integral_rate(controller: PaperController, observation: Any, inte
     return controller.integral_rate(obs[..., OBSERVATION_SLICES["position_error"]], integral)
 
 
-def observation_slices(lagged: bool) -> dict[str, slice]:
-    """OBSERVATION_SLICES, with ``thrust_direction`` when the attitude lag is on."""
-    return dict(OBSERVATION_SLICES_LAG if lagged else OBSERVATION_SLICES)
+def observation_slices(lagged: bool, hybrid: bool = False) -> dict[str, slice]:
+    """OBSERVATION_SLICES, with ``thrust_direction`` when the attitude lag is on and
+    ``cable_length_ratio`` (|P − p|/L, last) with the hybrid cable."""
+    slices = dict(OBSERVATION_SLICES_LAG if lagged else OBSERVATION_SLICES)
+    if hybrid:
+        end = 15 if lagged else 12
+        slices["cable_length_ratio"] = slice(end, end + 1)
+    return slices
 
 
 def split_observation(obs: Any) -> dict[str, np.ndarray]:
-    """Name the parts of an observation (..., 12) or (..., 15); views into `obs`."""
+    """Name the parts of an observation (..., 12), (..., 15) with the attitude lag, (..., 13)
+    or (..., 16) with the hybrid cable; views into `obs`."""
     obs = np.asarray(obs)
-    if obs.ndim == 0 or obs.shape[-1] not in (12, 15):
-        raise ValueError(f"observation must have a last axis of size 12 or 15, got shape {obs.shape}")
-    return {name: obs[..., s] for name, s in observation_slices(obs.shape[-1] == 15).items()}
+    if obs.ndim == 0 or obs.shape[-1] not in (12, 13, 15, 16):
+        raise ValueError(f"observation must have a last axis of size 12, 13, 15 or 16, got shape {obs.shape}")
+    size = obs.shape[-1]
+    return {name: obs[..., s] for name, s in observation_slices(size >= 15, size in (13, 16)).items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -245,6 +254,9 @@ class EnvConfig:
         vertical_force_ratio: tuple[float, float] = (0.05, 2.0),
         observation_dtype: Any = np.float32,
         observation_velocity_bound: float = 50.0,
+        cable_model: str = "taut",
+        restitution: float = 0.0,
+        terminate_on_slack: bool | None = None,
     ) -> None:
         params = SlungLoadParams() if params is None else params
         if not isinstance(params, SlungLoadParams):
@@ -265,6 +277,22 @@ class EnvConfig:
                                    else _positive_or_range(attitude_gain, "attitude_gain", None, MAX_RATE))
         self.lagged = self.attitude_gain_spec is not None
         self.state_dim = dynamics.AUGMENTED_STATE_DIM if self.lagged else dynamics.STATE_DIM
+
+        if not isinstance(cable_model, str) or cable_model not in CABLE_MODELS:
+            raise ValueError(f"cable_model must be one of {CABLE_MODELS}, got {cable_model!r}")
+        self.cable_model = cable_model
+        self.hybrid = cable_model == "hybrid"
+        self.restitution = _number(restitution, "restitution", nonneg=True, maximum=1.0)
+        if not self.hybrid and self.restitution != 0.0:
+            raise ValueError(f"restitution={restitution!r} needs cable_model='hybrid' (the taut cable never jerks)")
+        if terminate_on_slack is None:
+            terminate_on_slack = not self.hybrid
+        if not isinstance(terminate_on_slack, (bool, np.bool_)):
+            raise ValueError(f"terminate_on_slack must be None or a bool, got {terminate_on_slack!r}")
+        if not self.hybrid and not terminate_on_slack:
+            raise ValueError("terminate_on_slack=False needs cable_model='hybrid' (the taut model (5)–(6) is "
+                             "invalid once the tension vanishes)")
+        self.terminate_on_slack = bool(terminate_on_slack)
 
         self.task = make_task(task, **_validate.mapping(task_kwargs, "task_kwargs"))
         self.dt = _number(control_period, "control_period", positive=True, minimum=CONTROL_PERIOD_RANGE[0],
@@ -298,7 +326,7 @@ class EnvConfig:
         if dtype not in (np.float32, np.float64):
             raise ValueError(f"observation_dtype must be float32 or float64, got {observation_dtype!r}")
         self.observation_dtype = dtype
-        self.obs_dim = self.state_dim  # e_p, e_v, n, w [, r]
+        self.obs_dim = self.state_dim + (1 if self.hybrid else 0)  # e_p, e_v, n, w [, r] [, |P − p|/L]
         # Box bounds: e_p within ±2·max_position_error (the termination limit keeps it inside
         # except after a jump of more than max_position_error in one step), e_v and w within
         # ±observation_velocity_bound; outside values are clipped to the box.
@@ -347,7 +375,10 @@ class EnvConfig:
         high[0:3] = self.observation_position_bound
         high[3:6] = self.observation_velocity_bound
         high[9:12] = self.observation_velocity_bound
-        return (-high).astype(self.observation_dtype), high.astype(self.observation_dtype)
+        low = -high
+        if self.hybrid:
+            low[-1] = 0.0  # |P − p|/L in [0, 1]
+        return low.astype(self.observation_dtype), high.astype(self.observation_dtype)
 
     # -- action map -----------------------------------------------------------------------------
     def force_from_action(self, action: Any) -> np.ndarray:
@@ -428,6 +459,14 @@ class EnvConfig:
             x = np.concatenate([x, np.tile([0.0, 0.0, 1.0], (n, 1))], axis=1)
         residuals = dynamics.manifold_residuals(x, self.params)
         length = np.abs(residuals["cable_length"])
+        if self.hybrid:
+            # A slack cable (|P − p| < L) may have any relative velocity; a taut one lies on Ω_x.
+            slack = residuals["cable_length"] < -MANIFOLD_TOLERANCE
+            length = np.where(slack, 0.0, length)
+            residuals = dict(residuals, cable_velocity=np.where(slack, 0.0, residuals["cable_velocity"]))
+            d = x[:, 6:9] - x[:, 0:3]
+            if np.any(np.linalg.norm(d, axis=1) < MIN_LENGTH_RATIO * self.params.cable_length):
+                raise ValueError(f"state has |P - p| < {MIN_LENGTH_RATIO}·L: the load touches the quad")
         if np.any(length > MANIFOLD_TOLERANCE):
             raise ValueError(f"state violates the cable length constraint |P - p| = L = {self.params.cable_length} "
                              f"(residual {length.max():.3g} m > {MANIFOLD_TOLERANCE})")
@@ -438,9 +477,19 @@ class EnvConfig:
         if self.lagged and np.any(np.abs(residuals["thrust_direction_norm"]) > MANIFOLD_TOLERANCE):
             raise ValueError("state violates the thrust direction constraint |r| = 1")
         n_z = (x[:, 8] - x[:, 2]) / self.params.cable_length
+        if self.hybrid:
+            n_z = (x[:, 8] - x[:, 2]) / np.linalg.norm(x[:, 6:9] - x[:, 0:3], axis=1)
         if np.any(n_z <= 0.0):
             raise ValueError("state has the load at or above the quad: n_z <= 0 is outside the angle chart (E2)")
         return x
+
+    def cable_taut(self, x: np.ndarray) -> np.ndarray | None:
+        """The hybrid cable's phase of states (n, dim): taut where |P − p| = L (within the
+        manifold tolerance), slack where shorter; None for the taut model."""
+        if not self.hybrid:
+            return None
+        length = np.linalg.norm(np.asarray(x)[:, 6:9] - np.asarray(x)[:, 0:3], axis=1)
+        return length >= self.params.cable_length - MANIFOLD_TOLERANCE
 
     def sample_episodes(self, rng: np.random.Generator, n: int, overrides: Mapping[str, np.ndarray]
                         ) -> dict[str, Any]:

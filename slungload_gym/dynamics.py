@@ -59,6 +59,8 @@ __all__ = [
     "project_to_manifold",
     "manifold_residuals",
     "integrate",
+    "integrate_hybrid",
+    "CableEvent",
     "energy",
 ]
 
@@ -340,6 +342,52 @@ def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadPara
     s = _advance_components(_split(x), _split(u), f_load, M, m, L, g, gain, float(dt), int(substeps), project,
                             f_quad)
     return _join(s, shape)
+
+
+@dataclass(frozen=True)
+class CableEvent:
+    """One event of the hybrid cable (:func:`integrate_hybrid`)."""
+
+    time: float  # within the period [s]
+    kind: str  # "slack" (the tension fell to 0) or "jerk" (|P − p| reached L while separating)
+    before: np.ndarray  # the state just before (12 or 15)
+    after: np.ndarray  # just after (the jerk's impulse applied, or projected onto Ω_x when going slack)
+    energy_loss: float  # [J], ½μ(1 − e²)w_r² for a jerk
+
+
+def integrate_hybrid(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadParams(), *,
+                     taut: bool | None = None, restitution: float = 0.0, substeps: int = DEFAULT_SUBSTEPS,
+                     attitude_gain: float | None = None, load_force: Any = None,
+                     quad_force: Any = None) -> tuple[np.ndarray, bool, list[CableEvent]]:
+    """Advance one state by dt under the held force u with the hybrid slack–taut cable (see
+    :mod:`slungload_gym._hybrid`): the load may go slack (T = 0) and jerk taut again
+    (|P − p| = L) with restitution e, events located inside the RK4 substeps.
+
+    ``taut`` is the cable's phase at the start (default: taut where |P − p| = L to 1e-9 m).
+    Returns (the new state, its phase, the events of the period in time order). The state is
+    one (12,) or, with ``attitude_gain``, (15,) vector; Python floats run it (the single env's
+    engine).
+    """
+    from ._hybrid import advance_hybrid
+    from ._ops import FLOAT_OPS
+
+    x = _as_state(x, (STATE_DIM,) if attitude_gain is None else (AUGMENTED_STATE_DIM,))
+    if x.ndim != 1:
+        raise ValueError(f"integrate_hybrid takes one state, got shape {x.shape}")
+    u = [float(c) for c in _as_vec3(u, "force")]
+    restitution = _number(restitution, "restitution", nonneg=True, maximum=1.0)
+    M, m, L, g = (float(v) for v in (params.quad_mass, params.load_mass, params.cable_length, params.gravity))
+    if taut is None:
+        taut = bool(np.linalg.norm(x[6:9] - x[0:3]) >= L - 1e-9)
+    f_load = None if load_force is None else [float(c) for c in _as_vec3(load_force, "load_force")]
+    f_quad = None if quad_force is None else [float(c) for c in _as_vec3(quad_force, "quad_force")]
+    gain = None if attitude_gain is None else _number(attitude_gain, "attitude_gain", positive=True)
+    log: list = []
+    period = advance_hybrid(tuple(x.tolist()), u, f_load, M, m, L, g, gain, float(dt), int(substeps), f_quad,
+                            bool(taut), restitution, FLOAT_OPS, log)
+    events = [CableEvent(float(e["time"]), e["kind"], np.array(e["before"]), np.array(e["after"]),
+                         float(e["energy_loss"])) for e in log]
+    return np.array(period.x), bool(period.taut), events
 
 
 def energy(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:

@@ -193,7 +193,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._set_render_mode(render_mode, render_fps)
-        self.observation_slices = observation_slices(cfg.lagged)
+        self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
 
         # float64 observations can exceed |n_i| <= 1 by rounding; float32 casting cannot.
         self._clip_always = cfg.observation_dtype == np.float64
@@ -261,15 +261,22 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._params = EpisodeParams(p.quad_mass, float(episode["load_mass"][0]), p.cable_length,
                                      None if gain is None else float(gain[0]),
                                      tuple(float(c) for c in episode["task_params"][0]))
-        x, pointer = functional.reset_kicks(cfg, self._params, tuple(episode["state"][0].tolist()), FLOAT_OPS)
-        self._state = EpisodeState(x, 0, pointer)
+        x = tuple(episode["state"][0].tolist())
+        if cfg.hybrid:
+            x, pointer, taut = functional.reset_kicks(cfg, self._params, x, FLOAT_OPS,
+                                                      bool(cfg.cable_taut(episode["state"])[0]))
+        else:
+            (x, pointer), taut = functional.reset_kicks(cfg, self._params, x, FLOAT_OPS), None
+        self._state = EpisodeState(x, 0, pointer, taut)
         return self._observe()
 
     def set_state(self, state: Any) -> np.ndarray:
         """Replace the physical state (validated like reset's "state" option); time and episode
         parameters are kept. Returns the new observation."""
         self._require_reset()
-        self._state = self._state._replace(x=tuple(self._cfg.validate_state(state, 1)[0].tolist()))
+        x = self._cfg.validate_state(state, 1)
+        taut = None if not self._cfg.hybrid else bool(self._cfg.cable_taut(x)[0])
+        self._state = self._state._replace(x=tuple(x[0].tolist()), cable_taut=taut)
         obs, _ = self._observe()
         return obs
 
@@ -289,26 +296,12 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         return obs, info
 
     def _info(self, result: StepResult) -> dict[str, Any]:
-        obs_c, terms = result.observation, result.reward_terms
-        phi, theta = functional.cable_angles(obs_c[6], obs_c[7], obs_c[8], FLOAT_OPS)
-        gain = self._params.attitude_gain
-        f64 = np.float64
-        return {
-            "tension": f64(result.tension),
-            "cable_angles": np.array((phi, theta)),
-            "load_mass": f64(self._params.load_mass),
-            "attitude_gain": f64(0.0 if gain is None else gain),
-            "thrust_efficiency": f64(result.thrust_efficiency),
-            "time": f64(result.time),
-            "reference_position": np.array(result.reference_position, dtype=np.float64),
-            "reference_velocity": np.array(result.reference_velocity, dtype=np.float64),
-            "reward_alive": f64(self._cfg.alive_bonus),
-            "reward_position": f64(terms[0]),
-            "reward_velocity": f64(terms[1]),
-            "reward_swing": f64(terms[2]),
-            "reward_effort": f64(terms[3]),
-            "termination": np.int64(result.termination),
-        }
+        info = {}
+        for key, (value, vector, integer) in functional.info_fields(self._cfg, self._params, result,
+                                                                    FLOAT_OPS).items():
+            dtype = np.int64 if integer else np.float64
+            info[key] = np.array(value, dtype=dtype) if vector else dtype(value)
+        return info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:

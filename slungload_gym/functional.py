@@ -23,14 +23,18 @@ from __future__ import annotations
 from typing import Any, NamedTuple, Sequence
 
 from ._ops import FLOAT_OPS
+from ._hybrid import MIN_LENGTH_RATIO, advance_hybrid, relative_kick
 from ._kernel import advance_components, project_components, tension_components
 
 __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "step", "observe", "command", "advance", "kick",
-           "scheduled_kicks", "evaluate", "cable_angles", "TERMINATION_REASONS"]
+           "scheduled_kicks", "evaluate", "cable_angles", "info_fields", "TERMINATION_REASONS"]
 
-# Termination codes: index into TERMINATION_REASONS (0 = not terminated). Lower codes win.
-TERMINATION_REASONS = ("", "non_finite", "out_of_chart", "slack_cable", "cable_angle", "position_error")
-NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION = 1, 2, 3, 4, 5
+# Termination codes: index into TERMINATION_REASONS (0 = not terminated). When several hold, the
+# first in the order non_finite, load_contact, out_of_chart, slack_cable, cable_angle,
+# position_error wins (load_contact, hybrid cable only, was added last and keeps the old codes).
+TERMINATION_REASONS = ("", "non_finite", "out_of_chart", "slack_cable", "cable_angle", "position_error",
+                       "load_contact")
+NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION, LOAD_CONTACT = 1, 2, 3, 4, 5, 6
 
 
 class EpisodeState(NamedTuple):
@@ -39,6 +43,7 @@ class EpisodeState(NamedTuple):
     x: tuple  # physical state components (p, v, P, V[, r]): floats or (N,) arrays
     step: Any  # control periods since reset, k (int or (N,) integer array)
     impulse_pointer: Any  # index of the next unapplied scheduled impulse (int or (N,) integers)
+    cable_taut: Any = None  # hybrid cable: the phase (bool or (N,) bools); None for the taut model
 
 
 class EpisodeParams(NamedTuple):
@@ -66,6 +71,12 @@ class StepResult(NamedTuple):
     time: Any  # t_{k+1} [s]
     thrust_efficiency: Any  # η(t_{k+1}), which scales the next action's force
     force: tuple  # the commanded (clipped) force u_k [N]
+    # Hybrid cable only (None for the taut model): the phase at t_{k+1}, and this period's
+    # taut → slack transitions, jerks and the energy the jerks lost [J].
+    cable_taut: Any = None
+    slack_events: Any = None
+    jerks: Any = None
+    jerk_energy_loss: Any = None
 
 
 def command(config: Any, action: Sequence[Any], ops: Any) -> tuple[Any, Any, Any]:
@@ -76,11 +87,17 @@ def command(config: Any, action: Sequence[Any], ops: Any) -> tuple[Any, Any, Any
             off[2] + sc[2] * ops.clip(action[2], -1.0, 1.0))
 
 
-def advance(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any) -> tuple:
+def advance(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any, taut: Any = None,
+            ops: Any = FLOAT_OPS) -> Any:
     """One control period: RK4 of (5) (or (21) with the lag) under the held force η·u, then the
-    projection onto Ω_x."""
+    projection onto Ω_x. With the hybrid cable (``taut`` its phase) it returns the
+    :class:`~slungload_gym._hybrid.HybridPeriod` of the event-driven integration instead."""
     if config.disturbances.battery_drain_rate != 0.0:
         u = (eta * u[0], eta * u[1], eta * u[2])
+    if config.hybrid:
+        return advance_hybrid(x, u, config.load_force, params.quad_mass, params.load_mass, params.cable_length,
+                              config.params.gravity, params.attitude_gain if config.lagged else None, config.dt,
+                              config.substeps, config.quad_force, taut, config.restitution, ops)
     return advance_components(x, u, config.load_force, params.quad_mass, params.load_mass, params.cable_length,
                                config.params.gravity, params.attitude_gain if config.lagged else None, config.dt,
                                config.substeps, True, config.quad_force)
@@ -118,7 +135,9 @@ def scheduled_kicks(config: Any, pointer: Any, t: Any, ops: Any) -> tuple[list, 
 
 
 def _apply_kicks(config: Any, params: EpisodeParams, x: tuple, t: Any, pointer: Any, random_kicks: Any,
-                 ops: Any) -> tuple[tuple, Any]:
+                 ops: Any, taut: Any = None) -> tuple[tuple, Any, Any, Any, Any, Any]:
+    """Kicks due at t: (x, pointer, taut, jerks, slack transitions, energy loss). The taut model projects onto Ω_x;
+    the hybrid cable jerks or slackens (:func:`~slungload_gym._hybrid.relative_kick`)."""
     load_dv: list = [0.0, 0.0, 0.0]
     quad_dv: list = [0.0, 0.0, 0.0]
     due: Any = False
@@ -129,9 +148,23 @@ def _apply_kicks(config: Any, params: EpisodeParams, x: tuple, t: Any, pointer: 
         due = due | kicked
         load_dv = [load_dv[i] + load_random[i] for i in range(3)]
         quad_dv = [quad_dv[i] + quad_random[i] for i in range(3)]
+    if taut is None:
+        if ops is FLOAT_OPS:
+            return (kick(params, x, load_dv, quad_dv) if due else x), pointer, None, 0, 0, 0.0
+        return ops.restore(due, kick(params, x, load_dv, quad_dv), x), pointer, None, 0, 0, 0.0
+    if ops is FLOAT_OPS and not due:
+        return x, pointer, taut, 0, 0, 0.0
+    kicked = list(x)
+    for i in range(3):
+        kicked[3 + i] = kicked[3 + i] + load_dv[i]
+        kicked[9 + i] = kicked[9 + i] + quad_dv[i]
+    kicked, kicked_taut, jerks, released, loss = relative_kick(tuple(kicked), taut, params.quad_mass,
+                                                                params.load_mass, params.cable_length,
+                                                                config.restitution, ops)
     if ops is FLOAT_OPS:
-        return (kick(params, x, load_dv, quad_dv) if due else x), pointer
-    return ops.restore(due, kick(params, x, load_dv, quad_dv), x), pointer
+        return kicked, pointer, kicked_taut, jerks, released, loss
+    return (ops.restore(due, kicked, x), pointer, ops.where(due, kicked_taut, taut), ops.where(due, jerks, 0),
+            ops.where(due, released, 0), ops.where(due, loss, 0.0))
 
 
 def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
@@ -140,15 +173,27 @@ def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
 
 
 def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any, t: Any, finite: Any,
-             ops: Any, eta_next: Any = None) -> StepResult:
+             ops: Any, eta_next: Any = None, hybrid: Any = None) -> StepResult:
     """Observation, reward and termination at state x after the held command u, delivered as η·u
-    (StepResult with ``time`` = t and ``thrust_efficiency`` = eta_next, default η)."""
+    (StepResult with ``time`` = t and ``thrust_efficiency`` = eta_next, default η).
+
+    ``hybrid`` (hybrid cable): (taut, slack_events, jerks, energy_loss) of the period.
+    """
     M, m, L = params.quad_mass, params.load_mass, params.cable_length
     p_ref, v_ref = config.task.reference(t, params.task_params, ops)
     epx, epy, epz = x[0] - p_ref[0], x[1] - p_ref[1], x[2] - p_ref[2]
     evx, evy, evz = x[3] - v_ref[0], x[4] - v_ref[1], x[5] - v_ref[2]
-    nx, ny, nz = (x[6] - x[0]) / L, (x[7] - x[1]) / L, (x[8] - x[2]) / L
+    dx, dy, dz = x[6] - x[0], x[7] - x[1], x[8] - x[2]
     wx, wy, wz = x[9] - x[3], x[10] - x[4], x[11] - x[5]
+    if hybrid is None:
+        nx, ny, nz = dx / L, dy / L, dz / L
+    else:
+        taut = hybrid[0]
+        length = (dx * dx + dy * dy + dz * dz) ** 0.5
+        # n = (P − p)/|P − p|; on the taut cable d/L as in the taut model (|d| = L to rounding).
+        scale = ops.where(taut, L, ops.maximum(length, 1e-300))
+        nx, ny, nz = dx / scale, dy / scale, dz / scale
+        ratio = ops.where(taut, 1.0, ops.clip(length / L, 0.0, 1.0))
     obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
     if config.lagged:
         rx, ry, rz = x[12], x[13], x[14]
@@ -159,10 +204,14 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         delivered = (eta * u[0], eta * u[1], eta * u[2])
     else:
         delivered = u
+    if hybrid is not None:
+        obs = obs + (ratio,)
     if config.quad_force is not None:
         f = config.quad_force
         delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
     tension = tension_components(x, delivered, config.load_force, M, m, L)[3]  # (6), E1
+    if hybrid is not None:
+        tension = ops.where(taut, ops.maximum(tension, 0.0), 0.0)  # a slack cable carries nothing
 
     ep2 = epx * epx + epy * epy + epz * epz
     ev2 = evx * evx + evy * evy + evz * evz
@@ -173,14 +222,22 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
     velocity = -weights.velocity * ev2
     swing = -weights.swing * (1.0 - nz)
     F = config.force_box.nominal_hover_force
-    dz = u[2] - F
-    effort = -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz * dz) / (F * F)
+    dz_force = u[2] - F
+    effort = -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz_force * dz_force) / (F * F)
     reward = weights.alive_bonus * ops.exp(position + velocity + swing + effort)
 
-    code = ops.select(
-        [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
-         ep2 > limits.max_position_error_sq],
-        [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+    if hybrid is None:
+        code = ops.select(
+            [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
+             ep2 > limits.max_position_error_sq],
+            [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+    else:
+        went_slack = (hybrid[1] > 0) | (taut == False)  # noqa: E712
+        slack = went_slack if config.terminate_on_slack else went_slack & False
+        code = ops.select(
+            [finite == False, length < MIN_LENGTH_RATIO * L, nz <= 0.0, slack,  # noqa: E712
+             nz < limits.min_cable_cos, ep2 > limits.max_position_error_sq],
+            [NON_FINITE, LOAD_CONTACT, OUT_OF_CHART, SLACK, ANGLE, POSITION])
     reward = ops.where(finite, reward, 0.0)
     terms = (position, velocity, swing, effort)
     # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and reward
@@ -190,14 +247,16 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         clamp = ops.clamp_finite
         reward, tension = clamp(reward), clamp(tension)
         terms = tuple(clamp(term) for term in terms)
+    extra = () if hybrid is None else (hybrid[0], hybrid[1], hybrid[2], hybrid[3])
     return StepResult(obs, reward, terms, tension, code, p_ref, v_ref, inside, finite, t,
-                      eta if eta_next is None else eta_next, tuple(u))
+                      eta if eta_next is None else eta_next, tuple(u), *extra)
 
 
 def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequence[Any], ops: Any,
          random_kicks: Any = None) -> tuple[EpisodeState, StepResult]:
-    """One control period of every episode: the force map, (5)/(21) integrated over the period,
-    kicks due at its end, the finite guard, then observation, reward and termination.
+    """One control period of every episode: the force map, (5)/(21) integrated over the period
+    (event-driven with the hybrid cable), kicks due at its end, the finite guard, then
+    observation, reward and termination.
 
     Args:
         action: 3 components in [−1, 1] (clipped), floats or (N,) arrays.
@@ -211,16 +270,30 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
     u = command(config, action, ops)
     drains = config.disturbances.battery_drain_rate != 0.0
     eta = config.disturbances.thrust_efficiency(state.step * dt, ops) if drains else 1.0
-    x = advance(config, params, state.x, u, eta)
+    taut = state.cable_taut
+    if config.hybrid:
+        period = advance(config, params, state.x, u, eta, taut, ops)
+        x, taut = period.x, period.taut
+    else:
+        x = advance(config, params, state.x, u, eta)
     k = state.step + 1
     t = k * dt
     pointer = state.impulse_pointer
     if config.disturbances.impulses or random_kicks is not None:
-        x, pointer = _apply_kicks(config, params, x, t, pointer, random_kicks, ops)
+        x, pointer, taut, kick_jerks, kick_slack, kick_loss = _apply_kicks(config, params, x, t, pointer,
+                                                                          random_kicks, ops, taut)
     finite = ops.all_finite(x)
     x = ops.restore(finite, x, state.x)
     eta_next = config.disturbances.thrust_efficiency(t, ops) if drains else 1.0
-    return EpisodeState(x, k, pointer), evaluate(config, params, x, u, eta, t, finite, ops, eta_next)
+    hybrid = None
+    if config.hybrid:
+        taut = ops.where(finite, taut, state.cable_taut)
+        slack_events, jerks, loss = period.slack_events, period.jerks, period.energy_loss
+        if config.disturbances.impulses or random_kicks is not None:
+            slack_events, jerks, loss = slack_events + kick_slack, jerks + kick_jerks, loss + kick_loss
+        hybrid = (taut, slack_events, jerks, loss)
+    return (EpisodeState(x, k, pointer, taut),
+            evaluate(config, params, x, u, eta, t, finite, ops, eta_next, hybrid))
 
 
 def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -> StepResult:
@@ -231,12 +304,48 @@ def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -
         else (0.0, 0.0, config.nominal_hover_force)
     eta = config.disturbances.thrust_efficiency(t, ops)
     finite = True if ops is FLOAT_OPS else ops.xp.ones_like(t, dtype=ops.xp.bool)
-    return evaluate(config, params, state.x, u, eta, t, finite, ops)
+    hybrid = None if not config.hybrid else (state.cable_taut, 0 * state.step, 0 * state.step, 0.0 * t)
+    return evaluate(config, params, state.x, u, eta, t, finite, ops, hybrid=hybrid)
 
 
-def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any) -> tuple[tuple, Any]:
-    """Scheduled impulses with time ≤ 0, applied at reset; returns (state, impulse pointer)."""
+def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: Any = None) -> tuple:
+    """Scheduled impulses with time ≤ 0, applied at reset: (state, impulse pointer), plus the
+    cable phase with the hybrid cable (``taut``, the phase of x)."""
     zero = 0 if ops is FLOAT_OPS else ops.xp.zeros_like(x[0], dtype=ops.xp.int64)
     if not config.disturbances.impulses:
-        return x, zero
-    return _apply_kicks(config, params, x, 0.0 * x[0], zero, None, ops)
+        return (x, zero) if taut is None else (x, zero, taut)
+    x, pointer, taut_after, _, _, _ = _apply_kicks(config, params, x, 0.0 * x[0], zero, None, ops, taut)
+    return (x, pointer) if taut is None else (x, pointer, taut_after)
+
+
+def info_fields(config: Any, params: EpisodeParams, result: StepResult, ops: Any) -> dict[str, tuple[Any, bool, bool]]:
+    """The info values, written once for every shell: name -> (value, is_vector, is_integer).
+
+    A vector's value is a tuple of components (each a float or an (N,) array); a scalar's is one
+    component. The shells turn them into numpy scalars/arrays or tensors.
+    """
+    obs_c, terms = result.observation, result.reward_terms
+    phi, theta = cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)
+    gain = params.attitude_gain
+    fields = {
+        "tension": (result.tension, False, False),
+        "cable_angles": ((phi, theta), True, False),
+        "load_mass": (params.load_mass, False, False),
+        "attitude_gain": (0.0 if gain is None else gain, False, False),
+        "thrust_efficiency": (result.thrust_efficiency, False, False),
+        "time": (result.time, False, False),
+        "reference_position": (tuple(result.reference_position), True, False),
+        "reference_velocity": (tuple(result.reference_velocity), True, False),
+        "reward_alive": (config.alive_bonus, False, False),
+        "reward_position": (terms[0], False, False),
+        "reward_velocity": (terms[1], False, False),
+        "reward_swing": (terms[2], False, False),
+        "reward_effort": (terms[3], False, False),
+        "termination": (result.termination, False, True),
+    }
+    if config.hybrid:
+        fields.update(cable_taut=(ops.where(result.cable_taut, 1, 0), False, True),
+                      slack_events=(result.slack_events, False, True),
+                      jerks=(result.jerks, False, True),
+                      jerk_energy_loss=(ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss), False, False))
+    return fields

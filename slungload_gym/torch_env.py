@@ -34,6 +34,7 @@ _TORCH_DTYPES = {torch.float64: torch.float64, torch.float32: torch.float32, "fl
 INFO_KEYS = ("tension", "cable_angles", "load_mass", "attitude_gain", "thrust_efficiency", "time",
              "reference_position", "reference_velocity", "reward_alive", "reward_position", "reward_velocity",
              "reward_swing", "reward_effort", "termination")
+HYBRID_INFO_KEYS = ("cable_taut", "slack_events", "jerks", "jerk_energy_loss")
 
 
 def _torch_dtype(dtype: Any) -> torch.dtype:
@@ -110,7 +111,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._obs_low = torch.as_tensor(low.astype(np.float64), dtype=self.dtype, device=self.device)
         self._obs_high = torch.as_tensor(high.astype(np.float64), dtype=self.dtype, device=self.device)
         self._set_render_mode(render_mode, render_fps)
-        self.observation_slices = observation_slices(cfg.lagged)
+        self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self.ops = torch_ops(self.device, self.dtype)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
         self._state: EpisodeState | None = None
@@ -236,7 +237,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         p = cfg.params
         zeros = torch.zeros(n, dtype=self.dtype, device=self.device)
         self._state = EpisodeState(tuple(torch.zeros_like(zeros) for _ in range(cfg.state_dim)), zeros,
-                                   torch.zeros(n, dtype=torch.int64, device=self.device))
+                                   torch.zeros(n, dtype=torch.int64, device=self.device),
+                                   torch.ones(n, dtype=torch.bool, device=self.device) if cfg.hybrid else None)
         self._params = EpisodeParams(p.quad_mass, zeros + p.load_mass, p.cable_length,
                                      zeros + 1.0 if cfg.lagged else None,
                                      tuple(zeros for _ in range(cfg.task.num_params)))
@@ -279,14 +281,20 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         # infos are fresh tensors), so without autograd their reset rows are written in place.
         x = scatter(list(self._state.x), episode["state"], in_place=True)
         pointer = self._state.impulse_pointer
+        taut = self._state.cable_taut
+        if cfg.hybrid:
+            taut = taut.clone()
+            taut[idx] = torch.as_tensor(cfg.cable_taut(episode["state"]), device=self.device)
         if cfg.disturbances.impulses:
-            kicked, reset_pointer = functional.reset_kicks(cfg, self._params, x, self.ops)
-            x = tuple(torch.where(keep, a, b) for a, b in zip(kicked, x))
-            pointer = torch.where(keep, reset_pointer, pointer)
+            kicked = functional.reset_kicks(cfg, self._params, x, self.ops, taut)
+            x = tuple(torch.where(keep, a, b) for a, b in zip(kicked[0], x))
+            pointer = torch.where(keep, kicked[1], pointer)
+            if cfg.hybrid:
+                taut = torch.where(keep, kicked[2], taut)
         else:
             pointer = torch.where(keep, torch.zeros_like(pointer), pointer)
         step = torch.where(keep, torch.zeros_like(self._state.step), self._state.step)
-        self._state = EpisodeState(tuple(x), step, pointer)
+        self._state = EpisodeState(tuple(x), step, pointer, taut)
 
     def set_state(self, state: Any) -> torch.Tensor:
         """Replace the physical states ((N, dim) or (dim,)); validated on the host, then the given
@@ -299,7 +307,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                 x = torch.broadcast_to(state.to(self.device, self.dtype), (self.num_envs, self._cfg.state_dim))
             else:
                 x = self._tensor(checked)
-            self._state = self._state._replace(x=tuple(x[:, i] for i in range(x.shape[1])))
+            taut = self._cfg.cable_taut(checked)
+            self._state = self._state._replace(x=tuple(x[:, i] for i in range(x.shape[1])),
+                                               cable_taut=None if taut is None else torch.as_tensor(taut, device=self.device))
             result = functional.observe(self._cfg, self._state, self._params, self.ops)
             self._obs = self._assemble(result.observation)
         return self._obs
@@ -335,7 +345,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         keep = rows
         new_state = EpisodeState(tuple(torch.where(keep, a, b) for a, b in zip(state.x, new_state.x)),
                                  torch.where(keep, state.step, new_state.step),
-                                 torch.where(keep, state.impulse_pointer, new_state.impulse_pointer))
+                                 torch.where(keep, state.impulse_pointer, new_state.impulse_pointer),
+                                 None if state.cable_taut is None
+                                 else torch.where(keep, state.cable_taut, new_state.cable_taut))
         reward = torch.where(keep, torch.zeros_like(reward), reward)
         return new_state, obs, reward, terminated & ~keep, truncated & ~keep, info
 
@@ -350,7 +362,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _with_masks(self, info: dict, mask: torch.Tensor) -> dict:
         info = dict(info)
-        for key in INFO_KEYS:
+        for key in INFO_KEYS + (HYBRID_INFO_KEYS if self._cfg.hybrid else ()):
             info[f"_{key}"] = mask
         return info
 
@@ -402,31 +414,17 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         return obs, reward, terminated, truncated, info
 
     def _info_values(self, result: StepResult, params: EpisodeParams) -> dict[str, torch.Tensor]:
-        cfg, n, ops = self._cfg, self.num_envs, self.ops
-        obs_c, terms = result.observation, result.reward_terms
-        phi, theta = functional.cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)
+        n = self.num_envs
 
-        def row(value: Any, dtype: Any = None) -> torch.Tensor:
+        def row(value: Any, dtype: Any) -> torch.Tensor:
             return torch.broadcast_to(self._tensor(value, dtype) if not isinstance(value, torch.Tensor)
-                                      else value.to(self.dtype if dtype is None else dtype), (n,))
+                                      else value.to(dtype), (n,))
 
-        gain = params.attitude_gain
-        return {
-            "tension": row(result.tension),
-            "cable_angles": torch.stack([row(phi), row(theta)], dim=1),
-            "load_mass": row(params.load_mass),
-            "attitude_gain": row(0.0) if gain is None else row(gain),
-            "thrust_efficiency": row(result.thrust_efficiency),
-            "time": row(result.time),
-            "reference_position": torch.stack([row(c) for c in result.reference_position], dim=1),
-            "reference_velocity": torch.stack([row(c) for c in result.reference_velocity], dim=1),
-            "reward_alive": row(cfg.alive_bonus),
-            "reward_position": row(terms[0]),
-            "reward_velocity": row(terms[1]),
-            "reward_swing": row(terms[2]),
-            "reward_effort": row(terms[3]),
-            "termination": row(result.termination, torch.int64),
-        }
+        info = {}
+        for key, (value, vector, integer) in functional.info_fields(self._cfg, params, result, self.ops).items():
+            dtype = torch.int64 if integer else self.dtype
+            info[key] = torch.stack([row(c, dtype) for c in value], dim=1) if vector else row(value, dtype)
+        return info
 
     # -- rendering ------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:

@@ -111,7 +111,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._obs_low = low.astype(np.float64)
         self._obs_high = high.astype(np.float64)
         self._set_render_mode(render_mode, render_fps)
-        self.observation_slices = observation_slices(cfg.lagged)
+        self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
         self._state: EpisodeState | None = None
@@ -182,7 +182,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         n, cfg = self.num_envs, self._cfg
         p = cfg.params
         self._state = EpisodeState(tuple(np.zeros(n) for _ in range(cfg.state_dim)), np.zeros(n, dtype=np.int64),
-                                   np.zeros(n, dtype=np.int64))
+                                   np.zeros(n, dtype=np.int64), np.ones(n, dtype=bool) if cfg.hybrid else None)
         self._params = EpisodeParams(p.quad_mass, np.full(n, p.load_mass), p.cable_length,
                                      np.ones(n) if cfg.lagged else None,
                                      tuple(np.zeros(n) for _ in range(cfg.task.num_params)))
@@ -191,7 +191,9 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     def _rows(self, idx: np.ndarray) -> tuple[EpisodeState, EpisodeParams]:
         state, params = self._state, self._params
         gain = params.attitude_gain
-        return (EpisodeState(tuple(c[idx] for c in state.x), state.step[idx], state.impulse_pointer[idx]),
+        taut = state.cable_taut
+        return (EpisodeState(tuple(c[idx] for c in state.x), state.step[idx], state.impulse_pointer[idx],
+                             None if taut is None else taut[idx]),
                 params._replace(load_mass=params.load_mass[idx], attitude_gain=None if gain is None else gain[idx],
                                 task_params=tuple(c[idx] for c in params.task_params)))
 
@@ -205,7 +207,11 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         params = EpisodeParams(p.quad_mass, episode["load_mass"], p.cable_length, episode["attitude_gain"],
                                tuple(np.ascontiguousarray(c) for c in episode["task_params"].T))
         x = tuple(np.ascontiguousarray(c) for c in episode["state"].T)
-        x, pointer = functional.reset_kicks(cfg, params, x, ARRAY_OPS)
+        if cfg.hybrid:
+            x, pointer, taut = functional.reset_kicks(cfg, params, x, ARRAY_OPS, cfg.cable_taut(episode["state"]))
+            self._state.cable_taut[idx] = taut
+        else:
+            x, pointer = functional.reset_kicks(cfg, params, x, ARRAY_OPS)
         # The shell owns these rows: fill them in place.
         for row, value in zip(self._state.x, x):
             row[idx] = value
@@ -236,26 +242,11 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         return obs.astype(self._cfg.observation_dtype, copy=False)
 
     def _info(self, result: StepResult, params: EpisodeParams, n: int) -> dict[str, np.ndarray]:
-        cfg = self._cfg
-        obs_c, terms = result.observation, result.reward_terms
-        phi, theta = functional.cable_angles(obs_c[6], obs_c[7], obs_c[8], ARRAY_OPS)
-        gain = params.attitude_gain
-        return {
-            "tension": join([result.tension], (n,))[:, 0],
-            "cable_angles": join([phi, theta], (n,)),
-            "load_mass": np.array(params.load_mass, dtype=np.float64),
-            "attitude_gain": np.zeros(n) if gain is None else np.array(gain, dtype=np.float64),
-            "thrust_efficiency": join([result.thrust_efficiency], (n,))[:, 0],
-            "time": join([result.time], (n,))[:, 0],
-            "reference_position": join(result.reference_position, (n,)),
-            "reference_velocity": join(result.reference_velocity, (n,)),
-            "reward_alive": np.full(n, cfg.alive_bonus),
-            "reward_position": join([terms[0]], (n,))[:, 0],
-            "reward_velocity": join([terms[1]], (n,))[:, 0],
-            "reward_swing": join([terms[2]], (n,))[:, 0],
-            "reward_effort": join([terms[3]], (n,))[:, 0],
-            "termination": join([result.termination], (n,))[:, 0].astype(np.int64),
-        }
+        info = {}
+        for key, (value, vector, integer) in functional.info_fields(self._cfg, params, result, ARRAY_OPS).items():
+            array = join(value, (n,)) if vector else join([value], (n,))[:, 0]
+            info[key] = array.astype(np.int64) if integer else array
+        return info
 
     def _reset_info_template(self, idx: np.ndarray, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
         """Full-size info with the rows `idx` filled and Gymnasium's `_key` masks."""
@@ -274,7 +265,8 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         option); times and episode parameters are kept. Returns the observations."""
         self._require_reset()
         x = self._cfg.validate_state(state, self.num_envs)
-        self._state = self._state._replace(x=tuple(np.ascontiguousarray(c) for c in x.T))
+        self._state = self._state._replace(x=tuple(np.ascontiguousarray(c) for c in x.T),
+                                           cable_taut=self._cfg.cable_taut(x))
         idx = np.arange(self.num_envs)
         self._obs[:] = self._observe_rows(idx)[0]
         return self._obs.copy()

@@ -1,0 +1,377 @@
+"""The hybrid slack–taut cable: event-driven integration of one control period, for every engine.
+
+Phases (``cable_model="hybrid"``):
+
+* **taut**: (5)–(6) with the E1 tension, T = μ·c, c = qᵀn + |w|²/L (the cable law of
+  :func:`slungload_gym._kernel.cable_law`);
+* **slack**: the cable carries nothing. The load is ballistic (gravity plus the wind on the
+  load), the quad moves under its thrust (and the attitude loop (21) when it is on), so the
+  cable vector obeys d̈ = q.
+
+Events, located inside each RK4 substep:
+
+* **taut → slack** when c (so T) falls to 0;
+* **the jerk** when |d| = |P − p| reaches L while separating (w_r = nᵀ(V − v) > 0): an impulse
+  J = (1 + e)·μ·w_r along n, v += (J/m)·n and V −= (J/M)·n. It keeps the total momentum,
+  leaves the radial velocity −e·w_r and loses ½μ(1 − e²)w_r². Afterwards the cable is taut if
+  the radial velocity is 0 and c > 0, else slack.
+
+**Location.** Per substep of length h the event function G (c when taut, 1 − |d|²/L² when
+slack) is known with its time derivative at both ends. An event is a crossing G ≤ 0 at the end
+or an interior minimum of the cubic Hermite interpolant of G that falls below 0 (for the slack
+phase without the attitude loop, below the interpolant's exact error bound |q|²h⁴/(64 L²),
+since G is then a quartic); a dip is confirmed on the integrator itself. The root is then found
+by Illinois iterations on the length σ of one RK4 step from the substep's start, to
+``TIME_TOLERANCE``; without the attitude loop the slack step is exact (constant d̈), so this is
+the ballistic quartic's root. The substep then goes on from the event with what remains of it,
+so rows without events follow exactly the taut model's substep grid and arithmetic.
+
+**Stick rule.** A rebound slower than ``STICK_SPEED`` (e·w_r < 1 mm/s, shorter than about
+0.2 ms under gravity) is absorbed: the jerk is made perfectly inelastic. This ends the Zeno
+sequence of ever smaller bounces of e > 0 in finite time. At most ``MAX_EVENTS_PER_SUBSTEP``
+events are resolved per substep; beyond that (never seen in practice) the substep ends with a
+perfectly inelastic catch where |d| > L.
+
+The projection onto Ω_x applies only where the cable is taut (at the end of each period, and
+when it goes slack); a slack state keeps |P − p| ≤ L to rounding.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from ._kernel import (cable_inputs, cable_rk4_step, com_advance, from_cable_coordinates, fxbar_components,
+                      project_components, rk4_step, to_cable_coordinates)
+
+__all__ = ["HybridPeriod", "advance_hybrid", "relative_kick", "STICK_SPEED", "TIME_TOLERANCE",
+           "MAX_EVENTS_PER_SUBSTEP", "MIN_LENGTH_RATIO"]
+
+STICK_SPEED = 1e-3  # [m/s] a rebound e·w_r below this is absorbed (perfectly inelastic jerk)
+TIME_TOLERANCE = 1e-12  # [s] width of the final root bracket of an event time
+MAX_ROOT_ITERATIONS = 80
+MAX_EVENTS_PER_SUBSTEP = 8
+MIN_LENGTH_RATIO = 0.05  # |P − p| < 0.05·L: the load reaches the quad (outside the model; terminates)
+_HERMITE_BOUND = 4.0 / 27.0  # max |h10|, |h11| of the cubic Hermite basis on [0, 1]
+
+
+class HybridPeriod(NamedTuple):
+    """One control period of the hybrid cable."""
+
+    x: tuple  # the state components at the period's end
+    taut: Any  # bool (or (N,) bools): the cable is taut at the end
+    slack_events: Any  # number of taut → slack transitions in the period
+    jerks: Any  # number of jerks in the period
+    energy_loss: Any  # energy lost in the jerks [J]
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _not(x):
+    return (not x) if isinstance(x, bool) else ~x
+
+
+def _select(ops, condition, a, b):
+    if isinstance(condition, bool):
+        return tuple(a) if condition else tuple(b)
+    return tuple(ops.where(condition, x, y) for x, y in zip(a, b))
+
+
+class _CableModel:
+    """Without the attitude loop: z = (d, w), the cable vector and its rate; q is constant over
+    the period (the centre of mass is advanced in closed form outside)."""
+
+    exact_slack = True  # d̈ = q is constant when slack: RK4 is exact and G a quartic
+
+    def __init__(self, q, L):
+        self.q, self.L, self.inv_L = q, L, 1.0 / L
+
+    def step(self, z, h, on):
+        return cable_rk4_step(self.q, z, h, self.inv_L, on)
+
+    def parts(self, z):
+        return z[0:3], z[3:6], self.q, None
+
+    def with_parts(self, z, d, w):
+        return (d[0], d[1], d[2], w[0], w[1], w[2])
+
+
+class _StateModel:
+    """The whole 12/15-component state (p, v, P, V[, r]); with a force and a gain it steps (21),
+    where q = ((uᵀr)r + f_quad)/M − f_load/m changes with r."""
+
+    exact_slack = False
+
+    def __init__(self, M, m, L, lagged, u=None, f_load=None, f_quad=None, g=None, gain=None):
+        self.M, self.m, self.L, self.lagged = M, m, L, lagged
+        self.u, self.f_load, self.f_quad, self.g, self.gain = u, f_load, f_quad, g, gain
+
+    def step(self, z, h, on):
+        return rk4_step(z, h, fxbar_components, (self.u, self.f_load, self.M, self.m, self.L, self.g, self.gain,
+                                                 self.f_quad, on))
+
+    def parts(self, z):
+        d = (z[6] - z[0], z[7] - z[1], z[8] - z[2])
+        w = (z[9] - z[3], z[10] - z[4], z[11] - z[5])
+        if self.u is None:
+            return d, w, None, None
+        u, M, m = self.u, self.M, self.m
+        r = (z[12], z[13], z[14])
+        along = _dot(u, r)
+        q = [along * r[i] / M for i in range(3)]
+        if self.f_quad is not None:
+            q = [q[i] + self.f_quad[i] / M for i in range(3)]
+        if self.f_load is not None:
+            q = [q[i] - self.f_load[i] / m for i in range(3)]
+        scale = self.gain / _dot(u, u) ** 0.5
+        r_dot = [scale * (u[i] - along * r[i]) for i in range(3)]  # ṙ of (21)
+        along_dot = _dot(u, r_dot)
+        q_dot = [(along_dot * r[i] + along * r_dot[i]) / M for i in range(3)]
+        return d, w, q, q_dot
+
+    def with_parts(self, z, d, w):
+        c, cv, _, _ = to_cable_coordinates(z, self.M, self.m)
+        r = (z[12], z[13], z[14]) if self.lagged else None
+        return from_cable_coordinates(c, cv, d, w, r, self.M, self.m, self.L, False)
+
+
+def _event_values(model, z, taut, inv_L, ops):
+    """(G, Ġ): the taut phase's c = qᵀn + |w|²/L (T = μc) and the slack phase's 1 − |d|²/L²."""
+    d, w, q, q_dot = model.parts(z)
+    dw = _dot(d, w)
+    slack_g = 1.0 - _dot(d, d) * inv_L * inv_L
+    slack_g_dot = -2.0 * dw * inv_L * inv_L
+    if taut is False:
+        return slack_g, slack_g_dot
+    c = (_dot(q, d) + _dot(w, w)) * inv_L
+    qw = _dot(q, w)
+    # ẇ = q − c·d/L, so d/dt |w|² = 2(qᵀw − c·dᵀw/L)
+    c_dot = (qw + 2.0 * (qw - c * dw * inv_L)) * inv_L
+    if q_dot is not None:
+        c_dot = c_dot + _dot(q_dot, d) * inv_L
+    if taut is True:
+        return c, c_dot
+    return ops.where(taut, c, slack_g), ops.where(taut, c_dot, slack_g_dot)
+
+
+def _hermite_dip(G0, dG0, G1, dG1, h, margin, ops):
+    """Where the cubic Hermite interpolant of G on [0, h] has an interior minimum below
+    `margin`: (dip, its location in (0, 1))."""
+    slope0 = h * dG0
+    b = 3.0 * (G1 - G0) - h * (2.0 * dG0 + dG1)
+    a = 2.0 * (G0 - G1) + h * (dG0 + dG1)
+    disc = b * b - 3.0 * a * slope0
+    den = b + ops.maximum(disc, 0.0) ** 0.5
+    ok = den > 0.0
+    s = -slope0 / ops.where(ok, den, 1.0)  # the local minimum (−b + √disc)/(3a), written stably
+    inside = ok & (disc > 0.0) & (s > 0.0) & (s < 1.0)
+    p = ((a * s + b) * s + slope0) * s + G0
+    return inside & (p < margin), ops.where(inside, s, 0.5)
+
+
+def _jerk(model, z, e, ops):
+    """The jerk at |d| = L (d rescaled to exactly L first): J = (1 + e)μw_r along n. Returns
+    (z, rebounds, w_r, e used): e is 0 (perfectly inelastic) where e·w_r < STICK_SPEED."""
+    d, w, _, _ = model.parts(z)
+    length = _dot(d, d) ** 0.5
+    n = [d[i] / length for i in range(3)]
+    d = [model.L * n[i] for i in range(3)]
+    w_r = ops.maximum(_dot(n, w), 0.0)
+    rebounds = e * w_r >= STICK_SPEED
+    e_used = ops.where(rebounds, e, 0.0)
+    delta = (1.0 + e_used) * w_r
+    w = [w[i] - delta * n[i] for i in range(3)]
+    residual = ops.where(rebounds, 0.0, _dot(n, w))  # inelastic: no radial velocity left, exactly
+    w = [w[i] - residual * n[i] for i in range(3)]
+    return model.with_parts(z, d, w), rebounds, w_r, e_used
+
+
+def _go_slack(model, z):
+    """Taut → slack: project onto Ω_x (|d| = L, no radial velocity) at the event."""
+    d, w, _, _ = model.parts(z)
+    length = _dot(d, d) ** 0.5
+    n = [d[i] / length for i in range(3)]
+    radial = _dot(n, w)
+    return model.with_parts(z, [model.L * n[i] for i in range(3)], [w[i] - radial * n[i] for i in range(3)])
+
+
+class _Tally:
+    """Per-row event counts and the energy lost, plus the optional event log (floats)."""
+
+    def __init__(self, log):
+        self.slack_events, self.jerks, self.energy_loss, self.log = 0, 0, 0.0, log
+
+    def add(self, ops, slack, jerk, loss):
+        self.slack_events = self.slack_events + ops.where(slack, 1, 0)
+        self.jerks = self.jerks + ops.where(jerk, 1, 0)
+        self.energy_loss = self.energy_loss + ops.where(jerk, loss, 0.0)
+
+
+def _catch(model, z, e, mu, inv_L, ops):
+    """A jerk whose cable ends taut where there is no rebound and c > 0: (z, taut, loss)."""
+    z, rebounds, w_r, e_used = _jerk(model, z, e, ops)
+    G, _ = _event_values(model, z, True, inv_L, ops)
+    return z, _not(rebounds) & (G > 0.0), 0.5 * mu * (1.0 - e_used * e_used) * w_r * w_r
+
+
+def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
+    """One RK4 substep of length h with event location. `start` is (G, Ġ) at z when known.
+    Returns (z, taut, (G, Ġ) at the end or None)."""
+    remaining, active, elapsed = h, True, 0.0
+    for _ in range(MAX_EVENTS_PER_SUBSTEP):
+        on = 1.0 if taut is True else 0.0 if taut is False else ops.where(taut, 1.0, 0.0)
+        G0, dG0 = _event_values(model, z, taut, inv_L, ops) if start is None else start
+        start = None
+        z1 = model.step(z, remaining, on)
+        G1, dG1 = _event_values(model, z1, taut, inv_L, ops)
+        crossed = active & (G1 <= 0.0)
+        margin = 0.0
+        if model.exact_slack and taut is not True:
+            margin = ops.where(taut, 0.0, _dot(model.q, model.q) * (remaining * remaining) ** 2
+                               * (inv_L * inv_L) / 64.0)
+        maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
+                                          + margin)
+        candidate, bracket_end, G_end = crossed, remaining, G1
+        if ops.any(maybe):
+            dip, s_min = _hermite_dip(G0, dG0, G1, dG1, remaining, margin, ops)
+            dip = maybe & dip
+            if ops.any(dip):
+                sigma = s_min * remaining
+                G_mid, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
+                dip = dip & (G_mid <= 0.0)
+                bracket_end, G_end = ops.where(dip, sigma, bracket_end), ops.where(dip, G_mid, G_end)
+                candidate = candidate | dip
+        if not ops.any(candidate):
+            return _select(ops, active, z1, z), taut, (G1, dG1) if active is True else None
+        # Illinois iterations on the step length σ, vectorised over the rows with an event.
+        a, b = 0.0 * G1, ops.where(candidate, bracket_end, 0.0 * G1)
+        Ga, Gb = ops.maximum(G0, 0.0), G_end
+        last_left = last_right = False
+        for _ in range(MAX_ROOT_ITERATIONS):
+            if not ops.any(candidate & (b - a > TIME_TOLERANCE)):
+                break
+            sigma = b - Gb * (b - a) / ops.where(Gb - Ga < 0.0, Gb - Ga, -1.0)
+            sigma = ops.where((sigma > a) & (sigma < b), sigma, 0.5 * (a + b))
+            G_sigma, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
+            left = candidate & (G_sigma > 0.0)
+            right = candidate & _not(G_sigma > 0.0)
+            Ga = ops.where(right & last_right, 0.5 * Ga, Ga)
+            Gb = ops.where(left & last_left, 0.5 * Gb, Gb)
+            a, Ga = ops.where(left, sigma, a), ops.where(left, G_sigma, Ga)
+            b, Gb = ops.where(right, sigma, b), ops.where(right, G_sigma, Gb)
+            last_left, last_right = left, right
+        z_event = model.step(z, b, on)
+        to_slack, to_jerk = candidate & taut, candidate & _not(taut)
+        z_slack = _go_slack(model, z_event)
+        z_jerk, caught, loss = _catch(model, z_event, e, mu, inv_L, ops)
+        if tally.log is not None:
+            tally.log.append({"time": t0 + elapsed + b, "kind": "slack" if taut else "jerk", "before": z_event,
+                              "after": z_slack if taut else z_jerk, "energy_loss": 0.0 if taut else loss})
+        tally.add(ops, to_slack, to_jerk, loss)
+        z = _select(ops, active, _select(ops, to_slack, z_slack, _select(ops, to_jerk, z_jerk, z1)), z)
+        taut = (taut & _not(to_slack)) | (to_jerk & caught)
+        elapsed = elapsed + ops.where(candidate, b, 0.0)
+        remaining = ops.where(candidate, remaining - b, 0.0)
+        active = candidate & (remaining > 0.0)
+        if not ops.any(active):
+            return z, taut, None
+    # Event budget spent (never seen in practice): end the substep, catching any overshoot.
+    on = ops.where(taut, 1.0, 0.0)
+    z1 = model.step(z, remaining, on)
+    G1, _ = _event_values(model, z1, taut, inv_L, ops)
+    over = active & _not(taut) & (G1 < 0.0)
+    z_jerk, caught, loss = _catch(model, z1, 0.0, mu, inv_L, ops)
+    tally.add(ops, False, over, loss)
+    taut = (taut & _not(over)) | (over & caught)
+    return _select(ops, active, _select(ops, over, z_jerk, z1), z), taut, None
+
+
+def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
+    """Instant events at the period's start: a slack cable at full length that separates jerks;
+    a taut cable whose c ≤ 0 under the new force goes slack."""
+    if taut is not True:
+        d, w, _, _ = model.parts(z)
+        at_length = _not(taut) & (1.0 - _dot(d, d) * inv_L * inv_L <= 0.0) & (_dot(d, w) > 0.0)
+        if ops.any(at_length):
+            z_jerk, caught, loss = _catch(model, z, e, mu, inv_L, ops)
+            if tally.log is not None:
+                tally.log.append({"time": 0.0, "kind": "jerk", "before": z, "after": z_jerk, "energy_loss": loss})
+            tally.add(ops, False, at_length, loss)
+            z = _select(ops, at_length, z_jerk, z)
+            taut = taut | (at_length & caught)
+    if taut is False:
+        return z, taut
+    G, _ = _event_values(model, z, True, inv_L, ops)
+    release = taut & (G <= 0.0)
+    if ops.any(release):
+        if tally.log is not None:
+            tally.log.append({"time": 0.0, "kind": "slack", "before": z, "after": z, "energy_loss": 0.0})
+        tally.add(ops, release, False, 0.0)
+        taut = taut & _not(release)
+    return z, taut
+
+
+def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad, taut, restitution, ops,
+                   log=None):
+    """One control period of the hybrid cable under the held force u: the taut model's substep
+    grid and RK4, with events located inside the substeps (see the module docstring).
+
+    ``taut`` is the cable's phase at the start (a bool or (N,) bools). ``log`` (Python floats
+    only): a list that receives one dict per event: ``time`` within the period, ``kind``
+    ("slack" or "jerk"), full states ``before`` and ``after``, ``energy_loss`` [J].
+    """
+    mu = M * m / (M + m)
+    inv_L = 1.0 / L
+    h = dt / substeps
+    lagged = attitude_gain is not None
+    if lagged:
+        model = _StateModel(M, m, L, True, u, f_load, f_quad, g, attitude_gain)
+        z = tuple(s)
+    else:
+        q, acc = cable_inputs(u, f_load, M, m, g, f_quad)
+        c0, cv0, d, w = to_cable_coordinates(s, M, m)
+        model = _CableModel(q, L)
+        z = d + w
+    tally = _Tally(None if log is None else [])
+    z, taut = _start_transitions(model, z, taut, restitution, mu, inv_L, tally, ops)
+    cached = None
+    for i in range(substeps):
+        z, taut, cached = _substep(model, z, taut, h, restitution, mu, inv_L, tally, ops, i * h, cached)
+    if lagged:
+        projected = project_components(z, M, m, L)
+        r_norm = _dot(z[12:15], z[12:15]) ** 0.5
+        free = tuple(z[0:12]) + tuple(z[12 + i] / r_norm for i in range(3))
+        events = tally.log or []
+    else:
+        c, cv = com_advance(c0, cv0, acc, dt)
+        projected = from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, True)
+        free = from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, False)
+        events = []
+        for event in tally.log or []:  # full states at each event; the centre of mass is closed-form there
+            ce, cve = com_advance(c0, cv0, acc, event["time"])
+            events.append(dict(event, **{key: from_cable_coordinates(ce, cve, event[key][0:3], event[key][3:6], None,
+                                                                     M, m, L, False) for key in ("before", "after")}))
+    if log is not None:
+        log.extend(events)
+    x = _select(ops, taut, projected, free)
+    return HybridPeriod(x, taut, tally.slack_events, tally.jerks, tally.energy_loss)
+
+
+def relative_kick(s, taut, M, m, L, restitution, ops):
+    """After velocity kicks (Fig. 5) on a hybrid cable: where the cable is taut, a kick that
+    separates the bodies jerks (restitution e: the cable stays taut unless it rebounds) and one
+    that brings them together slackens it; a slack cable is left free (it jerks when |d| reaches
+    L). Returns (x, taut, jerks, slack transitions, energy loss)."""
+    mu = M * m / (M + m)
+    model = _StateModel(M, m, L, len(s) > 12)
+    d, w, _, _ = model.parts(s)
+    w_r = _dot(d, w) / L
+    separating = taut & (w_r > 0.0)
+    approaching = taut & (w_r < 0.0)
+    z_jerk, rebounds, w_r_used, e_used = _jerk(model, tuple(s), restitution, ops)
+    loss = 0.5 * mu * (1.0 - e_used * e_used) * w_r_used * w_r_used
+    x = _select(ops, separating, z_jerk, tuple(s))
+    released = approaching | (separating & rebounds)
+    return (x, taut & _not(released), ops.where(separating, 1, 0), ops.where(released, 1, 0),
+            ops.where(separating, loss, 0.0))

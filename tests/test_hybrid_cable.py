@@ -1,0 +1,362 @@
+"""The hybrid slack–taut cable against an independent event-driven reference, its jerk
+invariants, and the engines' equality (issue 11)."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import slungload_gym  # noqa: F401
+from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv
+from slungload_gym._hybrid import STICK_SPEED
+from slungload_gym.dynamics import SlungLoadParams, integrate_hybrid
+
+P = SlungLoadParams()
+M, m, L, g = P.quad_mass, P.load_mass, P.cable_length, P.gravity
+MU = M * m / (M + m)
+G3 = np.array([0.0, 0.0, g])
+
+
+# ----------------------------------------------------------------------------------------------
+# Independent reference: Newton's laws with the tension from a KKT solve, solve_ivp (DOP853) with
+# terminal events for T = 0 (taut) and |P − p| = L (slack), the jerk applied at the event.
+# ----------------------------------------------------------------------------------------------
+
+
+def _accelerations(y, u, f_load, f_quad, taut):
+    p, v, Pq, V = y[0:3], y[3:6], y[6:9], y[9:12]
+    d = Pq - p
+    if not taut:
+        return (f_load / m - G3, (u + f_quad) / M - G3, 0.0)
+    n = d / np.linalg.norm(d)
+    w = V - v
+    # Unknowns (a_load, a_quad, T): m a = T n + f_load − m g e3; M A = u + f_quad − T n − M g e3;
+    # the constraint's second derivative dᵀ(A − a) + |w|² = 0.
+    K = np.zeros((7, 7))
+    rhs = np.zeros(7)
+    K[0:3, 0:3] = m * np.eye(3)
+    K[0:3, 6] = -n
+    rhs[0:3] = f_load - m * G3
+    K[3:6, 3:6] = M * np.eye(3)
+    K[3:6, 6] = n
+    rhs[3:6] = u + f_quad - M * G3
+    K[6, 0:3] = -d
+    K[6, 3:6] = d
+    rhs[6] = -w @ w
+    sol = np.linalg.solve(K, rhs)
+    return sol[0:3], sol[3:6], sol[6]
+
+
+def _rhs(taut, u, f_load, f_quad):
+    def f(t, y):
+        a, A, _ = _accelerations(y, u, f_load, f_quad, taut)
+        return np.concatenate([y[3:6], a, y[9:12], A])
+    return f
+
+
+def _reference_jerk(y, e, u, f_load, f_quad):
+    p, v, Pq, V = y[0:3], y[3:6], y[6:9], y[9:12]
+    n = (Pq - p) / np.linalg.norm(Pq - p)
+    w_r = n @ (V - v)
+    e_used = e if e * w_r >= STICK_SPEED else 0.0
+    J = (1.0 + e_used) * MU * w_r
+    y = y.copy()
+    y[3:6] += J / m * n
+    y[9:12] -= J / M * n
+    taut = e_used == 0.0 and _accelerations(y, u, f_load, f_quad, True)[2] > 0.0
+    return y, taut
+
+
+def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(3)):
+    """One control period of the hybrid cable by solve_ivp: (state, phase, [(time, kind)])."""
+    t, events = 0.0, []
+    for _ in range(50):
+        if taut:
+            def ev(t, y):
+                return _accelerations(y, u, f_load, f_quad, True)[2]
+            ev.direction = -1
+        else:
+            def ev(t, y):
+                return np.linalg.norm(y[6:9] - y[0:3]) - L
+            ev.direction = 1
+        ev.terminal = True
+        sol = solve_ivp(_rhs(taut, u, f_load, f_quad), (t, dt), y, method="DOP853", rtol=1e-12, atol=1e-13,
+                        events=ev)
+        if sol.status != 1:
+            return sol.y[:, -1], taut, events
+        t, y = sol.t_events[0][0], sol.y_events[0][0]
+        if taut:
+            events.append((t, "slack"))
+            taut = False
+        else:
+            events.append((t, "jerk"))
+            y, taut = _reference_jerk(y, e, u, f_load, f_quad)
+        if dt - t < 1e-13:
+            return y, taut, events
+    raise AssertionError("too many events")
+
+
+def _run_both(x0, forces, dt=0.02, e=0.0, wind=np.zeros(3), quad_wind=np.zeros(3), substeps=3):
+    """Both integrators over the force sequence: max state error, event-time errors, and kinds."""
+    x_ours, taut_ours = np.array(x0, dtype=float), True
+    x_ref, taut_ref = np.array(x0, dtype=float), True
+    worst, times, kinds = 0.0, [], []
+    for k, u in enumerate(forces):
+        u = np.asarray(u, dtype=float)
+        x_ours, taut_ours, ev_ours = integrate_hybrid(x_ours, u, dt, P, taut=taut_ours, restitution=e,
+                                                      substeps=substeps, load_force=wind, quad_force=quad_wind)
+        x_ref, taut_ref, ev_ref = reference_period(x_ref, taut_ref, u, dt, e, wind, quad_wind)
+        # The initial taut → slack release at t = 0 is an instant transition in both.
+        ours = [(ev.time, ev.kind) for ev in ev_ours]
+        assert [kind for _, kind in ours] == [kind for _, kind in ev_ref], (k, ours, ev_ref)
+        for (t_ours, _), (t_ref, kind) in zip(ours, ev_ref):
+            times.append(abs(t_ours - t_ref))
+            kinds.append((k * dt + t_ref, kind))
+        assert taut_ours == taut_ref, k
+        worst = max(worst, float(np.max(np.abs(x_ours - x_ref))))
+    return worst, times, kinds
+
+
+def _hanging(load=(0.0, 0.0, 0.0), swing=0.0, rate=0.0):
+    """A taut state with the cable at angle `swing` in the x–z plane, swinging at `rate` rad/s."""
+    n = np.array([math.sin(swing), 0.0, math.cos(swing)])
+    t = np.array([math.cos(swing), 0.0, -math.sin(swing)])
+    p = np.asarray(load, dtype=float)
+    return np.concatenate([p, np.zeros(3), p + L * n, L * rate * t])
+
+
+def test_drop_and_catch_1d_matches_reference_and_closed_form():
+    """u = −0.5(M + m)g for 0.2 s, then 2(M + m)g: slack at once, then one jerk (e = 0)."""
+    W = (M + m) * g
+    forces = [(0.0, 0.0, -0.5 * W)] * 10 + [(0.0, 0.0, 2.0 * W)] * 15
+    worst, times, kinds = _run_both(_hanging(), forces)
+    assert [kind for _, kind in kinds] == ["slack", "jerk"]
+    assert worst < 1e-6 and max(times) < 1e-6
+    # Closed form: slack d̈ = u/M; with a = 0.5W/M and b = 2W/M, the catch is at 0.2 + τ with
+    # L − ½a·0.04 − a·0.2·τ + ½bτ² = L.
+    a, b = 0.5 * W / M, 2.0 * W / M
+    tau = (a * 0.2 + math.sqrt((a * 0.2) ** 2 + b * a * 0.04)) / b
+    assert abs(kinds[1][0] - (0.2 + tau)) < 1e-9
+
+
+def test_slack_taut_cycles_under_wind_3d_match_reference():
+    rng = np.random.default_rng(3)
+    W = (M + m) * g
+    forces = []
+    for _ in range(6):  # alternate hard drops and pulls, tilted
+        forces += [rng.normal(0.0, 2.0, 3) + (0.0, 0.0, -0.3 * W)] * 6
+        forces += [rng.normal(0.0, 2.0, 3) + (0.0, 0.0, 1.6 * W)] * 9
+    worst, times, kinds = _run_both(_hanging(swing=0.3, rate=0.5), forces, wind=np.array([0.6, -0.4, 0.3]),
+                                    quad_wind=np.array([-0.5, 0.2, 0.0]))
+    assert sum(kind == "jerk" for _, kind in kinds) >= 4
+    assert sum(kind == "slack" for _, kind in kinds) >= 4
+    assert worst < 1e-6 and max(times) < 1e-6
+
+
+def test_swing_over_with_restitution_and_bounce_sequence_match_reference():
+    """A fast swing whose tension vanishes near the top, and bounces with e = 0.3 that end by the
+    stick rule."""
+    W = (M + m) * g
+    forces = [(0.0, 0.0, W)] * 40
+    worst, times, kinds = _run_both(_hanging(swing=1.2, rate=-4.5), forces, e=0.3)
+    assert sum(kind == "jerk" for _, kind in kinds) >= 2
+    assert worst < 1e-6 and max(times) < 1e-6
+    # A vertical bounce sequence: the load thrown up at 2 m/s relative, e = 0.3.
+    x0 = _hanging()
+    forces = [(0.0, 0.0, 0.3 * W)] * 4 + [(0.0, 0.0, 1.5 * W)] * 30
+    worst, times, kinds = _run_both(x0, forces, e=0.3)
+    jerks = [t for t, kind in kinds if kind == "jerk"]
+    assert len(jerks) >= 3, kinds
+    assert worst < 1e-6 and max(times) < 1e-6
+
+
+def test_tension_dip_within_one_substep_is_not_missed():
+    """A swing tuned so that T dips below 0 and back inside one substep: the end-of-substep
+    values are positive, yet the slack phase is found (against the reference)."""
+    W = (M + m) * g
+    # Search a swing rate whose minimum tension barely crosses 0 between two substep ends.
+    found = None
+    for rate in np.linspace(3.0, 3.6, 121):
+        ts = np.linspace(0.0, 0.6, 6001)
+        sol = solve_ivp(_rhs(True, np.array([0, 0, W]), np.zeros(3), np.zeros(3)), (0.0, 0.6),
+                        _hanging(swing=1.1, rate=-rate), method="DOP853", rtol=1e-11, atol=1e-12, t_eval=ts)
+        T = np.array([_accelerations(y, np.array([0, 0, W]), np.zeros(3), np.zeros(3), True)[2] for y in sol.y.T])
+        if T.min() < 0.0:
+            below = ts[T < 0.0]
+            if below[-1] - below[0] < 0.004 and np.all(T[np.isclose(ts % (0.02 / 3), 0.0, atol=5e-5)] > 0.0):
+                found = rate
+                break
+    if found is None:
+        pytest.skip("no grazing swing found on the grid")
+    worst, times, kinds = _run_both(_hanging(swing=1.1, rate=-found), [(0.0, 0.0, W)] * 30)
+    assert kinds and kinds[0][1] == "slack"
+    assert worst < 1e-6 and max(times) < 1e-6
+
+
+def _jerk_events(e, w_r=2.0):
+    """A taut hanging state kicked apart radially at w_r: jerk events of the next period."""
+    x = _hanging(swing=0.4, rate=1.0)
+    n = (x[6:9] - x[0:3]) / L
+    # Start slack just inside L and separating: the jerk comes within the period.
+    x[6:9] = x[0:3] + (L - 1e-3) * n
+    x[9:12] += w_r * n * (M + m) / (M + m)
+    u = np.array([0.0, 0.0, (M + m) * g])
+    _, _, events = integrate_hybrid(x, u, 0.02, P, taut=False, restitution=e)
+    return [ev for ev in events if ev.kind == "jerk"]
+
+
+@pytest.mark.parametrize("e", [0.0, 0.3, 0.7, 1.0])
+def test_jerk_conserves_momentum_loses_the_predicted_energy_and_rebounds(e):
+    events = _jerk_events(e)
+    assert events
+    for ev in events:
+        b, a = ev.before, ev.after
+        momentum = lambda y: m * y[3:6] + M * y[9:12]  # noqa: E731
+        assert np.max(np.abs(momentum(a) - momentum(b))) < 1e-12
+        n = (b[6:9] - b[0:3]) / np.linalg.norm(b[6:9] - b[0:3])
+        w_r = n @ (b[9:12] - b[3:6])
+        kinetic = lambda y: 0.5 * m * y[3:6] @ y[3:6] + 0.5 * M * y[9:12] @ y[9:12]  # noqa: E731
+        e_used = e if e * w_r >= STICK_SPEED else 0.0
+        assert kinetic(b) - kinetic(a) == pytest.approx(0.5 * MU * (1 - e_used ** 2) * w_r ** 2, rel=1e-10, abs=1e-14)
+        assert ev.energy_loss == pytest.approx(0.5 * MU * (1 - e_used ** 2) * w_r ** 2, rel=1e-10, abs=1e-14)
+        n_after = (a[6:9] - a[0:3]) / np.linalg.norm(a[6:9] - a[0:3])
+        assert n_after @ (a[9:12] - a[3:6]) == pytest.approx(-e_used * w_r, abs=1e-12)
+        assert np.linalg.norm(a[6:9] - a[0:3]) == pytest.approx(L, abs=1e-12)
+
+
+def test_elastic_cable_conserves_energy_across_jerks():
+    """e = 1 under gravity alone (u = 0 on the quad... plus its weight): the mechanical energy
+    is conserved through slack flight and jerks."""
+    W = (M + m) * g
+    x = _hanging(swing=0.2, rate=0.0)
+    x[9:12] += (0.0, 0.0, 1.5)  # the quad moves up at 1.5 m/s relative: an immediate jerk
+    x[6:9] = x[0:3] + (L - 1e-4) * (x[6:9] - x[0:3]) / L
+    u = np.array([0.0, 0.0, 0.4 * W])
+    def energy(y):
+        return (0.5 * m * y[3:6] @ y[3:6] + 0.5 * M * y[9:12] @ y[9:12] + g * (m * y[2] + M * y[8]) - u @ y[6:9])
+    e0, taut, jerks = energy(x), False, 0
+    for _ in range(40):
+        x, taut, events = integrate_hybrid(x, u, 0.02, P, taut=taut, restitution=1.0, substeps=6)
+        jerks += sum(ev.kind == "jerk" for ev in events)
+    assert jerks >= 2
+    assert abs(energy(x) - e0) < 1e-7 * abs(e0) + 1e-7
+
+
+def test_hybrid_that_never_slackens_is_identical_to_taut():
+    kwargs = dict(attitude_gain=None, random_impulse_rate=0.0)
+    for lag in (None, 8.0):
+        taut_env = SlungLoadEnv(attitude_gain=lag, **{k: v for k, v in kwargs.items() if k != "attitude_gain"})
+        hybrid_env = SlungLoadEnv(attitude_gain=lag, cable_model="hybrid")
+        o1, _ = taut_env.reset(seed=5)
+        o2, i2 = hybrid_env.reset(seed=5)
+        rng = np.random.default_rng(0)
+        for _ in range(200):
+            a = rng.uniform(-0.3, 0.3, 3).astype(np.float32)
+            o1, r1, t1, _, i1 = taut_env.step(a)
+            o2, r2, t2, _, i2 = hybrid_env.step(a)
+            assert i2["cable_taut"] == 1 and i2["slack_events"] == 0
+            np.testing.assert_array_equal(taut_env.state, hybrid_env.state)
+            np.testing.assert_array_equal(o1, o2[:-1])
+            assert o2[-1] == 1.0 and r1 == r2 and i1["tension"] == i2["tension"]
+            if t1:
+                break
+
+
+def _random_hybrid_kwargs():
+    return dict(cable_model="hybrid", restitution=0.3, random_impulse_rate=2.0, random_impulse_scale=1.5,
+                wind_force=(0.3, 0.0, 0.5), max_cable_angle=math.radians(89.0))
+
+
+def test_vector_env_equals_single_env_in_hybrid_mode():
+    n = 4
+    vec = SlungLoadVectorEnv(n, autoreset_mode="SAME_STEP", **_random_hybrid_kwargs())
+    singles = [SlungLoadEnv(**_random_hybrid_kwargs()) for _ in range(n)]
+    # One vector env of one sub-env draws like one single env: compare each against its own.
+    vec1 = [SlungLoadVectorEnv(1, autoreset_mode="DISABLED", **_random_hybrid_kwargs()) for _ in range(n)]
+    rng = np.random.default_rng(1)
+    events = 0
+    for i in range(n):
+        ov, _ = vec1[i].reset(seed=10 + i)
+        os_, _ = singles[i].reset(seed=10 + i)
+        np.testing.assert_allclose(ov[0], os_, atol=1e-12)
+        for _ in range(150):
+            a = rng.uniform(-1, 1, 3).astype(np.float32)
+            ov, rv, tv, _, iv = vec1[i].step(a[None])
+            os_, rs, ts, _, is_ = singles[i].step(a)
+            np.testing.assert_allclose(vec1[i].state[0], singles[i].state, rtol=0, atol=1e-12)
+            assert abs(rv[0] - rs) < 1e-12
+            for key in ("cable_taut", "slack_events", "jerks", "termination"):
+                assert iv[key][0] == is_[key], key
+            assert abs(iv["jerk_energy_loss"][0] - is_["jerk_energy_loss"]) < 1e-12
+            events += int(is_["jerks"]) + int(is_["slack_events"])
+            if ts:
+                break
+    assert events > 5
+    vec.reset(seed=0)
+    for _ in range(50):
+        obs, *_ = vec.step(rng.uniform(-1, 1, (n, 3)).astype(np.float32))
+        assert np.all(np.isfinite(obs))
+
+
+def test_torch_engine_equals_numpy_in_hybrid_mode():
+    torch = pytest.importorskip("torch")
+    n = 6
+    kwargs = _random_hybrid_kwargs()
+    ref = SlungLoadVectorEnv(n, **kwargs)
+    eng = gym.make_vec("slungload_gym/SlungLoad-v1", num_envs=n, vectorization_mode="vector_entry_point",
+                       backend="torch", **kwargs).unwrapped
+    ref.reset(seed=3)
+    eng.reset(seed=3)
+    rng = np.random.default_rng(2)
+    events = 0
+    for _ in range(120):
+        a = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+        o1, r1, t1, tr1, i1 = ref.step(a)
+        o2, r2, t2, tr2, i2 = eng.step(torch.as_tensor(a))
+        np.testing.assert_allclose(eng.state.numpy(), ref.state, rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(t2.numpy(), t1)
+        for key in ("cable_taut", "slack_events", "jerks"):
+            np.testing.assert_array_equal(i2[key].numpy(), i1[key])
+        events += int(i1["jerks"].sum())
+    assert events > 3
+
+
+def test_hybrid_options_validated_and_documented():
+    with pytest.raises(ValueError, match="cable_model"):
+        SlungLoadEnv(cable_model="elastic")
+    with pytest.raises(ValueError, match="restitution"):
+        SlungLoadEnv(cable_model="hybrid", restitution=1.5)
+    with pytest.raises(ValueError, match="restitution"):
+        SlungLoadEnv(restitution=0.5)
+    with pytest.raises(ValueError, match="terminate_on_slack"):
+        SlungLoadEnv(terminate_on_slack=False)
+    env = SlungLoadEnv(cable_model="hybrid", terminate_on_slack=True,
+                       impulses=[dict(time=0.1, body="load", delta_velocity=(0.0, 0.0, 3.0))])
+    env.reset(seed=0)
+    for _ in range(10):
+        *_, terminated, _, info = env.step(np.zeros(3, dtype=np.float32))
+        if terminated:
+            break
+    assert terminated and slungload_gym.termination_name(info["termination"]) == "slack_cable"
+
+
+def test_reset_accepts_slack_states_in_hybrid_mode():
+    env = SlungLoadEnv(cable_model="hybrid")
+    env.reset(seed=0)
+    x = _hanging()
+    x[6:9] = x[0:3] + (0.0, 0.0, 0.7)  # |P − p| = 0.7 < L
+    x[9:12] = (0.3, 0.0, 1.0)  # any relative velocity when slack
+    obs, info = env.reset(options={"state": x})
+    assert info["cable_taut"] == 0 and info["tension"] == 0.0
+    assert obs[-1] == pytest.approx(0.7 / L)
+    np.testing.assert_allclose(obs[6:9], (0.0, 0.0, 1.0))  # n = (P − p)/|P − p|
+    too_long = x.copy()
+    too_long[6:9] = x[0:3] + (0.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match="cable length"):
+        env.reset(options={"state": too_long})
+    with pytest.raises(ValueError, match="cable length"):
+        SlungLoadEnv().reset(options={"state": x})  # the taut model needs Ω_x
