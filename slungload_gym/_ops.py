@@ -120,6 +120,8 @@ class ArrayOps:
         return self.xp.clip(x, low, high)
 
     def where(self, condition: Any, a: Any, b: Any) -> Any:
+        if isinstance(condition, bool):  # a Python-level decision (e.g. a phase known for every row)
+            return a if condition else b
         if isinstance(a, float) and isinstance(b, float):  # two Python floats: keep this engine's dtype
             a = self.xp.asarray(a, dtype=self.dtype, device=self.device)
         return self.xp.where(condition, a, b)

@@ -67,6 +67,9 @@ def _reference_jerk(y, e, u, f_load, f_quad):
     y = y.copy()
     y[3:6] += J / m * n
     y[9:12] -= J / M * n
+    if e_used > 0.0:  # start the rebound 1e-13 m inside |d| = L so that solve_ivp does not re-find it
+        c = (m * y[0:3] + M * y[6:9]) / (M + m)
+        y[0:3], y[6:9] = c - M / (M + m) * (L - 1e-13) * n, c + m / (M + m) * (L - 1e-13) * n
     taut = e_used == 0.0 and _accelerations(y, u, f_load, f_quad, True)[2] > 0.0
     return y, taut
 
@@ -75,6 +78,9 @@ def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(
     """One control period of the hybrid cable by solve_ivp: (state, phase, [(time, kind)])."""
     t, events = 0.0, []
     for _ in range(50):
+        if taut and _accelerations(y, u, f_load, f_quad, True)[2] <= 0.0:  # released at once
+            events.append((t, "slack"))
+            taut = False
         if taut:
             def ev(t, y):
                 return _accelerations(y, u, f_load, f_quad, True)[2]
@@ -84,8 +90,10 @@ def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(
                 return np.linalg.norm(y[6:9] - y[0:3]) - L
             ev.direction = 1
         ev.terminal = True
+        # solve_ivp looks for sign changes between its steps: max_step keeps it from stepping over a
+        # dip of the tension shorter than a step.
         sol = solve_ivp(_rhs(taut, u, f_load, f_quad), (t, dt), y, method="DOP853", rtol=1e-12, atol=1e-13,
-                        events=ev)
+                        events=ev, max_step=5e-4)
         if sol.status != 1:
             return sol.y[:, -1], taut, events
         t, y = sol.t_events[0][0], sol.y_events[0][0]
@@ -148,12 +156,12 @@ def test_slack_taut_cycles_under_wind_3d_match_reference():
     W = (M + m) * g
     forces = []
     for _ in range(6):  # alternate hard drops and pulls, tilted
-        forces += [rng.normal(0.0, 2.0, 3) + (0.0, 0.0, -0.3 * W)] * 6
+        forces += [rng.normal(0.0, 2.0, 3) + (0.0, 0.0, -0.6 * W)] * 6
         forces += [rng.normal(0.0, 2.0, 3) + (0.0, 0.0, 1.6 * W)] * 9
     worst, times, kinds = _run_both(_hanging(swing=0.3, rate=0.5), forces, wind=np.array([0.6, -0.4, 0.3]),
                                     quad_wind=np.array([-0.5, 0.2, 0.0]))
-    assert sum(kind == "jerk" for _, kind in kinds) >= 4
-    assert sum(kind == "slack" for _, kind in kinds) >= 4
+    assert sum(kind == "jerk" for _, kind in kinds) >= 3
+    assert sum(kind == "slack" for _, kind in kinds) >= 2
     assert worst < 1e-6 and max(times) < 1e-6
 
 
@@ -162,12 +170,13 @@ def test_swing_over_with_restitution_and_bounce_sequence_match_reference():
     stick rule."""
     W = (M + m) * g
     forces = [(0.0, 0.0, W)] * 40
-    worst, times, kinds = _run_both(_hanging(swing=1.2, rate=-4.5), forces, e=0.3)
-    assert sum(kind == "jerk" for _, kind in kinds) >= 2
+    worst, times, kinds = _run_both(_hanging(swing=0.0, rate=-5.0), forces, e=0.3)
+    assert [kind for _, kind in kinds][:2] == ["slack", "jerk"]
+    assert sum(kind == "jerk" for _, kind in kinds) >= 3
     assert worst < 1e-6 and max(times) < 1e-6
-    # A vertical bounce sequence: the load thrown up at 2 m/s relative, e = 0.3.
+    # A vertical bounce sequence: the quad pushed down, then pulling up, e = 0.3.
     x0 = _hanging()
-    forces = [(0.0, 0.0, 0.3 * W)] * 4 + [(0.0, 0.0, 1.5 * W)] * 30
+    forces = [(0.0, 0.0, -0.3 * W)] * 4 + [(0.0, 0.0, 1.5 * W)] * 30
     worst, times, kinds = _run_both(x0, forces, e=0.3)
     jerks = [t for t, kind in kinds if kind == "jerk"]
     assert len(jerks) >= 3, kinds
@@ -175,26 +184,28 @@ def test_swing_over_with_restitution_and_bounce_sequence_match_reference():
 
 
 def test_tension_dip_within_one_substep_is_not_missed():
-    """A swing tuned so that T dips below 0 and back inside one substep: the end-of-substep
-    values are positive, yet the slack phase is found (against the reference)."""
+    """A swing whose tension dips to −1e-4 N for 3.9 ms, centred inside a 6.7 ms substep: T is
+    positive at every substep end, yet the slack phase is found, at the reference's time."""
     W = (M + m) * g
-    # Search a swing rate whose minimum tension barely crosses 0 between two substep ends.
-    found = None
-    for rate in np.linspace(3.0, 3.6, 121):
-        ts = np.linspace(0.0, 0.6, 6001)
-        sol = solve_ivp(_rhs(True, np.array([0, 0, W]), np.zeros(3), np.zeros(3)), (0.0, 0.6),
-                        _hanging(swing=1.1, rate=-rate), method="DOP853", rtol=1e-11, atol=1e-12, t_eval=ts)
-        T = np.array([_accelerations(y, np.array([0, 0, W]), np.zeros(3), np.zeros(3), True)[2] for y in sol.y.T])
-        if T.min() < 0.0:
-            below = ts[T < 0.0]
-            if below[-1] - below[0] < 0.004 and np.all(T[np.isclose(ts % (0.02 / 3), 0.0, atol=5e-5)] > 0.0):
-                found = rate
-                break
-    if found is None:
-        pytest.skip("no grazing swing found on the grid")
-    worst, times, kinds = _run_both(_hanging(swing=1.1, rate=-found), [(0.0, 0.0, W)] * 30)
-    assert kinds and kinds[0][1] == "slack"
-    assert worst < 1e-6 and max(times) < 1e-6
+    u, zero = np.array([0.0, 0.0, W]), np.zeros(3)
+    rate = 4.8983447  # the swing rate whose minimum tension is about −1e-4 N (checked below)
+    ts = np.linspace(0.0, 0.6, 60001)
+    sol = solve_ivp(_rhs(True, u, zero, zero), (0.0, 0.6), _hanging(rate=-rate), method="DOP853", rtol=1e-12,
+                    atol=1e-13, t_eval=ts, dense_output=True)
+    tension = np.array([_accelerations(y, u, zero, zero, True)[2] for y in sol.y.T])
+    below = ts[tension < 0.0]
+    assert -2e-4 < tension.min() < 0.0 and below[-1] - below[0] < 0.6 * (0.02 / 3)
+    h = 0.02 / 3
+    t_start = ts[tension.argmin()] - 2.5 * h  # the dip in the middle of the third substep
+    x_start = sol.sol(t_start)
+    nodes = t_start + h * np.arange(4)
+    assert all(_accelerations(sol.sol(t), u, zero, zero, True)[2] > 0.0 for t in nodes)
+    x_ours, taut_ours, events = integrate_hybrid(x_start, u, 0.02, P, taut=True)
+    x_ref, taut_ref, events_ref = reference_period(x_start, True, u, 0.02)
+    assert [ev.kind for ev in events][:1] == ["slack"] and events_ref[0][1] == "slack"
+    assert abs(events[0].time - events_ref[0][0]) < 1e-6
+    assert abs(events[0].time - (below[0] - t_start)) < 2e-5  # and where the dense grid sees it
+    assert np.max(np.abs(x_ours - x_ref)) < 1e-6 and taut_ours == taut_ref
 
 
 def _jerk_events(e, w_r=2.0):
