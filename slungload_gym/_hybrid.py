@@ -51,6 +51,10 @@ TIME_TOLERANCE = 1e-12  # [s] width of the final root bracket of an event time
 MAX_ROOT_ITERATIONS = 80
 MAX_EVENTS_PER_SUBSTEP = 8
 MIN_LENGTH_RATIO = 0.05  # |P − p| < 0.05·L: the load reaches the quad (outside the model; terminates)
+# A slack phase starts |d| = L(1 − SLACK_INSET) inside the sphere, so that the event function
+# starts positive (1e-13·L = 1e-13 m at L = 1 m; far below the integration error) and a root
+# finder never mistakes the starting point for the next jerk.
+SLACK_INSET = 1e-13
 _HERMITE_BOUND = 4.0 / 27.0  # max |h10|, |h11| of the cubic Hermite basis on [0, 1]
 
 
@@ -188,12 +192,13 @@ def _jerk(model, z, e, ops):
 
 
 def _go_slack(model, z):
-    """Taut → slack: project onto Ω_x (|d| = L, no radial velocity) at the event."""
+    """Taut → slack: project onto Ω_x (no radial velocity) at the event, |d| = L(1 − SLACK_INSET)."""
     d, w, _, _ = model.parts(z)
     length = _dot(d, d) ** 0.5
     n = [d[i] / length for i in range(3)]
     radial = _dot(n, w)
-    return model.with_parts(z, [model.L * n[i] for i in range(3)], [w[i] - radial * n[i] for i in range(3)])
+    inside = model.L * (1.0 - SLACK_INSET)
+    return model.with_parts(z, [inside * n[i] for i in range(3)], [w[i] - radial * n[i] for i in range(3)])
 
 
 class _Tally:
@@ -209,10 +214,14 @@ class _Tally:
 
 
 def _catch(model, z, e, mu, inv_L, ops):
-    """A jerk whose cable ends taut where there is no rebound and c > 0: (z, taut, loss)."""
+    """A jerk whose cable ends taut where there is no rebound and c > 0: (z, taut, loss); a
+    cable left slack starts SLACK_INSET inside."""
     z, rebounds, w_r, e_used = _jerk(model, z, e, ops)
     G, _ = _event_values(model, z, True, inv_L, ops)
-    return z, _not(rebounds) & (G > 0.0), 0.5 * mu * (1.0 - e_used * e_used) * w_r * w_r
+    taut = _not(rebounds) & (G > 0.0)
+    d, w, _, _ = model.parts(z)
+    inset = model.with_parts(z, [(1.0 - SLACK_INSET) * d[i] for i in range(3)], w)
+    return _select(ops, taut, z, inset), taut, 0.5 * mu * (1.0 - e_used * e_used) * w_r * w_r
 
 
 def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
@@ -308,6 +317,7 @@ def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
         if tally.log is not None:
             tally.log.append({"time": 0.0, "kind": "slack", "before": z, "after": z, "energy_loss": 0.0})
         tally.add(ops, release, False, 0.0)
+        z = _select(ops, release, _go_slack(model, z), z)
         taut = taut & _not(release)
     return z, taut
 
@@ -373,5 +383,7 @@ def relative_kick(s, taut, M, m, L, restitution, ops):
     loss = 0.5 * mu * (1.0 - e_used * e_used) * w_r_used * w_r_used
     x = _select(ops, separating, z_jerk, tuple(s))
     released = approaching | (separating & rebounds)
+    d, w, _, _ = model.parts(x)
+    x = _select(ops, released, model.with_parts(x, [(1.0 - SLACK_INSET) * d[i] for i in range(3)], w), x)
     return (x, taut & _not(released), ops.where(separating, 1, 0), ops.where(released, 1, 0),
             ops.where(separating, loss, 0.0))

@@ -277,17 +277,19 @@ def test_hybrid_that_never_slackens_is_identical_to_taut():
                 break
 
 
-def _random_hybrid_kwargs():
+def _random_hybrid_kwargs(attitude_gain=None):
     return dict(cable_model="hybrid", restitution=0.3, random_impulse_rate=2.0, random_impulse_scale=1.5,
-                wind_force=(0.3, 0.0, 0.5), max_cable_angle=math.radians(89.0))
+                wind_force=(0.3, 0.0, 0.5), max_cable_angle=math.radians(89.0), attitude_gain=attitude_gain)
 
 
-def test_vector_env_equals_single_env_in_hybrid_mode():
+@pytest.mark.parametrize("attitude_gain", [None, 10.0])
+def test_vector_env_equals_single_env_in_hybrid_mode(attitude_gain):
     n = 4
-    vec = SlungLoadVectorEnv(n, autoreset_mode="SAME_STEP", **_random_hybrid_kwargs())
-    singles = [SlungLoadEnv(**_random_hybrid_kwargs()) for _ in range(n)]
+    kwargs = _random_hybrid_kwargs(attitude_gain)
+    vec = SlungLoadVectorEnv(n, autoreset_mode="SAME_STEP", **kwargs)
+    singles = [SlungLoadEnv(**kwargs) for _ in range(n)]
     # One vector env of one sub-env draws like one single env: compare each against its own.
-    vec1 = [SlungLoadVectorEnv(1, autoreset_mode="DISABLED", **_random_hybrid_kwargs()) for _ in range(n)]
+    vec1 = [SlungLoadVectorEnv(1, autoreset_mode="DISABLED", **kwargs) for _ in range(n)]
     rng = np.random.default_rng(1)
     events = 0
     for i in range(n):
@@ -313,10 +315,11 @@ def test_vector_env_equals_single_env_in_hybrid_mode():
         assert np.all(np.isfinite(obs))
 
 
-def test_torch_engine_equals_numpy_in_hybrid_mode():
+@pytest.mark.parametrize("attitude_gain", [None, 10.0])
+def test_torch_engine_equals_numpy_in_hybrid_mode(attitude_gain):
     torch = pytest.importorskip("torch")
     n = 6
-    kwargs = _random_hybrid_kwargs()
+    kwargs = _random_hybrid_kwargs(attitude_gain)
     ref = SlungLoadVectorEnv(n, **kwargs)
     eng = gym.make_vec("slungload_gym/SlungLoad-v1", num_envs=n, vectorization_mode="vector_entry_point",
                        backend="torch", **kwargs).unwrapped
@@ -371,3 +374,42 @@ def test_reset_accepts_slack_states_in_hybrid_mode():
         env.reset(options={"state": too_long})
     with pytest.raises(ValueError, match="cable length"):
         SlungLoadEnv().reset(options={"state": x})  # the taut model needs Ω_x
+
+
+# ----------------------------------------------------------------------------------------------
+# Fuzz: random slack and taut states, forces and restitutions.
+# ----------------------------------------------------------------------------------------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_unit = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(direction=st.tuples(_unit, _unit, st.floats(0.2, 1.0)), ratio=st.floats(0.3, 1.0),
+       load_velocity=st.tuples(*[st.floats(-3.0, 3.0)] * 3), relative=st.tuples(*[st.floats(-4.0, 4.0)] * 3),
+       force=st.tuples(st.floats(-12.0, 12.0), st.floats(-12.0, 12.0), st.floats(-15.0, 40.0)),
+       e=st.floats(0.0, 1.0), wind=st.tuples(*[st.floats(-2.0, 2.0)] * 3))
+def test_fuzz_length_bound_finite_and_momentum_continuous(direction, ratio, load_velocity, relative, force, e, wind):
+    n = np.asarray(direction) / np.linalg.norm(direction)
+    taut = ratio > 0.999
+    length = L if taut else ratio * L
+    w = np.asarray(relative, dtype=float)
+    if taut:
+        w -= (w @ n) * n
+    x = np.concatenate([np.zeros(3), load_velocity, length * n, np.asarray(load_velocity) + w])
+    u, f_load = np.asarray(force, dtype=float), np.asarray(wind, dtype=float)
+    external = u + f_load - (M + m) * G3  # the net external force: gravity acts alike on both bodies
+    momentum0 = m * x[3:6] + M * x[9:12]
+    t = 0.0
+    for _ in range(10):
+        x, taut, events = integrate_hybrid(x, u, 0.02, P, taut=taut, restitution=e, load_force=f_load)
+        t += 0.02
+        assert np.all(np.isfinite(x))
+        assert np.linalg.norm(x[6:9] - x[0:3]) <= L * (1.0 + 1e-12)
+        if taut:
+            assert abs(np.linalg.norm(x[6:9] - x[0:3]) - L) < 1e-12
+        np.testing.assert_allclose(m * x[3:6] + M * x[9:12], momentum0 + external * t, rtol=0, atol=1e-10)
+        for ev in events:  # and at each event instant, before and after
+            np.testing.assert_allclose(m * ev.after[3:6] + M * ev.after[9:12],
+                                       m * ev.before[3:6] + M * ev.before[9:12], rtol=0, atol=1e-12)
