@@ -143,20 +143,23 @@ class _StateModel:
 def _event_values(model, z, taut, inv_L, ops):
     """(G, Ġ): the taut phase's c = qᵀn + |w|²/L (T = μc) and the slack phase's 1 − |d|²/L²."""
     d, w, q, q_dot = model.parts(z)
-    dw = _dot(d, w)
-    slack_g = 1.0 - _dot(d, d) * inv_L * inv_L
-    slack_g_dot = -2.0 * dw * inv_L * inv_L
+    dx, dy, dz = d
+    wx, wy, wz = w
+    dw = dx * wx + dy * wy + dz * wz
+    inv_L2 = inv_L * inv_L
     if taut is False:
-        return slack_g, slack_g_dot
-    c = (_dot(q, d) + _dot(w, w)) * inv_L
-    qw = _dot(q, w)
+        return 1.0 - (dx * dx + dy * dy + dz * dz) * inv_L2, -2.0 * dw * inv_L2
+    qx, qy, qz = q
+    c = (qx * dx + qy * dy + qz * dz + wx * wx + wy * wy + wz * wz) * inv_L
+    qw = qx * wx + qy * wy + qz * wz
     # ẇ = q − c·d/L, so d/dt |w|² = 2(qᵀw − c·dᵀw/L)
-    c_dot = (qw + 2.0 * (qw - c * dw * inv_L)) * inv_L
+    c_dot = (3.0 * qw - 2.0 * c * dw * inv_L) * inv_L
     if q_dot is not None:
-        c_dot = c_dot + _dot(q_dot, d) * inv_L
+        c_dot = c_dot + (q_dot[0] * dx + q_dot[1] * dy + q_dot[2] * dz) * inv_L
     if taut is True:
         return c, c_dot
-    return ops.where(taut, c, slack_g), ops.where(taut, c_dot, slack_g_dot)
+    return (ops.where(taut, c, 1.0 - (dx * dx + dy * dy + dz * dz) * inv_L2),
+            ops.where(taut, c_dot, -2.0 * dw * inv_L2))
 
 
 def _hermite_dip(G0, dG0, G1, dG1, h, margin, ops):
@@ -310,16 +313,18 @@ def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
             z = _select(ops, at_length, z_jerk, z)
             taut = taut | (at_length & caught)
     if taut is False:
-        return z, taut
-    G, _ = _event_values(model, z, True, inv_L, ops)
+        return z, taut, None
+    G, G_dot = _event_values(model, z, True, inv_L, ops)
     release = taut & (G <= 0.0)
+    if taut is True and not ops.any(release):
+        return z, taut, (G, G_dot)  # the first substep starts from these
     if ops.any(release):
         if tally.log is not None:
             tally.log.append({"time": 0.0, "kind": "slack", "before": z, "after": z, "energy_loss": 0.0})
         tally.add(ops, release, False, 0.0)
         z = _select(ops, release, _go_slack(model, z), z)
         taut = taut & _not(release)
-    return z, taut
+    return z, taut, None
 
 
 def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad, taut, restitution, ops,
@@ -343,20 +348,34 @@ def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad
         c0, cv0, d, w = to_cable_coordinates(s, M, m)
         model = _CableModel(q, L)
         z = d + w
+    if not isinstance(taut, bool):  # one phase for every row: the cheaper Python-level branches
+        taut = True if ops.every(taut) else False if not ops.any(taut) else taut
     tally = _Tally(None if log is None else [])
-    z, taut = _start_transitions(model, z, taut, restitution, mu, inv_L, tally, ops)
-    cached = None
-    for i in range(substeps):
+    z, taut, cached = _start_transitions(model, z, taut, restitution, mu, inv_L, tally, ops)
+    first = 0
+    if taut is True:  # every row taut: substeps where no event is possible, inline
+        step, bound, every = model.step, _HERMITE_BOUND * h, ops.every
+        G0, dG0 = cached
+        while first < substeps:
+            z1 = step(z, h, 1.0)
+            G1, dG1 = _event_values(model, z1, True, inv_L, ops)
+            if not every((G1 > 0.0) & (ops.minimum(G0, G1) > bound * (abs(dG0) + abs(dG1)))):
+                break
+            z, G0, dG0, first = z1, G1, dG1, first + 1
+        cached = (G0, dG0)
+    for i in range(first, substeps):
         z, taut, cached = _substep(model, z, taut, h, restitution, mu, inv_L, tally, ops, i * h, cached)
     if lagged:
-        projected = project_components(z, M, m, L)
-        r_norm = _dot(z[12:15], z[12:15]) ** 0.5
-        free = tuple(z[0:12]) + tuple(z[12 + i] / r_norm for i in range(3))
+        projected = project_components(z, M, m, L) if taut is not False else None
+        free = None
+        if taut is not True:
+            r_norm = _dot(z[12:15], z[12:15]) ** 0.5
+            free = tuple(z[0:12]) + tuple(z[12 + i] / r_norm for i in range(3))
         events = tally.log or []
     else:
         c, cv = com_advance(c0, cv0, acc, dt)
-        projected = from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, True)
-        free = from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, False)
+        projected = from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, True) if taut is not False else None
+        free = from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, False) if taut is not True else None
         events = []
         for event in tally.log or []:  # full states at each event; the centre of mass is closed-form there
             ce, cve = com_advance(c0, cv0, acc, event["time"])

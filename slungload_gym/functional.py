@@ -187,6 +187,9 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
     wx, wy, wz = x[9] - x[3], x[10] - x[4], x[11] - x[5]
     if hybrid is None:
         nx, ny, nz = dx / L, dy / L, dz / L
+    elif hybrid[0] is True:  # floats, taut: as the taut model (|d| = L to rounding)
+        taut, length, ratio = True, L, 1.0
+        nx, ny, nz = dx / L, dy / L, dz / L
     else:
         taut = hybrid[0]
         length = (dx * dx + dy * dy + dz * dz) ** 0.5
@@ -210,7 +213,7 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         f = config.quad_force
         delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
     tension = tension_components(x, delivered, config.load_force, M, m, L)[3]  # (6), E1
-    if hybrid is not None:
+    if hybrid is not None and taut is not True:
         tension = ops.where(taut, ops.maximum(tension, 0.0), 0.0)  # a slack cable carries nothing
 
     ep2 = epx * epx + epy * epy + epz * epz
