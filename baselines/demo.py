@@ -1,4 +1,10 @@
-"""``slungload demo``: the paper's controller flies the default task; prints metrics, writes a plot."""
+"""``slungload demo``: the paper's controller flies the default task; prints metrics, writes a plot.
+
+With ``--cable-model hybrid`` the cable may go slack: the load is kicked upward hard enough to
+slacken it (a Fig. 5-like kick, ``--kick``), and a drop-and-catch of the bare dynamics (issue
+11's u = −0.5(M + m)g for 0.2 s, then 2(M + m)g) is added; ``hybrid.png`` plots |P − p| and the
+tension over time for both.
+"""
 
 from __future__ import annotations
 
@@ -27,10 +33,24 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
     parser.add_argument("--attitude-gain", type=positive_float, default=None,
                         help="turn on the attitude inner loop (21) with this gain k̄ [1/s] "
                              "(default: the env's, off = the force acts at once)")
+    parser.add_argument("--cable-model", choices=("taut", "hybrid"), default="taut",
+                        help="the paper's rigid cable, or the hybrid slack–taut cable")
+    parser.add_argument("--restitution", type=float, default=0.0,
+                        help="hybrid cable: the jerk's restitution e in [0, 1]")
+    parser.add_argument("--kick", type=float, default=3.0,
+                        help="hybrid cable: upward Δv [m/s] given to the load at t = 2 s (0 = none)")
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output directory")
     args = parser.parse_args(argv)
+    if not 0.0 <= args.restitution <= 1.0:
+        parser.error(f"argument --restitution: must lie in [0, 1], got {args.restitution}")
+    if args.cable_model == "taut" and (args.restitution != 0.0 or "--kick" in (argv or [])):
+        parser.error("argument --restitution/--kick: need --cable-model hybrid")
 
     kwargs = {} if args.attitude_gain is None else {"attitude_gain": args.attitude_gain}
+    if args.cable_model == "hybrid":
+        kwargs.update(cable_model="hybrid", restitution=args.restitution)
+        if args.kick > 0.0:
+            kwargs["impulses"] = [dict(time=2.0, body="load", delta_velocity=(0.0, 0.0, args.kick))]
     env = gym.make(args.env_id, **kwargs)
     policy = ReferencePolicy.from_env(env)
     start = time.perf_counter()
@@ -55,6 +75,8 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     _standard_panels(traj, f"The paper's controller (14)–(15) on {args.env_id}, seed {args.seed}", args.out / "demo.png")
+    if args.cable_model == "hybrid":
+        metrics.update(_hybrid_figure(traj, base, args.restitution, args.out / "hybrid.png"))
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     width = max(map(len, metrics))
     for key, value in metrics.items():
@@ -65,5 +87,82 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
         print(f"terminated early at t = {metrics['simulated_s']:.4g} s: {ended_by}")
     print("units: m, deg, s, N² (effort), N (mean_force); definitions in baselines/metrics.py")
     print(f"plot: {args.out / 'demo.png'}")
+    if args.cable_model == "hybrid":
+        print(f"plot: {args.out / 'hybrid.png'} (|P − p| and the tension; slack phases shaded)")
     env.close()
     return 0
+
+
+def drop_and_catch(restitution: float = 0.0, duration: float = 1.0, dt: float = 0.02):
+    """Issue 11's 1-D drop and catch on the bare dynamics: u = −0.5(M + m)g for 0.2 s, then
+    2(M + m)g, from hover. Returns (times, |P − p|, tension, events)."""
+    from slungload_gym.dynamics import SlungLoadParams, integrate_hybrid
+
+    p = SlungLoadParams()
+    weight = (p.quad_mass + p.load_mass) * p.gravity
+    x = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, p.cable_length, 0.0, 0.0, 0.0])
+    taut, times, lengths, tensions, events = True, [0.0], [p.cable_length], [p.load_mass * p.gravity], []
+    mu = p.quad_mass * p.load_mass / (p.quad_mass + p.load_mass)
+    for k in range(int(round(duration / dt))):
+        u = np.array([0.0, 0.0, -0.5 * weight if k * dt < 0.2 - 1e-9 else 2.0 * weight])
+        x, taut, period_events = integrate_hybrid(x, u, dt, p, taut=taut, restitution=restitution)
+        events += [(k * dt + ev.time, ev.kind, ev.energy_loss) for ev in period_events]
+        d = x[6:9] - x[0:3]
+        n = d / np.linalg.norm(d)
+        w = x[9:12] - x[3:6]
+        tension = mu * (u @ n / p.quad_mass + w @ w / p.cable_length) if taut else 0.0  # (6), E1
+        times.append((k + 1) * dt)
+        lengths.append(float(np.linalg.norm(d)))
+        tensions.append(float(tension))
+    return np.array(times), np.array(lengths), np.array(tensions), events
+
+
+def _shade_slack(ax, times, slack):
+    for t0, t1, s in zip(times[:-1], times[1:], slack[1:]):
+        if s:
+            ax.axvspan(t0, t1, color="0.85", lw=0)
+
+
+def _hybrid_figure(traj, base, restitution: float, path: Path) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    L = base.params.cable_length
+    times, lengths, tensions, events = drop_and_catch(restitution)
+    state = np.array(traj.state)
+    t_env = np.array(traj.time)
+    ratio = np.linalg.norm(state[:, 6:9] - state[:, 0:3], axis=1) / L
+    tension = np.array(traj.tension)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex="col")
+    slack = lengths < L - 1e-9
+    for ax in axes[:, 0]:
+        _shade_slack(ax, times, slack)
+    axes[0, 0].plot(times, lengths, color="C0")
+    axes[0, 0].axhline(L, color="k", lw=0.6, ls="--")
+    axes[0, 0].set_ylabel("|P − p| [m]")
+    axes[0, 0].set_title("Drop and catch (dynamics): u = −0.5(M+m)g for 0.2 s, then 2(M+m)g")
+    axes[1, 0].plot(times, tensions, color="C3")
+    axes[1, 0].set_ylabel("tension T [N]")
+    axes[1, 0].set_xlabel("t [s]")
+    for t, kind, _ in events:
+        for ax in axes[:, 0]:
+            ax.axvline(t, color="C2" if kind == "jerk" else "C1", lw=0.8, ls=":")
+    env_slack = ratio < 1.0 - 1e-9
+    for ax in axes[:, 1]:
+        _shade_slack(ax, t_env, env_slack)
+    axes[0, 1].plot(t_env, ratio, color="C0")
+    axes[0, 1].set_ylabel("|P − p| / L")
+    axes[0, 1].set_title(f"Env + the paper's controller, load kicked up at 2 s (e = {restitution:g})")
+    axes[1, 1].plot(t_env, tension, color="C3")
+    axes[1, 1].set_ylabel("tension T [N]")
+    axes[1, 1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    jerks = [t for t, kind, _ in events if kind == "jerk"]
+    return {"drop_and_catch_jerk_times_s": jerks,
+            "drop_and_catch_energy_loss_J": float(sum(loss for *_, loss in events)),
+            "env_slack_steps": int(env_slack.sum()),
+            "env_min_length_ratio": float(ratio.min())}

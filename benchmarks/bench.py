@@ -12,7 +12,10 @@ number of steps per repeat and pre-sampled action arrays (so the RNG is not time
 * SB3 PPO steps/s on the adapter at N=256 (full ``learn`` and rollout collection alone) next to a
   zero-cost null ``VecEnv`` with the same spaces (the ceiling);
 * memory per sub-env (bytes of the vector env's (N, ...) arrays / N, and tracemalloc of building N=4096
-  minus N=16, divided by 4080).
+  minus N=16, divided by 4080);
+* the hybrid slack–taut cable (``cable_model="hybrid"``) next to the taut cable, interleaved: single
+  and vector (N = 256, 4096) steps/s under near-hover actions, where no event occurs (counted), and
+  the episode lengths and ends of random-action episodes in both models.
 
 Reported rates are the best repeat (least disturbed on a shared machine); medians are in the JSON.
 Writes ``DIR/bench.json`` and ``DIR/bench.md`` (machine, table, ratios vs targets).
@@ -53,7 +56,10 @@ TARGETS = {  # name -> (minimum, aim)
     "vector4096_vs_best_sync_pendulum": (14.0, 20.0),
     "vector4096_vs_vector1024": (1.3, None),
     "ppo_adapter_vs_null": (0.85, None),
+    "hybrid_single_vs_taut": (0.7, None),
+    "hybrid_vector4096_vs_taut": (0.7, None),
 }
+HYBRID_VECTOR_NS = (256, 4096)
 
 
 # --- timing helpers ---------------------------------------------------------------------------------
@@ -172,6 +178,106 @@ def bench_vector(factories: dict[str, Callable[[int], Any]], num_envs: int, targ
         results[name]["build_s"] = build_s[name]
         vec.close()
     return results
+
+
+# --- hybrid cable -----------------------------------------------------------------------------------
+
+def _near_hover_pool(env, count: int, seed: int, spread: float = 0.03) -> list:
+    """Actions within ±spread of the nominal hover force's action: the cable stays taut."""
+    base = env.unwrapped if hasattr(env, "unwrapped") else env
+    hover = base.action_from_force([0.0, 0.0, base.nominal_params.hover_force])
+    rng = np.random.default_rng(seed)
+    return [(hover + rng.uniform(-spread, spread, 3)).astype(np.float32) for _ in range(count)]
+
+
+def bench_hybrid(env_id: str, target_s: float, repeats: int, seed: int, vector_ns: Sequence[int] = HYBRID_VECTOR_NS
+                 ) -> dict[str, Any]:
+    """Taut and hybrid cable, timed interleaved under near-hover actions (no events), single and
+    vector; the events seen during the timing are counted so that "no event" is checked."""
+    out: dict[str, Any] = {"single": {}, "vector": {}}
+    cases, envs = {}, {}
+    for model in ("taut", "hybrid"):
+        env = gym.make(env_id, cable_model=model)
+        env.reset(seed=seed)
+        envs[model] = env
+        cases[model] = Case(single_env_run(env), _near_hover_pool(env, 1024, seed), 1)
+    out["single"] = measure_interleaved(cases, target_s, repeats)
+    for model, env in envs.items():
+        out["single"][model]["events"] = _count_events(env, _near_hover_pool(env, 1024, seed)) if model == "hybrid" \
+            else 0
+        env.close()
+    for n in vector_ns:
+        cases, vecs = {}, {}
+        for model in ("taut", "hybrid"):
+            vec = make_native_vector(env_id, n, cable_model=model)[0]
+            vec.reset(seed=seed)
+            vecs[model] = vec
+            pool = [np.tile(a, (n, 1)) + np.random.default_rng(seed + i).uniform(-0.01, 0.01, (n, 3)).astype(np.float32)
+                    for i, a in enumerate(_near_hover_pool(vec, 8, seed))]
+            cases[model] = Case(vector_env_run(vec), pool, n)
+        timed = measure_interleaved(cases, target_s, repeats if n < 1024 else max(2, min(repeats, 3)))
+        events = 0
+        vecs["hybrid"].reset(seed=seed)
+        for actions in cases["hybrid"].pool[:8] * 4:
+            info = vecs["hybrid"].step(actions)[4]
+            events += int(info["jerks"].sum() + info["slack_events"].sum())
+        timed["hybrid"]["events"] = events
+        out["vector"][str(n)] = timed
+        for vec in vecs.values():
+            vec.close()
+    return out
+
+
+def _count_events(env, actions: list) -> int:
+    env.reset(seed=0)
+    events = 0
+    for action in actions:
+        _, _, terminated, truncated, info = env.step(action)
+        events += int(info["jerks"]) + int(info["slack_events"])
+        if terminated or truncated:
+            env.reset()
+    return events
+
+
+def random_action_episodes(env_id: str, num_episodes: int, seed: int) -> dict[str, Any]:
+    """Episode lengths and how they end under uniform random actions, taut against hybrid cable
+    (native vector env, one episode per sub-env, the registered time limit)."""
+    from slungload_gym import TERMINATION_REASONS
+
+    out: dict[str, Any] = {}
+    for model in ("taut", "hybrid"):
+        vec = gym.make_vec(env_id, num_envs=num_episodes, vectorization_mode="vector_entry_point",
+                           cable_model=model, autoreset_mode="disabled")
+        vec.reset(seed=seed)
+        vec.action_space.seed(seed)
+        length = np.zeros(num_episodes, dtype=np.int64)
+        ended = np.zeros(num_episodes, dtype=bool)
+        reason = np.zeros(num_episodes, dtype=np.int64)
+        jerks = 0
+        while not ended.all():
+            actions = vec.action_space.sample()
+            _, _, terminated, truncated, info = vec.step(actions)
+            running = ~ended
+            length[running] += 1
+            if model == "hybrid":
+                jerks += int(info["jerks"][running].sum())
+            newly = running & (terminated | truncated)
+            reason[newly & terminated] = info["termination"][newly & terminated]
+            reason[newly & truncated & ~terminated] = -1
+            ended |= newly
+            if ended.all():
+                break
+            done = terminated | truncated  # finished sub-envs go on from a fresh start (ignored)
+            if done.any():
+                vec.reset(options={"reset_mask": done})
+        vec.close()
+        counts = {("time_limit" if code == -1 else TERMINATION_REASONS[code]): int((reason == code).sum())
+                  for code in sorted(set(reason.tolist()))}
+        out[model] = {"episodes": num_episodes, "mean_length": float(length.mean()),
+                      "median_length": float(np.median(length)),
+                      "quantiles_10_50_90": [float(q) for q in np.quantile(length, (0.1, 0.5, 0.9))],
+                      "ends": counts, **({"jerks_per_episode": jerks / num_episodes} if model == "hybrid" else {})}
+    return out
 
 
 # --- SB3 --------------------------------------------------------------------------------------------
@@ -411,6 +517,13 @@ def compute_ratios(results: dict[str, Any]) -> dict[str, Any]:
         "vector env N=4096 / fastest SyncVectorEnv(Pendulum-v1) at any N (conservative)")
     put("vector4096_vs_vector1024", best(ours4096), best(vector["ours"].get("1024")),
         "vector env N=4096 / vector env N=1024 (env-steps/s)")
+    hybrid = results.get("hybrid")
+    if hybrid:
+        put("hybrid_single_vs_taut", best(hybrid["single"].get("hybrid")), best(hybrid["single"].get("taut")),
+            "hybrid cable / taut cable, single env steps/s, no event")
+        largest = hybrid["vector"].get("4096") or hybrid["vector"][max(hybrid["vector"], key=int)]
+        put("hybrid_vector4096_vs_taut", best(largest.get("hybrid")), best(largest.get("taut")),
+            "hybrid cable / taut cable, vector env N=4096 env-steps/s, no event")
     ppo = results.get("ppo", {})
     put("ppo_adapter_vs_null", ppo.get("adapter", {}).get("learn", {}).get("best"),
         ppo.get("null", {}).get("learn", {}).get("best"), "PPO learn steps/s on the adapter / on a null VecEnv")
@@ -499,6 +612,26 @@ def markdown(results: dict[str, Any]) -> str:
         lines += ["", "## Rendering (env.render(), rgb_array 640×480)", "",
                   f"- {rend['library']}: {rend['frames_per_s']:.0f} frames/s "
                   f"({rend['ms_per_frame_median']:.2f} ms median per frame, {rend['n_frames']} frames)"]
+    if results.get("hybrid"):
+        hybrid = results["hybrid"]
+        lines += ["", "## Hybrid slack–taut cable (near-hover actions: no event; interleaved with the taut cable)", "",
+                  "| env | taut steps/s | hybrid steps/s | hybrid / taut | events while timed |",
+                  "|---|---:|---:|---:|---:|"]
+        rows = [("single", hybrid["single"])] + [(f"vector N={n}", entry) for n, entry in hybrid["vector"].items()]
+        for label, entry in rows:
+            t, h = entry["taut"]["best"], entry["hybrid"]["best"]
+            lines.append(f"| {label} | {_fmt(t)} | {_fmt(h)} | {h / t:.2f} | {entry['hybrid'].get('events', '–')} |")
+        episodes = hybrid.get("random_episodes")
+        if episodes:
+            lines += ["", f"Random-action episodes ({episodes['taut']['episodes']} per model, uniform actions, "
+                      "the registered 500-step limit):", "",
+                      "| cable | mean length | 10 / 50 / 90 % | how they end |", "|---|---:|---:|---|"]
+            for model in ("taut", "hybrid"):
+                e = episodes[model]
+                ends = ", ".join(f"{k} {v}" for k, v in sorted(e["ends"].items(), key=lambda kv: -kv[1]))
+                q = " / ".join(f"{x:.0f}" for x in e["quantiles_10_50_90"])
+                extra = f"; {e['jerks_per_episode']:.1f} jerks per episode" if "jerks_per_episode" in e else ""
+                lines.append(f"| {model} | {e['mean_length']:.1f} | {q} | {ends}{extra} |")
     lines += ["", "## Ratios vs targets", "", "| ratio | measured | minimum | aim | meets minimum |",
               "|---|---:|---:|---:|:---:|"]
     for name, r in results["ratios"].items():
@@ -596,6 +729,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             batch_size=min(1024, 16 * num_envs), n_epochs=1 if quick else 4)
         log(f"PPO N={num_envs}: adapter {_fmt(results['ppo']['adapter']['learn']['best'])}, null "
             f"{_fmt(results['ppo']['null']['learn']['best'])} steps/s (learn)")
+
+    results["hybrid"] = bench_hybrid(args.env_id, target_s, repeats, seed,
+                                     (256,) if quick else HYBRID_VECTOR_NS)
+    results["hybrid"]["random_episodes"] = random_action_episodes(args.env_id, 200 if quick else 1000, seed)
+    log("hybrid cable: single " + f"{results['hybrid']['single']['hybrid']['best'] / results['hybrid']['single']['taut']['best']:.2f}"
+        + "x taut; random-action mean length taut "
+        f"{results['hybrid']['random_episodes']['taut']['mean_length']:.0f}, hybrid "
+        f"{results['hybrid']['random_episodes']['hybrid']['mean_length']:.0f} steps")
 
     results["memory"] = bench_memory(args.env_id, seed, large=1024 if quick else 4096)
     log(f"memory: {results['memory']['array_bytes_per_env']:.0f} B arrays, "

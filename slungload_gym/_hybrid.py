@@ -100,6 +100,15 @@ class _CableModel:
     def with_parts(self, z, d, w):
         return (d[0], d[1], d[2], w[0], w[1], w[2])
 
+    def taut_values(self, z):
+        """(c, ċ) on the taut cable: c = qᵀn + |w|²/L (T = μc); with ẇ = q − c·d/L,
+        ċ = (3qᵀw − 2c·dᵀw/L)/L."""
+        qx, qy, qz = self.q
+        dx, dy, dz, wx, wy, wz = z
+        inv_L = self.inv_L
+        c = (qx * dx + qy * dy + qz * dz + wx * wx + wy * wy + wz * wz) * inv_L
+        return c, (3.0 * (qx * wx + qy * wy + qz * wz) - 2.0 * c * (dx * wx + dy * wy + dz * wz) * inv_L) * inv_L
+
 
 class _StateModel:
     """The whole 12/15-component state (p, v, P, V[, r]); with a force and a gain it steps (21),
@@ -128,38 +137,50 @@ class _StateModel:
             q = [q[i] + self.f_quad[i] / M for i in range(3)]
         if self.f_load is not None:
             q = [q[i] - self.f_load[i] / m for i in range(3)]
-        scale = self.gain / _dot(u, u) ** 0.5
-        r_dot = [scale * (u[i] - along * r[i]) for i in range(3)]  # ṙ of (21)
-        along_dot = _dot(u, r_dot)
-        q_dot = [(along_dot * r[i] + along * r_dot[i]) / M for i in range(3)]
-        return d, w, q, q_dot
+        return d, w, q, None
 
     def with_parts(self, z, d, w):
         c, cv, _, _ = to_cable_coordinates(z, self.M, self.m)
         r = (z[12], z[13], z[14]) if self.lagged else None
         return from_cable_coordinates(c, cv, d, w, r, self.M, self.m, self.L, False)
 
+    def taut_values(self, z):
+        """(c, ċ) on the taut cable, as :meth:`_CableModel.taut_values` plus q̇ᵀd/L: the thrust
+        (uᵀr)r turns with ṙ of (21)."""
+        ux, uy, uz = self.u
+        M, m, inv_L = self.M, self.m, 1.0 / self.L
+        dx, dy, dz = z[6] - z[0], z[7] - z[1], z[8] - z[2]
+        wx, wy, wz = z[9] - z[3], z[10] - z[4], z[11] - z[5]
+        rx, ry, rz = z[12], z[13], z[14]
+        along = ux * rx + uy * ry + uz * rz
+        qx, qy, qz = along * rx / M, along * ry / M, along * rz / M
+        if self.f_quad is not None:
+            qx, qy, qz = qx + self.f_quad[0] / M, qy + self.f_quad[1] / M, qz + self.f_quad[2] / M
+        if self.f_load is not None:
+            qx, qy, qz = qx - self.f_load[0] / m, qy - self.f_load[1] / m, qz - self.f_load[2] / m
+        scale = self.gain / (ux * ux + uy * uy + uz * uz) ** 0.5
+        rdx, rdy, rdz = scale * (ux - along * rx), scale * (uy - along * ry), scale * (uz - along * rz)
+        along_dot = ux * rdx + uy * rdy + uz * rdz
+        q_dot_d = ((along_dot * rx + along * rdx) * dx + (along_dot * ry + along * rdy) * dy
+                   + (along_dot * rz + along * rdz) * dz) / M
+        c = (qx * dx + qy * dy + qz * dz + wx * wx + wy * wy + wz * wz) * inv_L
+        return c, (3.0 * (qx * wx + qy * wy + qz * wz) - 2.0 * c * (dx * wx + dy * wy + dz * wz) * inv_L
+                   + q_dot_d) * inv_L
+
 
 def _event_values(model, z, taut, inv_L, ops):
-    """(G, Ġ): the taut phase's c = qᵀn + |w|²/L (T = μc) and the slack phase's 1 − |d|²/L²."""
-    d, w, q, q_dot = model.parts(z)
-    dx, dy, dz = d
-    wx, wy, wz = w
-    dw = dx * wx + dy * wy + dz * wz
-    inv_L2 = inv_L * inv_L
-    if taut is False:
-        return 1.0 - (dx * dx + dy * dy + dz * dz) * inv_L2, -2.0 * dw * inv_L2
-    qx, qy, qz = q
-    c = (qx * dx + qy * dy + qz * dz + wx * wx + wy * wy + wz * wz) * inv_L
-    qw = qx * wx + qy * wy + qz * wz
-    # ẇ = q − c·d/L, so d/dt |w|² = 2(qᵀw − c·dᵀw/L)
-    c_dot = (3.0 * qw - 2.0 * c * dw * inv_L) * inv_L
-    if q_dot is not None:
-        c_dot = c_dot + (q_dot[0] * dx + q_dot[1] * dy + q_dot[2] * dz) * inv_L
+    """(G, Ġ): the taut phase's c (T = μc, :meth:`taut_values`) and the slack phase's 1 − |d|²/L²."""
     if taut is True:
-        return c, c_dot
-    return (ops.where(taut, c, 1.0 - (dx * dx + dy * dy + dz * dz) * inv_L2),
-            ops.where(taut, c_dot, -2.0 * dw * inv_L2))
+        return model.taut_values(z)
+    d, w, _, _ = model.parts(z)
+    dx, dy, dz = d
+    inv_L2 = inv_L * inv_L
+    slack_g = 1.0 - (dx * dx + dy * dy + dz * dz) * inv_L2
+    slack_g_dot = -2.0 * (dx * w[0] + dy * w[1] + dz * w[2]) * inv_L2
+    if taut is False:
+        return slack_g, slack_g_dot
+    c, c_dot = model.taut_values(z)
+    return ops.where(taut, c, slack_g), ops.where(taut, c_dot, slack_g_dot)
 
 
 def _hermite_dip(G0, dG0, G1, dG1, h, margin, ops):
@@ -327,6 +348,23 @@ def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
     return z, taut, None
 
 
+def _taut_floats(model, z, step, substeps, h):
+    """The single env's common case (Python floats, every substep of a taut cable free of any
+    possible event): the general path's arithmetic without its bookkeeping. Returns the final z,
+    or None where an event is possible (the general path then runs the period from its start)."""
+    G0, dG0 = model.taut_values(z)
+    if not G0 > 0.0:
+        return None
+    bound = _HERMITE_BOUND * h
+    for _ in range(substeps):
+        z = step(z, h, 1.0)
+        G1, dG1 = model.taut_values(z)
+        if not (G1 > 0.0 and (G0 if G0 < G1 else G1) > bound * (abs(dG0) + abs(dG1))):
+            return None
+        G0, dG0 = G1, dG1
+    return z
+
+
 def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad, taut, restitution, ops,
                    log=None):
     """One control period of the hybrid cable under the held force u: the taut model's substep
@@ -336,7 +374,6 @@ def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad
     only): a list that receives one dict per event: ``time`` within the period, ``kind``
     ("slack" or "jerk"), full states ``before`` and ``after``, ``energy_loss`` [J].
     """
-    mu = M * m / (M + m)
     inv_L = 1.0 / L
     h = dt / substeps
     lagged = attitude_gain is not None
@@ -348,6 +385,15 @@ def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad
         c0, cv0, d, w = to_cable_coordinates(s, M, m)
         model = _CableModel(q, L)
         z = d + w
+    if taut is True and log is None and isinstance(s[0], float):
+        end = _taut_floats(model, z, model.step, substeps, h)
+        if end is not None:
+            if lagged:
+                return HybridPeriod(project_components(end, M, m, L), True, 0, 0, 0.0)
+            c, cv = com_advance(c0, cv0, acc, dt)
+            return HybridPeriod(from_cable_coordinates(c, cv, end[0:3], end[3:6], None, M, m, L, True), True, 0, 0,
+                                0.0)
+    mu = M * m / (M + m)
     if not isinstance(taut, bool):  # one phase for every row: the cheaper Python-level branches
         taut = True if ops.every(taut) else False if not ops.any(taut) else taut
     tally = _Tally(None if log is None else [])

@@ -70,6 +70,10 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
     | 9–11  | ``relative_velocity``         | w = V − v                   | m/s  | ±observation_velocity_bound (±50) |
     | 12–14 | ``thrust_direction`` (lag)    | r, thrust direction (21)    | –    | [−1, 1]                        |
 
+    With ``cable_model="hybrid"`` one more entry comes last (index 12, or 15 with the lag):
+    ``cable_length_ratio`` = |P − p|/L ∈ [0, 1], exactly 1 while the cable is taut and below 1
+    while it is slack; n is then (P − p)/|P − p|, so the slack phase is observable.
+
     Values are clipped to these bounds; that is only active far outside normal operation (the
     position-error termination keeps |e_p| ≤ max_position_error until the final step).
 
@@ -113,9 +117,13 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
     * 1 ``"non_finite"``: the integrated state is not finite; the last finite observation and
       state are kept and the reward is 0.
     * 2 ``"out_of_chart"``: n_z ≤ 0, the load at or above the quad (outside the chart (8), E2).
-    * 3 ``"slack_cable"``: the tension T(x_{k+1}, η u_k) of (6) (E1) is ≤ 0.
+    * 3 ``"slack_cable"``: the tension T(x_{k+1}, η u_k) of (6) (E1) is ≤ 0. With the hybrid
+      cable only if ``terminate_on_slack=True``: the cable went slack during the period or is
+      slack at its end.
     * 4 ``"cable_angle"``: the angle of n from vertical exceeds ``max_cable_angle``.
     * 5 ``"position_error"``: |e_p| > ``max_position_error``.
+    * 6 ``"load_contact"`` (hybrid cable): |P − p| < 0.05·L, the slack load reaches the quad
+      (outside the point-mass model); it takes precedence over codes 2–5.
 
     Truncation: by ``gym.make``'s ``TimeLimit`` at the registered ``max_episode_steps``
     (SlungLoad-v1 500 = 10 s, Square 3000 = 60 s, Circle 1500 = 30 s, Velocity 1000 = 20 s).
@@ -128,8 +136,28 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
     ``cable_angles`` (φ, θ) of (8) [rad], ``load_mass`` [kg], ``attitude_gain`` [1/s] (0.0 =
     instant force, no lag), ``thrust_efficiency`` η at ``time`` (it scales the next action's
     force), ``time`` [s], ``reference_position``, ``reference_velocity``, the ``reward_*`` terms
-    (at reset with u = F̂ e3), ``termination`` (the reason's code, 0 while running).
+    (at reset with u = F̂ e3), ``termination`` (the reason's code, 0 while running). With the
+    hybrid cable also ``cable_taut`` (int64 1/0 at ``time``; ``tension`` is 0 while slack),
+    ``slack_events`` and ``jerks`` (int64 counts in the period, kicks included) and
+    ``jerk_energy_loss`` [J] (the energy the jerks dissipated in the period).
     Reset and step infos have the same keys.
+
+    ## Hybrid cable
+
+    ``cable_model="hybrid"`` lets the load fly free when the tension vanishes and jerks the cable
+    taut again (``slungload_gym._hybrid``): taut phase (5)–(6) as above; slack phase with the
+    load ballistic (gravity and the load's wind) and the quad under its thrust (and (21)); the
+    jerk at |P − p| = L while separating (w_r = nᵀ(V − v) > 0) is the impulse
+    J = (1 + e)·μ·w_r along n, μ = Mm/(M + m), v += (J/m)n, V −= (J/M)n: momentum is kept,
+    ½μ(1 − e²)w_r² is lost, and the radial velocity after it is −e·w_r. The times of T = 0 and
+    of |P − p| = L are located inside the RK4 substeps to 1e-12 s (a tension dip shorter than a
+    substep is found too). A rebound slower than 1 mm/s is absorbed (the stick rule; it ends
+    the Zeno sequence of ever smaller bounces). The projection onto Ω_x applies only while
+    taut. Kicks that separate a taut cable jerk it; kicks that bring the bodies together
+    slacken it. ``reset(options={"state": x})`` also accepts slack states (|P − p| < L, any
+    relative velocity). The paper's controller (14)–(15) assumes a taut cable; after a slack
+    phase it keeps flying on the observed n and w, and recovers from Fig. 5-sized kicks
+    (``slungload demo --cable-model hybrid``).
 
     ## Arguments
 
@@ -165,6 +193,10 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
       bounded so that no derived quantity overflows (``slungload_gym._validate``: positions
       ≤ 1e4 m, speeds ≤ 1e3 m/s, forces ≤ 1e5 N, masses in [1e-4, 1e4] kg, L in [1e-3, 1e3] m,
       rates and gains ≤ 1e6 1/s, weights ≤ 1e6).
+    * ``cable_model`` ("taut" | "hybrid", "taut"): the paper's rigid cable (5)–(6), or the hybrid
+      slack–taut cable above; ``restitution`` (e ∈ [0, 1], 0 = inelastic; hybrid only);
+      ``terminate_on_slack`` (None = True for "taut", the only valid value there, and False for
+      "hybrid").
     * ``render_mode`` (None | "rgb_array" | "human"), ``render_fps`` (default 1/control_period):
       a 640×480 RGB frame, side (x–z) and top (x–y) views, drawn with pygame (the ``render`` extra).
 
@@ -179,6 +211,9 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
       entries, magnitudes whose derived quantities overflow) raise a ValueError naming them.
       Dynamics, observations and rewards are unchanged for every v0 argument set except
       ``load_mass`` without ``nominal_params``.
+    * v1, later addition (no behaviour change for existing arguments): ``cable_model="hybrid"``
+      with ``restitution`` and ``terminate_on_slack``, the ``load_contact`` termination code 6
+      and the hybrid info keys; the default ``cable_model="taut"`` is unchanged.
     * v0: initial version (no longer registered; ``gym.make`` of a v0 id raises
       ``DeprecatedEnv`` naming the v1 id).
     """
