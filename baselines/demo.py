@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -43,8 +44,10 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
     args = parser.parse_args(argv)
     if not 0.0 <= args.restitution <= 1.0:
         parser.error(f"argument --restitution: must lie in [0, 1], got {args.restitution}")
-    if args.cable_model == "taut" and (args.restitution != 0.0 or "--kick" in (argv or [])):
-        parser.error("argument --restitution/--kick: need --cable-model hybrid")
+    given = argv if argv is not None else sys.argv[1:]
+    for flag, used in (("--restitution", args.restitution != 0.0), ("--kick", any(a.startswith("--kick") for a in given))):
+        if args.cable_model == "taut" and used:
+            parser.error(f"argument {flag}: needs --cable-model hybrid")
 
     kwargs = {} if args.attitude_gain is None else {"attitude_gain": args.attitude_gain}
     if args.cable_model == "hybrid":

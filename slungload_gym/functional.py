@@ -35,6 +35,7 @@ __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "step", "observe", "co
 TERMINATION_REASONS = ("", "non_finite", "out_of_chart", "slack_cable", "cable_angle", "position_error",
                        "load_contact")
 NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION, LOAD_CONTACT = 1, 2, 3, 4, 5, 6
+SLACK_RATIO_MAX = 1.0 - 2.0 ** -24  # the observed |P − p|/L of a slack cable is at most this
 
 
 class EpisodeState(NamedTuple):
@@ -196,7 +197,9 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         # n = (P − p)/|P − p|; on the taut cable d/L as in the taut model (|d| = L to rounding).
         scale = ops.where(taut, L, ops.maximum(length, 1e-300))
         nx, ny, nz = dx / scale, dy / scale, dz / scale
-        ratio = ops.where(taut, 1.0, ops.clip(length / L, 0.0, 1.0))
+        # Slack: at most 1 − 2⁻²⁴ (the largest float32 below 1), so that a float32 observation keeps
+        # the phase: ratio == 1 exactly when taut.
+        ratio = ops.where(taut, 1.0, ops.clip(length / L, 0.0, SLACK_RATIO_MAX))
     obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
     if config.lagged:
         rx, ry, rz = x[12], x[13], x[14]

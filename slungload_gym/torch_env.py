@@ -59,13 +59,15 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             env's ``observation_dtype`` (float32 by default) on ``device``.
         compile: run the step under ``torch.compile`` (fixed shapes; the reset of ended sub-envs
             runs outside the compiled graph, so masks never cause recompiles). On CPU without a
-            C++ compiler it warns and falls back to eager.
+            C++ compiler it warns and falls back to eager; with ``cable_model="hybrid"`` too (the
+            event location is host-driven).
         differentiable: keep the autograd graph through the step (off by default: rollouts run
             under ``torch.no_grad()``). Gradients flow to actions, to the initial state given as
             ``reset(options={"state": tensor})`` or :meth:`set_state`, and to the physical
             parameters set with :meth:`set_episode_params` (M, m, L, k̄ as tensors), through
             RK4 and the projection. They stop at autoreset boundaries: a reset row starts from a
-            fresh, constant state.
+            fresh, constant state. With ``cable_model="hybrid"`` gradients flow through both phases
+            and the jerks; their flow through the located event times is not checked.
 
     Everything returned is a torch tensor on ``device``: observations (N, D), rewards (N,),
     terminated and truncated (N,) bool, and every info value (with ``_key`` bool masks). Actions
@@ -122,7 +124,11 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._all_rows = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = False
         self._kernel, self._refresh, self._reset_step = self._step_kernel, self._refresh_kernel, self._step_reset_kernel
-        if compile:
+        if compile and cfg.hybrid:
+            warnings.warn("compile=True with cable_model='hybrid': locating slack and jerk events takes host-side "
+                          "decisions (graph breaks, minute-long compiles); running eager", RuntimeWarning,
+                          stacklevel=2)
+        elif compile:
             if self.device.type == "cpu" and not _have_cpp_compiler():
                 warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): "
                               "running eager", RuntimeWarning, stacklevel=2)

@@ -413,3 +413,46 @@ def test_fuzz_length_bound_finite_and_momentum_continuous(direction, ratio, load
         for ev in events:  # and at each event instant, before and after
             np.testing.assert_allclose(m * ev.after[3:6] + M * ev.after[9:12],
                                        m * ev.before[3:6] + M * ev.before[9:12], rtol=0, atol=1e-12)
+
+
+def test_demo_hybrid_drops_catches_and_recovers_from_a_slackening_kick(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    import json
+
+    from slungload_gym import cli
+
+    assert cli.main(["demo", "--cable-model", "hybrid", "--restitution", "0.2", "--out", str(tmp_path)]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["env_slack_steps"] > 5 and metrics["env_min_length_ratio"] < 0.9  # the kick slackened it
+    assert metrics["ended_by"] == "time_limit" and metrics["final_error"] < 0.2  # and the controller recovered
+    W = (M + m) * g
+    a, b = 0.5 * W / M, 2.0 * W / M
+    assert metrics["drop_and_catch_jerk_times_s"][0] == pytest.approx(
+        0.2 + (a * 0.2 + math.sqrt((a * 0.2) ** 2 + b * a * 0.04)) / b, abs=1e-9)
+    assert (tmp_path / "hybrid.png").stat().st_size > 20_000
+    for bad in (["--cable-model", "hybrid", "--restitution", "1.5"], ["--kick", "2.0"], ["--restitution", "0.3"]):
+        assert cli.main(["demo", *bad, "--out", str(tmp_path)]) == 2
+        assert f"argument {bad[-2]}:" in capsys.readouterr().err
+
+
+def test_gymnasium_env_checker_and_observation_box_in_hybrid_mode():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("slungload_gym/SlungLoad-v1", cable_model="hybrid", restitution=0.5,
+                   impulses=[dict(time=0.2, body="load", delta_velocity=(0.0, 0.0, 3.0))])
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=1)
+    assert env.observation_space.shape == (13,) and env.unwrapped.observation_slices["cable_length_ratio"] == slice(12, 13)
+    seen_slack = False
+    hover = env.unwrapped.action_from_force([0.0, 0.0, env.unwrapped.nominal_params.hover_force]).astype(np.float32)
+    for _ in range(100):
+        obs, reward, terminated, truncated, info = env.step(hover)
+        assert env.observation_space.contains(obs) and np.isfinite(reward)
+        assert all(np.all(np.isfinite(v)) for v in info.values())
+        seen_slack |= info["cable_taut"] == 0
+        if info["cable_taut"] == 0:
+            assert info["tension"] == 0.0 and obs[-1] < 1.0
+            np.testing.assert_allclose(np.linalg.norm(obs[6:9]), 1.0, rtol=1e-6)  # n = (P − p)/|P − p|
+        if terminated:
+            break
+    assert seen_slack
