@@ -72,7 +72,8 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
     With ``cable_model="hybrid"`` one more entry comes last (index 12, or 15 with the lag):
     ``cable_length_ratio`` = |P − p|/L ∈ [0, 1], exactly 1 while the cable is taut and below 1
-    while it is slack (at most 1 − 2⁻²⁴, so float32 keeps the phase); n is then (P − p)/|P − p|, so the slack phase is observable.
+    while it is slack (at most 1 − 2⁻²⁴, so float32 keeps the phase); n is then
+    (P − p)/|P − p|, so the slack phase is observable.
 
     Values are clipped to these bounds; that is only active far outside normal operation (the
     position-error termination keeps |e_p| ≤ max_position_error until the final step).

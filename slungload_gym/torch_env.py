@@ -172,6 +172,37 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             updates[name] = tensor
         self._params = params._replace(**updates)
 
+    def detach(self, leaves: bool = False) -> torch.Tensor:
+        """Cut the autograd graph of the current state, observation and episode parameters in
+        place (truncated backpropagation through time between windows); nothing is moved,
+        re-validated or recomputed. Returns the current observation.
+
+        ``leaves=True`` makes the physical state and the observation fresh leaves that require
+        grad, so that every step of the next window has inputs that require grad (a compiled step
+        then needs one graph, not a second one for each window's first step).
+        """
+        self._require_reset()
+
+        def cut(value: Any) -> Any:
+            if isinstance(value, torch.Tensor):
+                return value.detach()
+            if isinstance(value, tuple):
+                return type(value)(*map(cut, value)) if hasattr(value, "_fields") else tuple(map(cut, value))
+            return value
+
+        state, obs = cut(self._state), self._obs.detach()
+        if leaves:
+            state = state._replace(x=tuple(c.requires_grad_() for c in state.x))
+            obs = obs.requires_grad_()
+        self._state, self._params, self._obs = state, cut(self._params), obs
+        return obs
+
+    @property
+    def observation(self) -> torch.Tensor:
+        """The current observations (N, D), as the last reset or step returned them."""
+        self._require_reset()
+        return self._obs
+
     @property
     def elapsed_steps(self) -> torch.Tensor:
         self._require_reset()

@@ -319,3 +319,25 @@ def test_torch_engine_renders_sub_env_zero():
     frame = env.render()
     assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8 and frame.std() > 0
     env.close()
+
+
+def test_detach_cuts_the_graph_in_place_and_leaves_make_fresh_grad_leaves():
+    env = TorchSlungLoadVectorEnv(4, differentiable=True, dtype=torch.float64)
+    env.reset(seed=0)
+    actions = torch.zeros(4, 3, requires_grad=True)
+    obs, *_ = env.step(actions)
+    assert obs.grad_fn is not None and env.state.grad_fn is not None
+    before = env.state.detach().clone()
+    out = env.detach()
+    assert out is env.observation and out.grad_fn is None and not out.requires_grad
+    assert all(c.grad_fn is None for c in env.episode_state.x)
+    torch.testing.assert_close(env.state, before, rtol=0, atol=0)  # nothing moved
+    env.step(actions)
+    out = env.detach(leaves=True)
+    assert out.is_leaf and out.requires_grad
+    assert all(c.is_leaf and c.requires_grad for c in env.episode_state.x)
+    # A window from the leaves: the gradient reaches the window's initial state.
+    x0 = env.episode_state.x
+    obs, reward, *_ = env.step(torch.zeros(4, 3))
+    reward.sum().backward()
+    assert x0[0].grad is not None and torch.isfinite(x0[0].grad).all()

@@ -223,42 +223,11 @@ class TorchReference:
 
 
 def detach_env(env: Any, leaves: bool = False) -> torch.Tensor:
-    """Cut the autograd graph of the torch engine's state, observation and parameters in place
-    (truncated BPTT between windows), without moving or re-validating anything.
-
-    ``leaves=True`` makes the detached physical state and observation fresh leaves that require
-    grad: every step of a window then has inputs that require grad, so a compiled step kernel
-    needs one graph, not a second one for the first step of each window (dynamo traces each
-    graph anew in every process, ≈ 2 s here, even with a warm inductor cache).
-
-    Returns the (new) current observation tensor. Uses ``env.detach()`` when the engine has it
-    (and ``leaves`` is false). ``set_state(state.detach())`` is not usable
-    here: it re-validates |P − p| = L to 1e-9 m, which float32 states miss by ~1e-7, and
-    recomputes the observation with the reset-time convention. Until the engine offers a public
-    ``detach()``, the frozen episode containers are replaced by detached copies.
-    """
-    if hasattr(env, "detach") and not leaves:
-        return env.detach()
-    from slungload_gym.functional import EpisodeParams, EpisodeState
-
-    def cut(value: Any) -> Any:
-        if isinstance(value, torch.Tensor):
-            return value.detach()
-        if isinstance(value, tuple):
-            return type(value)(*map(cut, value)) if hasattr(value, "_fields") else tuple(map(cut, value))
-        return value
-
-    state: EpisodeState = env._state  # noqa: SLF001 (see the docstring)
-    params: EpisodeParams = env._params  # noqa: SLF001
-    state = cut(state)
-    obs = env._obs.detach()  # noqa: SLF001
-    if leaves:
-        state = state._replace(x=tuple(c.requires_grad_() for c in state.x))
-        obs = obs.requires_grad_()
-    env._state = state  # noqa: SLF001
-    env._params = cut(params)  # noqa: SLF001
-    env._obs = obs  # noqa: SLF001
-    return obs
+    """Truncated BPTT between windows: the torch engine's public ``detach`` (see
+    :meth:`~slungload_gym.torch_env.TorchSlungLoadVectorEnv.detach`); returns the observation.
+    ``set_state(state.detach())`` would not do: it re-validates |P − p| = L to 1e-9 m, which
+    float32 states miss by ~1e-7, and recomputes the observation with the reset convention."""
+    return env.unwrapped.detach(leaves=leaves) if hasattr(env, "unwrapped") else env.detach(leaves=leaves)
 
 
 def make_train_env(scenario: Scenario, num_envs: int, dtype: Any = torch.float32, compile: bool = False,
