@@ -2,7 +2,7 @@
 
 A frame is 640×480 RGB (``(480, 640, 3)`` uint8) with two panels that fill it: a side view (x–z) and a
 top view (x–y), each with a metre grid and tick labels, the load's trail, the reference position (a red
-cross), the cable, the thrust direction (an orange line from the quad: r with the lag, else the last
+cross), the cable (dashed while a hybrid cable is slack), the thrust direction (an orange line from the quad: r with the lag, else the last
 commanded force), the quad (a black bar across the thrust direction) and the load (a blue disc). A header
 shows the time and a legend.
 
@@ -250,6 +250,7 @@ class SlungLoadRenderer:
         target = np.asarray(target, dtype=float).reshape(3)
         trail = np.asarray(trail, dtype=float).reshape(-1, 3)
         limits = self._limits(np.vstack([p, P, target]))
+        slack = float(np.linalg.norm(P - p)) < self.cable_length * (1.0 - 1e-9)  # hybrid cable only
 
         surface.set_clip(None)
         key = tuple(limits.ravel().tolist())
@@ -274,7 +275,12 @@ class SlungLoadRenderer:
             for sign in (-1, 1):
                 pg.draw.line(surface, COLOURS["target"], (t[0] - 6, t[1] - 6 * sign), (t[0] + 6, t[1] + 6 * sign), 3)
             load_px, quad_px = view.ints(p[i], p[j]), view.ints(P[i], P[j])
-            pg.draw.line(surface, COLOURS["cable"], load_px.tolist(), quad_px.tolist(), 3)
+            if slack:  # the hybrid cable while slack: dashed
+                for a, b in zip(np.linspace(0.0, 1.0, 15)[0::2], np.linspace(0.0, 1.0, 15)[1::2]):
+                    pg.draw.line(surface, COLOURS["cable"], (load_px + a * (quad_px - load_px)).tolist(),
+                                 (load_px + b * (quad_px - load_px)).tolist(), 3)
+            else:
+                pg.draw.line(surface, COLOURS["cable"], load_px.tolist(), quad_px.tolist(), 3)
             tip = view.ints(P[i] + _THRUST_LENGTH * r[i], P[j] + _THRUST_LENGTH * r[j])
             pg.draw.line(surface, COLOURS["thrust"], quad_px.tolist(), tip.tolist(), 3)
             # The quad: a bar across the thrust direction within the view plane (in the top view across

@@ -101,6 +101,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             raise ValueError(f"compile and differentiable must be bools, got {compile!r}, {differentiable!r}")
         self.differentiable = differentiable
         self._cfg = cfg = EnvConfig.from_options(env_kwargs)
+        if cfg.hybrid and self.dtype != torch.float64:
+            raise ValueError("dtype must be torch.float64 with cable_model='hybrid' (its events are located to "
+                             f"1e-12 s, below float32's resolution), got {dtype!r}")
         if max_episode_steps is None:
             max_episode_steps = cfg.task.max_episode_steps
         self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)

@@ -340,6 +340,11 @@ def test_torch_engine_equals_numpy_in_hybrid_mode(attitude_gain):
 
 
 def test_hybrid_options_validated_and_documented():
+    torch = pytest.importorskip("torch")
+    from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+    with pytest.raises(ValueError, match="dtype"):
+        TorchSlungLoadVectorEnv(2, cable_model="hybrid", dtype=torch.float32)
     with pytest.raises(ValueError, match="cable_model"):
         SlungLoadEnv(cable_model="elastic")
     with pytest.raises(ValueError, match="restitution"):
