@@ -461,3 +461,22 @@ def test_gymnasium_env_checker_and_observation_box_in_hybrid_mode():
         if terminated:
             break
     assert seen_slack
+
+
+def test_event_budget_fallback_keeps_the_cable_length_bound(monkeypatch):
+    """With the per-substep event budget cut to 1, a bounce sequence spends it: the substep ends
+    with a perfectly inelastic catch, still within |P − p| ≤ L and momentum-conserving."""
+    from slungload_gym import _hybrid
+
+    monkeypatch.setattr(_hybrid, "MAX_EVENTS_PER_SUBSTEP", 1)
+    W = (M + m) * g
+    x, taut = _hanging(), True
+    momentum0, t = m * x[3:6] + M * x[9:12], 0.0
+    external = np.zeros(3)
+    for u_z in [-0.3 * W] * 4 + [1.5 * W] * 20:
+        u = np.array([0.0, 0.0, u_z])
+        x, taut, _ = integrate_hybrid(x, u, 0.02, P, taut=taut, restitution=0.3)
+        external += (u - (M + m) * G3) * 0.02
+        assert np.all(np.isfinite(x)) and np.linalg.norm(x[6:9] - x[0:3]) <= L * (1.0 + 1e-12)
+        np.testing.assert_allclose(m * x[3:6] + M * x[9:12], momentum0 + external, atol=1e-10)
+    assert taut
