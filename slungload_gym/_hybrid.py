@@ -95,7 +95,8 @@ class _CableModel:
         return cable_rk4_step(self.q, z, h, self.inv_L, on)
 
     def parts(self, z):
-        return z[0:3], z[3:6], self.q, None
+        """(d, w): the cable vector P − p and its rate V − v."""
+        return z[0:3], z[3:6]
 
     def with_parts(self, z, d, w):
         return (d[0], d[1], d[2], w[0], w[1], w[2])
@@ -125,19 +126,7 @@ class _StateModel:
                                                  self.f_quad, on))
 
     def parts(self, z):
-        d = (z[6] - z[0], z[7] - z[1], z[8] - z[2])
-        w = (z[9] - z[3], z[10] - z[4], z[11] - z[5])
-        if self.u is None:
-            return d, w, None, None
-        u, M, m = self.u, self.M, self.m
-        r = (z[12], z[13], z[14])
-        along = _dot(u, r)
-        q = [along * r[i] / M for i in range(3)]
-        if self.f_quad is not None:
-            q = [q[i] + self.f_quad[i] / M for i in range(3)]
-        if self.f_load is not None:
-            q = [q[i] - self.f_load[i] / m for i in range(3)]
-        return d, w, q, None
+        return (z[6] - z[0], z[7] - z[1], z[8] - z[2]), (z[9] - z[3], z[10] - z[4], z[11] - z[5])
 
     def with_parts(self, z, d, w):
         c, cv, _, _ = to_cable_coordinates(z, self.M, self.m)
@@ -172,7 +161,7 @@ def _event_values(model, z, taut, inv_L, ops):
     """(G, Ġ): the taut phase's c (T = μc, :meth:`taut_values`) and the slack phase's 1 − |d|²/L²."""
     if taut is True:
         return model.taut_values(z)
-    d, w, _, _ = model.parts(z)
+    d, w = model.parts(z)
     dx, dy, dz = d
     inv_L2 = inv_L * inv_L
     slack_g = 1.0 - (dx * dx + dy * dy + dz * dz) * inv_L2
@@ -201,7 +190,7 @@ def _hermite_dip(G0, dG0, G1, dG1, h, margin, ops):
 def _jerk(model, z, e, ops):
     """The jerk at |d| = L (d rescaled to exactly L first): J = (1 + e)μw_r along n. Returns
     (z, rebounds, w_r, e used): e is 0 (perfectly inelastic) where e·w_r < STICK_SPEED."""
-    d, w, _, _ = model.parts(z)
+    d, w = model.parts(z)
     length = _dot(d, d) ** 0.5
     n = [d[i] / length for i in range(3)]
     d = [model.L * n[i] for i in range(3)]
@@ -217,7 +206,7 @@ def _jerk(model, z, e, ops):
 
 def _go_slack(model, z):
     """Taut → slack: project onto Ω_x (no radial velocity) at the event, |d| = L(1 − SLACK_INSET)."""
-    d, w, _, _ = model.parts(z)
+    d, w = model.parts(z)
     length = _dot(d, d) ** 0.5
     n = [d[i] / length for i in range(3)]
     radial = _dot(n, w)
@@ -243,7 +232,7 @@ def _catch(model, z, e, mu, inv_L, ops):
     z, rebounds, w_r, e_used = _jerk(model, z, e, ops)
     G, _ = _event_values(model, z, True, inv_L, ops)
     taut = _not(rebounds) & (G > 0.0)
-    d, w, _, _ = model.parts(z)
+    d, w = model.parts(z)
     inset = model.with_parts(z, [(1.0 - SLACK_INSET) * d[i] for i in range(3)], w)
     return _select(ops, taut, z, inset), taut, 0.5 * mu * (1.0 - e_used * e_used) * w_r * w_r
 
@@ -324,7 +313,7 @@ def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
     """Instant events at the period's start: a slack cable at full length that separates jerks;
     a taut cable whose c ≤ 0 under the new force goes slack."""
     if taut is not True:
-        d, w, _, _ = model.parts(z)
+        d, w = model.parts(z)
         at_length = _not(taut) & (1.0 - _dot(d, d) * inv_L * inv_L <= 0.0) & (_dot(d, w) > 0.0)
         if ops.any(at_length):
             z_jerk, caught, loss = _catch(model, z, e, mu, inv_L, ops)
@@ -440,7 +429,7 @@ def relative_kick(s, taut, M, m, L, restitution, ops):
     L). Returns (x, taut, jerks, slack transitions, energy loss)."""
     mu = M * m / (M + m)
     model = _StateModel(M, m, L, len(s) > 12)
-    d, w, _, _ = model.parts(s)
+    d, w = model.parts(s)
     w_r = _dot(d, w) / L
     separating = taut & (w_r > 0.0)
     approaching = taut & (w_r < 0.0)
@@ -448,7 +437,7 @@ def relative_kick(s, taut, M, m, L, restitution, ops):
     loss = 0.5 * mu * (1.0 - e_used * e_used) * w_r_used * w_r_used
     x = _select(ops, separating, z_jerk, tuple(s))
     released = approaching | (separating & rebounds)
-    d, w, _, _ = model.parts(x)
+    d, w = model.parts(x)
     x = _select(ops, released, model.with_parts(x, [(1.0 - SLACK_INSET) * d[i] for i in range(3)], w), x)
     return (x, taut & _not(released), ops.where(separating, 1, 0), ops.where(released, 1, 0),
             ops.where(separating, loss, 0.0))
