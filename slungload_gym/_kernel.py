@@ -206,29 +206,32 @@ def com_advance(c, cv, a, t):
             (cv[0] + a[0] * t, cv[1] + a[1] * t, cv[2] + a[2] * t))
 
 
-def cable_rk4_step(q, z, h, inv_L, on=None):
-    """One RK4 step of length h of the cable vector z = (d, w) under d̈ = q − c·n (the cable law;
-    ``on`` as in :func:`cable_law`). The same RK4 as :func:`rk4_step` on (5), written out for the
-    single env's speed."""
+def cable_rk4_step(q, z, h, inv_L, on=None, steps=1):
+    """`steps` RK4 steps of length h of the cable vector z = (d, w) under d̈ = q − c·n (the cable
+    law; ``on`` as in :func:`cable_law`). The same RK4 as :func:`rk4_step` on (5), written out
+    for the single env's speed."""
     qx, qy, qz = q
     dx, dy, dz, wx, wy, wz = z
     half, sixth = 0.5 * h, h / 6.0
     law = cable_law
-    a1x, a1y, a1z, _, _, _, _ = law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L, on)
-    w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
-    a2x, a2y, a2z, _, _, _, _ = law(qx, qy, qz, dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
-                                   inv_L, on)
-    w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
-    a3x, a3y, a3z, _, _, _, _ = law(qx, qy, qz, dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y,
-                                   w3z, inv_L, on)
-    w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
-    a4x, a4y, a4z, _, _, _, _ = law(qx, qy, qz, dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z, inv_L, on)
-    return (dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x),
-            dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y),
-            dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z),
-            wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x),
-            wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y),
-            wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z))
+    for _ in range(steps):
+        a1x, a1y, a1z, _, _, _, _ = law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L, on)
+        w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
+        a2x, a2y, a2z, _, _, _, _ = law(qx, qy, qz, dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
+                                       inv_L, on)
+        w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
+        a3x, a3y, a3z, _, _, _, _ = law(qx, qy, qz, dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y,
+                                       w3z, inv_L, on)
+        w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
+        a4x, a4y, a4z, _, _, _, _ = law(qx, qy, qz, dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z, inv_L,
+                                       on)
+        dx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x)
+        dy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y)
+        dz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z)
+        wx = wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x)
+        wy = wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y)
+        wz = wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z)
+    return dx, dy, dz, wx, wy, wz
 
 
 def advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True, f_quad=None):
@@ -254,11 +257,7 @@ def advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, pr
     q, a = cable_inputs(u, f_load, M, m, g, f_quad)
     c, cv, d, w = to_cable_coordinates(s, M, m)
     c, cv = com_advance(c, cv, a, dt)  # exact under constant acceleration
-    z = d + w
-    inv_L = 1.0 / L
-    h = dt / substeps
-    for _ in range(substeps):
-        z = cable_rk4_step(q, z, h, inv_L)
+    z = cable_rk4_step(q, d + w, dt / substeps, 1.0 / L, None, substeps)
     return from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, project)
 
 

@@ -241,6 +241,8 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._renderer = None
         self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
         self._drawn_force: tuple[float, float, float] | None = None  # last commanded force, for render
+        self._info_spec = functional.info_spec(cfg)
+        self._info_converters = {"f": np.float64, "i": np.int64, "v": np.array}
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -332,12 +334,9 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         return obs, info
 
     def _info(self, result: StepResult) -> dict[str, Any]:
-        info = {}
-        for key, (value, vector, integer) in functional.info_fields(self._cfg, self._params, result,
-                                                                    FLOAT_OPS).items():
-            dtype = np.int64 if integer else np.float64
-            info[key] = np.array(value, dtype=dtype) if vector else dtype(value)
-        return info
+        convert = self._info_converters
+        return {key: convert[kind](value) for (key, kind), value in
+                zip(self._info_spec, functional.info_values(self._cfg, self._params, result, FLOAT_OPS))}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:

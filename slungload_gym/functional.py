@@ -27,7 +27,8 @@ from ._hybrid import MIN_LENGTH_RATIO, advance_hybrid, relative_kick
 from ._kernel import advance_components, project_components, tension_components
 
 __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "step", "observe", "command", "advance", "kick",
-           "scheduled_kicks", "evaluate", "cable_angles", "info_fields", "TERMINATION_REASONS"]
+           "scheduled_kicks", "evaluate", "cable_angles", "info_spec", "info_values", "INFO_SPEC",
+           "TERMINATION_REASONS"]
 
 # Termination codes: index into TERMINATION_REASONS (0 = not terminated). When several hold, the
 # first in the order non_finite, load_contact, out_of_chart, slack_cable, cable_angle,
@@ -253,9 +254,11 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         clamp = ops.clamp_finite
         reward, tension = clamp(reward), clamp(tension)
         terms = tuple(clamp(term) for term in terms)
-    extra = () if hybrid is None else (hybrid[0], hybrid[1], hybrid[2], hybrid[3])
-    return StepResult(obs, reward, terms, tension, code, p_ref, v_ref, inside, finite, t,
-                      eta if eta_next is None else eta_next, tuple(u), *extra)
+    eta_next = eta if eta_next is None else eta_next
+    if hybrid is None:
+        return StepResult(obs, reward, terms, tension, code, p_ref, v_ref, inside, finite, t, eta_next, tuple(u))
+    return StepResult(obs, reward, terms, tension, code, p_ref, v_ref, inside, finite, t, eta_next, tuple(u),
+                      hybrid[0], hybrid[1], hybrid[2], hybrid[3])
 
 
 def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequence[Any], ops: Any,
@@ -324,34 +327,30 @@ def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: An
     return (x, pointer) if taut is None else (x, pointer, taut_after)
 
 
-def info_fields(config: Any, params: EpisodeParams, result: StepResult, ops: Any) -> dict[str, tuple[Any, bool, bool]]:
-    """The info values, written once for every shell: name -> (value, is_vector, is_integer).
+# The info keys, written once for every shell: (name, kind), kind "f" a float scalar, "i" an
+# integer scalar, "v" a float vector (a tuple of components). Hybrid-cable keys come last.
+INFO_SPEC = (("tension", "f"), ("cable_angles", "v"), ("load_mass", "f"), ("attitude_gain", "f"),
+             ("thrust_efficiency", "f"), ("time", "f"), ("reference_position", "v"), ("reference_velocity", "v"),
+             ("reward_alive", "f"), ("reward_position", "f"), ("reward_velocity", "f"), ("reward_swing", "f"),
+             ("reward_effort", "f"), ("termination", "i"))
+HYBRID_INFO_SPEC = (("cable_taut", "i"), ("slack_events", "i"), ("jerks", "i"), ("jerk_energy_loss", "f"))
 
-    A vector's value is a tuple of components (each a float or an (N,) array); a scalar's is one
-    component. The shells turn them into numpy scalars/arrays or tensors.
-    """
+
+def info_spec(config: Any) -> tuple[tuple[str, str], ...]:
+    """The (name, kind) of every info value of an env built with `config` (see INFO_SPEC)."""
+    return INFO_SPEC + HYBRID_INFO_SPEC if config.hybrid else INFO_SPEC
+
+
+def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any) -> tuple:
+    """The info values in :func:`info_spec`'s order (floats or (N,) arrays; vectors as tuples of
+    components); the shells turn them into numpy scalars/arrays or tensors."""
     obs_c, terms = result.observation, result.reward_terms
-    phi, theta = cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)
     gain = params.attitude_gain
-    fields = {
-        "tension": (result.tension, False, False),
-        "cable_angles": ((phi, theta), True, False),
-        "load_mass": (params.load_mass, False, False),
-        "attitude_gain": (0.0 if gain is None else gain, False, False),
-        "thrust_efficiency": (result.thrust_efficiency, False, False),
-        "time": (result.time, False, False),
-        "reference_position": (tuple(result.reference_position), True, False),
-        "reference_velocity": (tuple(result.reference_velocity), True, False),
-        "reward_alive": (config.alive_bonus, False, False),
-        "reward_position": (terms[0], False, False),
-        "reward_velocity": (terms[1], False, False),
-        "reward_swing": (terms[2], False, False),
-        "reward_effort": (terms[3], False, False),
-        "termination": (result.termination, False, True),
-    }
+    values = (result.tension, cable_angles(obs_c[6], obs_c[7], obs_c[8], ops), params.load_mass,
+              0.0 if gain is None else gain, result.thrust_efficiency, result.time, result.reference_position,
+              result.reference_velocity, config.alive_bonus, terms[0], terms[1], terms[2], terms[3],
+              result.termination)
     if config.hybrid:
-        fields.update(cable_taut=(ops.where(result.cable_taut, 1, 0), False, True),
-                      slack_events=(result.slack_events, False, True),
-                      jerks=(result.jerks, False, True),
-                      jerk_energy_loss=(ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss), False, False))
-    return fields
+        values += (ops.where(result.cable_taut, 1, 0), result.slack_events, result.jerks,
+                   ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss))
+    return values

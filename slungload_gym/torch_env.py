@@ -31,10 +31,6 @@ __all__ = ["TorchSlungLoadVectorEnv", "NumpyView"]
 
 _TORCH_DTYPES = {torch.float64: torch.float64, torch.float32: torch.float32, "float64": torch.float64,
                  "float32": torch.float32, np.float64: torch.float64, np.float32: torch.float32}
-INFO_KEYS = ("tension", "cable_angles", "load_mass", "attitude_gain", "thrust_efficiency", "time",
-             "reference_position", "reference_velocity", "reward_alive", "reward_position", "reward_velocity",
-             "reward_swing", "reward_effort", "termination")
-HYBRID_INFO_KEYS = ("cable_taut", "slack_events", "jerks", "jerk_energy_loss")
 
 
 def _torch_dtype(dtype: Any) -> torch.dtype:
@@ -402,7 +398,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _with_masks(self, info: dict, mask: torch.Tensor) -> dict:
         info = dict(info)
-        for key in INFO_KEYS + (HYBRID_INFO_KEYS if self._cfg.hybrid else ()):
+        for key, _ in functional.info_spec(self._cfg):
             info[f"_{key}"] = mask
         return info
 
@@ -461,9 +457,10 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                                       else value.to(dtype), (n,))
 
         info = {}
-        for key, (value, vector, integer) in functional.info_fields(self._cfg, params, result, self.ops).items():
-            dtype = torch.int64 if integer else self.dtype
-            info[key] = torch.stack([row(c, dtype) for c in value], dim=1) if vector else row(value, dtype)
+        for (key, kind), value in zip(functional.info_spec(self._cfg),
+                                      functional.info_values(self._cfg, params, result, self.ops)):
+            dtype = torch.int64 if kind == "i" else self.dtype
+            info[key] = torch.stack([row(c, dtype) for c in value], dim=1) if kind == "v" else row(value, dtype)
         return info
 
     # -- rendering ------------------------------------------------------------------------------------

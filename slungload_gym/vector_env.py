@@ -243,9 +243,10 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _info(self, result: StepResult, params: EpisodeParams, n: int) -> dict[str, np.ndarray]:
         info = {}
-        for key, (value, vector, integer) in functional.info_fields(self._cfg, params, result, ARRAY_OPS).items():
-            array = join(value, (n,)) if vector else join([value], (n,))[:, 0]
-            info[key] = array.astype(np.int64) if integer else array
+        for (key, kind), value in zip(functional.info_spec(self._cfg),
+                                      functional.info_values(self._cfg, params, result, ARRAY_OPS)):
+            array = join(value, (n,)) if kind == "v" else join([value], (n,))[:, 0]
+            info[key] = array.astype(np.int64) if kind == "i" else array
         return info
 
     def _reset_info_template(self, idx: np.ndarray, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
