@@ -42,6 +42,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+import slungload_gym  # noqa: F401  (registers the slungload_gym/* ids that make_sb3_vec_env takes)
+
 __all__ = ["SB3VecEnvAdapter", "SharedStepInfo", "make_sb3_vec_env", "vector_info_row", "vector_info_rows", "InfoColumns"]
 
 _SKIP_RESET_KEYS = frozenset({"final_obs", "_final_obs", "final_info", "_final_info", "episode", "_episode"})
