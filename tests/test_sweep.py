@@ -199,3 +199,19 @@ def test_workers_starting_together_on_an_empty_database_all_open_the_storage(tmp
         admin.dispose()
         with sqlalchemy.create_engine(POSTGRES_URL, isolation_level="AUTOCOMMIT").connect() as conn:
             conn.execute(sqlalchemy.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+
+
+def test_rmse_objective_minimises_the_validation_rmse_of_a_residual_policy(tmp_path, capsys):
+    storage = f"sqlite:///{tmp_path / 'rmse.db'}"
+    assert main([*TINY, "--residual", "--trials", "1", "--objective", "rmse", "--storage", storage,
+                 "--study", "rmse"]) == 0
+    study = optuna.load_study(study_name="rmse", storage=storage)
+    assert study.direction.name == "MINIMIZE" and study.user_attrs["objective"] == "rmse"
+    (trial,) = study.trials
+    assert trial.state == TrialState.COMPLETE and trial.user_attrs["rmse_episodes"] == 30
+    # the reference alone has an RMSE of 0.22 m on hover-lag; a 1k-step residual stays near it
+    assert 0.05 < trial.value < 1.0
+    assert all(v < 0 for v in trial.intermediate_values.values())  # negated returns for the pruner
+    # a return worker cannot join a minimising study
+    assert main([*TINY, "--residual", "--trials", "1", "--storage", storage, "--study", "rmse"]) == 2
+    assert "objective" in capsys.readouterr().err

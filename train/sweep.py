@@ -9,7 +9,10 @@ scenario's entry of ``train/hyperparams/<algo>.yml`` (resolved as ``slungload tr
 trial trains for ``--timesteps`` environment steps, an ``EvalCallback`` evaluates it ``--n-evals``
 times, each evaluation's mean return is reported to the trial (``trial.report``) and a median pruner
 stops a trial below the median of the earlier ones at the same step (``trial.should_prune``). The
-trial's value is the mean return of a last evaluation after training.
+trial's value is the mean return of a last evaluation after training (``--objective return``), or
+(``--objective rmse``, minimised) the mean load-position RMSE (``baselines/metrics.py``) of
+``RMSE_EPISODES`` validation episodes after training, batched; the pruner then sees the negated
+returns, so that lower is better throughout.
 
 The study lives in an RDB storage (``--storage``): by default the embedded SQLite file
 ``runs/sweeps.db`` (no set-up); a PostgreSQL URL such as ``postgresql+psycopg://user@host/db`` shares
@@ -133,11 +136,18 @@ def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
+OBJECTIVES = ("return", "rmse")
+RMSE_EPISODES = 30  # validation episodes of the rmse objective: seeds 15 000 + training seed·100 + k
+
+
 def make_objective(algo: str, scenario: str, residual: bool, timesteps: int, n_envs: int | None = None,
                    seed: int = 0, space: Mapping[str, Mapping] | None = None, hyperparams: str | None = None,
-                   n_evals: int = 5, n_eval_episodes: int = 5, torch_threads: int = 1) -> Callable:
+                   n_evals: int = 5, n_eval_episodes: int = 5, torch_threads: int = 1,
+                   objective_name: str = "return") -> Callable:
     """The Optuna objective: train ``algo`` with the trial's hyperparameters, report each
-    EvalCallback evaluation's mean return, prune on the pruner's word, return the final mean return.
+    EvalCallback evaluation's mean return (negated for ``objective_name="rmse"``), prune on the
+    pruner's word, return the final mean return, or the mean RMSE [m] of ``RMSE_EPISODES``
+    validation episodes.
 
     The env, the eval env and the model are built by train.py's functions, as ``slungload train``
     builds them (same seeds: ``seed`` for training, ``seed + 10_000`` for evaluation).
@@ -146,8 +156,11 @@ def make_objective(algo: str, scenario: str, residual: bool, timesteps: int, n_e
 
     from slungload_train import train as tr
 
+    if objective_name not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective_name!r}")
     space = dict(space if space is not None else load_search_space(algo))
     base = tr.load_hyperparams(algo, scenario, residual, hyperparams)
+    sign = -1.0 if objective_name == "rmse" else 1.0
 
     def objective(trial: optuna.Trial) -> float:
         import torch
@@ -190,7 +203,7 @@ def make_objective(algo: str, scenario: str, residual: bool, timesteps: int, n_e
                     std = float(run_cfg["action_noise_std"])
                     algo_kwargs["action_noise"] = NormalActionNoise(np.zeros(3), std * np.ones(3))
                 model = _algo_class(algo)(policy, env, seed=seed, device="cpu", verbose=0, **algo_kwargs)
-                reporter = _TrialReporter(trial, BaseCallback)
+                reporter = _TrialReporter(trial, BaseCallback, sign)
                 evaluation = EvalCallback(eval_env, n_eval_episodes=int(n_eval_episodes),
                                           eval_freq=max(int(timesteps) // (int(n_evals) * env.num_envs), 1),
                                           callback_after_eval=reporter.callback, deterministic=True, verbose=0)
@@ -201,20 +214,41 @@ def make_objective(algo: str, scenario: str, residual: bool, timesteps: int, n_e
                 if reporter.pruned:
                     raise optuna.TrialPruned(f"pruned at {reporter.last_step} steps "
                                              f"(mean return {reporter.last_value:.3f})")
-                mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=int(n_eval_episodes),
-                                                 deterministic=True)
+                if objective_name == "rmse":
+                    value = validation_rmse(model, scenario, residual, run_cfg, seed)
+                    trial.set_user_attr("rmse_episodes", RMSE_EPISODES)
+                else:
+                    value, _ = evaluate_policy(model, eval_env, n_eval_episodes=int(n_eval_episodes),
+                                               deterministic=True)
             finally:
                 env.close()
                 eval_env.close()
-        return float(mean_return)
+        return float(value)
 
     return objective
 
 
-class _TrialReporter:
-    """The EvalCallback's ``callback_after_eval``: report, then stop training if the pruner says so."""
+def validation_rmse(model: Any, scenario: str, residual: bool, run_cfg: Mapping[str, Any], seed: int) -> float:
+    """Mean load-position RMSE [m] of the model over ``RMSE_EPISODES`` episodes of the scenario
+    on validation seeds (15 000 + seed·100 + k, inside [10 000, 20 000): disjoint from training and
+    from the suite's test seeds), batched as ``slungload evaluate`` runs them."""
+    from slungload_baselines.evaluate import LoadedPolicy, evaluate_scenario_batched
+    from slungload_baselines.suite import get_scenario
 
-    def __init__(self, trial, base_callback: type) -> None:
+    wrapper_kwargs = {"residual_bound": float(run_cfg.get("residual_bound", 3.0)),
+                      "augment_observation": bool(run_cfg.get("augment_observation", True))} if residual else {}
+    policy = LoadedPolicy(label="trial", kind="sb3", model=model,
+                          meta={"residual": residual, "wrapper_kwargs": wrapper_kwargs})
+    seeds = [15_000 + 100 * seed + k for k in range(RMSE_EPISODES)]
+    results = evaluate_scenario_batched(policy, get_scenario(scenario), seeds=seeds)
+    return float(sum(metrics.rmse for _, metrics in results) / len(results))
+
+
+class _TrialReporter:
+    """The EvalCallback's ``callback_after_eval``: report (times ``sign``), then stop training if the
+    pruner says so."""
+
+    def __init__(self, trial, base_callback: type, sign: float = 1.0) -> None:
         self.trial, self.pruned, self.last_step, self.last_value = trial, False, 0, float("nan")
         reporter = self
 
@@ -222,7 +256,7 @@ class _TrialReporter:
             def _on_step(self) -> bool:
                 reporter.last_step = int(self.num_timesteps)
                 reporter.last_value = float(self.parent.last_mean_reward)
-                reporter.trial.report(reporter.last_value, reporter.last_step)
+                reporter.trial.report(sign * reporter.last_value, reporter.last_step)
                 if reporter.trial.should_prune():
                     reporter.pruned = True
                     return False  # EvalCallback passes it on: model.learn stops after this step
@@ -286,9 +320,9 @@ def _report_stale_trial(study, trial) -> None:
 
 
 def open_study(storage, name: str, config: Mapping[str, Any] | None = None, sampler_seed: int | None = 0,
-               startup_trials: int = 5, create: bool = True):
-    """Create or join (``load_if_exists``) the study ``name``: maximise the return, seeded TPE,
-    median pruner. ``config`` is recorded on the study by its first worker; a later worker whose
+               startup_trials: int = 5, create: bool = True, direction: str = "maximize"):
+    """Create or join (``load_if_exists``) the study ``name``: maximise the return (or minimise,
+    ``direction``), seeded TPE, median pruner. ``config`` is recorded on the study by its first worker; a later worker whose
     config differs gets a ``ValueError``."""
     import optuna
 
@@ -300,7 +334,10 @@ def open_study(storage, name: str, config: Mapping[str, Any] | None = None, samp
         except KeyError:
             raise ValueError(f"no study {name!r} in this storage (--study, --storage)") from None
     study = optuna.create_study(study_name=name, storage=storage, sampler=sampler, pruner=pruner,
-                                direction="maximize", load_if_exists=True)
+                                direction=direction, load_if_exists=True)
+    if study.direction.name.lower() != direction:
+        raise ValueError(f"study {name!r} was created to {study.direction.name.lower()}, this worker would "
+                         f"{direction} (--objective); use another --study name")
     if config:
         recorded = study.user_attrs
         clashes = {k: (recorded[k], v) for k, v in config.items() if k in recorded and recorded[k] != v}
@@ -364,7 +401,7 @@ def export_best(study, out: str | os.PathLike, hyperparams: str | os.PathLike | 
         entry["n_envs"] = int(n_envs)
     table[key] = entry
     header = (f"# {algo} hyperparameters: {base_path.name} with the best trial of study {study.study_name!r}\n"
-              f"# (trial {best.number}, mean return {best.value:.6g}, {best.user_attrs.get('timesteps', '?')} steps, "
+              f"# (trial {best.number}, {_objective_text(study, best.value)}, {best.user_attrs.get('timesteps', '?')} steps, "
               f"{best.user_attrs.get('n_envs', '?')} envs) in entry {key!r}; written by slungload sweep --export-best.\n"
               f"# Train with: slungload train --algo {algo} --scenario {scenario}{' --residual' if residual else ''} "
               f"--hyperparams {Path(out).name}\n")
@@ -372,6 +409,11 @@ def export_best(study, out: str | os.PathLike, hyperparams: str | os.PathLike | 
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(header + yaml.safe_dump(_jsonable(table), sort_keys=False, default_flow_style=None))
     return entry
+
+
+def _objective_text(study, value: float) -> str:
+    return (f"mean validation RMSE {value:.6g} m" if study.user_attrs.get("objective") == "rmse"
+            else f"mean return {value:.6g}")
 
 
 # --- command line --------------------------------------------------------------------------------
@@ -402,6 +444,9 @@ def build_parser(prog: str = "slungload sweep") -> argparse.ArgumentParser:
                    help="trials sampled at random before TPE, and completed before the median pruner prunes")
     p.add_argument("--n-evals", type=positive_int, default=5, help="evaluations per trial reported to the pruner")
     p.add_argument("--n-eval-episodes", type=positive_int, default=5, help="episodes per evaluation")
+    p.add_argument("--objective", choices=OBJECTIVES, default="return",
+                   help="a trial's value: the final mean return (maximised) or the mean load-position RMSE of "
+                        f"{RMSE_EPISODES} validation episodes (minimised; the pruner sees negated returns)")
     p.add_argument("--search-space", type=yml, default=None,
                    help="search-space yml (default: train/hyperparams/search_space.yml)")
     p.add_argument("--hyperparams", type=yml, default=None,
@@ -445,7 +490,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload sweep") -> in
             storage = open_storage(args.storage)
             study = open_study(storage, name, create=False)
             entry = export_best(study, args.out, args.hyperparams)
-            print(f"best trial {study.best_trial.number} (mean return {study.best_value:.6g}) of {name!r} -> "
+            print(f"best trial {study.best_trial.number} ({_objective_text(study, study.best_value)}) of {name!r} -> "
                   f"{args.out}: {entry}")
             return 0
         space = load_search_space(args.algo, args.search_space)
@@ -456,9 +501,11 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload sweep") -> in
         n_envs = int(args.n_envs or hp.get("n_envs", 16 if args.algo == "ppo" else 1))
         config = {"algo": args.algo, "scenario": args.scenario, "residual": bool(args.residual),
                   "timesteps": int(args.timesteps), "n_envs": n_envs, "seed": int(args.seed)}
+        config["objective"] = args.objective
         study = open_study(storage, name, config,
                            sampler_seed=args.seed if args.sampler_seed is None else args.sampler_seed,
-                           startup_trials=args.startup_trials)
+                           startup_trials=args.startup_trials,
+                           direction="minimize" if args.objective == "rmse" else "maximize")
     except ImportError as error:  # the storage's database driver (RDBStorage re-raises it as ImportError)
         missing = error if isinstance(error, ModuleNotFoundError) else error.__cause__
         driver = (getattr(missing, "name", None) or "").split(".")[0]
@@ -482,7 +529,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload sweep") -> in
     if stale:
         print(f"marked {stale} trial(s) of dead workers FAIL", file=sys.stderr)
     objective = make_objective(args.algo, args.scenario, args.residual, args.timesteps, n_envs, args.seed,
-                               space, args.hyperparams, args.n_evals, args.n_eval_episodes, args.torch_threads)
+                               space, args.hyperparams, args.n_evals, args.n_eval_episodes, args.torch_threads,
+                               args.objective)
     print(f"worker {worker_id()}: {args.trials} trial(s) of study {name!r} in {_safe_url(args.storage)}",
           file=sys.stderr)
     # ValueError: hyperparameters that make SB3 refuse or diverge (NaN actions) fail that trial only
@@ -493,7 +541,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload sweep") -> in
     summary = ", ".join(f"{n} {s.lower()}" for s, n in sorted(states.items()))
     try:
         best = study.best_trial
-        print(f"study {name!r}: {summary}; best trial {best.number}: mean return {best.value:.6g}, {best.params}")
+        print(f"study {name!r}: {summary}; best trial {best.number}: {_objective_text(study, best.value)}, "
+              f"{best.params}")
     except ValueError:
         print(f"study {name!r}: {summary}; no complete trial yet")
     return 0
