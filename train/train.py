@@ -72,6 +72,9 @@ class Args:
     """path of an alternative hyperparameter yml (default: train/hyperparams/<algo>.yml)"""
     label: str | None = None
     """name stored in the sidecar (default: <algo>[-residual]_<scenario>_s<seed>)"""
+    group: str | None = None
+    """the results tables' group of seeds (default: <algo>[-residual]_<scenario>; give another for a
+    differently configured run, e.g. tuned hyperparameters)"""
     verbose: int = 0
     """SB3 verbosity"""
 
@@ -338,7 +341,7 @@ def train(args: Args) -> Path:
 
     label = args.label or run_name(args)
     sidecar = {
-        "label": label, "group": f"{args.algo}{'-residual' if args.residual else ''}_{args.scenario}",
+        "label": label, "group": args.group or f"{args.algo}{'-residual' if args.residual else ''}_{args.scenario}",
         "algo": args.algo, "scenario": args.scenario, "env_id": scenario.env_id,
         "env_kwargs": _json_ready(scenario.make_kwargs()), "residual": bool(args.residual),
         "wrapper_kwargs": _wrapper_kwargs(run_cfg) if args.residual else {},
