@@ -300,8 +300,9 @@ def plot_profiles(suite_result: Mapping[str, Any], out_dir: Path, scenarios: Ite
         members[(s["group"], s["scenario"])].append(s["policy"])
     steps = {name: _episode_steps(name) for name in {sc for _, sc in members}}
     group_names = sorted({g for g, _ in members}, key=lambda g: (g != reference, g))
-    palette = plt.get_cmap("tab10")
-    colors = {g: palette(i % 10) for i, g in enumerate(group_names)}
+    # tab10 repeats after 10 groups (13 with PPO, SAC and TD3 on two scenarios): tab20 then
+    palette, n_colors = (plt.get_cmap("tab10"), 10) if len(group_names) <= 10 else (plt.get_cmap("tab20"), 20)
+    colors = {g: palette(i % n_colors) for i, g in enumerate(group_names)}
     paths = []
 
     def below(scores, taus):

@@ -332,7 +332,9 @@ def test_ship_tables_regenerates_docs_blocks(tmp_path):
     assert (dest / "aggregates.json").exists() and aggregates["reps"] == 50
     for name, text in ((n, p.read_text()) for n, p in docs.items()):
         assert text.startswith("intro\n") and text.endswith("outro\n") and "\nold\n" not in text
-    assert "| hover-lag | ppo-residual_hover-lag | 3 seeds |" in docs["readme"].read_text()
+    shipped = json.loads((dest / "results.json").read_text())["checkpoints"]
+    n_seeds = sum(e["group"] == "ppo-residual_hover-lag" for e in shipped)  # the group's shipped seeds
+    assert f"| hover-lag | ppo-residual_hover-lag | {n_seeds} seeds |" in docs["readme"].read_text()
     results = docs["results"].read_text()
     assert "### Performance profiles" in results and "IQM" in results
     for png in ("profile_hover-lag.png", "profile_unknown-mass.png", "profile_suite.png"):
