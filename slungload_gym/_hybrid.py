@@ -187,9 +187,10 @@ def _hermite_dip(G0, dG0, G1, dG1, h, margin, ops):
     return inside & (p < margin), ops.where(inside, s, 0.5)
 
 
-def _jerk(model, z, e, ops):
+def _jerk(model, z, e, mu, ops):
     """The jerk at |d| = L (d rescaled to exactly L first): J = (1 + e)μw_r along n. Returns
-    (z, rebounds, w_r, e used): e is 0 (perfectly inelastic) where e·w_r < STICK_SPEED."""
+    (z, rebounds, energy lost ½μ(1 − e²)w_r²); e is 0 (perfectly inelastic) where
+    e·w_r < STICK_SPEED."""
     d, w = model.parts(z)
     length = _dot(d, d) ** 0.5
     n = [d[i] / length for i in range(3)]
@@ -201,7 +202,13 @@ def _jerk(model, z, e, ops):
     w = [w[i] - delta * n[i] for i in range(3)]
     residual = ops.where(rebounds, 0.0, _dot(n, w))  # inelastic: no radial velocity left, exactly
     w = [w[i] - residual * n[i] for i in range(3)]
-    return model.with_parts(z, d, w), rebounds, w_r, e_used
+    return model.with_parts(z, d, w), rebounds, 0.5 * mu * (1.0 - e_used * e_used) * w_r * w_r
+
+
+def _inset(model, z):
+    """The same state with d scaled to (1 − SLACK_INSET)·d: where a slack phase starts."""
+    d, w = model.parts(z)
+    return model.with_parts(z, [(1.0 - SLACK_INSET) * d[i] for i in range(3)], w)
 
 
 def _go_slack(model, z):
@@ -229,12 +236,10 @@ class _Tally:
 def _catch(model, z, e, mu, inv_L, ops):
     """A jerk whose cable ends taut where there is no rebound and c > 0: (z, taut, loss); a
     cable left slack starts SLACK_INSET inside."""
-    z, rebounds, w_r, e_used = _jerk(model, z, e, ops)
+    z, rebounds, loss = _jerk(model, z, e, mu, ops)
     G, _ = _event_values(model, z, True, inv_L, ops)
     taut = _not(rebounds) & (G > 0.0)
-    d, w = model.parts(z)
-    inset = model.with_parts(z, [(1.0 - SLACK_INSET) * d[i] for i in range(3)], w)
-    return _select(ops, taut, z, inset), taut, 0.5 * mu * (1.0 - e_used * e_used) * w_r * w_r
+    return _select(ops, taut, z, _inset(model, z)), taut, loss
 
 
 def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
@@ -433,11 +438,9 @@ def relative_kick(s, taut, M, m, L, restitution, ops):
     w_r = _dot(d, w) / L
     separating = taut & (w_r > 0.0)
     approaching = taut & (w_r < 0.0)
-    z_jerk, rebounds, w_r_used, e_used = _jerk(model, tuple(s), restitution, ops)
-    loss = 0.5 * mu * (1.0 - e_used * e_used) * w_r_used * w_r_used
+    z_jerk, rebounds, loss = _jerk(model, tuple(s), restitution, mu, ops)
     x = _select(ops, separating, z_jerk, tuple(s))
     released = approaching | (separating & rebounds)
-    d, w = model.parts(x)
-    x = _select(ops, released, model.with_parts(x, [(1.0 - SLACK_INSET) * d[i] for i in range(3)], w), x)
+    x = _select(ops, released, _inset(model, x), x)
     return (x, taut & _not(released), ops.where(separating, 1, 0), ops.where(released, 1, 0),
             ops.where(separating, loss, 0.0))

@@ -105,13 +105,19 @@ def advance(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta:
                                config.substeps, True, config.quad_force)
 
 
-def kick(params: EpisodeParams, x: tuple, load_dv: Sequence[Any], quad_dv: Sequence[Any]) -> tuple:
-    """Velocity kicks, then the momentum-preserving projection onto Ω_x (see disturbances)."""
+def _add_velocity(x: tuple, load_dv: Sequence[Any], quad_dv: Sequence[Any]) -> tuple:
+    """x with the velocity kicks Δv added to the load's and the quad's velocity."""
     x = list(x)
     for i in range(3):
         x[3 + i] = x[3 + i] + load_dv[i]
         x[9 + i] = x[9 + i] + quad_dv[i]
-    return project_components(tuple(x), params.quad_mass, params.load_mass, params.cable_length)
+    return tuple(x)
+
+
+def kick(params: EpisodeParams, x: tuple, load_dv: Sequence[Any], quad_dv: Sequence[Any]) -> tuple:
+    """Velocity kicks, then the momentum-preserving projection onto Ω_x (see disturbances)."""
+    return project_components(_add_velocity(x, load_dv, quad_dv), params.quad_mass, params.load_mass,
+                              params.cable_length)
 
 
 def scheduled_kicks(config: Any, pointer: Any, t: Any, ops: Any) -> tuple[list, list, Any, Any]:
@@ -156,13 +162,9 @@ def _apply_kicks(config: Any, params: EpisodeParams, x: tuple, t: Any, pointer: 
         return ops.restore(due, kick(params, x, load_dv, quad_dv), x), pointer, None, 0, 0, 0.0
     if ops is FLOAT_OPS and not due:
         return x, pointer, taut, 0, 0, 0.0
-    kicked = list(x)
-    for i in range(3):
-        kicked[3 + i] = kicked[3 + i] + load_dv[i]
-        kicked[9 + i] = kicked[9 + i] + quad_dv[i]
-    kicked, kicked_taut, jerks, released, loss = relative_kick(tuple(kicked), taut, params.quad_mass,
-                                                                params.load_mass, params.cable_length,
-                                                                config.restitution, ops)
+    kicked, kicked_taut, jerks, released, loss = relative_kick(
+        _add_velocity(x, load_dv, quad_dv), taut, params.quad_mass, params.load_mass, params.cable_length,
+        config.restitution, ops)
     if ops is FLOAT_OPS:
         return kicked, pointer, kicked_taut, jerks, released, loss
     return (ops.restore(due, kicked, x), pointer, ops.where(due, kicked_taut, taut), ops.where(due, jerks, 0),

@@ -14,6 +14,7 @@ import slungload_gym  # noqa: F401
 from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv
 from slungload_gym._hybrid import STICK_SPEED
 from slungload_gym.dynamics import SlungLoadParams, integrate_hybrid
+from test_dynamics import constrained_accelerations  # the independent KKT model, written once
 
 P = SlungLoadParams()
 M, m, L, g = P.quad_mass, P.load_mass, P.cable_length, P.gravity
@@ -28,27 +29,12 @@ G3 = np.array([0.0, 0.0, g])
 
 
 def _accelerations(y, u, f_load, f_quad, taut):
-    p, v, Pq, V = y[0:3], y[3:6], y[6:9], y[9:12]
-    d = Pq - p
+    """(load acceleration, quad acceleration, T): free flight when slack; when taut, the KKT solve
+    of Newton's laws plus the cable constraint of tests/test_dynamics.py (the quad's wind adds
+    to u)."""
     if not taut:
         return (f_load / m - G3, (u + f_quad) / M - G3, 0.0)
-    n = d / np.linalg.norm(d)
-    w = V - v
-    # Unknowns (a_load, a_quad, T): m a = T n + f_load − m g e3; M A = u + f_quad − T n − M g e3;
-    # the constraint's second derivative dᵀ(A − a) + |w|² = 0.
-    K = np.zeros((7, 7))
-    rhs = np.zeros(7)
-    K[0:3, 0:3] = m * np.eye(3)
-    K[0:3, 6] = -n
-    rhs[0:3] = f_load - m * G3
-    K[3:6, 3:6] = M * np.eye(3)
-    K[3:6, 6] = n
-    rhs[3:6] = u + f_quad - M * G3
-    K[6, 0:3] = -d
-    K[6, 3:6] = d
-    rhs[6] = -w @ w
-    sol = np.linalg.solve(K, rhs)
-    return sol[0:3], sol[3:6], sol[6]
+    return constrained_accelerations(y, u + f_quad, P, f_load)
 
 
 def _rhs(taut, u, f_load, f_quad):
