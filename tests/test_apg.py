@@ -186,7 +186,7 @@ def test_save_load_predict_bit_identical(tmp_path):
 
 
 def _shipped():
-    """The first shipped checkpoint of every APG group (hover, hover-lag, unknown-mass residual)."""
+    """The first shipped checkpoint of every APG group (each scenario, scratch and residual)."""
     if not APG_RESULTS.exists():
         return []
     first: dict = {}
@@ -206,3 +206,20 @@ def test_shipped_apg_checkpoint_reproduces_its_row(entry):
     for key, documented in entry["metrics"].items():
         got = float(np.mean([getattr(m, key) for _, m in results]))
         assert got == pytest.approx(documented, rel=1e-6, abs=1e-6), key
+
+
+def test_readme_apg_table_is_generated_from_the_stored_results():
+    """The README's APG table is what ``python -m slungload_train.apg ship`` writes from
+    apg_results.json (each row's means over its stored episodes, and the reference's means)."""
+    from slungload_train.apg import APG_BEGIN, readme_table
+    from slungload_train.ship import END
+
+    entries = json.loads(APG_RESULTS.read_text())["checkpoints"]
+    for entry in entries:
+        for key, values in entry["episodes"].items():
+            assert entry["metrics"][key] == pytest.approx(float(np.mean(values)), rel=1e-12), (entry["file"], key)
+    reference = json.loads((CHECKPOINTS / "suite_results.json").read_text())["episode_metrics"]["reference"]
+    readme = (CHECKPOINTS.parents[1] / "README.md").read_text()
+    block = readme.split(APG_BEGIN.format(name="apg"))[1].split(END.format(name="apg"))[0].strip()
+    assert block == readme_table(entries, reference).strip()
+    assert block.count("\n| `apg") == len(entries) >= 9

@@ -310,9 +310,10 @@ def results_tables(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any
     return "\n".join(lines) + "\n"
 
 
-def replace_block(text: str, name: str, block: str) -> str:
-    """Replace the generated block ``name`` of a markdown text (markers :data:`BEGIN`/:data:`END`)."""
-    begin, end = BEGIN.format(name=name), END.format(name=name)
+def replace_block(text: str, name: str, block: str, begin: str = BEGIN, end: str = END) -> str:
+    """Replace the generated block ``name`` of a markdown text (markers :data:`BEGIN`/:data:`END`,
+    or the given marker templates)."""
+    begin, end = begin.format(name=name), end.format(name=name)
     pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.S)
     if not pattern.search(text):
         raise ValueError(f"no generated block {name!r} (markers {begin!r} … {end!r})")
