@@ -412,6 +412,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             a = self._tensor(_validate.real_array(actions, "actions"))
         if tuple(a.shape) != (n, 3):
             raise ValueError(f"actions must have shape ({n}, 3), got shape {tuple(a.shape)}")
+        if a.stride(0) != 1:
+            a = a.t().contiguous().t()  # column-major: each component is contiguous, so inductor vectorises
         if not bool(torch.isfinite(a.detach()).all()):
             raise ValueError("actions must be finite (NaN or inf)")
         mode = self.autoreset_mode

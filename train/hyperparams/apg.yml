@@ -32,7 +32,10 @@ hover:
   horizon: 24
   n_timesteps: 1500000
   lr_decay_steps: 1500000
-hover-lag: {}
+hover-lag:
+  n_envs: 64              # twice the updates per env-step: reference return in 3.5-4 s, against 3.5-5.5 s with 128
+hover-lag-residual:
+  n_envs: 128             # as shipped (apg-residual_hover-lag_s*)
 unknown-mass:
   n_timesteps: 2000000
   lr_decay_steps: 2000000
