@@ -223,3 +223,24 @@ def test_readme_apg_table_is_generated_from_the_stored_results():
     block = readme.split(APG_BEGIN.format(name="apg"))[1].split(END.format(name="apg"))[0].strip()
     assert block == readme_table(entries, reference).strip()
     assert block.count("\n| `apg") == len(entries) >= 9
+
+
+def test_readme_learning_speed_table_is_generated_from_the_committed_run():
+    """The README's learning-speed table is what ``benchmarks/learning_speed.py`` writes from its
+    committed JSON: per target, the median over seeds of the per-seed first hits in that JSON."""
+    from slungload_benchmarks.learning_speed import README_BEGIN, readme_table
+    from slungload_train.ship import END
+
+    result = json.loads((CHECKPOINTS.parents[1] / "benchmarks" / "learning_speed.json").read_text())
+    readme = (CHECKPOINTS.parents[1] / "README.md").read_text()
+    block = readme.split(README_BEGIN.format(name="learning-speed"))[1].split(END.format(name="learning-speed"))[0]
+    assert block.strip() == readme_table(result).strip()
+    for block_result in result["scenarios"].values():
+        seeds = {r["learner"]: set() for r in block_result["runs"]}
+        for run in block_result["runs"]:
+            seeds[run["learner"]].add(run["seed"])
+            hit = run["hits"]["a_reference_return"]
+            if hit is not None:  # a first hit is a curve point that meets the target
+                point = next(p for p in run["curve"] if p["train_s"] == hit["train_s"])
+                assert point["episode_return"] >= block_result["targets"]["a_reference_return"]["value"]
+        assert all(len(s) >= 3 for s in seeds.values()), seeds
