@@ -50,12 +50,12 @@ from slungload_gym.cli import HelpFormatter, non_negative_int, positive_float, p
 OUR_ID = "slungload_gym/SlungLoad-v1"
 VECTOR_NS = (1, 16, 256, 1024, 4096)
 QUICK_VECTOR_NS = (1, 16, 256, 1024)
-TARGETS = {  # name -> (minimum, aim)
-    "single_vs_pendulum": (0.5, 1.0),
+TARGETS = {  # name -> (minimum, aim); the single-env and PPO targets are those of the torch-engine issue
+    "single_vs_pendulum": (0.7, 1.0),
     "vector4096_vs_sync_pendulum4096": (14.0, 20.0),
     "vector4096_vs_best_sync_pendulum": (14.0, 20.0),
     "vector4096_vs_vector1024": (1.3, None),
-    "ppo_adapter_vs_null": (0.85, None),
+    "ppo_adapter_vs_null": (0.9, None),
     "hybrid_single_vs_taut": (0.7, None),
     "hybrid_vector4096_vs_taut": (0.7, None),
 }
