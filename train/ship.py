@@ -170,7 +170,7 @@ def reevaluate(dest: Path, log=print) -> dict:
 DIGITS = {"success": 2, "rmse": 3, "final_error": 3, "settling_time": 2, "effort": 2, "episode_return": 1}
 TITLES = {"success": "success", "rmse": "RMSE [m]", "final_error": "final err [m]", "settling_time": "settle [s]",
           "effort": "effort [N²]", "episode_return": "return"}
-HEADLINE = ("hover-lag", "unknown-mass")
+HEADLINE = ("hover", "hover-lag", "unknown-mass", "square", "impulse")  # the scenarios policies are trained on
 
 
 def _ci(values: Sequence[float], digits: int) -> str:
@@ -188,8 +188,12 @@ def _runs(g: Mapping[str, Any]) -> str:
     return f"{g['n']} episodes" if g["unit"] == "episodes" else f"{g['n']} seeds"
 
 
-def _group_rows(aggregates: Mapping[str, Any], scenario: str) -> list[dict]:
-    rows = [g for g in aggregates["groups"] if g["scenario"] == scenario]
+def _group_rows(aggregates: Mapping[str, Any], scenario: str, checkpoints: Sequence[dict] | None = None) -> list[dict]:
+    """The aggregate rows of `scenario`, the reference first; with `checkpoints`, only the
+    groups trained on that scenario (the headline), not those evaluated there from another."""
+    trained = None if checkpoints is None else {e["group"]: e["scenario"] for e in checkpoints}
+    rows = [g for g in aggregates["groups"] if g["scenario"] == scenario
+            and (trained is None or g["group"] == "reference" or trained.get(g["group"]) == scenario)]
     return sorted(rows, key=lambda g: (g["group"] != "reference", g["group"]))
 
 
@@ -201,7 +205,7 @@ def readme_table(aggregates: Mapping[str, Any], checkpoints: Sequence[dict]) -> 
     lines = ["| scenario | policy | CI over | success | RMSE [m] | return | RMSE vs reference | P(RMSE < ref) |",
              "|---|---|---|---|---|---|---|---|"]
     for scenario in HEADLINE:
-        for g in _group_rows(aggregates, scenario):
+        for g in _group_rows(aggregates, scenario, checkpoints):
             s = g["stats"]
             comp = _comparison(aggregates, g["group"], scenario)
             if comp:
@@ -241,7 +245,7 @@ def results_tables(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any
                      f"{scenarios[scenario]['seeds'][0]}–{scenarios[scenario]['seeds'][-1]})\n")
         lines.append("| policy | CI over | metric | mean | median | IQM |")
         lines.append("|---|---|---|---|---|---|")
-        for g in _group_rows(aggregates, scenario):
+        for g in _group_rows(aggregates, scenario, checkpoints):
             for k in ("episode_return", "rmse", "success"):
                 st = g["stats"][k]
                 lines.append(f"| {g['group']} | {_runs(g)} | {TITLES[k]} | {_ci(st['mean'], DIGITS[k])} | "
