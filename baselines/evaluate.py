@@ -42,7 +42,7 @@ from slungload_gym.cli import HelpFormatter, argument_error, positive_int
 from slungload_gym.wrappers import AUGMENTED_FEATURES, ResidualPaperControlWrapper
 
 __all__ = ["LoadedPolicy", "load_policy", "evaluate_scenario", "evaluate_scenario_batched", "episode_starts",
-           "evaluate", "main", "sidecar_path"]
+           "evaluate", "main", "sidecar_path", "algo_class"]
 
 ALGO_NAMES = ("ppo", "sac", "td3")
 
@@ -52,7 +52,8 @@ def sidecar_path(model_path: str | os.PathLike) -> Path:
     return path.with_suffix(".json") if path.suffix == ".zip" else Path(str(path) + ".json")
 
 
-def _algo_class(algo: str):
+def algo_class(algo: str):
+    """The SB3 class of an algorithm name ("ppo", "sac", "td3")."""
     import stable_baselines3 as sb3
 
     try:
@@ -167,7 +168,7 @@ def load_policy(spec: str) -> LoadedPolicy:
         meta.setdefault("residual", model.residual)
         return LoadedPolicy(label=meta.get("label") or path.stem, kind="apg", path=str(path), model=model, meta=meta)
     algo = meta.get("algo") or _algo_from_zip(path)
-    model = _algo_class(algo).load(str(path), device="cpu")
+    model = algo_class(algo).load(str(path), device="cpu")
     label = meta.get("label") or path.stem
     return LoadedPolicy(label=label, kind="sb3", path=str(path), model=model, meta=meta)
 

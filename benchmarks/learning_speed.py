@@ -143,9 +143,10 @@ def run_ppo(scenario_name: str, seed: int, budget: float, targets: dict, workdir
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.utils import set_random_seed
 
-    from slungload_baselines.evaluate import _algo_class
+    from slungload_baselines.evaluate import algo_class
     from slungload_baselines.suite import get_scenario
-    from slungload_train.train import RUN_KEYS, Args, _policy_kwargs, _wrapper_kwargs, load_hyperparams, make_train_env
+    from slungload_train.train import (RUN_KEYS, Args, load_hyperparams, make_train_env, policy_kwargs_from_config,
+                                       residual_wrapper_kwargs)
 
     residual = VARIANTS[scenario_name]
     scenario = get_scenario(scenario_name)
@@ -155,10 +156,10 @@ def run_ppo(scenario_name: str, seed: int, budget: float, targets: dict, workdir
     set_random_seed(seed)
     env = make_train_env(args, run_cfg, workdir / f"ppo_{scenario_name}_{seed}.monitor.csv")
     kwargs = dict(hp)
-    kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"))
+    kwargs["policy_kwargs"] = policy_kwargs_from_config(kwargs.get("policy_kwargs"))
     policy_name = kwargs.pop("policy", "MlpPolicy")
-    model = _algo_class("ppo")(policy_name, env, seed=seed, device="cpu", verbose=0, **kwargs)
-    wrapper = _wrapper_kwargs(run_cfg) if residual else {}
+    model = algo_class("ppo")(policy_name, env, seed=seed, device="cpu", verbose=0, **kwargs)
+    wrapper = residual_wrapper_kwargs(run_cfg) if residual else {}
     tracker = _Tracker(targets, _marks(2.0, budget, 2.0, budget),
                        lambda: _evaluate(model, "sb3", scenario, residual, wrapper))
 

@@ -63,11 +63,11 @@ def _kill(*procs: subprocess.Popen) -> None:
 
 
 def test_shipped_search_spaces_name_real_hyperparameters():
-    from slungload_baselines.evaluate import _algo_class
+    from slungload_baselines.evaluate import algo_class
 
     for algo in ("ppo", "sac", "td3"):
         space = load_search_space(algo, SEARCH_SPACE)
-        accepted = set(inspect.signature(_algo_class(algo)).parameters) | set(RUN_KEYS)
+        accepted = set(inspect.signature(algo_class(algo)).parameters) | set(RUN_KEYS)
         assert {name.split(".")[0] for name in space} <= accepted, algo
     # a dotted override keeps the nested mapping's other keys, and copies instead of mutating
     base = {"policy_kwargs": {"net_arch": [64, 64], "activation_fn": "tanh"}, "gamma": 0.99}

@@ -168,7 +168,7 @@ def make_objective(algo: str, scenario: str, residual: bool, timesteps: int, n_e
         from stable_baselines3.common.evaluation import evaluate_policy
         from stable_baselines3.common.utils import set_random_seed
 
-        from slungload_baselines.evaluate import _algo_class
+        from slungload_baselines.evaluate import algo_class
 
         trial.set_user_attr("worker", worker_id())
         trial.set_user_attr("host", socket.gethostname())
@@ -194,7 +194,7 @@ def make_objective(algo: str, scenario: str, residual: bool, timesteps: int, n_e
             eval_env.seed(seed + 10_000)
             try:
                 algo_kwargs = dict(hp)
-                algo_kwargs["policy_kwargs"] = tr._policy_kwargs(algo_kwargs.get("policy_kwargs"))
+                algo_kwargs["policy_kwargs"] = tr.policy_kwargs_from_config(algo_kwargs.get("policy_kwargs"))
                 policy = algo_kwargs.pop("policy", "MlpPolicy")
                 if run_cfg.get("action_noise_std") and algo in ("td3", "sac"):
                     import numpy as np
@@ -202,7 +202,7 @@ def make_objective(algo: str, scenario: str, residual: bool, timesteps: int, n_e
 
                     std = float(run_cfg["action_noise_std"])
                     algo_kwargs["action_noise"] = NormalActionNoise(np.zeros(3), std * np.ones(3))
-                model = _algo_class(algo)(policy, env, seed=seed, device="cpu", verbose=0, **algo_kwargs)
+                model = algo_class(algo)(policy, env, seed=seed, device="cpu", verbose=0, **algo_kwargs)
                 reporter = _TrialReporter(trial, BaseCallback, sign)
                 evaluation = EvalCallback(eval_env, n_eval_episodes=int(n_eval_episodes),
                                           eval_freq=max(int(timesteps) // (int(n_evals) * env.num_envs), 1),

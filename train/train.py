@@ -187,7 +187,8 @@ def load_hyperparams(algo: str, scenario: str, residual: bool, path: str | os.Pa
     return merged
 
 
-def _policy_kwargs(raw: dict | None) -> dict:
+def policy_kwargs_from_config(raw: dict | None) -> dict:
+    """SB3 ``policy_kwargs`` from a yml entry (``activation_fn`` given by name)."""
     import torch
 
     kwargs = dict(raw or {})
@@ -225,7 +226,7 @@ def make_train_env(args: Args, hp: dict, monitor_path: Path):
     from slungload_gym.wrappers import ResidualPaperControlVectorWrapper, ResidualPaperControlWrapper
 
     scenario = get_scenario(args.scenario)
-    wrapper_kwargs = _wrapper_kwargs(hp)
+    wrapper_kwargs = residual_wrapper_kwargs(hp)
     # SAC/TD3 take any number of sub-envs too (one replay buffer, train_freq counted per VecEnv step)
     n_envs = int(args.n_envs or hp.get("n_envs", 16 if args.algo == "ppo" else 1))
     if n_envs < 1:
@@ -258,13 +259,14 @@ def make_eval_env(args: Args, hp: dict):
     def make():
         env = scenario.make_env()
         if args.residual:
-            env = ResidualPaperControlWrapper(env, **_wrapper_kwargs(hp))
+            env = ResidualPaperControlWrapper(env, **residual_wrapper_kwargs(hp))
         return env
 
     return VecMonitor(DummyVecEnv([make]))
 
 
-def _wrapper_kwargs(hp: dict) -> dict:
+def residual_wrapper_kwargs(hp: dict) -> dict:
+    """The residual wrapper's keyword arguments from a run's resolved hyperparameters."""
     return {"residual_bound": float(hp.get("residual_bound", 3.0)),
             "augment_observation": bool(hp.get("augment_observation", True))}
 
@@ -280,7 +282,7 @@ def train(args: Args) -> Path:
     from stable_baselines3.common.utils import set_random_seed
 
     from slungload_baselines.machine import cpu_model
-    from slungload_baselines.evaluate import _algo_class
+    from slungload_baselines.evaluate import algo_class
     from slungload_baselines.suite import get_scenario
 
     if args.algo not in ALGOS:
@@ -310,14 +312,14 @@ def train(args: Args) -> Path:
                      best_model_save_path=str(run_dir / "best"), deterministic=True, verbose=0),
     ])
     algo_kwargs = dict(hp)
-    algo_kwargs["policy_kwargs"] = _policy_kwargs(algo_kwargs.get("policy_kwargs"))
+    algo_kwargs["policy_kwargs"] = policy_kwargs_from_config(algo_kwargs.get("policy_kwargs"))
     policy = algo_kwargs.pop("policy", "MlpPolicy")
     if run_cfg.get("action_noise_std") and args.algo in ("td3", "sac"):
         from stable_baselines3.common.noise import NormalActionNoise
 
         std = float(run_cfg["action_noise_std"])
         algo_kwargs["action_noise"] = NormalActionNoise(np.zeros(3), std * np.ones(3))
-    model = _algo_class(args.algo)(policy, env, seed=args.seed, device="cpu", verbose=args.verbose,
+    model = algo_class(args.algo)(policy, env, seed=args.seed, device="cpu", verbose=args.verbose,
                                    tensorboard_log=str(run_dir / "tb") if args.tensorboard else None,
                                    **algo_kwargs)
     planned = planned_timesteps(model, timesteps)
@@ -344,7 +346,7 @@ def train(args: Args) -> Path:
         "label": label, "group": args.group or f"{args.algo}{'-residual' if args.residual else ''}_{args.scenario}",
         "algo": args.algo, "scenario": args.scenario, "env_id": scenario.env_id,
         "env_kwargs": _json_ready(scenario.make_kwargs()), "residual": bool(args.residual),
-        "wrapper_kwargs": _wrapper_kwargs(run_cfg) if args.residual else {},
+        "wrapper_kwargs": residual_wrapper_kwargs(run_cfg) if args.residual else {},
         "seed": args.seed, "timesteps": int(model.num_timesteps), "n_envs": n_envs,
         "vec_env": resolve_vec_env(args),
         "hyperparams": _json_ready({**hp, **run_cfg}), "wall_time_s": wall,
