@@ -316,14 +316,7 @@ def readme_table(result: dict) -> str:
                 continue
             a, p = _median_hit(apg, key, field), _median_hit(ppo, key, field)
             a_s = f"{a:.1f} s" if math.isfinite(a) else f"> {budgets['apg_s']:.0f} s"
-            p_s = f"{p:.1f} s" if math.isfinite(p) else f"> {budgets['ppo_s']:.0f} s"
-            if not math.isfinite(a):
-                ratio = "APG did not reach it"
-            elif math.isfinite(p):
-                ratio = f"{p / a:.1f}×"
-            else:
-                ratio = f"> {budgets['ppo_s'] / a:.1f}×"
-            cells.append(f"{a_s} vs {p_s} ({ratio})")
+            cells.append(f"{a_s} vs {_seconds(p, budgets['ppo_s'])} ({_ratio(a, p, budgets['ppo_s'], '×')})")
         lines.append(f"| {name} ({apg[0]['learner']} vs {ppo[0]['learner']}) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -333,16 +326,29 @@ def _median_hit(runs: list[dict], key: str, field: str = "hits") -> float | None
     return float(np.median(values)) if values else None
 
 
+def _seconds(t: float, budget: float) -> str:
+    """A median time to a target, or "> budget" where the median run never reached it."""
+    return f"{t:.1f} s" if math.isfinite(t) else f"> {budget:.0f} s"
+
+
+def _ratio(apg_s: float, ppo_s: float, ppo_budget: float, unit: str, unreached: str = "") -> str:
+    """PPO's time over APG's (a lower bound from PPO's budget where PPO never reached the target)."""
+    if not math.isfinite(apg_s):
+        return "APG did not reach it"
+    if math.isfinite(ppo_s):
+        return f"{ppo_s / apg_s:.1f}{unit}"
+    return f"> {ppo_budget / apg_s:.1f}{unit}{unreached}"
+
+
 def _speedup(apg_runs: list[dict], ppo_runs: list[dict], ppo_budget: float) -> dict:
     out = {}
     for field, prefix in (("hits", ""), ("sustained", "sustained_")):
         a = _median_hit(apg_runs, "a_reference_return", field)
         p = _median_hit(ppo_runs, "a_reference_return", field)
-        ratio = (f"{p / a:.1f}x faster" if math.isfinite(p) else f"> {ppo_budget / a:.1f}x faster "
-                 "(PPO did not reach it within its budget)") if math.isfinite(a) else "APG did not reach it"
         out.update({f"{prefix}apg_s": f"{a:.1f} s" if math.isfinite(a) else "—",
-                    f"{prefix}ppo_s": f"{p:.1f} s" if math.isfinite(p) else f"> {ppo_budget:.0f} s",
-                    f"{prefix}ratio": ratio})
+                    f"{prefix}ppo_s": _seconds(p, ppo_budget),
+                    f"{prefix}ratio": _ratio(a, p, ppo_budget, "x faster",
+                                             " (PPO did not reach it within its budget)")})
     return out
 
 
@@ -449,10 +455,9 @@ def main(argv: list[str] | None = None) -> int:
     out.write_text(json.dumps(result, indent=1))
     out.with_suffix(".md").write_text(markdown(result))
     if args.readme:
-        from slungload_train.ship import END, replace_block
+        from slungload_train.ship import END, rewrite_block
 
-        readme = Path(args.readme)
-        readme.write_text(replace_block(readme.read_text(), "learning-speed", readme_table(result), README_BEGIN, END))
+        rewrite_block(Path(args.readme), "learning-speed", readme_table(result), README_BEGIN, END)
     try:
         plot(result, out.with_suffix(".png"))
     except Exception as error:  # the figures are a convenience

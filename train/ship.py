@@ -314,14 +314,32 @@ def results_tables(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any
     return "\n".join(lines) + "\n"
 
 
-def replace_block(text: str, name: str, block: str, begin: str = BEGIN, end: str = END) -> str:
-    """Replace the generated block ``name`` of a markdown text (markers :data:`BEGIN`/:data:`END`,
-    or the given marker templates)."""
+def _block_markers(name: str, begin: str, end: str) -> tuple[str, str, re.Pattern]:
     begin, end = begin.format(name=name), end.format(name=name)
-    pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.S)
-    if not pattern.search(text):
+    return begin, end, re.compile(re.escape(begin) + r"\n?(.*?)\n?" + re.escape(end), re.S)
+
+
+def generated_block(text: str, name: str, begin: str = BEGIN, end: str = END) -> str:
+    """The content of the generated block ``name`` of a markdown text (markers :data:`BEGIN`/
+    :data:`END`, or the given marker templates)."""
+    begin, end, pattern = _block_markers(name, begin, end)
+    found = pattern.search(text)
+    if not found:
         raise ValueError(f"no generated block {name!r} (markers {begin!r} … {end!r})")
+    return found.group(1)
+
+
+def replace_block(text: str, name: str, block: str, begin: str = BEGIN, end: str = END) -> str:
+    """Replace the generated block ``name`` of a markdown text (markers as :func:`generated_block`)."""
+    generated_block(text, name, begin, end)  # raises when the markers are missing
+    begin, end, pattern = _block_markers(name, begin, end)
     return pattern.sub(lambda _: f"{begin}\n{block.rstrip()}\n{end}", text, count=1)
+
+
+def rewrite_block(path: Path, name: str, block: str, begin: str = BEGIN, end: str = END) -> None:
+    """Replace the generated block ``name`` of the markdown file at ``path``, in place."""
+    path = Path(path)
+    path.write_text(replace_block(path.read_text(), name, block, begin, end))
 
 
 def tables(dest: Path, readme: Path | None = REPO / "README.md", results_md: Path | None = REPO / "docs" / "results.md",
@@ -344,9 +362,9 @@ def tables(dest: Path, readme: Path | None = REPO / "README.md", results_md: Pat
         Path(out).write_text(block + "\n" + readme_table(aggregates, checkpoints) + "\n")
     else:
         if results_md is not None:
-            results_md.write_text(replace_block(results_md.read_text(), "results", block))
+            rewrite_block(results_md, "results", block)
         if readme is not None:
-            readme.write_text(replace_block(readme.read_text(), "readme", readme_table(aggregates, checkpoints)))
+            rewrite_block(readme, "readme", readme_table(aggregates, checkpoints))
     return aggregates
 
 
