@@ -26,7 +26,7 @@ from ._ops import FLOAT_OPS
 from ._hybrid import MIN_LENGTH_RATIO, advance_hybrid, relative_kick
 from ._kernel import advance_components, project_components, tension_components
 
-__all__ = ["EpisodeState", "EpisodeParams", "StepResult", "step", "observe", "command", "advance", "kick",
+__all__ = ["EpisodeState", "EpisodeParams", "StepResult", "Transition", "step", "transition", "observe", "command", "advance", "kick",
            "scheduled_kicks", "evaluate", "cable_angles", "info_spec", "info_values", "INFO_SPEC",
            "TERMINATION_REASONS"]
 
@@ -263,8 +263,20 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
                       hybrid[0], hybrid[1], hybrid[2], hybrid[3])
 
 
+class Transition(NamedTuple):
+    """One period's new state and what :func:`evaluate` reads of it."""
+
+    state: EpisodeState
+    force: tuple  # the held command u
+    eta: Any  # η over the period
+    time: Any  # t at the new state
+    finite: Any
+    eta_next: Any  # η at the new time
+    hybrid: Any  # hybrid cable: (taut, slack_events, jerks, energy_loss); None for the taut model
+
+
 def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequence[Any], ops: Any,
-         random_kicks: Any = None) -> tuple[EpisodeState, StepResult]:
+         random_kicks: Any = None, fresh: Any = None) -> tuple[EpisodeState, StepResult]:
     """One control period of every episode: the force map, (5)/(21) integrated over the period
     (event-driven with the hybrid cable), kicks due at its end, the finite guard, then
     observation, reward and termination.
@@ -273,10 +285,34 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
         action: 3 components in [−1, 1] (clipped), floats or (N,) arrays.
         random_kicks: None, or (kicked, load Δv components, quad Δv components) drawn by the
             shell for this period.
+        fresh: None, or a row mask of episodes that were just reset (arrays only): those rows
+            keep their state and report :func:`observe`'s values (NEXT_STEP autoreset in one
+            evaluation; the caller zeroes their reward and flags).
 
     Returns the new state (the old physical state where the integration was not finite) and the
     :class:`StepResult`. ``result.thrust_efficiency`` is η at the new time.
     """
+    moved = transition(config, state, params, action, ops, random_kicks)
+    if fresh is not None:
+        rest = _at_rest(config, state, ops)
+        moved = Transition(*(_pick(fresh, a, b, ops) for a, b in zip(rest, moved)))
+    return moved.state, evaluate(config, params, moved.state.x, moved.force, moved.eta, moved.time, moved.finite,
+                                 ops, moved.eta_next, moved.hybrid)
+
+
+def _pick(rows: Any, a: Any, b: Any, ops: Any) -> Any:
+    """a where `rows`, else b, through tuples; equal Python numbers stay as they are."""
+    if isinstance(a, tuple):
+        return type(b)(*(_pick(rows, x, y, ops) for x, y in zip(a, b))) if hasattr(b, "_fields") \
+            else tuple(_pick(rows, x, y, ops) for x, y in zip(a, b))
+    if a is None or (isinstance(a, (int, float)) and isinstance(b, (int, float)) and a == b):
+        return b
+    return ops.where(rows, a, b)
+
+
+def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequence[Any], ops: Any,
+               random_kicks: Any = None) -> Transition:
+    """The state part of :func:`step`: force map, integration, kicks and the finite guard."""
     dt = config.dt
     u = command(config, action, ops)
     drains = config.disturbances.battery_drain_rate != 0.0
@@ -303,20 +339,25 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
         if config.disturbances.impulses or random_kicks is not None:
             slack_events, jerks, loss = slack_events + kick_slack, jerks + kick_jerks, loss + kick_loss
         hybrid = (taut, slack_events, jerks, loss)
-    return (EpisodeState(x, k, pointer, taut),
-            evaluate(config, params, x, u, eta, t, finite, ops, eta_next, hybrid))
+    return Transition(EpisodeState(x, k, pointer, taut), tuple(u), eta, t, finite, eta_next, hybrid)
 
 
-def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -> StepResult:
-    """The observation and info at the current state with the nominal hover force as the held
-    command (the reset-time convention); ``finite`` is taken as true."""
+def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
+    """What :func:`observe` evaluates: the state itself under the nominal hover force."""
     t = state.step * config.dt
     u = (0.0 * t, 0.0 * t, config.nominal_hover_force + 0.0 * t) if ops is not FLOAT_OPS \
         else (0.0, 0.0, config.nominal_hover_force)
     eta = config.disturbances.thrust_efficiency(t, ops)
     finite = True if ops is FLOAT_OPS else ops.xp.ones_like(t, dtype=ops.xp.bool)
     hybrid = None if not config.hybrid else (state.cable_taut, 0 * state.step, 0 * state.step, 0.0 * t)
-    return evaluate(config, params, state.x, u, eta, t, finite, ops, hybrid=hybrid)
+    return Transition(state, u, eta, t, finite, eta, hybrid)
+
+
+def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -> StepResult:
+    """The observation and info at the current state with the nominal hover force as the held
+    command (the reset-time convention); ``finite`` is taken as true."""
+    rest = _at_rest(config, state, ops)
+    return evaluate(config, params, state.x, rest.force, rest.eta, rest.time, rest.finite, ops, hybrid=rest.hybrid)
 
 
 def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: Any = None) -> tuple:

@@ -358,34 +358,27 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         return obs.to(self.obs_dtype)
 
     def _step_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor, old_obs: torch.Tensor,
-                     random_kicks: Any) -> tuple:
+                     random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
         """The pure part of a step (what ``compile=True`` compiles): the step, the observation
-        (the old one where not finite), reward, flags and info values."""
+        (the old one where not finite), reward, flags and info values. `rows` (NEXT_STEP): the
+        sub-envs just reset, which keep their fresh state and report its first observation with
+        reward 0 and flags False, in the same single evaluation."""
         n = self.num_envs
         a = (action[:, 0], action[:, 1], action[:, 2])
-        new_state, result = functional.step(self._cfg, state, params, a, self.ops, random_kicks)
+        new_state, result = functional.step(self._cfg, state, params, a, self.ops, random_kicks, fresh=rows)
         obs = torch.where(result.finite[:, None], self._assemble(result.observation), old_obs)
         terminated = torch.broadcast_to(result.termination != 0, (n,))
         truncated = new_state.step >= self.max_episode_steps
         reward = torch.broadcast_to(result.reward, (n,)).to(self.dtype)
+        if rows is not None:
+            reward = torch.where(rows, torch.zeros_like(reward), reward)
+            terminated, truncated = terminated & ~rows, truncated & ~rows
         return new_state, obs, reward, terminated, truncated, self._info_values(result, params)
 
     def _step_reset_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
                            old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor) -> tuple:
-        """NEXT_STEP's step when `rows` were just reset to fresh episodes: those rows report their
-        first observation (reward 0, flags False) and keep the fresh state; the others step. One
-        pure, compiled call."""
-        new_state, obs, reward, terminated, truncated, info = self._step_kernel(state, params, action, old_obs,
-                                                                              random_kicks)
-        obs, info = self._refresh_kernel(state, params, rows, obs, info)
-        keep = rows
-        new_state = EpisodeState(tuple(torch.where(keep, a, b) for a, b in zip(state.x, new_state.x)),
-                                 torch.where(keep, state.step, new_state.step),
-                                 torch.where(keep, state.impulse_pointer, new_state.impulse_pointer),
-                                 None if state.cable_taut is None
-                                 else torch.where(keep, state.cable_taut, new_state.cable_taut))
-        reward = torch.where(keep, torch.zeros_like(reward), reward)
-        return new_state, obs, reward, terminated & ~keep, truncated & ~keep, info
+        """:meth:`_step_kernel` with the rows just reset (compiled as its own graph)."""
+        return self._step_kernel(state, params, action, old_obs, random_kicks, rows)
 
     def _refresh_kernel(self, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor, obs: torch.Tensor,
                         info: dict) -> tuple:
