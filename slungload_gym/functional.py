@@ -347,7 +347,7 @@ def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
     t = state.step * config.dt
     u = (0.0 * t, 0.0 * t, config.nominal_hover_force + 0.0 * t) if ops is not FLOAT_OPS \
         else (0.0, 0.0, config.nominal_hover_force)
-    eta = config.disturbances.thrust_efficiency(t, ops)
+    eta = config.disturbances.thrust_efficiency(t, ops) if config.disturbances.battery_drain_rate != 0.0 else 1.0
     finite = True if ops is FLOAT_OPS else ops.xp.ones_like(t, dtype=ops.xp.bool)
     hybrid = None if not config.hybrid else (state.cable_taut, 0 * state.step, 0 * state.step, 0.0 * t)
     return Transition(state, u, eta, t, finite, eta, hybrid)

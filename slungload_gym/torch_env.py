@@ -115,11 +115,16 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self.ops = torch_ops(self.device, self.dtype)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        # The physical state lives in one (D, N) table; self._state.x holds its rows (views), so
+        # that a reset writes its rows in one scatter and a compiled step takes one tensor.
+        self._table: torch.Tensor | None = None
         self._state: EpisodeState | None = None
         self._params: EpisodeParams | None = None
         self._obs: torch.Tensor | None = None
         self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self._renderer = None
+        self._info_kinds = dict(functional.info_spec(cfg))
+        self._constant_rows: dict[tuple, torch.Tensor] = {}
         self._all_rows = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = False
         self._kernel, self._refresh, self._reset_step = self._step_kernel, self._refresh_kernel, self._step_reset_kernel
@@ -190,10 +195,15 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             return value
 
         state, obs = cut(self._state), self._obs.detach()
+        self._state, self._params = state, cut(self._params)
         if leaves:
-            state = state._replace(x=tuple(c.requires_grad_() for c in state.x))
+            # Each component a leaf (as episode_state.x shows them); the table is their stack.
+            x = tuple(c.clone().requires_grad_() for c in self._table.detach().unbind(0))
+            self._table, self._state = torch.stack(x), state._replace(x=x)
             obs = obs.requires_grad_()
-        self._state, self._params, self._obs = state, cut(self._params), obs
+        else:
+            self._set_table(self._table.detach())
+        self._obs = obs
         return obs
 
     @property
@@ -221,7 +231,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     def state(self) -> torch.Tensor:
         """Physical states (N, 12 or 15) as a tensor (part of the graph in differentiable mode)."""
         self._require_reset()
-        return torch.stack(self._state.x, dim=1)
+        return self._table.t().contiguous()
 
     @state.setter
     def state(self, value: Any) -> None:
@@ -258,13 +268,12 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                     if state_tensor.shape[-1] == cfg.state_dim else None
                 if x is not None:
                     keep = self._tensor(mask, torch.bool)
-                    self._state = self._state._replace(
-                        x=tuple(torch.where(keep, x[:, i], c) for i, c in enumerate(self._state.x)))
+                    self._set_table(torch.where(keep[None, :], x.t(), self._table))
             keep = self._tensor(mask, torch.bool)
             result = functional.observe(cfg, self._state, self._params, self.ops)
             obs = self._assemble(result.observation)
             self._obs = obs if self._obs is None else torch.where(keep[:, None], obs, self._obs)
-            info = self._with_masks(self._info_values(result, self._params), keep)
+            info = self._with_masks(self._materialize(self._info_values(result, self._params)), keep)
         self._needs_reset = self._needs_reset & ~keep
         return self._obs, info
 
@@ -272,65 +281,81 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         n, cfg = self.num_envs, self._cfg
         p = cfg.params
         zeros = torch.zeros(n, dtype=self.dtype, device=self.device)
-        self._state = EpisodeState(tuple(torch.zeros_like(zeros) for _ in range(cfg.state_dim)), zeros,
+        self._table = torch.zeros(cfg.state_dim, n, dtype=self.dtype, device=self.device)
+        self._state = EpisodeState(tuple(self._table.unbind(0)), zeros.clone(),
                                    torch.zeros(n, dtype=torch.int64, device=self.device),
                                    torch.ones(n, dtype=torch.bool, device=self.device) if cfg.hybrid else None)
         self._params = EpisodeParams(p.quad_mass, zeros + p.load_mass, p.cable_length,
                                      zeros + 1.0 if cfg.lagged else None,
                                      tuple(zeros for _ in range(cfg.task.num_params)))
 
-    def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray]) -> None:
-        """New episodes for the rows in `mask`, drawn on the host (numpy, ``np_random``) exactly as
-        the numpy engine draws them, then moved to the device; other rows are kept. Gradients
-        stop at the reset rows."""
-        count = int(mask.sum())
+    def _set_table(self, table: torch.Tensor, **fields: Any) -> None:
+        """Make `table` (D, N) the physical state (and replace other EpisodeState fields)."""
+        self._table = table
+        self._state = self._state._replace(x=tuple(table.unbind(0)), **fields)
+
+    def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: torch.Tensor | None = None
+                    ) -> None:
+        """New episodes for the rows in `mask` (`keep`: the same mask on the device, if at hand),
+        drawn on the host (numpy, ``np_random``) exactly as the numpy engine draws them, then
+        moved to the device; other rows are kept. Gradients stop at the reset rows."""
+        rows = np.flatnonzero(mask)
+        count = rows.size
         if count == 0:
             return
         cfg = self._cfg
         episode = cfg.sample_episodes(self.np_random, count, overrides)
-        idx = torch.as_tensor(np.flatnonzero(mask), device=self.device)
-        keep = self._tensor(mask, torch.bool)
+        idx = torch.from_numpy(rows).to(self.device)
+        keep = self._tensor(mask, torch.bool) if keep is None else keep
+        graph_free = not self.differentiable
 
-        def scatter(old: list, rows: np.ndarray, in_place: bool = False) -> tuple:
-            values = self._tensor(np.ascontiguousarray(np.asarray(rows, dtype=np.float64).reshape(count, -1).T))
-            if in_place and not self.differentiable:
-                # Graph-free: write the k rows in place (these tensors belong to this env alone).
-                out = tuple(c if c._base is None and c.is_contiguous() else c.contiguous() for c in old)
-                for c, v in zip(out, values):
-                    c.index_copy_(0, idx, v)
-                return out
-            table = torch.stack(old, dim=0)  # (k, N): one scatter for k components, contiguous rows
-            fresh = table.detach().clone()
-            fresh[:, idx] = values
-            return torch.where(keep[None, :], fresh, table).unbind(0)  # gradients stop at the reset rows
+        def device_rows(values: Any) -> torch.Tensor:  # (count, k) on the host -> (k, count) on the device
+            return self._tensor(np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(count, -1).T))
+
+        def scatter(table: torch.Tensor, values: torch.Tensor) -> torch.Tensor:  # out of place
+            fresh = table.detach().index_copy(1, idx, values)
+            return fresh if graph_free else torch.where(keep[None, :], fresh, table)  # gradients stop at the rows
 
         params = self._params
         gain = params.attitude_gain
-        scalars = [params.load_mass] + ([] if gain is None else [gain]) + list(params.task_params)
-        rows = [episode["load_mass"][:, None]] + ([] if gain is None else [episode["attitude_gain"][:, None]]) \
+        n = self.num_envs
+        old = [params.load_mass] + ([] if gain is None else [gain]) + list(params.task_params)
+        new = [episode["load_mass"][:, None]] + ([] if gain is None else [episode["attitude_gain"][:, None]]) \
             + [episode["task_params"]]
-        new = scatter(scalars, np.concatenate(rows, axis=1))
-        new_gain = None if gain is None else new[1]
-        q = tuple(new[1 if gain is None else 2:])
-        self._params = params._replace(load_mass=new[0], attitude_gain=new_gain, task_params=q)
-        # The state's components are this env's own buffers (never handed out: observations and
-        # infos are fresh tensors), so without autograd their reset rows are written in place.
-        x = scatter(list(self._state.x), episode["state"], in_place=True)
-        pointer = self._state.impulse_pointer
-        taut = self._state.cable_taut
+        # Out of place: info values may alias the episode parameters.
+        table = scatter(torch.stack([torch.broadcast_to(c, (n,)) for c in old]), device_rows(np.concatenate(new, 1)))
+        fresh = table.unbind(0)
+        self._params = params._replace(load_mass=fresh[0], attitude_gain=None if gain is None else fresh[1],
+                                       task_params=tuple(fresh[1 if gain is None else 2:]))
+        state = self._state
+        values = device_rows(episode["state"])
+        if graph_free:
+            # The state table, step and pointer are this env's own buffers (observations, infos and
+            # `state` are fresh tensors): write the reset rows in place, in one scatter each.
+            self._table.index_copy_(1, idx, values)
+            table = self._table
+        else:
+            table = scatter(self._table, values)
+        pointer, taut = state.impulse_pointer, state.cable_taut
         if cfg.hybrid:
             taut = taut.clone()
             taut[idx] = torch.as_tensor(cfg.cable_taut(episode["state"]), device=self.device)
         if cfg.disturbances.impulses:
-            kicked = functional.reset_kicks(cfg, self._params, x, self.ops, taut)
-            x = tuple(torch.where(keep, a, b) for a, b in zip(kicked[0], x))
+            kicked = functional.reset_kicks(cfg, self._params, tuple(table.unbind(0)), self.ops, taut)
+            table = torch.where(keep[None, :], torch.stack(kicked[0]), table)
             pointer = torch.where(keep, kicked[1], pointer)
             if cfg.hybrid:
                 taut = torch.where(keep, kicked[2], taut)
+        elif graph_free:
+            pointer.index_fill_(0, idx, 0)
         else:
             pointer = torch.where(keep, torch.zeros_like(pointer), pointer)
-        step = torch.where(keep, torch.zeros_like(self._state.step), self._state.step)
-        self._state = EpisodeState(tuple(x), step, pointer, taut)
+        if graph_free:
+            step = state.step
+            step.index_fill_(0, idx, 0)
+        else:
+            step = torch.where(keep, torch.zeros_like(state.step), state.step)
+        self._set_table(table, step=step, impulse_pointer=pointer, cable_taut=taut)
 
     def set_state(self, state: Any) -> torch.Tensor:
         """Replace the physical states ((N, dim) or (dim,)); validated on the host, then the given
@@ -344,8 +369,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             else:
                 x = self._tensor(checked)
             taut = self._cfg.cable_taut(checked)
-            self._state = self._state._replace(x=tuple(x[:, i] for i in range(x.shape[1])),
-                                               cable_taut=None if taut is None else torch.as_tensor(taut, device=self.device))
+            self._set_table(x.t().contiguous(),  # a copy (differentiable): the caller's tensor is never written
+                            cable_taut=None if taut is None else torch.as_tensor(taut, device=self.device))
             result = functional.observe(self._cfg, self._state, self._params, self.ops)
             self._obs = self._assemble(result.observation)
         return self._obs
@@ -357,15 +382,25 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         obs = torch.minimum(torch.maximum(obs, self._obs_low), self._obs_high)
         return obs.to(self.obs_dtype)
 
+    def _packed(self) -> EpisodeState:
+        """The episode state as the compiled kernels take it: x is the (D, N) table."""
+        return self._state._replace(x=self._table)
+
+    def _unpack(self, packed: EpisodeState) -> None:
+        self._table = packed.x
+        self._state = packed._replace(x=tuple(packed.x.unbind(0)))
+
     def _step_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor, old_obs: torch.Tensor,
                      random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
         """The pure part of a step (what ``compile=True`` compiles): the step, the observation
-        (the old one where not finite), reward, flags and info values. `rows` (NEXT_STEP): the
-        sub-envs just reset, which keep their fresh state and report its first observation with
-        reward 0 and flags False, in the same single evaluation."""
+        (the old one where not finite), reward, flags and info values. `state` is packed (x the
+        (D, N) table), `action` is (3, N). `rows` (NEXT_STEP): the sub-envs just reset, which keep
+        their fresh state and report its first observation with reward 0 and flags False, in the
+        same single evaluation."""
         n = self.num_envs
-        a = (action[:, 0], action[:, 1], action[:, 2])
-        new_state, result = functional.step(self._cfg, state, params, a, self.ops, random_kicks, fresh=rows)
+        state = state._replace(x=tuple(state.x.unbind(0)))
+        new_state, result = functional.step(self._cfg, state, params, tuple(action.unbind(0)), self.ops, random_kicks,
+                                            fresh=rows)
         obs = torch.where(result.finite[:, None], self._assemble(result.observation), old_obs)
         terminated = torch.broadcast_to(result.termination != 0, (n,))
         truncated = new_state.step >= self.max_episode_steps
@@ -373,7 +408,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if rows is not None:
             reward = torch.where(rows, torch.zeros_like(reward), reward)
             terminated, truncated = terminated & ~rows, truncated & ~rows
-        return new_state, obs, reward, terminated, truncated, self._info_values(result, params)
+        return (new_state._replace(x=torch.stack(new_state.x)), obs, reward, terminated, truncated,
+                terminated | truncated, self._info_values(result, params))
 
     def _step_reset_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
                            old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor) -> tuple:
@@ -382,12 +418,20 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _refresh_kernel(self, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor, obs: torch.Tensor,
                         info: dict) -> tuple:
-        """Observation and info of the fresh episodes in `rows`, merged into obs and info (pure;
-        compiled with ``compile=True``)."""
-        fresh = functional.observe(self._cfg, state, params, self.ops)
+        """Observation and info of the fresh episodes in `rows` (`state` packed), merged into obs
+        and info (pure; compiled with ``compile=True``)."""
+        fresh = functional.observe(self._cfg, state._replace(x=tuple(state.x.unbind(0))), params, self.ops)
         obs = torch.where(rows[:, None], self._assemble(fresh.observation), obs)
         fresh_info = self._info_values(fresh, params)
-        return obs, {key: torch.where(_row_mask(rows, value), fresh_info[key], value) for key, value in info.items()}
+        merged = {}
+        for key, value in info.items():
+            new = fresh_info[key]
+            if not isinstance(value, torch.Tensor) and not isinstance(new, torch.Tensor) and new == value:
+                merged[key] = value
+                continue
+            value, new = (v if isinstance(v, torch.Tensor) else self._constant_row(key, v) for v in (value, new))
+            merged[key] = torch.where(_row_mask(rows, value), new, value)
+        return obs, merged
 
     def _with_masks(self, info: dict, mask: torch.Tensor) -> dict:
         info = dict(info)
@@ -399,16 +443,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         cfg, n = self._cfg, self.num_envs
-        if isinstance(actions, torch.Tensor):
-            a = actions.to(device=self.device, dtype=self.dtype)
-        else:
-            a = self._tensor(_validate.real_array(actions, "actions"))
-        if tuple(a.shape) != (n, 3):
-            raise ValueError(f"actions must have shape ({n}, 3), got shape {tuple(a.shape)}")
-        if a.stride(0) != 1:
-            a = a.t().contiguous().t()  # column-major: each component is contiguous, so inductor vectorises
-        if not bool(torch.isfinite(a.detach()).all()):
-            raise ValueError("actions must be finite (NaN or inf)")
+        a = self._action_rows(actions)
         mode = self.autoreset_mode
         pending = self._needs_reset
         any_pending = bool(pending.any())
@@ -424,39 +459,79 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             if mode == AutoresetMode.NEXT_STEP and any_pending:
                 # The sub-envs that ended at the previous step start their next episode now (drawn
                 # after this period's random kicks, as the numpy engine draws them).
-                self._reset_rows(pending.cpu().numpy(), {})
-                self._state, obs, reward, terminated, truncated, info = self._reset_step(
-                    self._state, self._params, a, self._obs, random_kicks, pending)
+                self._reset_rows(pending.cpu().numpy(), {}, pending)
+                packed, obs, reward, terminated, truncated, done, info = self._reset_step(
+                    self._packed(), self._params, a, self._obs, random_kicks, pending)
             else:
-                self._state, obs, reward, terminated, truncated, info = self._kernel(
-                    self._state, self._params, a, self._obs, random_kicks)
-            done = terminated | truncated
+                packed, obs, reward, terminated, truncated, done, info = self._kernel(
+                    self._packed(), self._params, a, self._obs, random_kicks)
+            self._unpack(packed)
             final = None
             if mode != AutoresetMode.SAME_STEP:
                 self._needs_reset = done
             elif bool(done.any()):
-                final = (obs, self._with_masks(info, done), done)
-                self._reset_rows(done.cpu().numpy(), {})
-                obs, info = self._refresh(self._state, self._params, done, obs, info)
-        info = self._with_masks(info, self._all_rows)
+                final = (obs, self._with_masks(self._materialize(info), done), done)
+                self._reset_rows(done.cpu().numpy(), {}, done)
+                obs, info = self._refresh(self._packed(), self._params, done, obs, info)
+        info = self._with_masks(self._materialize(info), self._all_rows)
         if final is not None:
             info.update(final_obs=final[0], _final_obs=final[2], final_info=final[1], _final_info=final[2])
         self._obs = obs
         return obs, reward, terminated, truncated, info
 
-    def _info_values(self, result: StepResult, params: EpisodeParams) -> dict[str, torch.Tensor]:
+    def _action_rows(self, actions: Any) -> torch.Tensor:
+        """Actions (N, 3) as validated (3, N) rows on the device: each component contiguous, so
+        that inductor vectorises the step."""
+        n = self.num_envs
+        if isinstance(actions, torch.Tensor):
+            a = actions.to(device=self.device, dtype=self.dtype)
+        else:
+            a = self._tensor(_validate.real_array(actions, "actions"))
+        if tuple(a.shape) != (n, 3):
+            raise ValueError(f"actions must have shape ({n}, 3), got shape {tuple(a.shape)}")
+        if a.device.type == "cpu" and not a.requires_grad:
+            rows = torch.from_numpy(np.ascontiguousarray(a.numpy().T))  # numpy transposes 4x faster
+        else:
+            rows = torch.stack(a.unbind(1))
+        if not bool((rows.detach() * 0.0).sum() == 0.0):  # 0·a is NaN where a is not finite
+            raise ValueError("actions must be finite (NaN or inf)")
+        return rows
+
+    def _info_values(self, result: StepResult, params: EpisodeParams) -> dict[str, Any]:
+        """Info values as (N,) or (N, k) tensors; values that are Python numbers for this config
+        (constants such as the alive bonus) stay numbers, so that a compiled step does not write
+        them out every step: :meth:`_materialize` turns them into cached read-only rows."""
         n = self.num_envs
 
         def row(value: Any, dtype: Any) -> torch.Tensor:
             return torch.broadcast_to(self._tensor(value, dtype) if not isinstance(value, torch.Tensor)
                                       else value.to(dtype), (n,))
 
-        info = {}
+        info: dict[str, Any] = {}
         for (key, kind), value in zip(functional.info_spec(self._cfg),
                                       functional.info_values(self._cfg, params, result, self.ops)):
             dtype = torch.int64 if kind == "i" else self.dtype
-            info[key] = torch.stack([row(c, dtype) for c in value], dim=1) if kind == "v" else row(value, dtype)
+            parts = value if kind == "v" else (value,)
+            if not any(isinstance(c, torch.Tensor) for c in parts):
+                info[key] = tuple(int(c) if kind == "i" else float(c) for c in parts) if kind == "v" \
+                    else (int(value) if kind == "i" else float(value))
+            else:
+                info[key] = torch.stack([row(c, dtype) for c in value], dim=1) if kind == "v" else row(value, dtype)
         return info
+
+    def _materialize(self, info: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """`info` with its constant entries as cached expanded (stride-0, read-only) rows."""
+        return {key: value if isinstance(value, torch.Tensor) else self._constant_row(key, value)
+                for key, value in info.items()}
+
+    def _constant_row(self, key: str, value: Any) -> torch.Tensor:
+        cache_key = (key, value)
+        if cache_key not in self._constant_rows:
+            kind = self._info_kinds[key]
+            base = self._tensor(value if kind == "v" else (value,), torch.int64 if kind == "i" else self.dtype)
+            self._constant_rows[cache_key] = base.expand(self.num_envs, len(base)) if kind == "v" \
+                else base.expand(self.num_envs)
+        return self._constant_rows[cache_key]
 
     # -- rendering ------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
