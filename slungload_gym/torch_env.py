@@ -11,6 +11,7 @@ does not.
 from __future__ import annotations
 
 import shutil
+import types
 import warnings
 from typing import Any, Mapping
 
@@ -137,9 +138,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                 warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): "
                               "running eager", RuntimeWarning, stacklevel=2)
             else:
-                self._kernel = torch.compile(self._step_kernel, dynamic=False)
-                self._refresh = torch.compile(self._refresh_kernel, dynamic=False)
-                self._reset_step = torch.compile(self._step_reset_kernel, dynamic=False)
+                self._kernel = torch.compile(_own_code(self._step_kernel), dynamic=False)
+                self._refresh = torch.compile(_own_code(self._refresh_kernel), dynamic=False)
+                self._reset_step = torch.compile(_own_code(self._step_reset_kernel), dynamic=False)
                 self.compiled = True
 
     # -- conversion ------------------------------------------------------------------------------
@@ -550,6 +551,17 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def _own_code(method: Any) -> Any:
+    """`method` bound to a private copy of its code object. Dynamo keeps one cache per code
+    object and guards each entry on the instance's config, so without a copy the 9th compiled
+    env of a process would exceed its recompile limit (8) and silently run eager."""
+    func = method.__func__
+    copy = types.FunctionType(func.__code__.replace(), func.__globals__, func.__name__, func.__defaults__,
+                              func.__closure__)
+    copy.__kwdefaults__, copy.__qualname__ = func.__kwdefaults__, func.__qualname__
+    return types.MethodType(copy, method.__self__)
 
 
 def _row_mask(rows: torch.Tensor, value: torch.Tensor) -> torch.Tensor:

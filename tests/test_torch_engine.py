@@ -100,6 +100,21 @@ def test_torch_compiled_equals_numpy():
     assert ends >= n and worst <= TOL, worst
 
 
+def test_each_compiled_env_has_its_own_dynamo_cache():
+    # Dynamo caches per code object and guards on the env's configuration: were the kernels
+    # shared, a second env of another size would recompile them (and the 9th such env of a process
+    # would silently run eager, past dynamo's recompile limit of 8).
+    first, second = TorchSlungLoadVectorEnv(4, compile=True), TorchSlungLoadVectorEnv(5, compile=True)
+    if not first.compiled:
+        pytest.skip("no C++ compiler for torch.compile")
+    first.reset(seed=0)
+    first.step(torch.zeros(4, 3))
+    second.reset(seed=0)
+    with torch._dynamo.config.patch(error_on_recompile=True):
+        second.step(torch.zeros(5, 3))
+        first.step(torch.zeros(4, 3))
+
+
 def test_make_vec_backend_torch_and_errors():
     env = gym.make_vec(HOVER_ID, num_envs=4, vectorization_mode="vector_entry_point", backend="torch",
                        device="cpu", dtype=torch.float32)
