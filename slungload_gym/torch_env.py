@@ -116,15 +116,18 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self.ops = torch_ops(self.device, self.dtype)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
-        # The physical state lives in one (D, N) table; self._state.x holds its rows (views), so
-        # that a reset writes its rows in one scatter and a compiled step takes one tensor.
+        # The physical state lives in one (D, N) table, held packed as self._state.x (a reset
+        # writes its rows in one scatter, a compiled step takes one tensor); episode_state and
+        # the functional calls here see it as a tuple of rows.
         self._table: torch.Tensor | None = None
         self._state: EpisodeState | None = None
+        self._leaves: tuple | None = None  # detach(leaves=True)'s components
         self._params: EpisodeParams | None = None
         self._obs: torch.Tensor | None = None
         self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self._renderer = None
         self._info_kinds = dict(functional.info_spec(cfg))
+        self._mask_keys = tuple(f"_{key}" for key in self._info_kinds)
         self._constant_rows: dict[tuple, torch.Tensor] = {}
         self._all_rows = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = False
@@ -199,13 +202,25 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._state, self._params = state, cut(self._params)
         if leaves:
             # Each component a leaf (as episode_state.x shows them); the table is their stack.
-            x = tuple(c.clone().requires_grad_() for c in self._table.detach().unbind(0))
-            self._table, self._state = torch.stack(x), state._replace(x=x)
+            leaves_x = tuple(c.clone().requires_grad_() for c in self._table.detach().unbind(0))
+            self._set_table(torch.stack(leaves_x))
+            self._leaves = leaves_x
             obs = obs.requires_grad_()
         else:
             self._set_table(self._table.detach())
         self._obs = obs
         return obs
+
+    @property
+    def episode_state(self) -> EpisodeState:
+        """The frozen :class:`~slungload_gym.functional.EpisodeState` (x as a tuple of (N,)
+        tensors; the step counter a float tensor of the engine's dtype)."""
+        self._require_reset()
+        return self._rows_state()
+
+    def _rows_state(self) -> EpisodeState:
+        x = self._leaves if self._leaves is not None else tuple(self._table.unbind(0))
+        return self._state._replace(x=x)
 
     @property
     def observation(self) -> torch.Tensor:
@@ -271,7 +286,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                     keep = self._tensor(mask, torch.bool)
                     self._set_table(torch.where(keep[None, :], x.t(), self._table))
             keep = self._tensor(mask, torch.bool)
-            result = functional.observe(cfg, self._state, self._params, self.ops)
+            result = functional.observe(cfg, self._rows_state(), self._params, self.ops)
             obs = self._assemble(result.observation)
             self._obs = obs if self._obs is None else torch.where(keep[:, None], obs, self._obs)
             info = self._with_masks(self._materialize(self._info_values(result, self._params)), keep)
@@ -283,7 +298,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         p = cfg.params
         zeros = torch.zeros(n, dtype=self.dtype, device=self.device)
         self._table = torch.zeros(cfg.state_dim, n, dtype=self.dtype, device=self.device)
-        self._state = EpisodeState(tuple(self._table.unbind(0)), zeros.clone(),
+        self._state = EpisodeState(self._table, zeros.clone(),
                                    torch.zeros(n, dtype=torch.int64, device=self.device),
                                    torch.ones(n, dtype=torch.bool, device=self.device) if cfg.hybrid else None)
         self._params = EpisodeParams(p.quad_mass, zeros + p.load_mass, p.cable_length,
@@ -292,8 +307,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _set_table(self, table: torch.Tensor, **fields: Any) -> None:
         """Make `table` (D, N) the physical state (and replace other EpisodeState fields)."""
-        self._table = table
-        self._state = self._state._replace(x=tuple(table.unbind(0)), **fields)
+        self._table, self._leaves = table, self._leaves if table is self._table else None
+        self._state = self._state._replace(x=table, **fields)
 
     def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: torch.Tensor | None = None
                     ) -> None:
@@ -372,7 +387,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             taut = self._cfg.cable_taut(checked)
             self._set_table(x.t().contiguous(),  # a copy (differentiable): the caller's tensor is never written
                             cable_taut=None if taut is None else torch.as_tensor(taut, device=self.device))
-            result = functional.observe(self._cfg, self._state, self._params, self.ops)
+            result = functional.observe(self._cfg, self._rows_state(), self._params, self.ops)
             self._obs = self._assemble(result.observation)
         return self._obs
 
@@ -385,11 +400,10 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _packed(self) -> EpisodeState:
         """The episode state as the compiled kernels take it: x is the (D, N) table."""
-        return self._state._replace(x=self._table)
+        return self._state
 
     def _unpack(self, packed: EpisodeState) -> None:
-        self._table = packed.x
-        self._state = packed._replace(x=tuple(packed.x.unbind(0)))
+        self._table, self._state, self._leaves = packed.x, packed, None
 
     def _step_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor, old_obs: torch.Tensor,
                      random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
@@ -435,10 +449,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         return obs, merged
 
     def _with_masks(self, info: dict, mask: torch.Tensor) -> dict:
-        info = dict(info)
-        for key, _ in functional.info_spec(self._cfg):
-            info[f"_{key}"] = mask
-        return info
+        return {**info, **dict.fromkeys(self._mask_keys, mask)}
 
     def step(self, actions: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
         if self._state is None:
@@ -447,7 +458,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         a = self._action_rows(actions)
         mode = self.autoreset_mode
         pending = self._needs_reset
-        any_pending = bool(pending.any())
+        pending_host = pending.cpu().numpy()  # no copy on CPU
+        any_pending = bool(pending_host.any())
         if mode == AutoresetMode.DISABLED and any_pending:
             raise RuntimeError(f"sub-env(s) {torch.nonzero(pending).flatten().tolist()} ended and autoreset is "
                                "DISABLED: call reset(options={'reset_mask': mask}) before stepping them again")
@@ -460,7 +472,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             if mode == AutoresetMode.NEXT_STEP and any_pending:
                 # The sub-envs that ended at the previous step start their next episode now (drawn
                 # after this period's random kicks, as the numpy engine draws them).
-                self._reset_rows(pending.cpu().numpy(), {}, pending)
+                self._reset_rows(pending_host, {}, pending)
                 packed, obs, reward, terminated, truncated, done, info = self._reset_step(
                     self._packed(), self._params, a, self._obs, random_kicks, pending)
             else:
@@ -484,19 +496,24 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         """Actions (N, 3) as validated (3, N) rows on the device: each component contiguous, so
         that inductor vectorises the step."""
         n = self.num_envs
-        if isinstance(actions, torch.Tensor):
-            a = actions.to(device=self.device, dtype=self.dtype)
-        else:
-            a = self._tensor(_validate.real_array(actions, "actions"))
+        host = None
+        if not isinstance(actions, torch.Tensor):
+            host = _validate.real_array(actions, "actions")  # float64, finite
+        elif actions.device.type == "cpu" and not actions.requires_grad:
+            host = actions.numpy()
+        if host is not None:  # numpy transposes 4x faster than torch
+            if host.shape != (n, 3):
+                raise ValueError(f"actions must have shape ({n}, 3), got shape {host.shape}")
+            host = np.ascontiguousarray(host.T, dtype=np.float64 if self.dtype == torch.float64 else np.float32)
+            if not np.isfinite(host).all():
+                raise ValueError("actions must be finite (NaN or inf)")
+            return torch.from_numpy(host).to(self.device)
+        a = actions.to(device=self.device, dtype=self.dtype)
         if tuple(a.shape) != (n, 3):
             raise ValueError(f"actions must have shape ({n}, 3), got shape {tuple(a.shape)}")
-        if a.device.type == "cpu" and not a.requires_grad:
-            rows = torch.from_numpy(np.ascontiguousarray(a.numpy().T))  # numpy transposes 4x faster
-        else:
-            rows = torch.stack(a.unbind(1))
-        if not bool((rows.detach() * 0.0).sum() == 0.0):  # 0·a is NaN where a is not finite
+        if not bool((a.detach() * 0.0).sum() == 0.0):  # 0·a is NaN where a is not finite (one reduction)
             raise ValueError("actions must be finite (NaN or inf)")
-        return rows
+        return torch.stack(a.unbind(1))
 
     def _info_values(self, result: StepResult, params: EpisodeParams) -> dict[str, Any]:
         """Info values as (N,) or (N, k) tensors; values that are Python numbers for this config
