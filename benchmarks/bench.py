@@ -525,8 +525,9 @@ def compute_ratios(results: dict[str, Any]) -> dict[str, Any]:
         put("hybrid_vector4096_vs_taut", best(largest.get("hybrid")), best(largest.get("taut")),
             "hybrid cable / taut cable, vector env N=4096 env-steps/s, no event")
     ppo = results.get("ppo", {})
-    put("ppo_adapter_vs_null", ppo.get("adapter", {}).get("learn", {}).get("best"),
-        ppo.get("null", {}).get("learn", {}).get("best"), "PPO learn steps/s on the adapter / on a null VecEnv")
+    engines = [ppo[key]["learn"]["best"] for key in ("adapter", "adapter_torch") if key in ppo]
+    put("ppo_adapter_vs_null", max(engines) if engines else None, ppo.get("null", {}).get("learn", {}).get("best"),
+        "PPO learn steps/s on the adapter (fastest CPU engine) / on a null VecEnv")
     return ratios
 
 
@@ -594,10 +595,17 @@ def markdown(results: dict[str, Any]) -> str:
         lines += ["", f"## SB3 PPO (N={a['num_envs']}, n_steps={a['n_steps']}, batch_size={a['batch_size']}, "
                   f"n_epochs={a['n_epochs']}, {a['iterations']} iterations per repeat, device=cpu)", "",
                   "| VecEnv | learn steps/s | rollout-only steps/s |", "|---|---:|---:|",
-                  f"| SB3VecEnvAdapter(ours) | {_fmt(a['learn']['best'])} | {_fmt(a['rollout']['best'])} |",
-                  f"| null VecEnv (ceiling) | {_fmt(z['learn']['best'])} | {_fmt(z['rollout']['best'])} |",
-                  f"| ratio | {a['learn']['best'] / z['learn']['best']:.2f} | "
-                  f"{a['rollout']['best'] / z['rollout']['best']:.2f} |"]
+                  f"| SB3VecEnvAdapter(ours) | {_fmt(a['learn']['best'])} | {_fmt(a['rollout']['best'])} |"]
+        if "adapter_torch" in ppo:
+            t = ppo["adapter_torch"]
+            lines += [f"| SB3VecEnvAdapter(ours, torch compiled, numpy at the boundary) | {_fmt(t['learn']['best'])} "
+                      f"| {_fmt(t['rollout']['best'])} |"]
+        lines += [f"| null VecEnv (ceiling) | {_fmt(z['learn']['best'])} | {_fmt(z['rollout']['best'])} |"]
+        for key, label in (("adapter", "ratio (numpy engine)"), ("adapter_torch", "ratio (torch compiled)")):
+            if key in ppo:
+                e = ppo[key]
+                lines += [f"| {label} | {e['learn']['best'] / z['learn']['best']:.2f} | "
+                          f"{e['rollout']['best'] / z['rollout']['best']:.2f} |"]
     if results.get("memory"):
         mem = results["memory"]
         lines += ["", "## Memory per sub-env", "",
@@ -722,9 +730,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         probe, _ = make_native_vector(args.env_id, 1)
         obs_space, act_space = probe.single_observation_space, probe.single_action_space
         probe.close()
+        venvs = {"adapter": lambda: SB3VecEnvAdapter(make_native_vector(args.env_id, num_envs)[0]),
+                 "null": lambda: make_null_vec_env(obs_space, act_space, num_envs)}
+        if not quick:  # the compiled torch engine through numpy at the boundary (compiles once)
+            from slungload_baselines.sb3_vec_env import make_sb3_vec_env
+
+            venvs["adapter_torch"] = lambda: make_sb3_vec_env(args.env_id, num_envs, backend="torch", compile=True)
         results["ppo"] = bench_ppo(
-            {"adapter": lambda: SB3VecEnvAdapter(make_native_vector(args.env_id, num_envs)[0]),
-             "null": lambda: make_null_vec_env(obs_space, act_space, num_envs)},
+            venvs,
             n_steps=16, iterations=1 if quick else 2, repeats=1 if quick else 3, seed=seed,
             batch_size=min(1024, 16 * num_envs), n_epochs=1 if quick else 4)
         log(f"PPO N={num_envs}: adapter {_fmt(results['ppo']['adapter']['learn']['best'])}, null "

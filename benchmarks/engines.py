@@ -108,6 +108,27 @@ def compile_times(n: int, device: str) -> dict:
     return out
 
 
+TARGETS = {256: 2.0, 4096: 3.0, 65536: 4.0}  # compiled / numpy, whole step, no lag
+LAG_TARGET = 0.8  # lag / no-lag, compiled
+
+
+def target_rows(rows: list[dict]) -> list[tuple[str, int, float, float]]:
+    """(ratio, N, measured, minimum) for each target the rows allow."""
+    def best(n: int, lag: bool, key: str) -> float | None:
+        values = [row[key] for row in rows if row["N"] == n and row["lag"] == lag and key in row]
+        return max(values) if values else None
+
+    out = []
+    for n in sorted({row["N"] for row in rows}):
+        compiled, numpy_rate = best(n, False, "torch_compiled"), best(n, False, "numpy")
+        if n in TARGETS and compiled and numpy_rate:
+            out.append(("compiled / numpy, no lag", n, compiled / numpy_rate, TARGETS[n]))
+        lagged = best(n, True, "torch_compiled")
+        if compiled and lagged:
+            out.append(("lag / no lag, compiled", n, lagged / compiled, LAG_TARGET))
+    return out
+
+
 def markdown(results: dict) -> str:
     lines = [f"# Engine benchmark ({results['machine']['device']}, {results['machine']['cpu']})", "",
              f"torch {results['machine']['torch']}, numpy {results['machine']['numpy']}, Python "
@@ -121,6 +142,12 @@ def markdown(results: dict) -> str:
         ratio = f"{row['torch_compiled_vs_numpy']:.2f}×" if "torch_compiled_vs_numpy" in row else "–"
         lines.append(f"| {row['N']} | {'yes' if row['lag'] else 'no'} | {row['threads']} | {fmt('numpy')} | "
                      f"{fmt('torch_eager')} | {fmt('torch_compiled')} | {ratio} |")
+    targets = target_rows(results["rows"])
+    if targets:
+        lines += ["", "Targets (the torch-engine issue; compiled at its best thread count, numpy single-threaded):", "",
+                  "| ratio | N | measured | target | met |", "|---|---|---|---|---|"]
+        for name, n, value, minimum in targets:
+            lines.append(f"| {name} | {n} | {value:.2f}× | ≥ {minimum}× | {'yes' if value >= minimum else '**no**'} |")
     if "compile" in results:
         c = results["compile"]
         lines += ["", f"Compile time to the first two steps (N={c['N']}): cold cache {c['cold_s']:.1f} s, "

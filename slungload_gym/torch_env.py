@@ -67,7 +67,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             and the jerks; their flow through the located event times is not checked.
 
     Everything returned is a torch tensor on ``device``: observations (N, D), rewards (N,),
-    terminated and truncated (N,) bool, and every info value (with ``_key`` bool masks). Actions
+    terminated and truncated (N,) bool, and every info value (with ``_key`` bool masks). Info
+    values that are constant for the configuration (``reward_alive``, ``attitude_gain`` without
+    the lag, ...) are shared read-only rows (expanded, stride 0): copy them before writing. Actions
     may be tensors, arrays or lists of shape (N, 3). With SAME_STEP autoreset,
     ``info["final_obs"]`` is a dense (N, D) tensor whose rows are valid where
     ``info["_final_obs"]`` is true.
@@ -595,11 +597,21 @@ class NumpyView(VectorWrapper):
         super().__init__(env)
 
     @staticmethod
-    def _array(value: Any) -> Any:
+    def _array(value: Any, memo: dict | None = None) -> Any:
+        """Tensors as numpy arrays (each tensor once: the ``_key`` masks share one), through dicts.
+        Stride-0 rows (the info's constants) come out read-only."""
+        memo = {} if memo is None else memo
         if isinstance(value, torch.Tensor):
-            return value.detach().cpu().numpy()
+            key = id(value)
+            if key not in memo:
+                array = value.detach().cpu().numpy()
+                if 0 in array.strides:
+                    array = array.view()
+                    array.flags.writeable = False
+                memo[key] = array
+            return memo[key]
         if isinstance(value, dict):
-            return {key: NumpyView._array(v) for key, v in value.items()}
+            return {key: NumpyView._array(v, memo) for key, v in value.items()}
         return value
 
     def reset(self, *, seed: Any = None, options: Any = None):
