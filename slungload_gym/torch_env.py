@@ -143,9 +143,11 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                 warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): "
                               "running eager", RuntimeWarning, stacklevel=2)
             else:
-                self._kernel = torch.compile(_own_code(self._step_kernel), dynamic=False)
-                self._refresh = torch.compile(_own_code(self._refresh_kernel), dynamic=False)
-                self._reset_step = torch.compile(_own_code(self._step_reset_kernel), dynamic=False)
+                # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
+                options = {"cpp_wrapper": True} if self.device.type == "cpu" else None
+                self._kernel = torch.compile(_own_code(self._step_kernel), dynamic=False, options=options)
+                self._refresh = torch.compile(_own_code(self._refresh_kernel), dynamic=False, options=options)
+                self._reset_step = torch.compile(_own_code(self._step_reset_kernel), dynamic=False, options=options)
                 self.compiled = True
 
     # -- conversion ------------------------------------------------------------------------------
