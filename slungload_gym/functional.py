@@ -26,8 +26,8 @@ from ._ops import FLOAT_OPS
 from ._hybrid import MIN_LENGTH_RATIO, advance_hybrid, relative_kick
 from ._kernel import advance_components, project_components, tension_components
 
-__all__ = ["EpisodeState", "EpisodeParams", "StepResult", "Transition", "step", "transition", "observe", "command", "advance", "kick",
-           "scheduled_kicks", "evaluate", "cable_angles", "info_spec", "info_values", "INFO_SPEC",
+__all__ = ["EpisodeState", "EpisodeParams", "StepResult", "Transition", "step", "transition", "observe", "command",
+           "advance", "kick", "scheduled_kicks", "evaluate", "cable_angles", "info_spec", "info_values", "INFO_SPEC",
            "TERMINATION_REASONS"]
 
 # Termination codes: index into TERMINATION_REASONS (0 = not terminated). When several hold, the
@@ -296,8 +296,17 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
     if fresh is not None:
         rest = _at_rest(config, state, ops)
         moved = Transition(*(_pick(fresh, a, b, ops) for a, b in zip(rest, moved)))
-    return moved.state, evaluate(config, params, moved.state.x, moved.force, moved.eta, moved.time, moved.finite,
-                                 ops, moved.eta_next, moved.hybrid)
+    return moved.state, _evaluate(config, params, moved, ops)
+
+
+def _evaluate(config: Any, params: EpisodeParams, moved: Transition, ops: Any) -> StepResult:
+    return evaluate(config, params, moved.state.x, moved.force, moved.eta, moved.time, moved.finite, ops,
+                    moved.eta_next, moved.hybrid)
+
+
+def _thrust_efficiency(config: Any, t: Any, ops: Any) -> Any:
+    """η(t); a Python 1.0 without battery drain (no array work, a constant in compiled graphs)."""
+    return config.disturbances.thrust_efficiency(t, ops) if config.disturbances.battery_drain_rate != 0.0 else 1.0
 
 
 def _pick(rows: Any, a: Any, b: Any, ops: Any) -> Any:
@@ -315,8 +324,7 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
     """The state part of :func:`step`: force map, integration, kicks and the finite guard."""
     dt = config.dt
     u = command(config, action, ops)
-    drains = config.disturbances.battery_drain_rate != 0.0
-    eta = config.disturbances.thrust_efficiency(state.step * dt, ops) if drains else 1.0
+    eta = _thrust_efficiency(config, state.step * dt, ops)
     taut = state.cable_taut
     if config.hybrid:
         period = advance(config, params, state.x, u, eta, taut, ops)
@@ -331,7 +339,7 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
                                                                           random_kicks, ops, taut)
     finite = ops.all_finite(x)
     x = ops.restore(finite, x, state.x)
-    eta_next = config.disturbances.thrust_efficiency(t, ops) if drains else 1.0
+    eta_next = _thrust_efficiency(config, t, ops)
     hybrid = None
     if config.hybrid:
         taut = ops.where(finite, taut, state.cable_taut)
@@ -347,7 +355,7 @@ def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
     t = state.step * config.dt
     u = (0.0 * t, 0.0 * t, config.nominal_hover_force + 0.0 * t) if ops is not FLOAT_OPS \
         else (0.0, 0.0, config.nominal_hover_force)
-    eta = config.disturbances.thrust_efficiency(t, ops) if config.disturbances.battery_drain_rate != 0.0 else 1.0
+    eta = _thrust_efficiency(config, t, ops)
     finite = True if ops is FLOAT_OPS else ops.xp.ones_like(t, dtype=ops.xp.bool)
     hybrid = None if not config.hybrid else (state.cable_taut, 0 * state.step, 0 * state.step, 0.0 * t)
     return Transition(state, u, eta, t, finite, eta, hybrid)
@@ -356,8 +364,7 @@ def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
 def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -> StepResult:
     """The observation and info at the current state with the nominal hover force as the held
     command (the reset-time convention); ``finite`` is taken as true."""
-    rest = _at_rest(config, state, ops)
-    return evaluate(config, params, state.x, rest.force, rest.eta, rest.time, rest.finite, ops, hybrid=rest.hybrid)
+    return _evaluate(config, params, _at_rest(config, state, ops), ops)
 
 
 def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: Any = None) -> tuple:

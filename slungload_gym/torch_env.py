@@ -121,7 +121,6 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         # The physical state lives in one (D, N) table, held packed as self._state.x (a reset
         # writes its rows in one scatter, a compiled step takes one tensor); episode_state and
         # the functional calls here see it as a tuple of rows.
-        self._table: torch.Tensor | None = None
         self._state: EpisodeState | None = None
         self._leaves: tuple | None = None  # detach(leaves=True)'s components
         self._params: EpisodeParams | None = None
@@ -301,17 +300,21 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         n, cfg = self.num_envs, self._cfg
         p = cfg.params
         zeros = torch.zeros(n, dtype=self.dtype, device=self.device)
-        self._table = torch.zeros(cfg.state_dim, n, dtype=self.dtype, device=self.device)
-        self._state = EpisodeState(self._table, zeros.clone(),
+        self._state = EpisodeState(torch.zeros(cfg.state_dim, n, dtype=self.dtype, device=self.device), zeros.clone(),
                                    torch.zeros(n, dtype=torch.int64, device=self.device),
                                    torch.ones(n, dtype=torch.bool, device=self.device) if cfg.hybrid else None)
         self._params = EpisodeParams(p.quad_mass, zeros + p.load_mass, p.cable_length,
                                      zeros + 1.0 if cfg.lagged else None,
                                      tuple(zeros for _ in range(cfg.task.num_params)))
 
+    @property
+    def _table(self) -> torch.Tensor:
+        """The physical state, (D, N)."""
+        return self._state.x
+
     def _set_table(self, table: torch.Tensor, **fields: Any) -> None:
         """Make `table` (D, N) the physical state (and replace other EpisodeState fields)."""
-        self._table, self._leaves = table, self._leaves if table is self._table else None
+        self._leaves = self._leaves if table is self._state.x else None
         self._state = self._state._replace(x=table, **fields)
 
     def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: torch.Tensor | None = None
@@ -402,13 +405,6 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         obs = torch.minimum(torch.maximum(obs, self._obs_low), self._obs_high)
         return obs.to(self.obs_dtype)
 
-    def _packed(self) -> EpisodeState:
-        """The episode state as the compiled kernels take it: x is the (D, N) table."""
-        return self._state
-
-    def _unpack(self, packed: EpisodeState) -> None:
-        self._table, self._state, self._leaves = packed.x, packed, None
-
     def _step_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor, old_obs: torch.Tensor,
                      random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
         """The pure part of a step (what ``compile=True`` compiles): the step, the observation
@@ -478,18 +474,18 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                 # after this period's random kicks, as the numpy engine draws them).
                 self._reset_rows(pending_host, {}, pending)
                 packed, obs, reward, terminated, truncated, done, info = self._reset_step(
-                    self._packed(), self._params, a, self._obs, random_kicks, pending)
+                    self._state, self._params, a, self._obs, random_kicks, pending)
             else:
                 packed, obs, reward, terminated, truncated, done, info = self._kernel(
-                    self._packed(), self._params, a, self._obs, random_kicks)
-            self._unpack(packed)
+                    self._state, self._params, a, self._obs, random_kicks)
+            self._state, self._leaves = packed, None
             final = None
             if mode != AutoresetMode.SAME_STEP:
                 self._needs_reset = done
             elif bool(done.any()):
                 final = (obs, self._with_masks(self._materialize(info), done), done)
                 self._reset_rows(done.cpu().numpy(), {}, done)
-                obs, info = self._refresh(self._packed(), self._params, done, obs, info)
+                obs, info = self._refresh(self._state, self._params, done, obs, info)
         info = self._with_masks(self._materialize(info), self._all_rows)
         if final is not None:
             info.update(final_obs=final[0], _final_obs=final[2], final_info=final[1], _final_info=final[2])
