@@ -28,6 +28,8 @@ from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 from .vector_env import parse_autoreset_mode
 
+_HOST_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))  # taken as they are (no validating copy)
+
 __all__ = ["TorchSlungLoadVectorEnv", "NumpyView"]
 
 _TORCH_DTYPES = {torch.float64: torch.float64, torch.float32: torch.float32, "float64": torch.float64,
@@ -114,6 +116,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.obs_dtype = _torch_dtype(cfg.observation_dtype.type)
         self._obs_low = torch.as_tensor(low.astype(np.float64), dtype=self.dtype, device=self.device)
         self._obs_high = torch.as_tensor(high.astype(np.float64), dtype=self.dtype, device=self.device)
+        self._obs_bounds = (low.astype(np.float64).tolist(), high.astype(np.float64).tolist())
         self._set_render_mode(render_mode, render_fps)
         self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self.ops = torch_ops(self.device, self.dtype)
@@ -124,6 +127,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._state: EpisodeState | None = None
         self._leaves: tuple | None = None  # detach(leaves=True)'s components
         self._params: EpisodeParams | None = None
+        self._param_table: tuple | None = None  # (P, N) table of the episode parameters, and its rows
         self._obs: torch.Tensor | None = None
         self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self._renderer = None
@@ -332,26 +336,31 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         keep = self._tensor(mask, torch.bool) if keep is None else keep
         graph_free = not self.differentiable
 
-        def device_rows(values: Any) -> torch.Tensor:  # (count, k) on the host -> (k, count) on the device
-            return self._tensor(np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(count, -1).T))
-
         def scatter(table: torch.Tensor, values: torch.Tensor) -> torch.Tensor:  # out of place
             fresh = table.detach().index_copy(1, idx, values)
             return fresh if graph_free else torch.where(keep[None, :], fresh, table)  # gradients stop at the rows
 
         params = self._params
         gain = params.attitude_gain
-        n = self.num_envs
-        old = [params.load_mass] + ([] if gain is None else [gain]) + list(params.task_params)
-        new = [episode["load_mass"][:, None]] + ([] if gain is None else [episode["attitude_gain"][:, None]]) \
-            + [episode["task_params"]]
-        # Out of place: info values may alias the episode parameters.
-        table = scatter(torch.stack([torch.broadcast_to(c, (n,)) for c in old]), device_rows(np.concatenate(new, 1)))
+        # One host table (count, P + D) of the new parameters and states, moved to the device at once.
+        host = [episode["load_mass"][:, None]] + ([] if gain is None else [episode["attitude_gain"][:, None]]) \
+            + [episode["task_params"], episode["state"]]
+        new_rows = self._tensor(np.ascontiguousarray(np.concatenate(host, 1).T))
+        old = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
+        k = len(old)
+        # Out of place: info values may alias the episode parameters. Their (P, N) table is kept
+        # between resets while the parameters are its rows.
+        cached = self._param_table
+        if cached is None or len(cached[1]) != k or any(a is not b for a, b in zip(cached[1], old)):
+            n = self.num_envs
+            cached = (torch.stack([torch.broadcast_to(c, (n,)) for c in old]), ())
+        table = scatter(cached[0], new_rows[:k])
         fresh = table.unbind(0)
+        self._param_table = (table, fresh)
         self._params = params._replace(load_mass=fresh[0], attitude_gain=None if gain is None else fresh[1],
                                        task_params=tuple(fresh[1 if gain is None else 2:]))
         state = self._state
-        values = device_rows(episode["state"])
+        values = new_rows[k:]
         if graph_free:
             # The state table, step and pointer are this env's own buffers (observations, infos and
             # `state` are fresh tensors): write the reset rows in place, in one scatter each.
@@ -399,11 +408,22 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         return self._obs
 
     # -- step -----------------------------------------------------------------------------------------
-    def _assemble(self, components: tuple) -> torch.Tensor:
+    def _assemble(self, components: tuple, finite: torch.Tensor | None = None, old_obs: torch.Tensor | None = None
+                  ) -> torch.Tensor:
+        """The (N, D) observation from its components, clamped to its Box bounds and cast; where
+        `finite` is False, `old_obs`'s row. Compiled, column by column: the step then writes the
+        observation in its main loop (no second pass, no mask stored); eager, in four whole-table
+        operations (the same values)."""
         n = self.num_envs
-        obs = torch.stack([torch.broadcast_to(c, (n,)) for c in components], dim=1)
-        obs = torch.minimum(torch.maximum(obs, self._obs_low), self._obs_high)
-        return obs.to(self.obs_dtype)
+        if not self.compiled:
+            obs = torch.stack([torch.broadcast_to(c, (n,)) for c in components], dim=1)
+            obs = torch.minimum(torch.maximum(obs, self._obs_low), self._obs_high).to(self.obs_dtype)
+            return obs if finite is None else torch.where(finite[:, None], obs, old_obs)
+        columns = []
+        for i, (c, low, high) in enumerate(zip(components, *self._obs_bounds)):
+            column = torch.clamp(torch.broadcast_to(c, (n,)), low, high).to(self.obs_dtype)
+            columns.append(column if finite is None else torch.where(finite, column, old_obs[:, i]))
+        return torch.stack(columns, dim=1)
 
     def _step_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor, old_obs: torch.Tensor,
                      random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
@@ -411,20 +431,26 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         (the old one where not finite), reward, flags and info values. `state` is packed (x the
         (D, N) table), `action` is (3, N). `rows` (NEXT_STEP): the sub-envs just reset, which keep
         their fresh state and report its first observation with reward 0 and flags False, in the
-        same single evaluation."""
+        same single evaluation.
+
+        Row masks go in as 0/1 rows of the engine's dtype, and the flags (terminated, truncated,
+        done) come out as one (3, N) table of them, which :meth:`step` compares to bools: inductor's CPU code loads, stores and combines bool tensors element by
+        element (on AVX2 a bool output of N = 65536 took 0.9 ms, a float one 0.08 ms)."""
         n = self.num_envs
         state = state._replace(x=tuple(state.x.unbind(0)))
+        fresh = None if rows is None else rows != 0.0
         new_state, result = functional.step(self._cfg, state, params, tuple(action.unbind(0)), self.ops, random_kicks,
-                                            fresh=rows)
-        obs = torch.where(result.finite[:, None], self._assemble(result.observation), old_obs)
-        terminated = torch.broadcast_to(result.termination != 0, (n,))
-        truncated = new_state.step >= self.max_episode_steps
+                                            fresh=fresh)
+        obs = self._assemble(result.observation, result.finite, old_obs)
         reward = torch.broadcast_to(result.reward, (n,)).to(self.dtype)
-        if rows is not None:
-            reward = torch.where(rows, torch.zeros_like(reward), reward)
-            terminated, truncated = terminated & ~rows, truncated & ~rows
-        return (new_state._replace(x=torch.stack(new_state.x)), obs, reward, terminated, truncated,
-                terminated | truncated, self._info_values(result, params))
+        zero = torch.zeros_like(reward)
+        one = zero + 1.0
+        terminated = torch.where(torch.broadcast_to(result.termination != 0, (n,)), one, zero)
+        truncated = torch.where(new_state.step >= self.max_episode_steps, one, zero)
+        if fresh is not None:
+            reward, terminated, truncated = (torch.where(fresh, zero, v) for v in (reward, terminated, truncated))
+        flags = torch.stack([terminated, truncated, torch.maximum(terminated, truncated)])
+        return new_state._replace(x=torch.stack(new_state.x)), obs, reward, flags, self._info_values(result, params)
 
     def _step_reset_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
                            old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor) -> tuple:
@@ -433,10 +459,10 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _refresh_kernel(self, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor, obs: torch.Tensor,
                         info: dict) -> tuple:
-        """Observation and info of the fresh episodes in `rows` (`state` packed), merged into obs
-        and info (pure; compiled with ``compile=True``)."""
+        """Observation and info of the fresh episodes in `rows` (0/1, `state` packed), merged into
+        obs and info (pure; compiled with ``compile=True``)."""
         fresh = functional.observe(self._cfg, state._replace(x=tuple(state.x.unbind(0))), params, self.ops)
-        obs = torch.where(rows[:, None], self._assemble(fresh.observation), obs)
+        obs = torch.where(rows[:, None] != 0.0, self._assemble(fresh.observation), obs)
         fresh_info = self._info_values(fresh, params)
         merged = {}
         for key, value in info.items():
@@ -445,7 +471,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                 merged[key] = value
                 continue
             value, new = (v if isinstance(v, torch.Tensor) else self._constant_row(key, v) for v in (value, new))
-            merged[key] = torch.where(_row_mask(rows, value), new, value)
+            merged[key] = torch.where(_row_mask(rows, value) != 0.0, new, value)
         return obs, merged
 
     def _with_masks(self, info: dict, mask: torch.Tensor) -> dict:
@@ -473,19 +499,19 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                 # The sub-envs that ended at the previous step start their next episode now (drawn
                 # after this period's random kicks, as the numpy engine draws them).
                 self._reset_rows(pending_host, {}, pending)
-                packed, obs, reward, terminated, truncated, done, info = self._reset_step(
-                    self._state, self._params, a, self._obs, random_kicks, pending)
+                packed, obs, reward, flags, info = self._reset_step(
+                    self._state, self._params, a, self._obs, random_kicks, pending.to(self.dtype))
             else:
-                packed, obs, reward, terminated, truncated, done, info = self._kernel(
-                    self._state, self._params, a, self._obs, random_kicks)
+                packed, obs, reward, flags, info = self._kernel(self._state, self._params, a, self._obs, random_kicks)
             self._state, self._leaves = packed, None
+            terminated, truncated, done = (flags != 0.0).unbind(0)
             final = None
             if mode != AutoresetMode.SAME_STEP:
                 self._needs_reset = done
             elif bool(done.any()):
                 final = (obs, self._with_masks(self._materialize(info), done), done)
                 self._reset_rows(done.cpu().numpy(), {}, done)
-                obs, info = self._refresh(self._state, self._params, done, obs, info)
+                obs, info = self._refresh(self._state, self._params, flags[2], obs, info)
         info = self._with_masks(self._materialize(info), self._all_rows)
         if final is not None:
             info.update(final_obs=final[0], _final_obs=final[2], final_info=final[1], _final_info=final[2])
@@ -497,7 +523,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         that inductor vectorises the step."""
         n = self.num_envs
         host = None
-        if not isinstance(actions, torch.Tensor):
+        if type(actions) is np.ndarray and actions.dtype in _HOST_ACTION_DTYPES:
+            host = actions  # checked below (shape, finite)
+        elif not isinstance(actions, torch.Tensor):
             host = _validate.real_array(actions, "actions")  # float64, finite
         elif actions.device.type == "cpu" and not actions.requires_grad:
             host = actions.numpy()
