@@ -29,6 +29,8 @@ from .functional import EpisodeParams, EpisodeState, StepResult
 from .vector_env import parse_autoreset_mode
 
 _HOST_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))  # taken as they are (no validating copy)
+_PARAMETER_KEYS = ("load_mass", "attitude_gain")  # info keys that are EpisodeParams fields
+_EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _info_values)
 
 __all__ = ["TorchSlungLoadVectorEnv", "NumpyView"]
 
@@ -546,7 +548,10 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     def _info_values(self, result: StepResult, params: EpisodeParams) -> dict[str, Any]:
         """Info values as (N,) or (N, k) tensors; values that are Python numbers for this config
         (constants such as the alive bonus) stay numbers, so that a compiled step does not write
-        them out every step: :meth:`_materialize` turns them into cached read-only rows."""
+        them out every step: :meth:`_materialize` turns them into cached read-only rows. Values
+        that are episode parameters themselves (the load mass, the attitude gain) are
+        ``_EPISODE_PARAMETER``, filled in by :meth:`_materialize` (a compiled step that returned
+        its own input would rebuild it as a view on every call)."""
         n = self.num_envs
 
         def row(value: Any, dtype: Any) -> torch.Tensor:
@@ -558,7 +563,10 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                                       functional.info_values(self._cfg, params, result, self.ops)):
             dtype = torch.int64 if kind == "i" else self.dtype
             parts = value if kind == "v" else (value,)
-            if not any(isinstance(c, torch.Tensor) for c in parts):
+            if key in _PARAMETER_KEYS and value is getattr(params, key) and value.dtype == dtype \
+                    and value.shape == (n,):
+                info[key] = _EPISODE_PARAMETER
+            elif not any(isinstance(c, torch.Tensor) for c in parts):
                 info[key] = tuple(int(c) if kind == "i" else float(c) for c in parts) if kind == "v" \
                     else (int(value) if kind == "i" else float(value))
             else:
@@ -566,9 +574,10 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         return info
 
     def _materialize(self, info: dict[str, Any]) -> dict[str, torch.Tensor]:
-        """`info` with its constant entries as cached expanded (stride-0, read-only) rows."""
-        return {key: value if isinstance(value, torch.Tensor) else self._constant_row(key, value)
-                for key, value in info.items()}
+        """`info` with its constant entries as cached expanded (stride-0, read-only) rows, and
+        the current episode parameters in place of ``_EPISODE_PARAMETER``."""
+        return {key: value if isinstance(value, torch.Tensor) else getattr(self._params, key)
+                if value is _EPISODE_PARAMETER else self._constant_row(key, value) for key, value in info.items()}
 
     def _constant_row(self, key: str, value: Any) -> torch.Tensor:
         cache_key = (key, value)
