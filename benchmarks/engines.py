@@ -7,9 +7,9 @@ compiled, in one run on one machine.
 
 Uniform random actions in [−1, 1]³ (episodes end every few dozen steps, so autoresets are part
 of every measurement), float64 physics, 0.02 s period, 3 substeps, with and without the attitude
-lag. Each figure is the best of ``--repeats`` timed blocks of env-steps/s. Compile times: "cold"
-compiles into an empty inductor cache in a fresh process; "warm" is a second fresh process on
-the same cache.
+lag. Each figure is the best of ``--repeats`` timed blocks of env-steps/s, the engines' blocks
+interleaved. Compile times: "cold" compiles into an empty inductor cache in a fresh process;
+"warm" is a second fresh process on the same cache.
 """
 
 from __future__ import annotations
@@ -34,21 +34,25 @@ def _actions(n: int, count: int = 8) -> list[np.ndarray]:
     return [rng.uniform(-1.0, 1.0, (n, 3)) for _ in range(count)]
 
 
-def _time_env(env, actions, seconds: float, repeats: int) -> float:
-    env.reset(seed=0)
-    for a in actions[:3]:
-        env.step(a)
-    best = 0.0
-    n = env.num_envs
+def _time_envs(cases: dict, seconds: float, repeats: int) -> dict:
+    """Best env-steps/s of each ``name: (env, actions)``, the timed blocks interleaved across the
+    envs (one block of each per repeat), so that a machine whose speed drifts within the run
+    slows every engine alike."""
+    for env, actions in cases.values():
+        env.reset(seed=0)
+        for a in actions[:3]:
+            env.step(a)
+    best = dict.fromkeys(cases, 0.0)
     for _ in range(repeats):
-        steps, start = 0, time.perf_counter()
-        while True:
-            env.step(actions[steps % len(actions)])
-            steps += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= seconds and steps >= 3:
-                break
-        best = max(best, n * steps / elapsed)
+        for name, (env, actions) in cases.items():
+            steps, start = 0, time.perf_counter()
+            while True:
+                env.step(actions[steps % len(actions)])
+                steps += 1
+                elapsed = time.perf_counter() - start
+                if elapsed >= seconds and steps >= 3:
+                    break
+            best[name] = max(best[name], env.num_envs * steps / elapsed)
     return best
 
 
@@ -67,14 +71,15 @@ def measure(sizes, threads, device: str, seconds: float, repeats: int, engines) 
             for thread_count in threads:
                 torch.set_num_threads(thread_count)
                 row = {"N": n, "lag": lag, "threads": thread_count, "device": device}
+                cases = {}
                 if "numpy" in engines and device == "cpu":
-                    row["numpy"] = _time_env(SlungLoadVectorEnv(n, **kwargs), np_actions, seconds, repeats)
+                    cases["numpy"] = (SlungLoadVectorEnv(n, **kwargs), np_actions)
                 if "eager" in engines:
-                    row["torch_eager"] = _time_env(TorchSlungLoadVectorEnv(n, device=device, **kwargs), t_actions,
-                                                   seconds, repeats)
+                    cases["torch_eager"] = (TorchSlungLoadVectorEnv(n, device=device, **kwargs), t_actions)
                 if "compiled" in engines:
-                    env = TorchSlungLoadVectorEnv(n, device=device, compile=True, **kwargs)
-                    row["torch_compiled"] = _time_env(env, t_actions, seconds, repeats)
+                    cases["torch_compiled"] = (TorchSlungLoadVectorEnv(n, device=device, compile=True, **kwargs),
+                                               t_actions)
+                row.update(_time_envs(cases, seconds, repeats))
                 for key in ("torch_eager", "torch_compiled"):
                     if key in row and "numpy" in row:
                         row[f"{key}_vs_numpy"] = row[key] / row["numpy"]
@@ -163,8 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--engines", nargs="+", default=["numpy", "eager", "compiled"],
                         choices=["numpy", "eager", "compiled"])
-    parser.add_argument("--seconds", type=float, default=1.0, help="length of one timed block")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seconds", type=float, default=0.25, help="length of one timed block")
+    parser.add_argument("--repeats", type=int, default=16,
+                        help="timed blocks per engine, interleaved (many short blocks: on a shared machine whose "
+                             "speed swings by 2x within seconds, each engine then meets its fast phases)")
     parser.add_argument("--no-compile-times", action="store_true")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "engines.json"))
     args = parser.parse_args(argv)

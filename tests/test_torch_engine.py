@@ -162,6 +162,29 @@ def test_rollouts_are_graph_free_unless_differentiable():
     assert obs.requires_grad and reward.requires_grad
 
 
+
+@pytest.mark.parametrize("compile", [False, True])
+def test_set_episode_params_survive_autoresets_of_other_rows(compile):
+    """Rows that do not reset keep the load mass set on them (the engine keeps its parameter
+    table between autoresets: a stale table would put back the previous draws); reset rows draw
+    from the range; the info reports the mass that the physics uses."""
+    n = 64
+    env = TorchSlungLoadVectorEnv(n, load_mass=(0.1, 0.3), compile=compile)
+    env.reset(seed=3)
+    set_mass = torch.full((n,), 0.5, dtype=torch.float64)  # outside the range: never drawn
+    env.set_episode_params(load_mass=set_mass)
+    rng = np.random.default_rng(3)
+    ever_reset = torch.zeros(n, dtype=torch.bool)
+    for _ in range(60):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1.0, 1.0, (n, 3)))
+        kept = ~ever_reset  # NEXT_STEP: a row that ended at an earlier step has reset by now
+        assert torch.equal(info["load_mass"][kept], set_mass[kept])
+        assert torch.equal(info["load_mass"], env.load_mass)
+        drawn = info["load_mass"][ever_reset]
+        assert bool(((drawn >= 0.1) & (drawn <= 0.3)).all())
+        ever_reset |= terminated | truncated
+    assert 0 < int(ever_reset.sum()) < n
+
 # --- gradients against central finite differences ------------------------------------------------
 
 H, N = 15, 3
