@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = [
     "MAX_POSITION", "MAX_SPEED", "MAX_FORCE", "MASS_RANGE", "CABLE_LENGTH_RANGE", "MAX_GRAVITY",
-    "MAX_WEIGHT", "MAX_RATE", "CONTROL_PERIOD_RANGE", "MAX_SUBSTEPS", "MAX_FPS",
+    "MAX_WEIGHT", "MAX_RATE", "CONTROL_PERIOD_RANGE", "MAX_SUBSTEPS", "MAX_FPS", "HOST_FLOAT_DTYPES",
     "number", "real_array", "vector3", "integer", "mapping", "UnknownOptionError",
 ]
 
@@ -28,6 +28,7 @@ MASS_RANGE = (1e-4, 1e4)  # [kg] quad and load masses
 CABLE_LENGTH_RANGE = (1e-3, 1e3)  # [m]
 MAX_GRAVITY = 1e3  # [m/s²]
 MAX_WEIGHT = 1e6  # reward weights and the alive bonus
+HOST_FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))  # actions taken as they are (no validating copy)
 MAX_RATE = 1e6  # [1/s] attitude gain, battery drain, Poisson kick rate
 CONTROL_PERIOD_RANGE = (1e-6, 10.0)  # [s]
 MAX_SUBSTEPS = 100_000

@@ -19,7 +19,7 @@ from .core import (
     observation_slices,
     split_observation,
 )
-from ._validate import real_array
+from ._validate import HOST_FLOAT_DTYPES, real_array
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 from . import functional
@@ -29,7 +29,6 @@ __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "spli
            "observation_slices"]
 
 _TRAIL_LENGTH = 250
-_FAST_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class SlungLoadEnv(ConfigAccessors, gym.Env):
@@ -341,7 +340,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        if type(action) is np.ndarray and action.shape == (3,) and action.dtype in _FAST_ACTION_DTYPES:
+        if type(action) is np.ndarray and action.shape == (3,) and action.dtype in HOST_FLOAT_DTYPES:
             a = action.tolist()  # fast path; float32 -> float is exact
         else:
             a = real_array(action, "action")  # float64; refuses bools, strings, complex, masked entries

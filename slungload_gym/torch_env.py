@@ -28,7 +28,6 @@ from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 from .vector_env import parse_autoreset_mode
 
-_HOST_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))  # taken as they are (no validating copy)
 _PARAMETER_KEYS = ("load_mass", "attitude_gain")  # info keys that are EpisodeParams fields
 _EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _info_values)
 
@@ -116,8 +115,6 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.obs_dtype = _torch_dtype(cfg.observation_dtype.type)
-        self._obs_low = torch.as_tensor(low.astype(np.float64), dtype=self.dtype, device=self.device)
-        self._obs_high = torch.as_tensor(high.astype(np.float64), dtype=self.dtype, device=self.device)
         self._obs_bounds = (low.astype(np.float64).tolist(), high.astype(np.float64).tolist())
         self._set_render_mode(render_mode, render_fps)
         self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
@@ -413,14 +410,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     def _assemble(self, components: tuple, finite: torch.Tensor | None = None, old_obs: torch.Tensor | None = None
                   ) -> torch.Tensor:
         """The (N, D) observation from its components, clamped to its Box bounds and cast; where
-        `finite` is False, `old_obs`'s row. Compiled, column by column: the step then writes the
-        observation in its main loop (no second pass, no mask stored); eager, in four whole-table
-        operations (the same values)."""
+        `finite` is False, `old_obs`'s row. Column by column, so that a compiled step writes the
+        observation in its main loop (no second pass, no mask stored)."""
         n = self.num_envs
-        if not self.compiled:
-            obs = torch.stack([torch.broadcast_to(c, (n,)) for c in components], dim=1)
-            obs = torch.minimum(torch.maximum(obs, self._obs_low), self._obs_high).to(self.obs_dtype)
-            return obs if finite is None else torch.where(finite[:, None], obs, old_obs)
         columns = []
         for i, (c, low, high) in enumerate(zip(components, *self._obs_bounds)):
             column = torch.clamp(torch.broadcast_to(c, (n,)), low, high).to(self.obs_dtype)
@@ -436,8 +428,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         same single evaluation.
 
         Row masks go in as 0/1 rows of the engine's dtype, and the flags (terminated, truncated,
-        done) come out as one (3, N) table of them, which :meth:`step` compares to bools: inductor's CPU code loads, stores and combines bool tensors element by
-        element (on AVX2 a bool output of N = 65536 took 0.9 ms, a float one 0.08 ms)."""
+        done) come out as one (3, N) table of them, which :meth:`step` compares to bools:
+        inductor's CPU code loads, stores and combines bool tensors element by element (on AVX2
+        a bool output of N = 65536 took 0.9 ms, a float one 0.08 ms)."""
         n = self.num_envs
         state = state._replace(x=tuple(state.x.unbind(0)))
         fresh = None if rows is None else rows != 0.0
@@ -525,7 +518,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         that inductor vectorises the step."""
         n = self.num_envs
         host = None
-        if type(actions) is np.ndarray and actions.dtype in _HOST_ACTION_DTYPES:
+        if type(actions) is np.ndarray and actions.dtype in _validate.HOST_FLOAT_DTYPES:
             host = actions  # checked below (shape, finite)
         elif not isinstance(actions, torch.Tensor):
             host = _validate.real_array(actions, "actions")  # float64, finite

@@ -162,7 +162,6 @@ def test_rollouts_are_graph_free_unless_differentiable():
     assert obs.requires_grad and reward.requires_grad
 
 
-
 @pytest.mark.parametrize("compile", [False, True])
 def test_set_episode_params_survive_autoresets_of_other_rows(compile):
     """Rows that do not reset keep the load mass set on them (the engine keeps its parameter
@@ -184,6 +183,7 @@ def test_set_episode_params_survive_autoresets_of_other_rows(compile):
         assert bool(((drawn >= 0.1) & (drawn <= 0.3)).all())
         ever_reset |= terminated | truncated
     assert 0 < int(ever_reset.sum()) < n
+
 
 # --- gradients against central finite differences ------------------------------------------------
 
