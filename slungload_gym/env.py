@@ -240,8 +240,6 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._renderer = None
         self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
         self._drawn_force: tuple[float, float, float] | None = None  # last commanded force, for render
-        self._info_spec = functional.info_spec(cfg)
-        self._info_converters = {"f": np.float64, "i": np.int64, "v": np.array}
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -333,9 +331,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         return obs, info
 
     def _info(self, result: StepResult) -> dict[str, Any]:
-        convert = self._info_converters
-        return {key: convert[kind](value) for (key, kind), value in
-                zip(self._info_spec, functional.info_values(self._cfg, self._params, result, FLOAT_OPS))}
+        return functional.info_values(self._cfg, self._params, result, FLOAT_OPS, np.float64, np.array, np.int64)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:

@@ -377,8 +377,9 @@ def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: An
     return (x, pointer) if taut is None else (x, pointer, taut_after)
 
 
-# The info keys, written once for every shell: (name, kind), kind "f" a float scalar, "i" an
-# integer scalar, "v" a float vector (a tuple of components). Hybrid-cable keys come last.
+# The info keys for every shell: (name, kind), kind "f" a float scalar, "i" an integer scalar,
+# "v" a float vector (a tuple of components). Hybrid-cable keys come last. info_values builds
+# the entries in this order (a dict display: the single env's hot path); a test checks both agree.
 INFO_SPEC = (("tension", "f"), ("cable_angles", "v"), ("load_mass", "f"), ("attitude_gain", "f"),
              ("thrust_efficiency", "f"), ("time", "f"), ("reference_position", "v"), ("reference_velocity", "v"),
              ("reward_alive", "f"), ("reward_position", "f"), ("reward_velocity", "f"), ("reward_swing", "f"),
@@ -391,16 +392,28 @@ def info_spec(config: Any) -> tuple[tuple[str, str], ...]:
     return INFO_SPEC + HYBRID_INFO_SPEC if config.hybrid else INFO_SPEC
 
 
-def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any) -> tuple:
-    """The info values in :func:`info_spec`'s order (floats or (N,) arrays; vectors as tuples of
-    components); the shells turn them into numpy scalars/arrays or tensors."""
+def _as_is(value: Any) -> Any:
+    return value
+
+
+def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any, scalar: Any = _as_is,
+                vector: Any = _as_is, integer: Any = _as_is) -> dict[str, Any]:
+    """The info entries, name -> value, with :func:`info_spec`'s names in its order (floats or
+    (N,) arrays; vectors as tuples of components). ``scalar``, ``vector`` and ``integer``
+    convert each value of kind "f", "v" and "i" as it is made (the single env passes numpy's
+    constructors); by default the values come as they are, for the vector shells to convert."""
     obs_c, terms = result.observation, result.reward_terms
     gain = params.attitude_gain
-    values = (result.tension, cable_angles(obs_c[6], obs_c[7], obs_c[8], ops), params.load_mass,
-              0.0 if gain is None else gain, result.thrust_efficiency, result.time, result.reference_position,
-              result.reference_velocity, config.alive_bonus, terms[0], terms[1], terms[2], terms[3],
-              result.termination)
+    info = {"tension": scalar(result.tension), "cable_angles": vector(cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)),
+            "load_mass": scalar(params.load_mass), "attitude_gain": scalar(0.0 if gain is None else gain),
+            "thrust_efficiency": scalar(result.thrust_efficiency), "time": scalar(result.time),
+            "reference_position": vector(result.reference_position),
+            "reference_velocity": vector(result.reference_velocity), "reward_alive": scalar(config.alive_bonus),
+            "reward_position": scalar(terms[0]), "reward_velocity": scalar(terms[1]), "reward_swing": scalar(terms[2]),
+            "reward_effort": scalar(terms[3]), "termination": integer(result.termination)}
     if config.hybrid:
-        values += (ops.where(result.cable_taut, 1, 0), result.slack_events, result.jerks,
-                   ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss))
-    return values
+        info["cable_taut"] = integer(ops.where(result.cable_taut, 1, 0))
+        info["slack_events"] = integer(result.slack_events)
+        info["jerks"] = integer(result.jerks)
+        info["jerk_energy_loss"] = scalar(ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss))
+    return info

@@ -552,8 +552,9 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                                       else value.to(dtype), (n,))
 
         info: dict[str, Any] = {}
-        for (key, kind), value in zip(functional.info_spec(self._cfg),
-                                      functional.info_values(self._cfg, params, result, self.ops)):
+        kinds = self._info_kinds
+        for key, value in functional.info_values(self._cfg, params, result, self.ops).items():
+            kind = kinds[key]
             dtype = torch.int64 if kind == "i" else self.dtype
             parts = value if kind == "v" else (value,)
             if key in _PARAMETER_KEYS and value is getattr(params, key) and value.dtype == dtype \

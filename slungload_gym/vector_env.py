@@ -114,6 +114,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._info_kinds = dict(functional.info_spec(cfg))
         self._state: EpisodeState | None = None
         self._params: EpisodeParams | None = None
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)  # ended, not yet reset (NEXT_STEP, DISABLED)
@@ -243,8 +244,9 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
 
     def _info(self, result: StepResult, params: EpisodeParams, n: int) -> dict[str, np.ndarray]:
         info = {}
-        for (key, kind), value in zip(functional.info_spec(self._cfg),
-                                      functional.info_values(self._cfg, params, result, ARRAY_OPS)):
+        kinds = self._info_kinds
+        for key, value in functional.info_values(self._cfg, params, result, ARRAY_OPS).items():
+            kind = kinds[key]
             array = join(value, (n,)) if kind == "v" else join([value], (n,))[:, 0]
             info[key] = array.astype(np.int64) if kind == "i" else array
         return info

@@ -183,6 +183,29 @@ def test_infos_are_numeric_numpy_values_in_both_envs():
     assert ended  # the final infos were checked too
 
 
+@pytest.mark.parametrize("options", [{}, {"cable_model": "hybrid"}], ids=["taut", "hybrid"])
+def test_info_entries_follow_info_spec_in_every_shell(options):
+    """The single env builds its info as a dict display (its hot path) and the vector env from
+    the same values: both must have info_spec's names, in its order, with its kinds."""
+    from slungload_gym import functional
+    from slungload_gym.core import EnvConfig
+
+    spec = functional.info_spec(EnvConfig.from_options(dict(options)))
+    env = gym.make(HOVER_ID, **options)
+    env.reset(seed=0)
+    *_, info = env.step(env.action_space.sample())
+    assert [(key, type(value)) for key, value in info.items()] == \
+        [(key, {"f": np.float64, "i": np.int64, "v": np.ndarray}[kind]) for key, kind in spec]
+    assert info["cable_angles"].shape == (2,) and info["reference_position"].shape == (3,)
+    venv = gym.make_vec(HOVER_ID, num_envs=2, vectorization_mode="vector_entry_point", **options)
+    venv.reset(seed=0)
+    *_, vinfo = venv.step(venv.action_space.sample())
+    assert [key for key in vinfo if not key.startswith("_")] == [key for key, _ in spec]
+    for key, kind in spec:
+        assert vinfo[key].dtype == (np.int64 if kind == "i" else np.float64), key
+        assert vinfo[key].shape == (2,) + np.shape(info[key]), key
+
+
 EXTREMES = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([0.0, -0.0, 5e-324, 1e-300, 1e-20, 1e-6, 1e3, 1e4, 1e6, 1e16, 1e39, 1e154, 1e300, 1.8e308,
