@@ -68,6 +68,7 @@ class InfoColumns:
         if not self.count:
             return
         index_array = np.asarray(indices, dtype=np.intp)
+        presence: dict[int, Any] = {}  # id(mask) -> its rows at indices (masks are often one shared array)
         for key, value in info.items():
             if key in skip or (key[:1] == "_" and key[1:] in info):
                 continue  # skipped, or a mask
@@ -79,10 +80,12 @@ class InfoColumns:
             mask = info.get("_" + key)
             present = None
             if mask is not None:
-                present = np.asarray(mask)[index_array].tolist()
-                if all(present):
-                    present = None
-                elif not any(present):
+                present = presence.get(id(mask), False)
+                if present is False:
+                    present = np.asarray(mask)[index_array].tolist()
+                    present = None if all(present) else () if not any(present) else present
+                    presence[id(mask)] = present
+                if present == ():
                     continue
             if isinstance(value, dict):
                 column: Sequence[Any] = InfoColumns(value, indices).rows()

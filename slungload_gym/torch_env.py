@@ -612,6 +612,19 @@ def _own_code(method: Any) -> Any:
     return types.MethodType(copy, method.__self__)
 
 
+def _numpy(tensor: torch.Tensor, memo: dict) -> np.ndarray:
+    """`tensor` as a numpy array, converted once per `memo` (a CPU tensor without a graph is
+    viewed directly: no detach, no copy); a stride-0 row comes out read-only."""
+    array = memo.get(id(tensor))
+    if array is None:
+        array = tensor.numpy() if tensor.is_cpu and not tensor.requires_grad else tensor.detach().cpu().numpy()
+        if 0 in array.strides:
+            array = array.view()
+            array.flags.writeable = False
+        memo[id(tensor)] = array
+    return array
+
+
 def _row_mask(rows: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
     """The (N,) row mask shaped to broadcast against an (N, ...) value."""
     return rows.reshape(rows.shape + (1,) * (value.dim() - 1))
@@ -631,16 +644,13 @@ class NumpyView(VectorWrapper):
         Stride-0 rows (the info's constants) come out read-only."""
         memo = {} if memo is None else memo
         if isinstance(value, torch.Tensor):
-            key = id(value)
-            if key not in memo:
-                array = value.detach().cpu().numpy()
-                if 0 in array.strides:
-                    array = array.view()
-                    array.flags.writeable = False
-                memo[key] = array
-            return memo[key]
+            return _numpy(value, memo)
         if isinstance(value, dict):
-            return {key: NumpyView._array(v, memo) for key, v in value.items()}
+            out = {}
+            for key, item in value.items():  # one level inline: an info dict is mostly tensors
+                out[key] = _numpy(item, memo) if isinstance(item, torch.Tensor) else \
+                    NumpyView._array(item, memo) if isinstance(item, dict) else item
+            return out
         return value
 
     def reset(self, *, seed: Any = None, options: Any = None):

@@ -319,7 +319,34 @@ def test_sb3_adapter_runs_on_the_compiled_torch_engine_like_on_numpy():
             ended += 1
             np.testing.assert_allclose(info_a[i]["terminal_observation"], info_b[i]["terminal_observation"],
                                        atol=TOL, rtol=0)
+            assert info_a[i].keys() == info_b[i].keys()
+            assert info_a[i]["termination"] == info_b[i]["termination"]
+            assert info_a[i]["TimeLimit.truncated"] == info_b[i]["TimeLimit.truncated"]
+            np.testing.assert_allclose(info_a[i]["reward_position"], info_b[i]["reward_position"], atol=TOL, rtol=0)
+        reset_a, reset_b = numpy_adapter.reset_infos, torch_adapter.reset_infos
+        assert [row.keys() for row in reset_a] == [row.keys() for row in reset_b]
+        np.testing.assert_allclose([row["tension"] for row in reset_a], [row["tension"] for row in reset_b],
+                                   atol=TOL, rtol=0)
     assert ended >= n
+
+
+def test_numpy_view_converts_graph_tensors_and_shares_masks():
+    """NumpyView: tensors with a graph are detached, each tensor is converted once (the `_key`
+    masks share one array) and the constant stride-0 rows are read-only."""
+    from slungload_gym.torch_env import NumpyView
+
+    env = NumpyView(gym.make_vec(HOVER_ID, num_envs=3, vectorization_mode="vector_entry_point", backend="torch",
+                                 differentiable=True, autoreset_mode="same_step"))
+    env.reset(seed=0)
+    actions = torch.zeros((3, 3), dtype=torch.float64, requires_grad=True)
+    assert env.env.step(actions)[1].requires_grad  # what NumpyView gets below has a graph
+    obs, reward, terminated, truncated, info = env.step(actions)
+    assert isinstance(obs, np.ndarray) and obs.shape == (3, 12) and reward.dtype == np.float64
+    assert all(isinstance(value, np.ndarray) for value in info.values())
+    assert info["_tension"] is info["_termination"]
+    assert not info["reward_alive"].flags.writeable
+    np.testing.assert_array_equal(info["reward_alive"], 1.0)
+    env.close()
 
 
 @pytest.mark.parametrize("attitude_gain", [None, 3.0])
