@@ -401,7 +401,8 @@ def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any
     """The info entries, name -> value, with :func:`info_spec`'s names in its order (floats or
     (N,) arrays; vectors as tuples of components). ``scalar``, ``vector`` and ``integer``
     convert each value of kind "f", "v" and "i" as it is made (the single env passes numpy's
-    constructors); by default the values come as they are, for the vector shells to convert."""
+    constructors, the numpy vector env its (N,) rows); by default the values come as they are
+    (the torch engine converts them by key)."""
     obs_c, terms = result.observation, result.reward_terms
     gain = params.attitude_gain
     info = {"tension": scalar(result.tension), "cable_angles": vector(cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)),

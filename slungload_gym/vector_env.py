@@ -114,7 +114,6 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
-        self._info_kinds = dict(functional.info_spec(cfg))
         self._state: EpisodeState | None = None
         self._params: EpisodeParams | None = None
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)  # ended, not yet reset (NEXT_STEP, DISABLED)
@@ -243,13 +242,11 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         return obs.astype(self._cfg.observation_dtype, copy=False)
 
     def _info(self, result: StepResult, params: EpisodeParams, n: int) -> dict[str, np.ndarray]:
-        info = {}
-        kinds = self._info_kinds
-        for key, value in functional.info_values(self._cfg, params, result, ARRAY_OPS).items():
-            kind = kinds[key]
-            array = join(value, (n,)) if kind == "v" else join([value], (n,))[:, 0]
-            info[key] = array.astype(np.int64) if kind == "i" else array
-        return info
+        def scalar(value: Any) -> np.ndarray:  # a float or an (N,) row -> (N,) float64
+            return join([value], (n,))[:, 0]
+
+        return functional.info_values(self._cfg, params, result, ARRAY_OPS, scalar, lambda value: join(value, (n,)),
+                                      lambda value: scalar(value).astype(np.int64))
 
     def _reset_info_template(self, idx: np.ndarray, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
         """Full-size info with the rows `idx` filled and Gymnasium's `_key` masks."""
