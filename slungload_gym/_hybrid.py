@@ -193,6 +193,7 @@ def _jerk(model, z, e, mu, ops):
     e·w_r < STICK_SPEED."""
     d, w = model.parts(z)
     length = _dot(d, d) ** 0.5
+    length = length + 0.0 * length  # NaN, not d = 0, where |d|² overflowed (see _kernel.from_cable_coordinates)
     n = [d[i] / length for i in range(3)]
     d = [model.L * n[i] for i in range(3)]
     w_r = ops.maximum(_dot(n, w), 0.0)
@@ -215,6 +216,7 @@ def _go_slack(model, z):
     """Taut → slack: project onto Ω_x (no radial velocity) at the event, |d| = L(1 − SLACK_INSET)."""
     d, w = model.parts(z)
     length = _dot(d, d) ** 0.5
+    length = length + 0.0 * length  # NaN, not d = 0, where |d|² overflowed (see _kernel.from_cable_coordinates)
     n = [d[i] / length for i in range(3)]
     radial = _dot(n, w)
     inside = model.L * (1.0 - SLACK_INSET)

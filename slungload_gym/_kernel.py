@@ -140,7 +140,10 @@ def from_cable_coordinates(c, cv, d, w, r, M, m, L, project):
     dx, dy, dz = d
     wx, wy, wz = w
     if project:
-        inv_length = 1.0 / (dx * dx + dy * dy + dz * dz) ** 0.5
+        # + 0·|d|²: a blown-up step whose |d|² overflows would otherwise rescale d to exactly 0,
+        # a finite state off Ω_x (P = p); the NaN makes the finite guard end it as non_finite.
+        squared_length = dx * dx + dy * dy + dz * dz
+        inv_length = 1.0 / squared_length ** 0.5 + 0.0 * squared_length
         nx, ny, nz = dx * inv_length, dy * inv_length, dz * inv_length
         radial = wx * nx + wy * ny + wz * nz
         wx, wy, wz = wx - radial * nx, wy - radial * ny, wz - radial * nz
@@ -156,7 +159,8 @@ def from_cable_coordinates(c, cv, d, w, r, M, m, L, project):
     if r is not None:
         rx, ry, rz = r
         if project:
-            inv_norm = 1.0 / (rx * rx + ry * ry + rz * rz) ** 0.5
+            squared_norm = rx * rx + ry * ry + rz * rz
+            inv_norm = 1.0 / squared_norm ** 0.5 + 0.0 * squared_norm  # NaN on overflow, as above
             rx, ry, rz = rx * inv_norm, ry * inv_norm, rz * inv_norm
         out = out + (rx, ry, rz)
     return out

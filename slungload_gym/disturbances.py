@@ -111,14 +111,23 @@ class Disturbances:
         """Probability of a random kick in one control period of dt seconds."""
         return -math.expm1(-self.random_impulse_rate * dt)
 
-    def sample_random_kicks(self, rng: np.random.Generator, n: int, dt: float
+    def sample_random_kicks(self, rng: np.random.Generator, n: int, dt: float, rows: np.ndarray | None = None
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Draws for one control period of n environments: (kicked (n,), load Δv (n,3), quad Δv (n,3)).
 
-        Returns None when the rate is 0 (no random numbers are drawn then).
+        With ``rows`` (an (n,) bool mask) only those environments draw, in order, and the others
+        get no kick: the sub-envs that start a new episode in this call do not step, so they
+        draw nothing, as the single env draws nothing in ``reset()``. Returns None when the rate
+        is 0 (no random numbers are drawn then).
         """
         if self.random_impulse_rate == 0.0:
             return None
+        if rows is not None:
+            kicked, load_dv, quad_dv = np.zeros(n, dtype=bool), np.zeros((n, 3)), np.zeros((n, 3))
+            active = np.flatnonzero(rows)
+            if active.size:
+                kicked[active], load_dv[active], quad_dv[active] = self.sample_random_kicks(rng, active.size, dt)
+            return kicked, load_dv, quad_dv
         kicked = rng.random(n) < self.random_kick_probability(dt)
         on_load = rng.random(n) < 0.5
         dv = rng.normal(0.0, self.random_impulse_scale, size=(n, 3))

@@ -219,8 +219,8 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         f = config.quad_force
         delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
     tension = tension_components(x, delivered, config.load_force, M, m, L)[3]  # (6), E1
-    if hybrid is not None and taut is not True:
-        tension = ops.where(taut, ops.maximum(tension, 0.0), 0.0)  # a slack cable carries nothing
+    if hybrid is not None:  # a cable cannot push; a slack one carries nothing
+        tension = ops.where(taut, ops.maximum(tension, 0.0), 0.0)
 
     ep2 = epx * epx + epy * epy + epz * epz
     ev2 = evx * evx + evy * evy + evz * evz

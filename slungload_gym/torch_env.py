@@ -484,16 +484,19 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if mode == AutoresetMode.DISABLED and any_pending:
             raise RuntimeError(f"sub-env(s) {torch.nonzero(pending).flatten().tolist()} ended and autoreset is "
                                "DISABLED: call reset(options={'reset_mask': mask}) before stepping them again")
-        random_kicks = None
-        if self._has_random_kicks:
-            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, n, cfg.dt)
-            random_kicks = (self._tensor(kicked, torch.bool), tuple(self._tensor(c) for c in load_dv.T),
-                            tuple(self._tensor(c) for c in quad_dv.T))
+        resetting = mode == AutoresetMode.NEXT_STEP and any_pending
         with self._grad_context():
-            if mode == AutoresetMode.NEXT_STEP and any_pending:
-                # The sub-envs that ended at the previous step start their next episode now (drawn
-                # after this period's random kicks, as the numpy engine draws them).
+            if resetting:
+                # The sub-envs that ended at the previous step start their next episode now, drawn
+                # before this period's kicks (the single env's order; the numpy engine's too).
                 self._reset_rows(pending_host, {}, pending)
+            random_kicks = None
+            if self._has_random_kicks:
+                kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(
+                    self.np_random, n, cfg.dt, ~pending_host if resetting else None)
+                random_kicks = (self._tensor(kicked, torch.bool), tuple(self._tensor(c) for c in load_dv.T),
+                                tuple(self._tensor(c) for c in quad_dv.T))
+            if resetting:
                 packed, obs, reward, flags, info = self._reset_step(
                     self._state, self._params, a, self._obs, random_kicks, pending.to(self.dtype))
             else:

@@ -296,12 +296,20 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         if mode == AutoresetMode.DISABLED and pending.any():
             raise RuntimeError(f"sub-env(s) {np.flatnonzero(pending).tolist()} ended and autoreset is DISABLED: "
                                "call reset(options={'reset_mask': mask}) before stepping them again")
+        fresh = None
+        if mode == AutoresetMode.NEXT_STEP and pending.any():
+            # The sub-envs that ended at the previous step start their next episode now, drawn
+            # before this period's kicks (the single env's order: reset(), then step()); they keep
+            # their fresh state in the step and report its first observation.
+            self._reset_rows(np.flatnonzero(pending), {})
+            fresh = pending
         random_kicks = None
         if self._has_random_kicks:
-            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, n, cfg.dt)
+            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(
+                self.np_random, n, cfg.dt, None if fresh is None else ~fresh)
             random_kicks = (kicked, tuple(load_dv.T), tuple(quad_dv.T))
         old_obs = self._obs
-        self._state, result = functional.step(cfg, self._state, self._params, a, ARRAY_OPS, random_kicks)
+        self._state, result = functional.step(cfg, self._state, self._params, a, ARRAY_OPS, random_kicks, fresh)
         finite = result.finite
         obs = self._assemble(result.observation, n)
         if not finite.all():
@@ -316,18 +324,11 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         done = terminated | truncated
         for key in list(info):
             info[f"_{key}"] = np.ones(n, dtype=bool)
-        if mode == AutoresetMode.NEXT_STEP and pending.any():
-            # The sub-envs that ended at the previous step start their next episode now.
-            idx = np.flatnonzero(pending)
-            self._reset_rows(idx, {})
-            reset_obs, reset_info = self._observe_rows(idx)
-            obs[idx] = reset_obs
-            for key, value in reset_info.items():
-                info[key][idx] = value
-            reward[idx] = 0.0
-            terminated[idx] = False
-            truncated[idx] = False
-            done[idx] = False
+        if fresh is not None:
+            reward[fresh] = 0.0
+            terminated[fresh] = False
+            truncated[fresh] = False
+            done[fresh] = False
         if mode != AutoresetMode.SAME_STEP:
             self._needs_reset = done.copy()
         elif done.any():

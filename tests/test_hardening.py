@@ -1,0 +1,120 @@
+"""Regression tests for the hardening defects of issue 24 (each failed on main 8b62a9b)."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv, TERMINATION_CODES
+from slungload_gym._kernel import project_components
+
+
+# -- 1. A blown-up step must end as non_finite, never crash or leave P = p --------------------------
+def test_projection_of_an_overflowing_cable_vector_is_nan_not_a_collapsed_cable():
+    # |d|² overflows (|d| ~ 1e200): rescaling by 1/|d| = 0 used to give d = 0 exactly, finite and
+    # off Ω_x (P = p), which crashed the next kick with ZeroDivisionError.
+    s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1e200, 0.0, 3e200, 0.0, 0.0, 0.0)
+    out = project_components(s, 1.5, 0.1, 1.0)
+    assert not np.isfinite(out[6:9]).all()
+    # ... while an ordinary state is projected onto |P − p| = L as before.
+    s = (0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.3, 0.0, 0.9, 0.0, 0.0, 0.2)
+    out = np.array(project_components(s, 1.5, 0.1, 1.0))
+    assert np.linalg.norm(out[6:9] - out[0:3]) == pytest.approx(1.0, abs=1e-15)
+    assert np.dot(out[9:12] - out[3:6], out[6:9] - out[0:3]) == pytest.approx(0.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("cable_model", ["taut", "hybrid"])
+@pytest.mark.parametrize("seed", [8, 23, 28, 29])
+def test_coarse_control_period_with_random_kicks_never_crashes(seed, cable_model):
+    env = SlungLoadEnv(control_period=1.0, random_impulse_rate=1.0, cable_model=cable_model)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    codes = set()
+    for _ in range(60):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert np.isfinite(obs).all() and np.isfinite(reward) and np.isfinite(env.state).all()
+        length = np.linalg.norm(env.state[6:9] - env.state[0:3])
+        assert length > 0.5 * env.params.cable_length  # never a collapsed cable (P = p)
+        if terminated or truncated:
+            codes.add(int(info["termination"]))
+            env.reset()
+    assert codes  # a 1 s control period under random actions ends episodes
+
+
+def test_vector_and_single_env_agree_on_the_blown_up_step():
+    kwargs = dict(control_period=1.0, random_impulse_rate=1.0)
+    env, venv = SlungLoadEnv(**kwargs), SlungLoadVectorEnv(1, autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs)
+    env.reset(seed=28)
+    venv.reset(seed=28)
+    rng = np.random.default_rng(0)
+    pending = False
+    for _ in range(60):
+        action = rng.uniform(-1, 1, 3)
+        obs_v, _, te_v, tr_v, info_v = venv.step(action[None])
+        if pending:
+            obs_s, info_s = env.reset()
+            te_s = tr_s = False
+        else:
+            obs_s, _, te_s, tr_s, info_s = env.step(action)
+        assert (bool(te_v[0]), bool(tr_v[0])) == (te_s, tr_s)
+        assert info_v["termination"][0] == info_s["termination"]
+        np.testing.assert_allclose(obs_v[0], obs_s, rtol=0, atol=1e-9)
+        pending = te_s or tr_s
+
+
+# -- 2. A hybrid cable cannot push: the reported tension is ≥ 0 in every shell -----------------------
+def test_hybrid_reset_tension_is_never_negative_and_shells_agree():
+    state = np.array([0, 0, .5, 0, 0, 0, 0, 0, 1.4, 0, 0, 0], dtype=float)
+    for kwargs in (dict(wind_force=(0, 0, 3)), dict()):
+        env = SlungLoadEnv(cable_model="hybrid", **kwargs)
+        venv = SlungLoadVectorEnv(1, cable_model="hybrid", **kwargs)
+        _, info = env.reset(seed=0, options={"state": state})
+        _, info_v = venv.reset(seed=0, options={"state": state[None]})
+        assert info["tension"] >= 0.0
+        assert info["tension"] == info_v["tension"][0]
+    # The taut model reports (6) as it is (negative: the load is blown up against the cable).
+    _, info = SlungLoadEnv(wind_force=(0, 0, 3)).reset(seed=0, options={"state": state})
+    assert info["tension"] < 0.0
+
+
+# -- 4. N = 1 vector env = single env in NEXT_STEP with random kicks, across autoresets --------------
+def _single_vs_vector_with_kicks(make_vector, to_numpy):
+    kwargs = dict(random_impulse_rate=3.0, max_cable_angle=0.3)
+    env = SlungLoadEnv(**kwargs)
+    venv = make_vector(kwargs)
+    obs_s, _ = env.reset(seed=5)
+    obs_v, _ = venv.reset(seed=5)
+    np.testing.assert_array_equal(to_numpy(obs_v)[0], obs_s)
+    rng = np.random.default_rng(1)
+    pending, resets = False, 0
+    for _ in range(300):
+        action = rng.uniform(-1, 1, 3) * 0.6
+        obs_v, reward_v, te_v, tr_v, _ = venv.step(action[None])
+        if pending:
+            obs_s, _ = env.reset()
+            resets += 1
+            te_s = tr_s = False
+        else:
+            obs_s, _, te_s, tr_s, _ = env.step(action)
+        np.testing.assert_allclose(to_numpy(obs_v)[0], obs_s, rtol=0, atol=1e-9)
+        pending = te_s or tr_s
+    assert resets >= 3
+
+
+def test_one_sub_env_next_step_autoreset_draws_like_the_single_env_with_random_kicks():
+    _single_vs_vector_with_kicks(lambda kw: SlungLoadVectorEnv(1, autoreset_mode=AutoresetMode.NEXT_STEP, **kw),
+                                 np.asarray)
+
+
+def test_torch_one_sub_env_next_step_autoreset_draws_like_the_single_env_with_random_kicks():
+    torch = pytest.importorskip("torch")
+    from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+    _single_vs_vector_with_kicks(
+        lambda kw: TorchSlungLoadVectorEnv(1, autoreset_mode=AutoresetMode.NEXT_STEP, compile=False,
+                                           dtype=torch.float64, **kw),
+        lambda t: t.numpy())
