@@ -23,7 +23,7 @@ from .disturbances import Disturbances
 from ._kernel import join, project_components
 from ._validate import number as _number
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
-from .functional import TERMINATION_REASONS
+from .functional import MANIFOLD_TOLERANCE, TERMINATION_REASONS
 from ._hybrid import MIN_LENGTH_RATIO
 from ._ops import ARRAY_OPS
 from .tasks import Task, make_task
@@ -74,8 +74,6 @@ CABLE_MODELS = ("taut", "hybrid")
 
 REWARD_TERMS = ("alive", "position", "velocity", "swing", "effort")
 
-# Residual tolerance of a user-given state on Ω_x (2).
-MANIFOLD_TOLERANCE = 1e-9
 
 
 def controller_force(controller: PaperController, observation: Any, integral: Any) -> np.ndarray:
@@ -397,9 +395,10 @@ class EnvConfig:
         return (u - np.asarray(self.force_box.offset)) / np.asarray(self.force_box.scale)
 
     # -- reset-time work (batched numpy, n rows) -----------------------------------------------
-    def parse_options(self, options: Mapping[str, Any] | None, n: int, extra_keys: Sequence[str] = ()
-                      ) -> dict[str, np.ndarray]:
-        """Validate reset options for n environments; each value broadcast to n rows."""
+    def parse_options(self, options: Mapping[str, Any] | None, n: int, extra_keys: Sequence[str] = (),
+                      tolerance: float = MANIFOLD_TOLERANCE) -> dict[str, np.ndarray]:
+        """Validate reset options for n environments; each value broadcast to n rows (a state on
+        Ω_x within `tolerance`, the engine dtype's)."""
         options = _validate.mapping(options, "reset options")
         allowed = RESET_OPTION_KEYS + tuple(extra_keys)
         unknown = [key for key in options if key not in allowed]
@@ -428,7 +427,7 @@ class EnvConfig:
             if np.any(np.abs(out["target"]) > MAX_POSITION):
                 raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m, got {options['target']!r}")
         if options.get("state") is not None:
-            out["state"] = self.validate_state(options["state"], n)
+            out["state"] = self.validate_state(options["state"], n, tolerance)
         return out
 
     @staticmethod
@@ -440,10 +439,13 @@ class EnvConfig:
             raise ValueError(f"reset option {name} must have shape {shape} or {(n,) + shape}, got {arr.shape}")
         return np.array(arr)
 
-    def validate_state(self, state: Any, n: int) -> np.ndarray:
-        """A user-given physical state (dim,) or (n, dim) -> (n, state_dim), checked on Ω_x.
+    def validate_state(self, state: Any, n: int, tolerance: float = MANIFOLD_TOLERANCE) -> np.ndarray:
+        """A user-given physical state (dim,) or (n, dim) -> (n, state_dim), checked on Ω_x
+        within `tolerance` (:func:`~slungload_gym.functional.manifold_tolerance` of the engine's dtype).
 
-        With the attitude lag a 12-dimensional state gets r = e3 appended.
+        With the attitude lag a 12-dimensional state gets r = e3 appended. With the hybrid cable a
+        full-length cable may move radially: its bodies separate (it jerks at reset) or close (it
+        is slack), so only its length is checked.
         """
         x = real_array(state, "state")
         allowed = (12, 15) if self.lagged else (12,)
@@ -461,20 +463,20 @@ class EnvConfig:
         length = np.abs(residuals["cable_length"])
         if self.hybrid:
             # A slack cable (|P − p| < L) may have any relative velocity; a taut one lies on Ω_x.
-            slack = residuals["cable_length"] < -MANIFOLD_TOLERANCE
+            slack = residuals["cable_length"] < -tolerance
             length = np.where(slack, 0.0, length)
-            residuals = dict(residuals, cable_velocity=np.where(slack, 0.0, residuals["cable_velocity"]))
+            residuals = dict(residuals, cable_velocity=np.zeros(n))
             d = x[:, 6:9] - x[:, 0:3]
             if np.any(np.linalg.norm(d, axis=1) < MIN_LENGTH_RATIO * self.params.cable_length):
                 raise ValueError(f"state has |P - p| < {MIN_LENGTH_RATIO}·L: the load touches the quad")
-        if np.any(length > MANIFOLD_TOLERANCE):
+        if np.any(length > tolerance):
             raise ValueError(f"state violates the cable length constraint |P - p| = L = {self.params.cable_length} "
-                             f"(residual {length.max():.3g} m > {MANIFOLD_TOLERANCE})")
+                             f"(residual {length.max():.3g} m > {tolerance:.3g})")
         speed = np.abs(residuals["cable_velocity"])
-        if np.any(speed > MANIFOLD_TOLERANCE):
+        if np.any(speed > tolerance):
             raise ValueError(f"state violates the cable velocity constraint (P - p)ᵀ(V - v) = 0 "
-                             f"(residual {speed.max():.3g} m²/s > {MANIFOLD_TOLERANCE})")
-        if self.lagged and np.any(np.abs(residuals["thrust_direction_norm"]) > MANIFOLD_TOLERANCE):
+                             f"(residual {speed.max():.3g} m²/s > {tolerance:.3g})")
+        if self.lagged and np.any(np.abs(residuals["thrust_direction_norm"]) > tolerance):
             raise ValueError("state violates the thrust direction constraint |r| = 1")
         n_z = (x[:, 8] - x[:, 2]) / self.params.cable_length
         if self.hybrid:
@@ -483,13 +485,16 @@ class EnvConfig:
             raise ValueError("state has the load at or above the quad: n_z <= 0 is outside the angle chart (E2)")
         return x
 
-    def cable_taut(self, x: np.ndarray) -> np.ndarray | None:
-        """The hybrid cable's phase of states (n, dim): taut where |P − p| = L (within the
-        manifold tolerance), slack where shorter; None for the taut model."""
+    def cable_taut(self, x: np.ndarray, tolerance: float = MANIFOLD_TOLERANCE) -> np.ndarray | None:
+        """The hybrid cable's phase of states (n, dim): taut where |P − p| = L (within
+        `tolerance`) unless the bodies close ((P − p)ᵀ(V − v) < −tolerance: slack at once), slack
+        where shorter; None for the taut model."""
         if not self.hybrid:
             return None
-        length = np.linalg.norm(np.asarray(x)[:, 6:9] - np.asarray(x)[:, 0:3], axis=1)
-        return length >= self.params.cable_length - MANIFOLD_TOLERANCE
+        x = np.asarray(x)
+        d, w = x[:, 6:9] - x[:, 0:3], x[:, 9:12] - x[:, 3:6]
+        closing = np.sum(d * w, axis=1) < -tolerance
+        return (np.linalg.norm(d, axis=1) >= self.params.cable_length - tolerance) & ~closing
 
     def sample_episodes(self, rng: np.random.Generator, n: int, overrides: Mapping[str, np.ndarray]
                         ) -> dict[str, Any]:

@@ -309,9 +309,12 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         """Replace the physical state (validated like reset's "state" option); time and episode
         parameters are kept. Returns the new observation."""
         self._require_reset()
-        x = self._cfg.validate_state(state, 1)
-        taut = None if not self._cfg.hybrid else bool(self._cfg.cable_taut(x)[0])
-        self._state = self._state._replace(x=tuple(x[0].tolist()), cable_taut=taut)
+        checked = self._cfg.validate_state(state, 1)
+        x, taut = tuple(checked[0].tolist()), None
+        if self._cfg.hybrid:
+            x, taut = functional.release_boundary(self._cfg, self._params, x, bool(self._cfg.cable_taut(checked)[0]),
+                                                  FLOAT_OPS)
+        self._state = self._state._replace(x=x, cable_taut=taut)
         obs, _ = self._observe()
         return obs
 

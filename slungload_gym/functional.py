@@ -33,6 +33,9 @@ __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "Transition", "step", 
 # Termination codes: index into TERMINATION_REASONS (0 = not terminated). When several hold, the
 # first in the order non_finite, load_contact, out_of_chart, slack_cable, cable_angle,
 # position_error wins (load_contact, hybrid cable only, was added last and keeps the old codes).
+# Residual tolerance of a user-given float64 state on Ω_x (2) [m, m²/s]; see manifold_tolerance.
+MANIFOLD_TOLERANCE = 1e-9
+
 TERMINATION_REASONS = ("", "non_finite", "out_of_chart", "slack_cable", "cable_angle", "position_error",
                        "load_contact")
 NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION, LOAD_CONTACT = 1, 2, 3, 4, 5, 6
@@ -367,10 +370,46 @@ def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -
     return _evaluate(config, params, _at_rest(config, state, ops), ops)
 
 
+def manifold_tolerance(dtype: Any = None) -> float:
+    """The residual a state on Ω_x (2) may have in an engine of `dtype` [m, m²/s]:
+    MANIFOLD_TOLERANCE in float64, 1024 machine epsilons in a coarser dtype (float32: 1.2e-4)."""
+    if dtype is None or dtype == float:
+        return MANIFOLD_TOLERANCE
+    if type(dtype).__module__ == "torch":
+        import torch
+
+        eps = float(torch.finfo(dtype).eps)
+    else:
+        import numpy as np
+
+        eps = float(np.finfo(dtype).eps)
+    return max(MANIFOLD_TOLERANCE, 1024.0 * eps)
+
+
+def release_boundary(config: Any, params: EpisodeParams, x: tuple, taut: Any, ops: Any) -> tuple:
+    """A hybrid cable at full length whose bodies separate (d·w beyond the tolerance; a valid
+    reset state) jerks at once, as after a kick: (x, taut). One that the bodies close is slack
+    already (:meth:`~slungload_gym.core.EnvConfig.cable_taut`); states on Ω_x are left as they are."""
+    d = (x[6] - x[0], x[7] - x[1], x[8] - x[2])
+    w = (x[9] - x[3], x[10] - x[4], x[11] - x[5])
+    dtype = float if ops is FLOAT_OPS else x[0].dtype
+    separating = taut & (d[0] * w[0] + d[1] * w[1] + d[2] * w[2] > manifold_tolerance(dtype))
+    if ops is FLOAT_OPS and not separating:
+        return x, taut
+    jerked, jerked_taut, _, _, _ = relative_kick(x, separating, params.quad_mass, params.load_mass,
+                                                 params.cable_length, config.restitution, ops)
+    if ops is FLOAT_OPS:
+        return jerked, jerked_taut
+    return ops.restore(separating, jerked, x), ops.where(separating, jerked_taut, taut)
+
+
 def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: Any = None) -> tuple:
     """Scheduled impulses with time ≤ 0, applied at reset: (state, impulse pointer), plus the
-    cable phase with the hybrid cable (``taut``, the phase of x)."""
+    cable phase with the hybrid cable (``taut``, the phase of x; a separating full-length cable
+    jerks first, :func:`release_boundary`)."""
     zero = 0 if ops is FLOAT_OPS else ops.xp.zeros_like(x[0], dtype=ops.xp.int64)
+    if taut is not None:
+        x, taut = release_boundary(config, params, x, taut, ops)
     if not config.disturbances.impulses:
         return (x, zero) if taut is None else (x, zero, taut)
     x, pointer, taut_after, _, _, _ = _apply_kicks(config, params, x, 0.0 * x[0], zero, None, ops, taut)

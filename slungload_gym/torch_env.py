@@ -48,6 +48,16 @@ def _have_cpp_compiler() -> bool:
     return any(shutil.which(name) for name in ("c++", "g++", "clang++"))
 
 
+def _detached(value: Any) -> Any:
+    """`value` with every tensor in it (through tuples and named tuples) detached from its graph."""
+    if isinstance(value, torch.Tensor):
+        return value.detach()
+    if isinstance(value, tuple):
+        items = [_detached(item) for item in value]
+        return type(value)(*items) if hasattr(value, "_fields") else tuple(items)
+    return value
+
+
 class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     """N sub-environments as ``(N,)`` torch tensors, stepped by the package's one pure step.
 
@@ -120,6 +130,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self.ops = torch_ops(self.device, self.dtype)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._tolerance = functional.manifold_tolerance(self.dtype)  # a given state's residual on Ω_x
         # The physical state lives in one (D, N) table, held packed as self._state.x (a reset
         # writes its rows in one scatter, a compiled step takes one tensor); episode_state and
         # the functional calls here see it as a tuple of rows.
@@ -134,6 +145,11 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._mask_keys = tuple(f"_{key}" for key in self._info_kinds)
         self._constant_rows: dict[tuple, torch.Tensor] = {}
         self._all_rows = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        self._bind_kernels(compile)
+
+    def _bind_kernels(self, compile: bool) -> None:
+        """The step, refresh and reset-step kernels: this class's methods, or compiled (once)."""
+        cfg = self._cfg
         self.compiled = False
         self._kernel, self._refresh, self._reset_step = self._step_kernel, self._refresh_kernel, self._step_reset_kernel
         if compile and cfg.hybrid:
@@ -151,6 +167,26 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                 self._refresh = torch.compile(_own_code(self._refresh_kernel), dynamic=False, options=options)
                 self._reset_step = torch.compile(_own_code(self._step_reset_kernel), dynamic=False, options=options)
                 self.compiled = True
+
+    # -- copies: pickle and deepcopy rebuild the ops namespace and the kernels -------------------------
+    _UNPICKLED = ("ops", "_kernel", "_refresh", "_reset_step", "_renderer")
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = {key: value for key, value in self.__dict__.items() if key not in self._UNPICKLED}
+        for key, value in state.items():  # a differentiable env's graph does not travel: its values do
+            if isinstance(value, torch.Tensor) and value.grad_fn is not None:
+                state[key] = value.detach()
+        state["_state"] = _detached(state.get("_state"))
+        state["_params"] = _detached(state.get("_params"))
+        state["_param_table"] = _detached(state.get("_param_table"))
+        state["_leaves"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.ops = torch_ops(self.device, self.dtype)
+        self._renderer = None
+        self._bind_kernels(state["compiled"])
 
     # -- conversion ------------------------------------------------------------------------------
     def _tensor(self, value: Any, dtype: Any = None) -> torch.Tensor:
@@ -279,7 +315,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         state_tensor = options.get("state")
         if isinstance(state_tensor, torch.Tensor):
             options["state"] = state_tensor.detach().cpu().numpy()  # validated on the host
-        overrides = cfg.parse_options(options, n)
+        overrides = cfg.parse_options(options, n, tolerance=self._tolerance)
         with self._grad_context():
             if self._state is None:
                 self._allocate()
@@ -370,8 +406,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         pointer, taut = state.impulse_pointer, state.cable_taut
         if cfg.hybrid:
             taut = taut.clone()
-            taut[idx] = torch.as_tensor(cfg.cable_taut(episode["state"]), device=self.device)
-        if cfg.disturbances.impulses:
+            taut[idx] = torch.as_tensor(cfg.cable_taut(episode["state"], self._tolerance), device=self.device)
+        if cfg.disturbances.impulses or cfg.hybrid:  # the hybrid cable: a separating full-length cable jerks
             kicked = functional.reset_kicks(cfg, self._params, tuple(table.unbind(0)), self.ops, taut)
             table = torch.where(keep[None, :], torch.stack(kicked[0]), table)
             pointer = torch.where(keep, kicked[1], pointer)
@@ -393,15 +429,20 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         tensor itself is used (its graph kept in differentiable mode). Returns the observations."""
         self._require_reset()
         host = state.detach().cpu().numpy() if isinstance(state, torch.Tensor) else state
-        checked = self._cfg.validate_state(host, self.num_envs)
+        checked = self._cfg.validate_state(host, self.num_envs, self._tolerance)
         with self._grad_context():
             if isinstance(state, torch.Tensor) and state.shape[-1] == self._cfg.state_dim:
                 x = torch.broadcast_to(state.to(self.device, self.dtype), (self.num_envs, self._cfg.state_dim))
             else:
                 x = self._tensor(checked)
-            taut = self._cfg.cable_taut(checked)
-            self._set_table(x.t().contiguous(),  # a copy (differentiable): the caller's tensor is never written
-                            cable_taut=None if taut is None else torch.as_tensor(taut, device=self.device))
+            taut = self._cfg.cable_taut(checked, self._tolerance)
+            table = x.t().contiguous()  # a copy (differentiable): the caller's tensor is never written
+            if taut is not None:
+                taut = torch.as_tensor(taut, device=self.device)
+                released, taut = functional.release_boundary(self._cfg, self._params, tuple(table.unbind(0)), taut,
+                                                             self.ops)
+                table = torch.stack(released)
+            self._set_table(table, cable_taut=taut)
             result = functional.observe(self._cfg, self._rows_state(), self._params, self.ops)
             self._obs = self._assemble(result.observation)
         return self._obs

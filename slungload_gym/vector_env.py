@@ -265,8 +265,11 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         option); times and episode parameters are kept. Returns the observations."""
         self._require_reset()
         x = self._cfg.validate_state(state, self.num_envs)
-        self._state = self._state._replace(x=tuple(np.ascontiguousarray(c) for c in x.T),
-                                           cable_taut=self._cfg.cable_taut(x))
+        taut = self._cfg.cable_taut(x)
+        x = tuple(np.ascontiguousarray(c) for c in x.T)
+        if taut is not None:
+            x, taut = functional.release_boundary(self._cfg, self._params, x, taut, ARRAY_OPS)
+        self._state = self._state._replace(x=x, cable_taut=taut)
         idx = np.arange(self.num_envs)
         self._obs[:] = self._observe_rows(idx)[0]
         return self._obs.copy()

@@ -118,3 +118,109 @@ def test_torch_one_sub_env_next_step_autoreset_draws_like_the_single_env_with_ra
         lambda kw: TorchSlungLoadVectorEnv(1, autoreset_mode=AutoresetMode.NEXT_STEP, compile=False,
                                            dtype=torch.float64, **kw),
         lambda t: t.numpy())
+
+
+# -- 5. The torch engine pickles and deep-copies mid-episode, bitwise ---------------------------------
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_torch_engine_copies_mid_episode_bitwise(how):
+    torch = pytest.importorskip("torch")
+    from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+    env = TorchSlungLoadVectorEnv(3, compile=False, dtype=torch.float64, random_impulse_rate=2.0)
+    env.reset(seed=4)
+    actions = torch.linspace(-0.5, 0.5, 9, dtype=torch.float32).reshape(3, 3)
+    for _ in range(5):
+        env.step(actions)
+    twin = pickle.loads(pickle.dumps(env)) if how == "pickle" else copy.deepcopy(env)
+    for _ in range(40):  # the random kicks and the autoresets continue identically
+        a, b = env.step(actions), twin.step(actions)
+        for x, y in zip(a[:4], b[:4]):
+            assert torch.equal(x, y)
+    assert torch.equal(env.state, twin.state)
+
+
+# -- 6. A float32 torch engine accepts its own state ----------------------------------------------
+@pytest.mark.parametrize("cable_model", ["taut"])  # the hybrid cable needs float64
+def test_float32_torch_engine_accepts_its_own_state(cable_model):
+    torch = pytest.importorskip("torch")
+    from slungload_gym.functional import manifold_tolerance
+    from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+    env = TorchSlungLoadVectorEnv(4, compile=False, dtype=torch.float32, cable_model=cable_model)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(torch.full((4, 3), 0.1))
+    state = env.state.clone()
+    env.reset(options={"state": state})  # refused with a 1e-9 tolerance (residual 4-6e-8)
+    assert torch.equal(env.state, state)
+    env.set_state(state)
+    # The tolerance follows the dtype: float64 keeps 1e-9, float32 is 1024 epsilons.
+    assert manifold_tolerance(torch.float64) == manifold_tolerance(np.float64) == 1e-9
+    assert manifold_tolerance(torch.float32) == pytest.approx(1024 * 2.0**-23)
+    # A state off Ω_x by more than that is still refused, naming the constraint.
+    off = state.double().clone()
+    off[:, 8] += 1e-3
+    with pytest.raises(ValueError, match="cable length"):
+        env.reset(options={"state": off})
+
+
+# -- 8. The hybrid cable accepts a full-length cable moving radially: it slackens or jerks ------------
+def _boundary_state(radial_speed, cable_length):
+    # load at rest at the origin, quad straight above at |P − p| = L, relative velocity radial.
+    return np.array([0, 0, 0, 0, 0, 0, 0, 0, cable_length, 0, 0, radial_speed], dtype=float)
+
+
+@pytest.mark.parametrize("shell", ["single", "vector", "torch"])
+@pytest.mark.parametrize("restitution", [0.0, 0.5])
+def test_hybrid_reset_on_the_sphere_with_radial_velocity(shell, restitution):
+    kwargs = dict(cable_model="hybrid", restitution=restitution)
+    if shell == "single":
+        env = SlungLoadEnv(**kwargs)
+    elif shell == "vector":
+        env = SlungLoadVectorEnv(1, **kwargs)
+    else:
+        torch = pytest.importorskip("torch")
+        from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+        env = TorchSlungLoadVectorEnv(1, compile=False, dtype=torch.float64, **kwargs)
+    M, m, L = env.params.quad_mass, env.params.load_mass, env.params.cable_length
+
+    def reset(state):
+        _, info = env.reset(seed=0, options={"state": state if shell == "single" else state[None]})
+        x = np.asarray(env.state, dtype=float).reshape(-1)
+        return x, int(np.asarray(info["cable_taut"]).reshape(-1)[0])
+
+    # Inward: the bodies close, the cable is slack at once and the state is kept as given.
+    inward = _boundary_state(-1.0, L)
+    x, taut = reset(inward)
+    assert taut == 0
+    np.testing.assert_array_equal(x, inward)
+    # Outward: a jerk at t = 0 (restitution e): momentum kept, radial relative speed -e·w_r.
+    outward = _boundary_state(1.0, L)
+    x, taut = reset(outward)
+    momentum = lambda s: m * s[3:6] + M * s[9:12]
+    np.testing.assert_allclose(momentum(x), momentum(outward), rtol=0, atol=1e-12)
+    assert np.linalg.norm(x[6:9] - x[0:3]) == pytest.approx(L, abs=1e-12)
+    radial = np.dot(x[9:12] - x[3:6], (x[6:9] - x[0:3]) / L)
+    assert radial == pytest.approx(-restitution * 1.0, abs=1e-12)
+    assert taut == (1 if restitution == 0.0 else 0)  # a rebound leaves the cable slack
+    # ... while a length violation is still refused.
+    with pytest.raises(ValueError, match="cable length"):
+        reset(_boundary_state(1.0, 1.01 * L))
+
+
+def test_hybrid_inward_boundary_start_is_free_flight():
+    # Slack from t = 0: over one period both bodies fly free (exact for constant accelerations).
+    env = SlungLoadEnv(cable_model="hybrid")
+    M, m, L, g = env.params.quad_mass, env.params.load_mass, env.params.cable_length, env.params.gravity
+    state = _boundary_state(-2.0, L)
+    env.reset(seed=0, options={"state": state})
+    force = np.array([0.0, 0.0, 0.5 * (M + m) * g])
+    _, _, terminated, _, info = env.step(env.action_from_force(force))
+    dt = env.unwrapped.config.dt if hasattr(env.unwrapped, "config") else env.dt
+    assert not terminated and info["cable_taut"] == 0
+    x = np.asarray(env.state)
+    np.testing.assert_allclose(x[0:3], state[0:3] + state[3:6] * dt - 0.5 * g * dt**2 * np.array([0, 0, 1]),
+                               rtol=0, atol=1e-12)
+    quad_acc = force / M - g * np.array([0, 0, 1])
+    np.testing.assert_allclose(x[6:9], state[6:9] + state[9:12] * dt + 0.5 * quad_acc * dt**2, rtol=0, atol=1e-12)
