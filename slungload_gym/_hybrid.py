@@ -41,7 +41,7 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 from ._kernel import (cable_inputs, cable_rk4_step, com_advance, from_cable_coordinates, fxbar_components,
-                      project_components, rk4_step, to_cable_coordinates)
+                      project_components, rk4_step, sqrt, to_cable_coordinates)
 
 __all__ = ["HybridPeriod", "advance_hybrid", "relative_kick", "STICK_SPEED", "TIME_TOLERANCE",
            "MAX_EVENTS_PER_SUBSTEP", "MIN_LENGTH_RATIO"]
@@ -147,7 +147,7 @@ class _StateModel:
             qx, qy, qz = qx + self.f_quad[0] / M, qy + self.f_quad[1] / M, qz + self.f_quad[2] / M
         if self.f_load is not None:
             qx, qy, qz = qx - self.f_load[0] / m, qy - self.f_load[1] / m, qz - self.f_load[2] / m
-        scale = self.gain / (ux * ux + uy * uy + uz * uz) ** 0.5
+        scale = self.gain / sqrt(ux * ux + uy * uy + uz * uz)
         rdx, rdy, rdz = scale * (ux - along * rx), scale * (uy - along * ry), scale * (uz - along * rz)
         along_dot = ux * rdx + uy * rdy + uz * rdz
         q_dot_d = ((along_dot * rx + along * rdx) * dx + (along_dot * ry + along * rdy) * dy
@@ -179,7 +179,7 @@ def _hermite_dip(G0, dG0, G1, dG1, h, margin, ops):
     b = 3.0 * (G1 - G0) - h * (2.0 * dG0 + dG1)
     a = 2.0 * (G0 - G1) + h * (dG0 + dG1)
     disc = b * b - 3.0 * a * slope0
-    den = b + ops.maximum(disc, 0.0) ** 0.5
+    den = b + sqrt(ops.maximum(disc, 0.0))
     ok = den > 0.0
     s = -slope0 / ops.where(ok, den, 1.0)  # the local minimum (−b + √disc)/(3a), written stably
     inside = ok & (disc > 0.0) & (s > 0.0) & (s < 1.0)
@@ -192,7 +192,7 @@ def _jerk(model, z, e, mu, ops):
     (z, rebounds, energy lost ½μ(1 − e²)w_r²); e is 0 (perfectly inelastic) where
     e·w_r < STICK_SPEED."""
     d, w = model.parts(z)
-    length = _dot(d, d) ** 0.5
+    length = sqrt(_dot(d, d))
     length = length + 0.0 * length  # NaN, not d = 0, where |d|² overflowed (see _kernel.from_cable_coordinates)
     n = [d[i] / length for i in range(3)]
     d = [model.L * n[i] for i in range(3)]
@@ -215,7 +215,7 @@ def _inset(model, z):
 def _go_slack(model, z):
     """Taut → slack: project onto Ω_x (no radial velocity) at the event, |d| = L(1 − SLACK_INSET)."""
     d, w = model.parts(z)
-    length = _dot(d, d) ** 0.5
+    length = sqrt(_dot(d, d))
     length = length + 0.0 * length  # NaN, not d = 0, where |d|² overflowed (see _kernel.from_cable_coordinates)
     n = [d[i] / length for i in range(3)]
     radial = _dot(n, w)
@@ -278,13 +278,16 @@ def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
         Ga, Gb = ops.maximum(G0, 0.0), G_end
         last_left = last_right = False
         for _ in range(MAX_ROOT_ITERATIONS):
-            if not ops.any(candidate & (b - a > TIME_TOLERANCE)):
+            # A row stops as soon as its own bracket is narrow enough, so its event time does not
+            # depend on the other rows of the batch (the engines agree bitwise).
+            open_rows = candidate & (b - a > TIME_TOLERANCE)
+            if not ops.any(open_rows):
                 break
             sigma = b - Gb * (b - a) / ops.where(Gb - Ga < 0.0, Gb - Ga, -1.0)
             sigma = ops.where((sigma > a) & (sigma < b), sigma, 0.5 * (a + b))
             G_sigma, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
-            left = candidate & (G_sigma > 0.0)
-            right = candidate & _not(G_sigma > 0.0)
+            left = open_rows & (G_sigma > 0.0)
+            right = open_rows & _not(G_sigma > 0.0)
             Ga = ops.where(right & last_right, 0.5 * Ga, Ga)
             Gb = ops.where(left & last_left, 0.5 * Gb, Gb)
             a, Ga = ops.where(left, sigma, a), ops.where(left, G_sigma, Ga)
@@ -411,7 +414,7 @@ def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad
         projected = project_components(z, M, m, L) if taut is not False else None
         free = None
         if taut is not True:
-            r_norm = _dot(z[12:15], z[12:15]) ** 0.5
+            r_norm = sqrt(_dot(z[12:15], z[12:15]))
             free = tuple(z[0:12]) + tuple(z[12 + i] / r_norm for i in range(3))
         events = tally.log or []
     else:

@@ -3,7 +3,7 @@ every engine shares.
 
 A state is a tuple of 12 (or 15) components, each a Python float, an ``(N,)`` numpy array or an
 ``(N,)`` torch tensor; forces are 3-tuples. Everything here is plain arithmetic (``+ - * /`` and
-``** 0.5``), so the same code runs on each. :mod:`slungload_gym.dynamics` is the public, batched
+``sqrt``), so the same code runs on each. :mod:`slungload_gym.dynamics` is the public, batched
 API over it; :mod:`slungload_gym.functional` steps it.
 
 Errata applied (``docs/ERRATA.md``): the tension (6) is ``T = m/(M+m)·(uᵀn + (M/L)·|V − v|²)``
@@ -12,13 +12,21 @@ Errata applied (``docs/ERRATA.md``): the tension (6) is ``T = m/(M+m)·(uᵀn + 
 
 from __future__ import annotations
 
+import math
 from typing import Any, Sequence
 
 import numpy as np
 
 from ._ops import namespace_of
 
-__all__ = ["cable_law", "tension_components", "fx_components", "fxbar_components", "rk4_step", "rk4_components",
+
+def sqrt(v):
+    """√v, correctly rounded on Python floats (math.sqrt: ``v ** 0.5`` is libm's pow, an ulp off
+    in a few values in 10⁴) and numpy arrays (``** 0.5`` is np.sqrt), so that the single env and
+    the numpy engine agree bitwise; ``v ** 0.5`` elsewhere (torch)."""
+    return math.sqrt(v) if type(v) is float else v ** 0.5
+
+__all__ = ["sqrt", "cable_law", "tension_components", "fx_components", "fxbar_components", "rk4_step", "rk4_components",
            "cable_inputs", "com_advance", "cable_rk4_step",
            "from_cable_coordinates", "to_cable_coordinates", "project_components", "advance_components",
            "split", "join"]
@@ -92,7 +100,7 @@ def fxbar_components(s, u, f_load, M, m, L, g, attitude_gain, f_quad=None, on=No
     if f_quad is not None:
         thrust = (thrust[0] + f_quad[0], thrust[1] + f_quad[1], thrust[2] + f_quad[2])
     derivs = fx_components(s, thrust, f_load, M, m, L, g, on)
-    gain_over_norm = attitude_gain / (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) ** 0.5
+    gain_over_norm = attitude_gain / sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
     # Π(r)u = u − (rᵀu) r
     return derivs + (
         gain_over_norm * (u[0] - along * rx),
@@ -143,7 +151,7 @@ def from_cable_coordinates(c, cv, d, w, r, M, m, L, project):
         # + 0·|d|²: a blown-up step whose |d|² overflows would otherwise rescale d to exactly 0,
         # a finite state off Ω_x (P = p); the NaN makes the finite guard end it as non_finite.
         squared_length = dx * dx + dy * dy + dz * dz
-        inv_length = 1.0 / squared_length ** 0.5 + 0.0 * squared_length
+        inv_length = 1.0 / sqrt(squared_length) + 0.0 * squared_length
         nx, ny, nz = dx * inv_length, dy * inv_length, dz * inv_length
         radial = wx * nx + wy * ny + wz * nz
         wx, wy, wz = wx - radial * nx, wy - radial * ny, wz - radial * nz
@@ -160,7 +168,7 @@ def from_cable_coordinates(c, cv, d, w, r, M, m, L, project):
         rx, ry, rz = r
         if project:
             squared_norm = rx * rx + ry * ry + rz * rz
-            inv_norm = 1.0 / squared_norm ** 0.5 + 0.0 * squared_norm  # NaN on overflow, as above
+            inv_norm = 1.0 / sqrt(squared_norm) + 0.0 * squared_norm  # NaN on overflow, as above
             rx, ry, rz = rx * inv_norm, ry * inv_norm, rz * inv_norm
         out = out + (rx, ry, rz)
     return out

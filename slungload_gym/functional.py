@@ -24,7 +24,7 @@ from typing import Any, NamedTuple, Sequence
 
 from ._ops import FLOAT_OPS
 from ._hybrid import MIN_LENGTH_RATIO, advance_hybrid, relative_kick
-from ._kernel import advance_components, project_components, tension_components
+from ._kernel import advance_components, project_components, sqrt, tension_components
 
 __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "Transition", "step", "transition", "observe", "command",
            "advance", "kick", "scheduled_kicks", "evaluate", "cable_angles", "info_spec", "info_values", "INFO_SPEC",
@@ -199,7 +199,7 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         nx, ny, nz = dx / L, dy / L, dz / L
     else:
         taut = hybrid[0]
-        length = (dx * dx + dy * dy + dz * dz) ** 0.5
+        length = sqrt(dx * dx + dy * dy + dz * dz)
         # n = (P − p)/|P − p|; on the taut cable d/L as in the taut model (|d| = L to rounding).
         scale = ops.where(taut, L, ops.maximum(length, 1e-300))
         nx, ny, nz = dx / scale, dy / scale, dz / scale

@@ -224,3 +224,98 @@ def test_hybrid_inward_boundary_start_is_free_flight():
                                rtol=0, atol=1e-12)
     quad_acc = force / M - g * np.array([0, 0, 1])
     np.testing.assert_allclose(x[6:9], state[6:9] + state[9:12] * dt + 0.5 * quad_acc * dt**2, rtol=0, atol=1e-12)
+
+
+# -- 3. The hybrid engines agree over 1000 steps at e ∈ {0, 0.3, 1} -----------------------------------
+def _hybrid_engines(restitution, n, torch_too=True, **extra):
+    torch = pytest.importorskip("torch") if torch_too else None
+    kwargs = dict(cable_model="hybrid", restitution=restitution, **extra)
+    venv = SlungLoadVectorEnv(n, max_episode_steps=10**6, **kwargs)
+    tenv = None
+    if torch_too:
+        from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+        tenv = TorchSlungLoadVectorEnv(n, max_episode_steps=10**6, compile=False, dtype=torch.float64, **kwargs)
+    return venv, tenv, kwargs
+
+
+@pytest.mark.parametrize("restitution", [0.0, 0.3, 1.0])
+def test_hybrid_single_env_equals_every_vector_row_bitwise(restitution):
+    # Random actions (the RL regime: many slack phases and jerks), four rows with their own
+    # states. Each row locates its events on its own (the root finder stops per row), so a row
+    # is bitwise the single env from the same state; on 8b62a9b they drifted 5e-4 apart at e = 1.
+    n = 4
+    venv, _, kwargs = _hybrid_engines(restitution, n, torch_too=False)
+    venv.reset(seed=0)
+    start = np.asarray(venv.state).copy()
+    singles = [SlungLoadEnv(**kwargs) for _ in range(n)]
+    for i, env in enumerate(singles):
+        env.reset(seed=0, options={"state": start[i]})
+    rng = np.random.default_rng(0)
+    hover = singles[0].action_from_force([0.0, 0.0, 15.0])
+    alive, jerks = np.ones(n, dtype=bool), 0
+    for _ in range(1000):
+        actions = hover + rng.uniform(-1.0, 1.0, (n, 3))
+        _, _, terminated, _, info = venv.step(actions)
+        jerks += int(info["jerks"][alive].sum())
+        for i in np.flatnonzero(alive):
+            _, _, te, _, _ = singles[i].step(actions[i])
+            np.testing.assert_array_equal(np.asarray(singles[i].state), np.asarray(venv.state)[i])
+            alive[i] = not (te or terminated[i])
+        if not alive.any():
+            break
+    assert jerks > 5
+
+
+@pytest.mark.parametrize("restitution", [0.0, 0.3, 1.0])
+def test_hybrid_torch_engine_equals_numpy_over_1000_steps_under_control(restitution):
+    # The paper's controller with random kicks: jerks throughout (159-1018 in 8 rows), 1000 steps.
+    from slungload_gym import split_observation
+    from slungload_gym.control import PaperController, PaperGains
+
+    torch = pytest.importorskip("torch")
+    venv, tenv, _ = _hybrid_engines(restitution, 8, random_impulse_rate=1.0)
+    obs, _ = venv.reset(seed=0)
+    tenv.reset(seed=0)
+    controller = PaperController(PaperGains(), venv.nominal_params)
+    worst, jerks = 0.0, 0
+    for _ in range(1000):
+        parts = split_observation(np.asarray(obs, dtype=np.float64))
+        actions = venv.action_from_force(controller.force(parts["position_error"], parts["velocity_error"],
+                                                          parts["cable_direction"], parts["relative_velocity"]))
+        obs, _, _, _, info = venv.step(actions)
+        tenv.step(torch.as_tensor(actions))
+        jerks += int(info["jerks"].sum())
+        worst = max(worst, float(np.abs(np.asarray(venv.state) - tenv.state.numpy()).max()))
+    assert jerks > 100
+    assert worst <= 1e-12, worst  # measured: 0 (bitwise) at every e
+
+
+@pytest.mark.parametrize("restitution, bound", [(0.0, 1e-12), (0.3, 1e-12), (1.0, 1.0)])
+def test_hybrid_torch_engine_under_random_actions_agrees_to_rounding_then_as_documented(restitution, bound):
+    # Random actions: torch's vectorised arithmetic differs from numpy's by an ulp now and then;
+    # without rebounds the difference stays at rounding (measured 6e-15 / 4e-14 at e = 0 / 0.3),
+    # while elastic jerks (e = 1) amplify it (measured 2.3e-3 after 141 steps; README, Hybrid
+    # cable). Every episode ends before 1000 steps here (position error).
+    torch = pytest.importorskip("torch")
+    n = 4
+    venv, tenv, _ = _hybrid_engines(restitution, n)
+    venv.reset(seed=0)
+    tenv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    hover = venv.action_from_force([0.0, 0.0, 15.0])
+    alive = np.ones(n, dtype=bool)
+    first_25 = worst = 0.0
+    for k in range(1000):
+        actions = hover + rng.uniform(-1.0, 1.0, (n, 3))
+        _, _, terminated, _, _ = venv.step(actions)
+        _, _, terminated_t, _, _ = tenv.step(torch.as_tensor(actions))
+        difference = np.abs(np.asarray(venv.state) - tenv.state.numpy())[alive].max(initial=0.0)
+        worst = max(worst, difference)
+        if k < 25:
+            first_25 = worst
+        alive &= ~(terminated | terminated_t.numpy())
+        if not alive.any():
+            break
+    assert first_25 <= 1e-13
+    assert worst <= bound, worst
