@@ -544,6 +544,49 @@ class EnvConfig:
             x = join(project_components(components, p.quad_mass, mass, L), (n,))
         return {"load_mass": mass, "attitude_gain": gain, "task_params": q, "state": x}
 
+class SubEnvAttributes:
+    """Gymnasium's ``VectorEnv.call`` / ``get_attr`` / ``set_attr`` for the native vector envs
+    (skrl's trainer and other clients of Sync/AsyncVectorEnv use them). The sub-envs are rows of
+    one env: an attribute holding one value per sub-env (a leading axis of size N) gives row i
+    to sub-env i, any other value is every sub-env's."""
+
+    num_envs: int
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """The attribute `name` (called with the arguments if it is a method), per sub-env."""
+        value = getattr(self, self._public_name(name))
+        return self._per_sub_env(value(*args, **kwargs) if callable(value) else value)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """The attribute `name` per sub-env (methods are not called)."""
+        value = getattr(self, self._public_name(name))
+        return (value,) * self.num_envs if callable(value) else self._per_sub_env(value)
+
+    def _public_name(self, name: Any) -> str:
+        if not isinstance(name, str) or name.startswith("_") or not hasattr(self, name):
+            raise ValueError(f"name must be a public attribute of {type(self).__name__}, got {name!r}")
+        return name
+
+    def _per_sub_env(self, value: Any) -> tuple[Any, ...]:
+        shape = getattr(value, "shape", None)
+        if shape is not None and len(shape) >= 1 and shape[0] == self.num_envs:
+            return tuple(value[i] for i in range(self.num_envs))
+        return (value,) * self.num_envs
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set the attribute `name`: one value, or a list/tuple of num_envs values that must all
+        be equal (the sub-envs share one configuration)."""
+        name = self._public_name(name)
+        if isinstance(values, (list, tuple)):
+            if len(values) != self.num_envs:
+                raise ValueError(f"values must be one value or {self.num_envs} values, got {len(values)}")
+            if any(value is not values[0] and value != values[0] for value in values[1:]):
+                raise ValueError(f"values for {name!r} differ between sub-envs: the native vector env's "
+                                 "sub-envs share one configuration")
+            values = values[0]
+        setattr(self, name, values)
+
+
 class ConfigAccessors:
     """The accessors that the single and the vector env share; both keep an ``EnvConfig`` in ``_cfg``."""
 

@@ -23,7 +23,7 @@ from gymnasium.vector.utils import batch_space
 
 from . import _validate, functional
 from ._ops import torch_ops
-from .core import ConfigAccessors, EnvConfig, observation_slices
+from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 from .vector_env import parse_autoreset_mode
@@ -58,7 +58,7 @@ def _detached(value: Any) -> Any:
     return value
 
 
-class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
+class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N sub-environments as ``(N,)`` torch tensors, stepped by the package's one pure step.
 
     Args:
@@ -124,6 +124,11 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
+        # The rewards' space (not a Gymnasium attribute; TorchRL's GymWrapper reads it): (N,) of
+        # the engine's dtype, so its reward spec matches the tensors returned. Unbounded, so that
+        # sums of rewards (TorchRL's RewardSum) inherit a spec they satisfy; each is in [0, alive_bonus].
+        self.reward_space = spaces.Box(-np.inf, np.inf, shape=(self.num_envs,),
+                                       dtype=np.float64 if self.dtype == torch.float64 else np.float32)
         self.obs_dtype = _torch_dtype(cfg.observation_dtype.type)
         self._obs_bounds = (low.astype(np.float64).tolist(), high.astype(np.float64).tolist())
         self._set_render_mode(render_mode, render_fps)

@@ -12,7 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _validate, functional
-from .core import ConfigAccessors, EnvConfig, observation_slices
+from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices
 from ._kernel import join
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
@@ -40,7 +40,7 @@ def parse_autoreset_mode(mode: Any) -> AutoresetMode:
                      f"got {mode!r}")
 
 
-class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
+class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N independent :class:`~slungload_gym.env.SlungLoadEnv` sub-environments, batched natively.
 
     Args:

@@ -280,3 +280,121 @@ def test_cleanrl_style_stack():
             lengths += info["episode"]["l"][mask].tolist()
     assert len(lengths) >= n and all(1 <= length <= 30 for length in lengths)
     envs.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# TorchRL over the torch engine (float32 and float64), and skrl's default trainer
+
+
+@pytest.mark.parametrize("dtype_name", ["float32", "float64"])
+def test_torchrl_gymwrapper_torch_engine_with_reward_sum(torchrl, dtype_name):
+    """GymWrapper on backend="torch": the reward spec follows the engine's dtype and shape
+    (env.reward_space); failed on 8b62a9b with a float32/float64 reward mismatch, and RewardSum's
+    episode_reward became (N, N)."""
+    import torch
+    from torchrl.collectors import Collector
+    from torchrl.envs import GymWrapper, RewardSum, TransformedEnv, check_env_specs
+
+    dtype = getattr(torch, dtype_name)
+    n = 4
+    venv = gym.make_vec(HOVER_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                        autoreset_mode=AutoresetMode.SAME_STEP, backend="torch", dtype=dtype, **SHORT)
+    env = TransformedEnv(GymWrapper(venv), RewardSum())
+    try:
+        check_env_specs(env)
+        collector = Collector(env, policy=None, frames_per_batch=n * 30, total_frames=n * 60)
+        for batch in collector:
+            reward = batch["next", "reward"]
+            assert reward.dtype == dtype and reward.shape == batch.batch_size
+            episode = batch["next", "episode_reward"]
+            assert episode.shape == reward.shape and torch.isfinite(episode).all()
+            done = batch["next", "done"].reshape(batch.batch_size)
+            assert done.any()  # episodes end within 30 steps (angle or step 20)
+            # The running sum restarts after each end: it never exceeds 20 steps of reward.
+            assert (episode <= SHORT["max_episode_steps"] * 1.0 + 1e-5).all()
+        collector.shutdown()
+    finally:
+        env.close()
+
+
+class _SkrlPolicy:  # built lazily: skrl is an optional client
+    @staticmethod
+    def models(env):
+        import torch
+        from skrl.models.torch import DeterministicMixin, GaussianMixin, Model
+
+        class Policy(GaussianMixin, Model):
+            def __init__(self, observation_space, action_space, device):
+                Model.__init__(self, observation_space=observation_space, action_space=action_space, device=device)
+                GaussianMixin.__init__(self, clip_actions=True)
+                self.net = torch.nn.Sequential(torch.nn.Linear(self.num_observations, 16), torch.nn.Tanh(),
+                                               torch.nn.Linear(16, self.num_actions))
+                self.log_std = torch.nn.Parameter(torch.full((self.num_actions,), -1.0))
+
+            def compute(self, inputs, role=""):
+                return self.net(inputs["observations"]), {"log_std": self.log_std}
+
+        class Value(DeterministicMixin, Model):
+            def __init__(self, observation_space, action_space, device):
+                Model.__init__(self, observation_space=observation_space, action_space=action_space, device=device)
+                DeterministicMixin.__init__(self)
+                self.net = torch.nn.Sequential(torch.nn.Linear(self.num_observations, 16), torch.nn.Tanh(),
+                                               torch.nn.Linear(16, 1))
+
+            def compute(self, inputs, role=""):
+                return self.net(inputs["observations"]), {}
+
+        args = (env.observation_space, env.action_space, env.device)
+        return {"policy": Policy(*args), "value": Value(*args)}
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_skrl_default_trainer_on_the_native_vector_env(backend):
+    """skrl's SequentialTrainer with PPO over wrap_env(native vector env); it calls env.render()
+    through VectorEnv.call, which the native envs lacked (AttributeError on 8b62a9b)."""
+    pytest.importorskip("skrl")
+    import torch
+    from skrl.agents.torch.ppo import PPO
+    from skrl.envs.wrappers.torch import wrap_env
+    from skrl.memories.torch import RandomMemory
+    from skrl.trainers.torch import SequentialTrainer
+
+    torch.manual_seed(0)
+    extra = {"backend": "torch", "dtype": torch.float32} if backend == "torch" else {}
+    venv = gym.make_vec(HOVER_ID, num_envs=4, vectorization_mode="vector_entry_point", **SHORT, **extra)
+    venv.reset(seed=0)
+    assert venv.unwrapped.call("dt") == (DT,) * 4 and len(venv.unwrapped.get_attr("time")) == 4
+    env = wrap_env(venv, wrapper="gymnasium")
+    memory = RandomMemory(memory_size=16, num_envs=env.num_envs, device=env.device)
+    agent = PPO(models=_SkrlPolicy.models(env), memory=memory, observation_space=env.observation_space,
+                action_space=env.action_space, device=env.device,
+                cfg={"rollouts": 16, "learning_epochs": 1, "mini_batches": 1})
+    trainer = SequentialTrainer(env=env, agents=agent, cfg={"timesteps": 40, "headless": False,
+                                                            "disable_progressbar": True})
+    trainer.train()  # the default (not headless) trainer renders: call("render")
+    trainer.eval() if hasattr(trainer, "eval") else None
+    for parameter in agent.policy.parameters():
+        assert torch.isfinite(parameter).all()
+    env.close()
+
+
+def test_vector_env_call_get_attr_set_attr_like_sync_vector_env():
+    venv = slungload_gym.SlungLoadVectorEnv(3)
+    sync = gym.vector.SyncVectorEnv([lambda: slungload_gym.SlungLoadEnv() for _ in range(3)])
+    venv.reset(seed=0)
+    sync.reset(seed=0)
+    assert venv.call("dt") == sync.call("dt")
+    assert venv.get_attr("max_episode_steps") == (venv.max_episode_steps,) * 3
+    times = venv.get_attr("time")  # one row per sub-env
+    assert len(times) == 3 and all(np.ndim(t) == 0 for t in times)
+    assert venv.call("render") == (None,) * 3
+    venv.set_attr("max_episode_steps", 50)
+    assert venv.max_episode_steps == 50
+    venv.set_attr("max_episode_steps", [60, 60, 60])
+    assert venv.max_episode_steps == 60
+    with pytest.raises(ValueError, match="differ between sub-envs"):
+        venv.set_attr("max_episode_steps", [1, 2, 3])
+    with pytest.raises(ValueError, match="name must be a public attribute"):
+        venv.call("_state")
+    with pytest.raises(ValueError, match="name must be a public attribute"):
+        venv.get_attr("no_such_attribute")
