@@ -395,8 +395,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reuse", default=None, help="JSON of an earlier run: keep its learning runs, redo the "
                         "tables and (with --end-to-end) the end-to-end timing")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "learning_speed.json"))
-    parser.add_argument("--readme", default=str(ROOT / "README.md"),
-                        help="README whose generated 'learning-speed' table is rewritten ('' for none)")
+    parser.add_argument("--readme", default=str(ROOT / "docs" / "rl-baselines.md"),
+                        help="page whose generated 'learning-speed' table is rewritten (docs/rl-baselines.md; '' for none)")
     args = parser.parse_args(argv)
 
     import torch

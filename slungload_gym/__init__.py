@@ -22,6 +22,8 @@ from .dynamics import SlungLoadParams
 from .env import OBSERVATION_SLICES, OBSERVATION_SLICES_LAG, SlungLoadEnv, split_observation
 from .vector_env import SlungLoadVectorEnv
 
+# The package version, in one place: pyproject.toml reads it ([tool.setuptools.dynamic]), so
+# importlib.metadata.version("slungload-gym") and `slungload --version` give the same string.
 __version__ = "0.1.0"
 
 __all__ = [

@@ -177,6 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="slungload_gym: a quadrotor lifting a cable-suspended load (Pereira & Dimarogonas).",
         epilog="Run 'slungload <command> --help' for a command's own options.",
     )
+    from . import __version__  # the one version: slungload_gym.__version__, which pyproject.toml reads
+
+    parser.add_argument("--version", action="version", version=f"slungload {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="<command>")
     for name, (_, help_text) in SUBCOMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
@@ -200,6 +203,8 @@ def _dispatch(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
         return 0
+    if argv[0] == "--version":
+        parser.parse_args(argv[:1])  # argparse's version action: prints it, exits 0
     name, rest = argv[0], argv[1:]
     if name not in SUBCOMMANDS:
         parser.error(f"unknown command {name!r}; choose from {', '.join(SUBCOMMANDS)}")

@@ -209,7 +209,7 @@ def test_shipped_apg_checkpoint_reproduces_its_row(entry):
 
 
 def test_readme_apg_table_is_generated_from_the_stored_results():
-    """The README's APG table is what ``python -m slungload_train.apg ship`` writes from
+    """The APG table of docs/rl-baselines.md (it was the README's) is what ``python -m slungload_train.apg ship`` writes from
     apg_results.json (each row's means over its stored episodes, and the reference's means)."""
     from slungload_train.apg import APG_BEGIN, readme_table
     from slungload_train.ship import END, generated_block
@@ -219,20 +219,20 @@ def test_readme_apg_table_is_generated_from_the_stored_results():
         for key, values in entry["episodes"].items():
             assert entry["metrics"][key] == pytest.approx(float(np.mean(values)), rel=1e-12), (entry["file"], key)
     reference = json.loads((CHECKPOINTS / "suite_results.json").read_text())["episode_metrics"]["reference"]
-    readme = (CHECKPOINTS.parents[1] / "README.md").read_text()
+    readme = (CHECKPOINTS.parents[1] / "docs" / "rl-baselines.md").read_text()
     block = generated_block(readme, "apg", APG_BEGIN, END).strip()
     assert block == readme_table(entries, reference).strip()
     assert block.count("\n| `apg") == len(entries) >= 9
 
 
 def test_readme_learning_speed_table_is_generated_from_the_committed_run():
-    """The README's learning-speed table is what ``benchmarks/learning_speed.py`` writes from its
+    """The learning-speed table of docs/rl-baselines.md (it was the README's) is what ``benchmarks/learning_speed.py`` writes from its
     committed JSON: per target, the median over seeds of the per-seed first hits in that JSON."""
     from slungload_benchmarks.learning_speed import README_BEGIN, readme_table
     from slungload_train.ship import END, generated_block
 
     result = json.loads((CHECKPOINTS.parents[1] / "benchmarks" / "learning_speed.json").read_text())
-    readme = (CHECKPOINTS.parents[1] / "README.md").read_text()
+    readme = (CHECKPOINTS.parents[1] / "docs" / "rl-baselines.md").read_text()
     block = generated_block(readme, "learning-speed", README_BEGIN, END)
     assert block.strip() == readme_table(result).strip()
     for block_result in result["scenarios"].values():

@@ -209,7 +209,7 @@ def test_energy_conserved_under_constant_force():
     The drift is measured against the swing energy (``swing_energy`` below, 0.350 J here), which
     does not depend on where the height origin is; dividing by max(|E₀|, kinetic energy), as this
     test once did, made the bound depend on it. The bound is the documented one (the env's
-    ``substeps`` docstring, and the README's number to two digits).
+    ``substeps`` docstring, and docs/model.md's number to two digits).
     """
     import re
     from pathlib import Path
@@ -260,9 +260,9 @@ def test_energy_conserved_under_constant_force():
     assert 10.0 < drifts[2] / drifts[4] < 25.0
     documented = float(re.search(r"energy drift ≤ ([0-9.e+-]+)", SlungLoadEnv.__doc__).group(1))
     assert drifts[D.DEFAULT_SUBSTEPS] <= documented
-    readme = Path(__file__).resolve().parents[1] / "README.md"
-    if readme.exists():
-        quoted = re.search(r"energy drift\s+([0-9.e+-]+) of the swing energy", readme.read_text(encoding="utf-8"))
+    page = Path(__file__).resolve().parents[1] / "docs" / "model.md"  # the README's section, moved there
+    if page.exists():
+        quoted = re.search(r"energy drift\s+([0-9.e+-]+) of the swing energy", page.read_text(encoding="utf-8"))
         assert quoted is not None
         assert float(quoted.group(1)) == pytest.approx(drifts[D.DEFAULT_SUBSTEPS], rel=0.05)
 

@@ -298,12 +298,13 @@ def test_iqm_equals_rliables():
 
 
 def test_published_tables_match_the_stored_results():
-    """The README's generated table is what ship --tables makes of the committed JSON."""
-    from slungload_train.ship import generated_block, readme_table
+    """The generated table of docs/rl-baselines.md (it was the README's) is what ship --tables makes of
+    the committed JSON."""
+    from slungload_train.ship import TABLES_PAGE, generated_block, readme_table
 
     aggregates = json.loads((CHECKPOINTS / "aggregates.json").read_text())
     checkpoints = json.loads((CHECKPOINTS / "results.json").read_text())["checkpoints"]
-    readme = (CHECKPOINTS.parents[1] / "README.md").read_text()
+    readme = TABLES_PAGE.read_text()
     block = generated_block(readme, "readme").strip()
     assert block == readme_table(aggregates, checkpoints).strip()
     suite_result = json.loads((CHECKPOINTS / "suite_results.json").read_text())

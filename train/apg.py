@@ -38,8 +38,8 @@ A trained policy is an :class:`APGPolicy` (an ``nn.Module`` with SB3's ``predict
 sidecar ``model.json`` that ``slungload evaluate`` reads; residual policies are evaluated inside
 the same :class:`~slungload_gym.wrappers.ResidualPaperControlWrapper` as the PPO residuals.
 
-Speed (1 torch thread, measured on a shared 2-core machine): see the README section
-"Differentiable training (APG)" and ``benchmarks/learning_speed.py``.
+Speed (1 torch thread, measured on a shared 2-core machine): see the docs page
+``docs/rl-baselines.md``, "Differentiable training (APG): results", and ``benchmarks/learning_speed.py``.
 """
 
 from __future__ import annotations
@@ -791,8 +791,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("runs", nargs="+")
     p.add_argument("--dest", default=str(Path(__file__).resolve().parents[1] / "baselines" / "checkpoints"))
     p.add_argument("--which", choices=("best", "final"), default="best")
-    p.add_argument("--readme", default=str(Path(__file__).resolve().parents[1] / "README.md"),
-                   help="the README whose generated 'apg' table is rewritten ('' for none)")
+    p.add_argument("--readme", default=str(Path(__file__).resolve().parents[1] / "docs" / "rl-baselines.md"),
+                   help="the page whose generated 'apg' table is rewritten (docs/rl-baselines.md; '' for none)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     ship(args.runs, args.dest, args.which, args.readme or None)
