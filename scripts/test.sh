@@ -26,4 +26,16 @@ if [ -z "${SLUNGLOAD_TEST_POSTGRES_URL:-}" ]; then
         echo "scripts/test.sh: no PostgreSQL ($(tail -n 1 "$PGDIR/start.log")): the shared-study sweep tests skip" >&2
     fi
 fi
+# Headless Chromium for the docs' browser test (tests/test_docs.py): Debian's package. In CI it is
+# installed when missing (CI runs as root); elsewhere the browser tests skip with a message.
+if ! command -v chromium >/dev/null 2>&1; then
+    if [ "${CI:-}" = true ]; then
+        (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+            || { echo "scripts/test.sh: CI needs chromium for tests/test_docs.py and could not install it" >&2; exit 1; }
+    else
+        echo "scripts/test.sh: no chromium (apt-get install chromium): the docs' browser tests skip" >&2
+    fi
+fi
+# tests/test_docs.py builds the docs strictly (sphinx-build -W --keep-going, tutorials executed) into a
+# temporary folder and saves the browser's screenshots under outputs/docs-screenshots/.
 MPLBACKEND=Agg "$VENV/bin/python" -m pytest -q "$@"

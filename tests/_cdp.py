@@ -27,13 +27,28 @@ IMAGES_JS = """(() => {
 
 
 class _Session:
-    def __init__(self, ws) -> None:
-        self.ws, self.next_id, self.events = ws, 0, []
+    """One DevTools websocket; ``session`` targets an attached page (flat sessions)."""
+
+    def __init__(self, ws, session: str | None = None) -> None:
+        self.ws, self.next_id, self.events, self.session = ws, 0, [], session
+
+    def on(self, session: str) -> "_Session":
+        other = _Session(self.ws, session)
+        other.events = self.events
+        other.counter = self
+        return other
+
+    def _ident(self) -> int:
+        owner = getattr(self, "counter", self)
+        owner.next_id += 1
+        return owner.next_id
 
     async def call(self, method: str, params: dict | None = None, timeout: float = 30.0) -> dict:
-        self.next_id += 1
-        ident = self.next_id
-        await self.ws.write_message(json.dumps({"id": ident, "method": method, "params": params or {}}))
+        ident = self._ident()
+        message = {"id": ident, "method": method, "params": params or {}}
+        if self.session:
+            message["sessionId"] = self.session
+        await self.ws.write_message(json.dumps(message))
         deadline = time.monotonic() + timeout
         while True:
             message = await asyncio.wait_for(self.ws.read_message(), max(0.1, deadline - time.monotonic()))
@@ -46,8 +61,11 @@ class _Session:
                 return data.get("result", {})
             self.events.append(data)
 
+    def page_events(self) -> list[dict]:
+        return [e for e in self.events if e.get("sessionId") == self.session]
+
     async def wait_event(self, name: str, timeout: float) -> bool:
-        if any(e.get("method") == name for e in self.events):
+        if any(e.get("method") == name for e in self.page_events()):
             return True
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -57,7 +75,7 @@ class _Session:
                 return False
             data = json.loads(message)
             self.events.append(data)
-            if data.get("method") == name:
+            if data.get("method") == name and data.get("sessionId") == self.session:
                 return True
         return False
 
@@ -106,9 +124,8 @@ async def _run(chromium: str, urls: dict[str, str], shots: Path, profile: Path) 
         report = {}
         for name, url in urls.items():
             target = await browser.call("Target.createTarget", {"url": "about:blank"})
-            pages = json.loads(await _http(port, "/json/list"))
-            ws_url = next(p["webSocketDebuggerUrl"] for p in pages if p.get("id") == target["targetId"])
-            page = _Session(await websocket_connect(ws_url, max_message_size=64 << 20))
+            attached = await browser.call("Target.attachToTarget", {"targetId": target["targetId"], "flatten": True})
+            page = browser.on(attached["sessionId"])
             for domain in ("Page", "Runtime", "Log", "Network"):
                 await page.call(f"{domain}.enable")
             await page.call("Page.navigate", {"url": url})
@@ -119,8 +136,7 @@ async def _run(chromium: str, urls: dict[str, str], shots: Path, profile: Path) 
             shot = await page.call("Page.captureScreenshot", {"format": "png"})
             (shots / f"{name}.png").write_bytes(base64.b64decode(shot["data"]))
             report[name] = {"url": url, "loaded": loaded, "images": state["images"], "broken_images": state["broken"],
-                            "title": state["title"], "errors": _errors(page.events)}
-            page.ws.close()
+                            "title": state["title"], "errors": _errors(page.page_events())}
             await browser.call("Target.closeTarget", {"targetId": target["targetId"]})
         browser.ws.close()
         return report
@@ -130,15 +146,6 @@ async def _run(chromium: str, urls: dict[str, str], shots: Path, profile: Path) 
             proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
-
-
-async def _http(port: str, path: str) -> str:
-    reader, writer = await asyncio.open_connection("127.0.0.1", int(port))
-    writer.write(f"GET {path} HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n".encode())
-    await writer.drain()
-    data = await reader.read()
-    writer.close()
-    return data.split(b"\r\n\r\n", 1)[1].decode()
 
 
 def open_pages(chromium: str, urls: dict[str, str], shots: Path, profile: Path) -> dict:

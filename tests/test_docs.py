@@ -137,7 +137,10 @@ def test_docstring_agrees_with_the_env():
 
     documented = docs.docstring_arguments(SlungLoadEnv)
     actual = docs.constructor_arguments(SlungLoadEnv)
-    assert set(documented) == set(actual), (sorted(set(actual) - set(documented)), sorted(set(documented) - set(actual)))
+    # every argument is documented; every argument the docstring defines exists
+    assert not set(actual) - docs.docstring_mentions(SlungLoadEnv), sorted(set(actual) - docs.docstring_mentions(SlungLoadEnv))
+    assert not set(documented) - set(actual), sorted(set(documented) - set(actual))
+    assert len(documented) >= 25
     sections = docs.docstring_sections(SlungLoadEnv)
     for heading in ("Description", "Action Space", "Observation Space", "Rewards", "Starting State", "Episode End",
                     "Info", "Arguments", "Version History"):
@@ -190,13 +193,14 @@ def test_env_pages_match_env_and_docstring(site):
     for name, env_id, kwargs in entries:
         page = site / "environments" / "generated" / f"{name}.html"
         assert page.exists(), page
-        text = html.unescape(re.sub(r"<[^>]+>", "", page.read_text(encoding="utf-8")))
+        text = " ".join(html.unescape(re.sub(r"<[^>]+>", "", page.read_text(encoding="utf-8"))).split())
+        text = text.replace("\u2019", "'").replace("\u201c", '"').replace("\u201d", '"')  # Sphinx's smart quotes
         env = gym.make(env_id, **kwargs)
         lag = gym.make(env_id, attitude_gain=2.5, **kwargs)
         assert env_id in text
-        assert repr(env.action_space) in text, (name, repr(env.action_space))
-        assert repr(env.observation_space) in text, (name, repr(env.observation_space))
-        assert repr(lag.observation_space) in text
+        assert " ".join(repr(env.action_space).split()) in text, (name, repr(env.action_space))
+        assert " ".join(repr(env.observation_space).split()) in text, (name, repr(env.observation_space))
+        assert " ".join(repr(lag.observation_space).split()) in text
         assert f"max_episode_steps={gym.spec(env_id).max_episode_steps}" in text
         assert repr(gym.spec(env_id).kwargs) in text
         for argument in docs.constructor_arguments(SlungLoadEnv):
@@ -209,8 +213,10 @@ def test_env_pages_match_env_and_docstring(site):
             if heading == "Summary" or (heading == "Hybrid cable" and not kwargs):
                 continue
             words = re.sub(r"[`*|]", "", body.split("\n\n")[0]).split()[:6]
-            assert " ".join(words) in " ".join(text.split()), (name, heading, words)
-        assert page.with_name(f"{name}.html").read_text(encoding="utf-8").count(f"_img/{name}.png") == 1
+            assert " ".join(words) in text, (name, heading, words)
+        images = re.findall(r'<img [^>]*src="([^"]+)"', page.read_text(encoding="utf-8"))
+        assert [Path(i).name for i in images] == [f"{name}.png"], images  # the frame this env rendered
+        assert (page.parent / images[0]).resolve().stat().st_size > 5_000
 
 
 def test_env_page_changes_with_the_docstring(monkeypatch):
@@ -219,7 +225,7 @@ def test_env_page_changes_with_the_docstring(monkeypatch):
     from slungload_gym import SlungLoadEnv
 
     before = docs.env_page("slungload_gym/SlungLoad-v1")
-    monkeypatch.setattr(SlungLoadEnv, "__doc__", SlungLoadEnv.__doc__.replace("## Rewards", "## Rewards\n\nMARKER 42."))
+    monkeypatch.setattr(SlungLoadEnv, "__doc__", SlungLoadEnv.__doc__.replace("## Rewards", "## Rewards\n\n    MARKER 42."))
     after = docs.env_page("slungload_gym/SlungLoad-v1")
     assert "MARKER 42." not in before and "MARKER 42." in after
 
@@ -262,16 +268,22 @@ COVERED = {
         "this file's site fixture (the same build)",
     "slungload train ": "tests/test_train_smoke.py, tests/test_apg.py (short runs of the same entry)",
     "slungload evaluate --policy runs/": "tests/test_suite_evaluate.py (the same entry on shipped checkpoints)",
+    "slungload evaluate --policy reference": "tests/test_suite_evaluate.py (main(['--policy', 'reference', ...]))",
     "slungload sweep ": "tests/test_sweep.py (SQLite in-process; PostgreSQL workers)",
     "createdb ": "tests/test_sweep.py via scripts/postgres.sh (a throwaway server)",
     "python -m slungload_train.ship --reevaluate --tables": "tests/test_suite_evaluate.py (ship --tables on copies)",
     "python -m slungload_train.ship --tables": "tests/test_suite_evaluate.py::test_ship_tables_regenerates_docs_blocks",
     "slungload analyze --out ": "tests/test_analysis.py and tests/test_cli.py",
+    "slungload evaluate --policy baselines/checkpoints/": "tests/test_train_smoke.py (re-evaluates every shipped checkpoint)",
     "python -m pytest tests/": "CI itself",
     ".venv/bin/pip install -q -c constraints.txt torch==2.13.0": "scripts/test.sh (the same two installs)",
     "python3 -m venv .venv && .venv/bin/pip install -q -e \".[plot]\"  ": "the install: CI's fresh venv",
 }
-RUN = ("slungload --version", "slungload evaluate --policy reference")
+# bash commands that no test runs, with the reason; the list is short and each is stated here.
+NOT_RUN = {
+    "python -m slungload_train.ship runs/": "ships a trained run: minutes of evaluation per run; its table writers are tested",
+}
+RUN = ("slungload --version",)
 
 
 def _markdown_files() -> list[Path]:
@@ -294,21 +306,23 @@ def test_every_bash_command_is_run_or_covered():
     for path in _markdown_files():
         for block in _blocks(path, "bash"):
             for command in _commands(block):
-                if command.startswith(RUN) or any(command.startswith(prefix.strip()) for prefix in COVERED):
+                if command.startswith(RUN) or any(command.startswith(prefix.strip()) for prefix in {**COVERED, **NOT_RUN}):
                     continue
                 uncovered.append(f"{path.relative_to(ROOT)}: {command}")
     assert not uncovered, "\n".join(uncovered)
 
 
-def test_cheap_bash_commands_run(tmp_path):
-    """The commands of RUN that the docs show, run for real (with a short suite for evaluate)."""
+def test_cheap_bash_commands_run():
+    """The commands of RUN that the docs show run for real, with the output the docs state."""
     import slungload_gym
 
-    slungload = shutil.which("slungload", path=str(Path(sys.executable).parent)) or "slungload"
-    out = subprocess.run([slungload, "--version"], capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0 and out.stdout.strip() == f"slungload {slungload_gym.__version__}"
     shown = [c for p in _markdown_files() for b in _blocks(p, "bash") for c in _commands(b) if c.startswith(RUN)]
-    assert any(c.startswith("slungload --version") for c in shown) or "slungload --version" in README.read_text()
+    assert "slungload --version" in shown
+    slungload = shutil.which("slungload", path=str(Path(sys.executable).parent)) or "slungload"
+    for command in set(shown):
+        out = subprocess.run([slungload, *command.split()[1:]], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, (command, out.stderr)
+        assert out.stdout.strip() == f"slungload {slungload_gym.__version__}"
 
 
 def test_python_blocks_run(tmp_path):
@@ -406,3 +420,21 @@ def test_browser_loads_pages_with_images_and_no_console_error(site, tmp_path):
         assert not page["errors"], (name, page["errors"])
         assert (SCREENSHOTS / f"{name}.png").stat().st_size > 10_000
     assert report["home"]["images"] >= 1 and report["env"]["images"] >= 1
+
+
+def test_browser_check_reports_a_broken_page(tmp_path):
+    """The browser check can fail: a page with a missing image and a console error is reported."""
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        if IN_CI:
+            pytest.fail("CI must install Chromium (scripts/test.sh: apt-get install -y chromium)")
+        pytest.skip("no chromium on PATH (apt-get install chromium); CI installs it and runs this test")
+    _require("tornado")
+    from _cdp import open_pages
+
+    bad = tmp_path / "bad.html"
+    bad.write_text("<html><body><img src='missing.png'><script>console.error('boom')</script></body></html>")
+    report = open_pages(chromium, {"bad": bad.as_uri()}, tmp_path, tmp_path / "profile")["bad"]
+    assert report["loaded"] and report["images"] == 1
+    assert len(report["broken_images"]) == 1
+    assert any("boom" in e for e in report["errors"]), report["errors"]

@@ -56,15 +56,22 @@ def docstring_sections(cls) -> dict[str, str]:
 
 
 def docstring_arguments(cls) -> list[str]:
-    """The argument names the docstring's ``## Arguments`` section documents (``name`` in a bullet)."""
+    """The argument names the docstring's ``## Arguments`` section defines: each ````name```` that
+    opens a bullet or is followed by its type or default in parentheses (````name```` (...))."""
     body = docstring_sections(cls)["Arguments"]
     names: list[str] = []
     for item in re.split(r"^\* ", body, flags=re.M)[1:]:
-        head = item.split(":", 1)[0]  # "``a`` (type), ``b`` (type)" before the colon
-        for name in re.findall(r"``([A-Za-z_][A-Za-z0-9_]*)``", head):
+        opening = re.match(r"``([A-Za-z_][A-Za-z0-9_]*)``", item)
+        found = ([opening.group(1)] if opening else []) + re.findall(r"``([A-Za-z_][A-Za-z0-9_]*)`` \(", item)
+        for name in found:
             if name not in names:
                 names.append(name)
     return names
+
+
+def docstring_mentions(cls) -> set[str]:
+    """Every ````name```` in the docstring's ``## Arguments`` section."""
+    return set(re.findall(r"``([A-Za-z_][A-Za-z0-9_]*)``", docstring_sections(cls)["Arguments"]))
 
 
 def constructor_arguments(cls) -> list[str]:
@@ -78,7 +85,8 @@ def _md(text: str) -> str:
 
 
 def space_row(space) -> str:
-    return f"`{space!r}`"
+    """A space's repr on one line (numpy wraps long bounds) as inline code."""
+    return "`" + " ".join(repr(space).split()) + "`"
 
 
 def _frame(env_id: str, kwargs: dict, png: Path) -> bool:
@@ -149,7 +157,7 @@ def env_page(env_id: str, kwargs: dict | None = None, name: str | None = None, f
         "",
     ]
     if frame is not None:
-        lines += [f"![The first frame of `{made}` after reset(seed=0)](../_img/{frame.name})", "",
+        lines += [f"![The first frame of {env_id} after reset(seed=0)](../_img/{frame.name})", "",
                   f"*The first frame `{made}` renders after `reset(seed=0)` (`render_mode=\"rgb_array\"`;"
                   " left: side view x–z, right: top view x–y).*", ""]
     lines += ["## Task", "", _md(inspect.cleandoc(type(task).__doc__ or "")), ""]
