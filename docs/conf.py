@@ -29,6 +29,7 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax served from the site itself (no CDN: the site works offline)
     "slungload_docs",
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb"}

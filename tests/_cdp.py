@@ -21,6 +21,8 @@ IMAGES_JS = """(() => {
     images: imgs.length,
     broken: imgs.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.currentSrc || i.src),
     title: document.title,
+    math: document.querySelectorAll("div.math, span.math").length,
+    typeset: document.querySelectorAll("mjx-container").length,
     ready: document.readyState,
   });
 })()"""
@@ -131,12 +133,18 @@ async def _run(chromium: str, urls: dict[str, str], shots: Path, profile: Path) 
             await page.call("Page.navigate", {"url": url})
             loaded = await page.wait_event("Page.loadEventFired", 60)
             await page.drain(1.0)
-            state = json.loads((await page.call("Runtime.evaluate", {"expression": IMAGES_JS, "returnByValue": True}))
-                               ["result"]["value"])
+            deadline = time.monotonic() + 30  # MathJax typesets after the load event
+            while True:
+                state = json.loads((await page.call("Runtime.evaluate", {"expression": IMAGES_JS, "returnByValue": True}))
+                                   ["result"]["value"])
+                if state["typeset"] >= state["math"] or time.monotonic() > deadline:
+                    break
+                await page.drain(0.5)
             shot = await page.call("Page.captureScreenshot", {"format": "png"})
             (shots / f"{name}.png").write_bytes(base64.b64decode(shot["data"]))
             report[name] = {"url": url, "loaded": loaded, "images": state["images"], "broken_images": state["broken"],
-                            "title": state["title"], "errors": _errors(page.page_events())}
+                            "title": state["title"], "math": state["math"], "typeset": state["typeset"],
+                            "errors": _errors(page.page_events())}
             await browser.call("Target.closeTarget", {"targetId": target["targetId"]})
         browser.ws.close()
         return report
@@ -149,5 +157,6 @@ async def _run(chromium: str, urls: dict[str, str], shots: Path, profile: Path) 
 
 
 def open_pages(chromium: str, urls: dict[str, str], shots: Path, profile: Path) -> dict:
-    """{name: {loaded, images, broken_images, title, errors}} for each url; screenshots in ``shots``."""
+    """{name: {loaded, images, broken_images, title, math, typeset, errors}} for each url (math: the
+    page's math elements, typeset: those MathJax rendered); screenshots in ``shots``."""
     return asyncio.run(_run(chromium, urls, shots, profile))

@@ -206,11 +206,12 @@ def test_env_pages_match_env_and_docstring(site):
         for argument in docs.constructor_arguments(SlungLoadEnv):
             assert argument in text, (name, argument)
         for heading in sections:
-            if heading not in ("Summary", "Hybrid cable") or kwargs:
+            if heading != "Summary" and (heading != "Hybrid cable" or kwargs):
                 assert heading in text, (name, heading)
+        assert sections["Summary"] in text
         # a sentence from each section, as rendered (the docstring is the page's source)
         for heading, body in sections.items():
-            if heading == "Summary" or (heading == "Hybrid cable" and not kwargs):
+            if heading == "Hybrid cable" and not kwargs:
                 continue
             words = re.sub(r"[`*|]", "", body.split("\n\n")[0]).split()[:6]
             assert " ".join(words) in text, (name, heading, words)
@@ -396,7 +397,8 @@ def test_version_is_one_string():
 
 # ------------------------------------------------------------------------------------------------
 # A real browser
-BROWSER_PAGES = {"home": "index.html", "env": "environments/generated/SlungLoad-v1.html", "api": "api/index.html"}
+BROWSER_PAGES = {"home": "index.html", "env": "environments/generated/SlungLoad-v1.html", "api": "api/index.html",
+                 "model": "model.html"}  # the model page: MathJax, served by the site itself
 SCREENSHOTS = Path(os.environ.get("SLUNGLOAD_SCREENSHOTS", ROOT / "outputs" / "docs-screenshots"))
 
 
@@ -415,11 +417,12 @@ def test_browser_loads_pages_with_images_and_no_console_error(site, tmp_path):
     (SCREENSHOTS / "report.json").write_text(json.dumps(report, indent=1))
     for name, page in report.items():
         assert page["loaded"], (name, page)
-        assert page["images"] >= (1 if name != "api" else 0), (name, page)
+        assert page["images"] >= (1 if name in ("home", "env") else 0), (name, page)
+        assert page["typeset"] >= page["math"], (name, page)  # every formula rendered
         assert not page["broken_images"], (name, page["broken_images"])
         assert not page["errors"], (name, page["errors"])
         assert (SCREENSHOTS / f"{name}.png").stat().st_size > 10_000
-    assert report["home"]["images"] >= 1 and report["env"]["images"] >= 1
+    assert report["model"]["math"] > 20
 
 
 def test_browser_check_reports_a_broken_page(tmp_path):
