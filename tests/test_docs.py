@@ -220,6 +220,19 @@ def test_env_pages_match_env_and_docstring(site):
         assert (page.parent / images[0]).resolve().stat().st_size > 5_000
 
 
+def test_environment_index_lists_every_id():
+    """The index's table names every registered id, its page and its episode length."""
+    import gymnasium as gym
+
+    docs = _spec_tools()
+    index = (DOCS / "environments" / "index.md").read_text(encoding="utf-8")
+    rows = {r[0].split("`")[1]: r for r in _table_rows(index)[1:] if "`" in r[0] and "/" in r[0]}
+    assert set(rows) == set(docs.env_ids())
+    for env_id, row in rows.items():
+        assert f"(generated/{docs.page_name(env_id)}.md)" in row[0]
+        assert row[2].startswith(f"{gym.spec(env_id).max_episode_steps} steps"), row
+
+
 def test_env_page_changes_with_the_docstring(monkeypatch):
     """The page is made from the docstring: a changed docstring changes the page (so they cannot drift)."""
     docs = _spec_tools()
