@@ -14,7 +14,9 @@ from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 sys.path.insert(0, str(DOCS / "_ext"))
-os.environ.setdefault("MPLBACKEND", "Agg")
+# The notebooks' kernels inherit this: matplotlib's inline backend, so that plt.show() puts the figure
+# in the page (MPLBACKEND=Agg, which scripts/test.sh sets for the tests, would drop every figure).
+os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame renders off screen
 
 import slungload_gym  # noqa: E402

@@ -118,6 +118,19 @@ def test_internal_links_and_images_resolve(site):
     assert not broken, "\n".join(broken[:50])
 
 
+def test_executed_pages_show_their_outputs_and_figures(site):
+    """The executed pages carry their cells' outputs, and the figures the cells draw."""
+    expected_images = {"getting-started": 1, "tutorials/first-env": 1, "tutorials/apg": 0, "tutorials/gradients": 0,
+                       "training": 0}
+    for page, images in expected_images.items():
+        text = (site / f"{page}.html").read_text(encoding="utf-8")
+        assert text.count('class="cell_output') >= 2, page
+        assert len(re.findall(r"<img [^>]*src=\"[^\"]+\.png\"", text)) >= images, page
+    apg = (site / "tutorials" / "apg.html").read_text(encoding="utf-8")
+    assert re.search(r"reference: 100 episodes, RMSE 0\.1920 \[", apg)  # the suite's reference, as in rl-baselines
+    assert "at 95 % confidence this run" in apg
+
+
 # ------------------------------------------------------------------------------------------------
 # Environment pages
 def _spec_tools():

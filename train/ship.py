@@ -79,7 +79,7 @@ def check_seed_ranges(meta: Mapping[str, Any]) -> None:
 def shipped_checkpoints(dest: Path) -> list[Path]:
     """Every SB3 ``<dest>/*.zip`` with a sidecar, sorted. APG checkpoints (sidecar ``"algo": "apg"``)
     share the folder but are shipped and documented on their own (``python -m slungload_train.apg
-    ship``, ``apg_results.json``, the README's APG section), so they stay out of these tables."""
+    ship``, ``apg_results.json``, the APG section of docs/rl-baselines.md), so they stay out of these tables."""
     return sorted(p for p in Path(dest).glob("*.zip")
                   if p.with_suffix(".json").exists()
                   and json.loads(p.with_suffix(".json").read_text()).get("algo") != "apg")
