@@ -45,6 +45,19 @@ __all__ = ["LoadedPolicy", "load_policy", "evaluate_scenario", "evaluate_scenari
            "evaluate", "main", "sidecar_path", "algo_class"]
 
 ALGO_NAMES = ("ppo", "sac", "td3")
+#: the model-based baselines (``baselines/lqr.py``, ``baselines/mpc.py``; the MPC needs osqp)
+MODEL_BASED = ("lqr", "mpc")
+
+
+def model_based_policy(kind: str, env):
+    """The LQR or MPC policy for ``env`` with the stored tuned weights."""
+    if kind == "lqr":
+        from slungload_baselines.lqr import LQRPolicy
+
+        return LQRPolicy.from_env(env)
+    from slungload_baselines.mpc import MPCPolicy
+
+    return MPCPolicy.from_env(env)
 
 
 def sidecar_path(model_path: str | os.PathLike) -> Path:
@@ -106,6 +119,8 @@ class LoadedPolicy:
             from slungload_baselines.reference import ReferencePolicy
 
             return env, ReferencePolicy.from_env(env)
+        if self.kind in MODEL_BASED:
+            return env, model_based_policy(self.kind, env)
         base_dim = int(np.prod(env.observation_space.shape))
         model_dim = int(np.prod(self.model.observation_space.shape))
         residual = self.meta.get("residual")
@@ -128,6 +143,8 @@ class LoadedPolicy:
             from slungload_baselines.reference import ReferencePolicy
 
             return env, ReferencePolicy.from_env(env)
+        if self.kind in MODEL_BASED:
+            return env, model_based_policy(self.kind, env)
         if self.kind not in ("sb3", "apg"):
             raise NotImplementedError(f"no batched evaluation for policy kind {self.kind!r}")
         from slungload_gym.wrappers import ResidualPaperControlVectorWrapper
@@ -152,6 +169,8 @@ def load_policy(spec: str) -> LoadedPolicy:
     torch archive), loaded on CPU by :func:`slungload_train.apg.load_apg_policy`."""
     if spec == "reference":
         return LoadedPolicy(label="reference", kind="reference", meta={"group": "reference"})
+    if spec in MODEL_BASED:
+        return LoadedPolicy(label=spec, kind=spec, meta={"group": spec})
     path = Path(spec)
     if not path.exists() and path.with_suffix(".zip").exists():
         path = path.with_suffix(".zip")
@@ -266,7 +285,7 @@ def evaluate_scenario_batched(policy: LoadedPolicy, scenario: Scenario, episodes
 
     if batch_size < 1:
         raise ValueError(f"batch_size must be ≥ 1, got {batch_size}")
-    if policy.kind not in ("reference", "sb3", "apg") or scenario.make_kwargs().get("random_impulse_rate", 0.0):
+    if policy.kind not in ("reference", "sb3", "apg", *MODEL_BASED) or scenario.make_kwargs().get("random_impulse_rate", 0.0):
         if seeds is not None:
             return [r for seed in seeds for r in evaluate_scenario(policy, _single_seed(scenario, seed))]
         return evaluate_scenario(policy, scenario, episodes)
@@ -464,13 +483,13 @@ def policy_specs(text: str) -> list[str]:
     if not specs:
         raise argparse.ArgumentTypeError(f"no policy in {text!r}")
     for spec in specs:
-        if spec == "reference":
+        if spec == "reference" or spec in MODEL_BASED:
             continue
         path = Path(spec)
         if path.suffix != ".zip" and not path.exists() and path.with_suffix(".zip").is_file():
             path = path.with_suffix(".zip")
         if path.suffix != ".zip":
-            raise argparse.ArgumentTypeError(f"{spec!r} is neither 'reference' nor an SB3 model PATH.zip")
+            raise argparse.ArgumentTypeError(f"{spec!r} is neither 'reference', 'lqr', 'mpc' nor an SB3 model PATH.zip")
         if not path.is_file():
             raise argparse.ArgumentTypeError(f"{spec!r}: no such model file (and not 'reference')")
         if not zipfile.is_zipfile(path):
@@ -491,7 +510,7 @@ def scenario_names(text: str) -> list[str]:
 def build_parser(prog: str = "slungload evaluate") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0], formatter_class=HelpFormatter)
     parser.add_argument("--policy", action="append", type=policy_specs, default=None,
-                        help="'reference' or PATH.zip; repeatable or comma-separated (default: reference)")
+                        help="'reference', 'lqr', 'mpc' or PATH.zip; repeatable or comma-separated (default: reference)")
     parser.add_argument("--suite", type=scenario_names, default=",".join(SUITE),
                         help="comma-separated scenario names")
     parser.add_argument("--episodes", type=positive_int, default=None,
