@@ -49,15 +49,16 @@ ALGO_NAMES = ("ppo", "sac", "td3")
 MODEL_BASED = ("lqr", "mpc")
 
 
-def model_based_policy(kind: str, env):
-    """The LQR or MPC policy for ``env`` with the stored tuned weights."""
+def model_based_policy(kind: str, env, weights=None):
+    """The LQR or MPC policy for ``env``: ``weights`` (a ``ModelBasedWeights``), by default the
+    stored tuned ones (``baselines/model_based_weights.json``)."""
     if kind == "lqr":
         from slungload_baselines.lqr import LQRPolicy
 
-        return LQRPolicy.from_env(env)
+        return LQRPolicy.from_env(env, weights)
     from slungload_baselines.mpc import MPCPolicy
 
-    return MPCPolicy.from_env(env)
+    return MPCPolicy.from_env(env, weights)
 
 
 def sidecar_path(model_path: str | os.PathLike) -> Path:
@@ -120,7 +121,7 @@ class LoadedPolicy:
 
             return env, ReferencePolicy.from_env(env)
         if self.kind in MODEL_BASED:
-            return env, model_based_policy(self.kind, env)
+            return env, model_based_policy(self.kind, env, self.meta.get("weights"))
         base_dim = int(np.prod(env.observation_space.shape))
         model_dim = int(np.prod(self.model.observation_space.shape))
         residual = self.meta.get("residual")
@@ -144,7 +145,7 @@ class LoadedPolicy:
 
             return env, ReferencePolicy.from_env(env)
         if self.kind in MODEL_BASED:
-            return env, model_based_policy(self.kind, env)
+            return env, model_based_policy(self.kind, env, self.meta.get("weights"))
         if self.kind not in ("sb3", "apg"):
             raise NotImplementedError(f"no batched evaluation for policy kind {self.kind!r}")
         from slungload_gym.wrappers import ResidualPaperControlVectorWrapper

@@ -36,7 +36,7 @@ from slungload_gym.dynamics import SlungLoadParams
 
 __all__ = ["CondensedMPC", "MPCPolicy", "OSQP_SETTINGS"]
 
-OSQP_SETTINGS = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 4000, "polish": False, "verbose": False,
+OSQP_SETTINGS = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 4000, "polishing": False, "verbose": False,
                  "warm_starting": True}
 
 
@@ -136,7 +136,7 @@ class CondensedMPC:
         """OSQP on one problem; returns (U or None, status)."""
         solver = self.solver(key)
         solver.update(q=g, l=low, u=high)
-        result = solver.solve()
+        result = solver.solve(raise_error=False)
         status = str(result.info.status)
         if result.x is None or "solved" not in status or "inaccurate" in status or not np.all(np.isfinite(result.x)):
             return None, status
