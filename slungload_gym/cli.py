@@ -30,7 +30,7 @@ SUBCOMMANDS = {
     "demo": ("slungload_baselines.demo", "fly the paper's controller on the default task, print metrics, write a plot"),
     "analyze": ("slungload_baselines.analysis_report", "eigenvalues, Routh tables, critical attitude gain, root-locus figures"),
     "reproduce": ("slungload_baselines.reproduce", "reproduce a Section VII study (fig5, fig6, fig7, circle, unknown-mass, all)"),
-    "evaluate": ("slungload_baselines.evaluate", "evaluate a policy (reference or an SB3 .zip) on the benchmark suite"),
+    "evaluate": ("slungload_baselines.evaluate", "evaluate a policy (reference, lqr, mpc or an SB3 .zip) on the benchmark suite"),
     "bench": ("slungload_benchmarks.bench", "measure steps/s against Gymnasium peers, write JSON and a markdown table"),
     "train": ("slungload_train.train", "train an SB3 agent (ppo|sac|td3, optionally residual) on a suite scenario"),
     "sweep": ("slungload_train.sweep", "tune hyperparameters with Optuna (TPE, median pruning; SQLite or shared PostgreSQL study)"),

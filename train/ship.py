@@ -129,12 +129,35 @@ def _compact(result: dict) -> dict:
     return out
 
 
+def reevaluate_model_based(dest: Path, log=print) -> dict:
+    """Evaluate only the LQR and MPC baselines (:data:`MODEL_BASED`) on the whole suite and merge
+    them into ``<dest>/suite_results.json``, replacing their earlier entries (``--model-based``).
+    Each baseline is deterministic, so the rows are those a full :func:`reevaluate` writes."""
+    path = Path(dest) / "suite_results.json"
+    stored = json.loads(path.read_text())
+    t0 = time.perf_counter()
+    result = evaluate([load_policy(kind) for kind in MODEL_BASED], list(SUITE.values()), log=log)
+    wall = time.perf_counter() - t0
+    log(f"evaluated {', '.join(MODEL_BASED)} on {len(SUITE)} scenarios in {wall:.0f} s")
+    compact = _compact(result)
+    for key in ("summaries", "skipped"):
+        stored[key] = [e for e in stored.get(key, []) if e["policy"] not in MODEL_BASED] + compact[key]
+    stored["groups"] = [g for g in stored["groups"] if g["group"] not in MODEL_BASED] + compact["groups"]
+    stored["episode_metrics"] = {**{k: v for k, v in stored["episode_metrics"].items() if k not in MODEL_BASED},
+                                 **compact["episode_metrics"]}
+    stored["model_based_wall_time_s"] = {s["policy"] + "/" + s["scenario"]: s["wall_time_s"]
+                                         for s in compact["summaries"]}
+    path.write_text(json.dumps(stored, indent=None, separators=(",", ":")) + "\n")
+    return stored
+
+
 def reevaluate(dest: Path, log=print) -> dict:
-    """Evaluate the reference and every shipped checkpoint on the whole suite; write
-    suite_results.json, results.json and the sidecars' ``evaluation`` entries."""
+    """Evaluate the reference, the model-based baselines and every shipped checkpoint on the whole
+    suite; write suite_results.json, results.json and the sidecars' ``evaluation`` entries."""
     dest = Path(dest)
     zips = shipped_checkpoints(dest)
-    policies = [load_policy("reference")] + [load_policy(str(z)) for z in zips]
+    policies = ([load_policy("reference")] + [load_policy(kind) for kind in MODEL_BASED]
+                + [load_policy(str(z)) for z in zips])
     t0 = time.perf_counter()
     result = evaluate(policies, list(SUITE.values()), log=log)
     wall = time.perf_counter() - t0
@@ -171,6 +194,10 @@ DIGITS = {"success": 2, "rmse": 3, "final_error": 3, "settling_time": 2, "effort
 TITLES = {"success": "success", "rmse": "RMSE [m]", "final_error": "final err [m]", "settling_time": "settle [s]",
           "effort": "effort [N²]", "episode_return": "return"}
 HEADLINE = ("hover", "hover-lag", "unknown-mass", "square", "impulse")  # the scenarios policies are trained on
+#: the model-based baselines (baselines/lqr.py, baselines/mpc.py): rows in every table, next to the reference
+MODEL_BASED = ("lqr", "mpc")
+BASELINES = ("reference", *MODEL_BASED)
+TIMING = REPO / "benchmarks" / "model_based_timing.json"
 
 
 def _ci(values: Sequence[float], digits: int) -> str:
@@ -193,8 +220,9 @@ def _group_rows(aggregates: Mapping[str, Any], scenario: str, checkpoints: Seque
     groups trained on that scenario (the headline), not those evaluated there from another."""
     trained = None if checkpoints is None else {e["group"]: e["scenario"] for e in checkpoints}
     rows = [g for g in aggregates["groups"] if g["scenario"] == scenario
-            and (trained is None or g["group"] == "reference" or trained.get(g["group"]) == scenario)]
-    return sorted(rows, key=lambda g: (g["group"] != "reference", g["group"]))
+            and (trained is None or g["group"] in BASELINES or trained.get(g["group"]) == scenario)]
+    order = {name: i for i, name in enumerate(BASELINES)}
+    return sorted(rows, key=lambda g: (order.get(g["group"], len(order)), g["group"]))
 
 
 def _comparison(aggregates: Mapping[str, Any], group: str, scenario: str) -> dict | None:
@@ -228,6 +256,69 @@ def readme_table(aggregates: Mapping[str, Any], checkpoints: Sequence[dict]) -> 
                      f"{m['final_error']:.3f} | {m['settling_time']:.2f} | {m['effort']:.2f} | "
                      f"{m['episode_return']:.1f} |")
     return "\n".join(lines)
+
+
+def _best_model_based(aggregates: Mapping[str, Any], scenario: str) -> dict | None:
+    rows = [g for g in aggregates["groups"] if g["scenario"] == scenario and g["group"] in MODEL_BASED]
+    return min(rows, key=lambda g: g["stats"]["rmse"]["mean"][0]) if rows else None
+
+
+def learned_against_model_based(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any],
+                                checkpoints: Sequence[dict]) -> list[dict]:
+    """Per headline scenario, each learned group trained there against the better (lower mean
+    RMSE) of LQR and MPC on the same episodes: rliable's P(I) and the RMSE change with CIs
+    (:func:`baselines.aggregate.suite_aggregates` with that controller as the reference)."""
+    from slungload_baselines.aggregate import suite_aggregates
+
+    out = []
+    for scenario in HEADLINE:
+        best = _best_model_based(aggregates, scenario)
+        if best is None:
+            continue
+        learned = {g["group"] for g in _group_rows(aggregates, scenario, checkpoints)} - set(BASELINES)
+        keep = {best["group"], *learned}
+        subset = {"summaries": [e for e in suite_result["summaries"] if e["scenario"] == scenario and e["group"] in keep],
+                  "episode_metrics": suite_result["episode_metrics"]}
+        result = suite_aggregates(subset, reps=aggregates["reps"], seed=aggregates["bootstrap_seed"],
+                                  reference=best["group"])
+        out += [{**c, "against": best["group"]} for c in result["comparisons"]]
+    return out
+
+
+def model_based_lines(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any],
+                      checkpoints: Sequence[dict]) -> list[str]:
+    """The generated part of the model-based section: compute per step and learned vs the best of them."""
+    lines = ["### Model-based baselines: compute per control step\n",
+             "Single env, one episode from each scenario's first held-out seed, `predict` timed around each call "
+             "(`python benchmarks/mpc_solve.py`, file `benchmarks/model_based_timing.json`); median / p99 in ms. "
+             "\"mpc (OSQP every step)\" forces the solver at every step (no unconstrained shortcut).\n"]
+    if TIMING.exists():
+        timing = json.loads(TIMING.read_text())
+        names = list(next(iter(timing["timings"].values())))
+        lines.append(f"Machine: {timing.get('machine', '?')}, MPC horizon H = {timing.get('horizon')}.\n")
+        lines.append("| scenario | " + " | ".join(names) + " |")
+        lines.append("|---|" + "---|" * len(names))
+        for scenario, row in timing["timings"].items():
+            lines.append(f"| {scenario} | " + " | ".join(f"{row[n]['median_ms']:.3f} / {row[n]['p99_ms']:.3f}"
+                                                         for n in names) + " |")
+    else:
+        lines.append("(no timing file: run `python benchmarks/mpc_solve.py`)")
+    lines.append("")
+    comparisons = learned_against_model_based(suite_result, aggregates, checkpoints)
+    if comparisons:
+        lines.append("### Learned policies against the best model-based controller\n")
+        lines.append("Per scenario, the better of LQR and MPC by mean RMSE is the baseline; P(I) RMSE = P(RMSE_X < "
+                     "RMSE_baseline) over runs (CI over seeds), RMSE change = RMSE_X / RMSE_baseline − 1 for the seeds' "
+                     "mean, paired bootstrap over the same episodes.\n")
+        lines.append("| scenario | policy | against | seeds | P(I) RMSE | P(I) return | RMSE change, CI over episodes |")
+        lines.append("|---|---|---|---|---|---|---|")
+        for c in comparisons:
+            red = c["rmse_reduction"]["over_episodes"]
+            lines.append(f"| {c['scenario']} | {c['group']} | {c['against']} | {c['seeds']} | "
+                         f"{_ci(c['improvement']['rmse'], 2)} | {_ci(c['improvement']['episode_return'], 2)} | "
+                         f"{_pct([-red[0], -red[2], -red[1]])} |")
+        lines.append("")
+    return lines
 
 
 def results_tables(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any], checkpoints: Sequence[dict],
@@ -268,6 +359,7 @@ def results_tables(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any
                      f"{_pct(flip(red['over_seeds']['mean']))} | {_pct(flip(red['over_seeds']['iqm']))} | "
                      f"{_pct(flip(red['over_episodes']))} |")
     lines.append("")
+    lines += model_based_lines(suite_result, aggregates, checkpoints)
     lines.append("### Performance profiles\n")
     for fig in figures:
         rel = Path("figures") / fig.name if fig.parent.resolve() == (docs_dir / "figures").resolve() else fig
@@ -377,6 +469,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-evaluate", action="store_true", help="ship without re-evaluating everything")
     parser.add_argument("--reevaluate", action="store_true",
                         help="evaluate the reference and every shipped checkpoint on the whole suite (batched)")
+    parser.add_argument("--model-based", action="store_true",
+                        help="evaluate only the LQR and MPC baselines on the whole suite and merge them into "
+                             "suite_results.json (then --tables regenerates the docs)")
     parser.add_argument("--tables", action="store_true",
                         help="aggregates with CIs (rliable), profile plots, README and docs/results.md blocks")
     parser.add_argument("--tables-out", metavar="PATH", default=None,
@@ -384,12 +479,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--reps", type=int, default=None, help="bootstrap resamples (default: aggregate.REPS)")
     args = parser.parse_args(argv)
     dest = Path(args.dest)
-    if not (args.runs or args.reevaluate or args.tables):
-        parser.error("give run directories, --reevaluate or --tables")
+    if not (args.runs or args.reevaluate or args.tables or args.model_based):
+        parser.error("give run directories, --reevaluate, --model-based or --tables")
     if args.runs:
         ship([Path(r) for r in args.runs], dest, which=args.which, evaluate_all=not args.no_evaluate)
     elif args.reevaluate:
         reevaluate(dest)
+    elif args.model_based:
+        reevaluate_model_based(dest)
     if args.tables:
         tables(dest, out=Path(args.tables_out) if args.tables_out else None, reps=args.reps)
     return 0
