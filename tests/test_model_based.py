@@ -71,38 +71,50 @@ def test_lqr_gain_solves_the_riccati_equation_and_is_the_recursions_limit(model)
     assert np.max(np.abs(np.linalg.eigvals(a - b @ gain))) < 1.0
 
 
+def _slowest_mode(closed: np.ndarray, rows: list[int]) -> tuple[complex, np.ndarray, np.ndarray]:
+    """(λ, right vector, left row wᴴ) of the slowest eigenvalue of the block ``rows`` (the chains
+    decouple; the x and y chains share eigenvalues, so each is taken on its own block)."""
+    others = [i for i in range(len(closed)) if i not in rows]
+    assert np.max(np.abs(closed[np.ix_(rows, others)])) < 1e-12 and np.max(np.abs(closed[np.ix_(others, rows)])) < 1e-12
+    lam, vectors = np.linalg.eig(closed[np.ix_(rows, rows)])
+    slow = int(np.argmax(np.abs(lam)))
+    right, left = np.zeros(len(closed), complex), np.zeros(len(closed), complex)
+    right[rows], left[rows] = vectors[:, slow], np.linalg.inv(vectors)[slow]  # wᴴv = 1, wᴴ(other modes) = 0
+    return lam[slow], right, left
+
+
 @pytest.mark.parametrize("lag", [False, True], ids=["instant", "lag"])
-def test_slowest_closed_loop_decay_matches_the_nonlinear_env(lag):
+@pytest.mark.parametrize("chain", ["z", "x"])
+def test_slowest_closed_loop_decay_matches_the_nonlinear_env(lag, chain):
+    """The slowest mode of the LQR loop (the z chain's, with the integral) and the slowest of the
+    horizontal x chain (pendulum, nonlinear in the env): a 1 cm / 0.01 rad kick along the mode, the
+    decay of its modal coordinate wᴴs in the nonlinear env against −ln|λ|/dt."""
     kwargs = {"attitude_gain": LAG_GAIN} if lag else {}
     env = gym.make("slungload_gym/SlungLoad-v1", observation_dtype=np.float64, **kwargs)
     policy = LQRPolicy.from_env(env)
-    a, b = policy.a_aug, policy.b_aug
-    closed = a - b @ policy.gain
-    lam, right = np.linalg.eig(closed)
-    slow = int(np.argmax(np.abs(lam)))
-    rho = abs(lam[slow])
-    assert rho < 1.0
-    left = np.linalg.inv(right)[slow]  # wᴴ with wᴴv = 1 and wᴴ(other right vectors) = 0
-    kick = np.real(right[:, slow])
-    kick *= 0.01 / np.max(np.abs(kick[:policy.model.n_z]))  # 1 cm / 0.01 rad scale
+    closed = policy.a_aug - policy.b_aug @ policy.gain
+    assert np.max(np.abs(np.linalg.eigvals(closed))) < 1.0
     n_z = policy.model.n_z
-    target = np.array([0.0, 0.0, 0.5])
-    x0 = dynamics.z_to_x(kick[:n_z] + np.r_[target, np.zeros(n_z - 3)], PARAMS)
+    rows = {"z": [2, 5, n_z], "x": [0, 3, 7, 9] + ([11] if lag else [])}[chain]
+    lam, right, left = _slowest_mode(closed, rows)
+    if chain == "z":  # it is the slowest of the whole loop
+        assert abs(lam) == pytest.approx(np.max(np.abs(np.linalg.eigvals(closed))), rel=1e-12)
+    kick = np.real(right)
+    kick *= 0.01 / np.max(np.abs(kick[:n_z]))
+    x0 = dynamics.z_to_x(kick[:n_z] + np.r_[0.0, 0.0, 0.5, np.zeros(n_z - 3)], PARAMS)
     obs, _ = env.reset(seed=0, options={"state": x0})
     state = np.r_[kick[n_z:], 0.0][None]
-    steps = 400 if not lag else 600
+    steps = {"z": 400, "x": 150}[chain]
     coefficient = []
     for _ in range(steps):
-        s = policy.error_state(np.asarray(obs)[None], state)[0]
-        coefficient.append(abs(left @ s))
+        coefficient.append(abs(left @ policy.error_state(np.asarray(obs)[None], state)[0]))
         action, state = policy.predict(obs, state)
         obs, _, terminated, _, _ = env.step(action)
         assert not terminated
-    k = np.arange(steps)
-    window = slice(steps // 4, steps)
-    measured = -np.polyfit(k[window] * env.unwrapped.dt, np.log(coefficient)[window], 1)[0]
-    predicted = -math.log(rho) / env.unwrapped.dt
-    assert measured == pytest.approx(predicted, rel=0.05)
+    window = slice(steps // 10, steps)
+    times = np.arange(steps)[window] * env.unwrapped.dt
+    measured = -np.polyfit(times, np.log(coefficient)[window], 1)[0]
+    assert measured == pytest.approx(-math.log(abs(lam)) / env.unwrapped.dt, rel=0.05)
 
 
 def test_lqi_removes_the_steady_error_of_an_unknown_mass_and_p_only_does_not():
