@@ -16,7 +16,8 @@ built once in OSQP; each step only the linear term and the bounds change (``upda
 warm-starts from the previous solution (one solver per environment of a batch). A step first
 evaluates the unconstrained minimiser U* = −H⁻¹g (one batched product); where U* already
 satisfies every constraint it *is* the QP's solution (convex problem), and OSQP runs only for the
-others. Where OSQP reports the problem infeasible (a state already beyond the angle box), the
+others. (The dense products are small: on a shared machine run with OPENBLAS_NUM_THREADS=1, which
+was 6× faster than two BLAS threads here.) Where OSQP reports the problem infeasible (a state already beyond the angle box), the
 step falls back to the unconstrained minimiser's first move, clipped to the box (for a reference
 at rest that is the LQR's move); ``fallbacks`` counts those.
 """
@@ -182,8 +183,8 @@ class MPCPolicy(ModelBasedBase):
         offsets = np.zeros((len(steps), h, self.qp.n))
         for column, axis in enumerate(self.model.integral_axes):  # ξ_{k+1} = ξ_k + dt (s_p,k − Δp_ref,k)
             offsets[:, :, n_z + column] = -dt * derivs[:, :h, 0, POSITION_INDICES[axis]]
-        return (derivs[:, 0, 1], s_ref.reshape(len(steps), -1), u_ref[:, :h].reshape(len(steps), -1),
-                offsets.reshape(len(steps), -1))
+        offsets = offsets.reshape(len(steps), -1) if np.any(offsets) else None  # the suite's heights are constant
+        return derivs[:, 0, 1], s_ref.reshape(len(steps), -1), u_ref[:, :h].reshape(len(steps), -1), offsets
 
     def first_moves(self, s0: np.ndarray, steps: np.ndarray, keys: np.ndarray) -> np.ndarray:
         """The optimal first input deviation δu₀ (N, 3) for states (N, n) in error coordinates."""
