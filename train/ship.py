@@ -236,8 +236,9 @@ def readme_table(aggregates: Mapping[str, Any], checkpoints: Sequence[dict]) -> 
         for g in _group_rows(aggregates, scenario, checkpoints):
             s = g["stats"]
             comp = _comparison(aggregates, g["group"], scenario)
-            if comp:
-                p, lo, hi = comp["rmse_reduction"]["over_seeds"]["mean"]
+            if comp:  # a single run (lqr, mpc): the paired CI over episodes; a group of seeds: over seeds
+                red = comp["rmse_reduction"]
+                p, lo, hi = red["over_seeds"]["mean"] if comp["seeds"] > 1 else red["over_episodes"]
                 vs = _pct([-p, -hi, -lo])
                 pi = _ci(comp["improvement"]["rmse"], 2)
             else:
