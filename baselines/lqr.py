@@ -21,15 +21,15 @@ attitude gain) and the task's reference as a function of time, as the MPC's prev
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 import scipy.linalg
 
-from slungload_baselines.linear_model import (ANGLE_INDICES, LinearModel, flat_reference_maps,
-                                              hover_linearization, minimal_state_from_observation)
+from slungload_baselines.linear_model import (LinearModel, flat_reference_maps, hover_linearization,
+                                              minimal_state_from_observation)
 from slungload_baselines.reference_preview import ReferencePreview
 from slungload_gym.dynamics import SlungLoadParams
 
@@ -204,9 +204,6 @@ class ModelBasedBase:
         action = np.asarray(self.action_from_force(clipped), dtype=np.float32)
         return (action.reshape(3) if single else action), nxt
 
-    def cable_angle_rows(self) -> tuple[int, ...]:
-        return ANGLE_INDICES
-
 
 class LQRPolicy(ModelBasedBase):
     """The LQI law of the module docstring with SB3's ``predict``; ``state`` is (N, n_i + 1):
@@ -229,7 +226,3 @@ class LQRPolicy(ModelBasedBase):
         batch, memory, single = self.check_inputs(observation, state, episode_start)
         force = self.force(self.error_state(batch, memory), memory[:, -1] * self.model.dt)
         return self.finish(batch, memory, force, single)
-
-
-def weights_dict(weights: ModelBasedWeights) -> dict:
-    return asdict(weights)
