@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import sys
 from typing import Any
 
 import numpy as np
@@ -18,7 +19,8 @@ import numpy as np
 __all__ = [
     "MAX_POSITION", "MAX_SPEED", "MAX_FORCE", "MASS_RANGE", "CABLE_LENGTH_RANGE", "MAX_GRAVITY",
     "MAX_WEIGHT", "MAX_RATE", "CONTROL_PERIOD_RANGE", "MAX_SUBSTEPS", "MAX_FPS", "HOST_FLOAT_DTYPES",
-    "number", "real_array", "vector3", "integer", "mapping", "UnknownOptionError",
+    "MAX_NUM_ENVS", "number", "real_array", "vector3", "integer", "seed", "mapping", "is_tensor", "host_array",
+    "UnknownOptionError",
 ]
 
 MAX_POSITION = 1e4  # [m] targets, centres, waypoints, position ranges and limits, state positions
@@ -33,6 +35,44 @@ MAX_RATE = 1e6  # [1/s] attitude gain, battery drain, Poisson kick rate
 CONTROL_PERIOD_RANGE = (1e-6, 10.0)  # [s]
 MAX_SUBSTEPS = 100_000
 MAX_FPS = 1e4  # [frames/s]
+# Sub-envs of one vector env: 2**26 (67M) rows already need about 40 GB for one reset's numpy
+# temporaries; beyond it an allocation fails deep inside numpy or torch ("array is too big").
+MAX_NUM_ENVS = 2 ** 26
+
+
+def is_tensor(value: Any) -> bool:
+    """Whether `value` is a torch tensor, without importing torch (a tensor exists only once
+    torch has been imported)."""
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(value, torch.Tensor)
+
+
+def host_array(value: Any, name: str) -> Any:
+    """A torch tensor as a numpy array on the host (detached, any device; bfloat16 and float16
+    widened to float64), refusing bool and complex tensors by `name`; anything else unchanged.
+    Numpy-side callers take tensors as they take arrays, including ones that require grad."""
+    if not is_tensor(value):
+        return value
+    tensor = value.detach()
+    if tensor.is_complex() or tensor.dtype == sys.modules["torch"].bool:
+        raise ValueError(f"{name} must be real numbers (not {tensor.dtype}), got {value!r}")
+    if tensor.is_floating_point() and tensor.element_size() < 4:  # bfloat16 has no numpy dtype
+        tensor = tensor.double()
+    return tensor.cpu().numpy()
+
+
+def _contains_bool(value: Any) -> bool:
+    """Whether a (nested) list or tuple holds a bool, which numpy would silently turn into 0/1
+    next to numbers: ``np.asarray((True, 0, 0))`` is an integer array."""
+    for item in value:
+        if isinstance(item, (bool, np.bool_)):
+            return True
+        if isinstance(item, (list, tuple)):
+            if _contains_bool(item):
+                return True
+        elif isinstance(item, np.ndarray) and item.dtype.kind == "b":
+            return True
+    return False
 
 
 def _is_real_scalar(value: Any) -> bool:
@@ -67,9 +107,11 @@ def number(value: Any, name: str, *, positive: bool = False, nonneg: bool = Fals
 def real_array(value: Any, name: str, *, max_abs: float | None = None, allow_masked: bool = False) -> np.ndarray:
     """A float64 copy of a real, finite array (any shape), or a ValueError naming `name`.
 
-    Refused: bools, strings, complex and object arrays, masked arrays with masked entries, and
-    elements beyond ±max_abs. Integer and float arrays of any precision are converted to float64.
+    Refused: bools (also mixed into lists of numbers), strings, complex and object arrays, masked
+    arrays with masked entries, and elements beyond ±max_abs. Integer and float arrays of any
+    precision are converted to float64; torch tensors are read on the host (see host_array).
     """
+    value = host_array(value, name)
     if isinstance(value, np.ma.MaskedArray):
         if np.ma.getmaskarray(value).any() and not allow_masked:
             raise ValueError(f"{name} must not be a masked array with masked entries")
@@ -82,6 +124,8 @@ def real_array(value: Any, name: str, *, max_abs: float | None = None, allow_mas
         raise ValueError(f"{name} must be numeric, got {value!r}") from None
     if raw.dtype.kind not in "fiu":
         raise ValueError(f"{name} must be real numbers (not {raw.dtype}), got {value!r}")
+    if isinstance(value, (list, tuple)) and _contains_bool(value):
+        raise ValueError(f"{name} must be real numbers, not bools, got {value!r}")
     out = np.array(raw, dtype=np.float64)
     if not np.all(np.isfinite(out)):
         raise ValueError(f"{name} must be finite, got {value!r}")
@@ -99,7 +143,11 @@ def vector3(value: Any, name: str, max_abs: float) -> np.ndarray:
 
 
 def integer(value: Any, name: str, *, minimum: int = 1, maximum: int | None = None) -> int:
-    """An int in [minimum, maximum], or a ValueError naming `name` (bools refused)."""
+    """An int in [minimum, maximum], or a ValueError naming `name` (bools refused; numpy
+    integers and 0-d integer arrays accepted)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iu" \
+            and not isinstance(value, np.ma.MaskedArray):
+        value = value.item()
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Integral, np.integer)):
         raise ValueError(f"{name} must be an integer, got {value!r}")
     out = int(value)
@@ -107,6 +155,14 @@ def integer(value: Any, name: str, *, minimum: int = 1, maximum: int | None = No
         bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
         raise ValueError(f"{name} must be an integer {bound}, got {value!r}")
     return out
+
+
+def seed(value: Any, name: str = "seed") -> int | None:
+    """A reset seed: None, or an integer >= 0 (Python or numpy; bools refused) as a Python int,
+    which is what Gymnasium's seeding takes; else a ValueError naming `name`."""
+    if value is None:
+        return None
+    return integer(value, name, minimum=0)
 
 
 def mapping(value: Any, name: str) -> dict:

@@ -120,8 +120,9 @@ def split_observation(obs: Any) -> dict[str, np.ndarray]:
 
 def _positive_or_range(value: Any, name: str, minimum: float | None, maximum: float
                        ) -> float | tuple[float, float]:
-    """A positive number, or a (low, high) range with 0 < low <= high, within [minimum, maximum]."""
-    if isinstance(value, (tuple, list, np.ndarray)):
+    """A positive number (a 0-d array too), or a (low, high) range with 0 < low <= high, within
+    [minimum, maximum]."""
+    if isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray) and value.ndim > 0):
         if len(value) != 2:
             raise ValueError(f"{name} range must be (low, high), got {value!r}")
         low = _number(value[0], f"{name} low", positive=True, minimum=minimum, maximum=maximum)

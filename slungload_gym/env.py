@@ -19,6 +19,7 @@ from .core import (
     observation_slices,
     split_observation,
 )
+from . import _validate
 from ._validate import HOST_FLOAT_DTYPES, real_array
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
@@ -287,7 +288,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
+        super().reset(seed=_validate.seed(seed))
         cfg = self._cfg
         overrides = cfg.parse_options(options, 1)
         episode = cfg.sample_episodes(self.np_random, 1, overrides)

@@ -23,7 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ._ops import ARRAY_OPS, FLOAT_OPS  # noqa: F401  (re-exported: the helpers the tasks' references use)
-from ._validate import MAX_POSITION, MAX_SPEED, real_array, vector3
+from ._validate import CONTROL_PERIOD_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, real_array, vector3
 from ._kernel import join as _join
 from ._validate import number as _number
 
@@ -149,7 +149,9 @@ class SquareTask(Task):
             raise ValueError(f"waypoints must be a finite (K, 3) array with K >= 1, got shape {points.shape}")
         self.waypoints = points
         self._columns = tuple(np.ascontiguousarray(points[:, i]) for i in range(3))
-        self.segment_duration = _number(segment_duration, "segment_duration", positive=True)
+        # At least 1 µs (the shortest control period): t/segment_duration stays an exact int64.
+        self.segment_duration = _number(segment_duration, "segment_duration", positive=True,
+                                        minimum=CONTROL_PERIOD_RANGE[0])
 
     def reference(self, t, q, ops):
         index = ops.segment_index(t, self.segment_duration, len(self.waypoints))
@@ -172,6 +174,11 @@ class CircleTask(Task):
         self.radius = _number(radius, "radius", nonneg=True, maximum=MAX_POSITION)
         self.period = _number(period, "period", positive=True)
         self.angular_rate = 2.0 * math.pi / self.period
+        if self.angular_rate > MAX_RATE:
+            raise ValueError(f"period must be >= 2π/{MAX_RATE:g} s (angular rate <= {MAX_RATE:g} 1/s), got {period!r}")
+        if self.radius * self.angular_rate > MAX_SPEED:
+            raise ValueError(f"period must be >= 2π·radius/{MAX_SPEED:g} m/s = {2.0 * math.pi * self.radius / MAX_SPEED:g} s "
+                             f"(the reference speed radius·2π/period <= {MAX_SPEED:g} m/s), got {period!r}")
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return np.tile(self.center, (n, 1))

@@ -22,6 +22,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
 from . import _validate, functional
+from ._hybrid import MIN_LENGTH_RATIO
+from ._kernel import project_components
 from ._ops import torch_ops
 from .core import ConfigAccessors, EnvConfig, observation_slices
 from .dynamics import SlungLoadParams
@@ -38,10 +40,27 @@ _TORCH_DTYPES = {torch.float64: torch.float64, torch.float32: torch.float32, "fl
 
 
 def _torch_dtype(dtype: Any) -> torch.dtype:
+    if isinstance(dtype, np.dtype):
+        dtype = dtype.type
     try:
         return _TORCH_DTYPES[dtype]
     except (KeyError, TypeError):
         raise ValueError(f"dtype must be torch.float64 or torch.float32, got {dtype!r}") from None
+
+
+def _check_device(device: torch.device, given: Any) -> None:
+    """A ValueError naming ``device`` unless tensors can live there: "meta" holds no data, and
+    a backend this build or machine lacks ("mps" off macOS, "cuda" without a GPU, "cuda:7" with
+    one GPU, "xla" without torch_xla) fails only at the first allocation, deep in the reset."""
+    if device.type == "meta":
+        raise ValueError(f"device {given!r}: meta tensors hold no data; use 'cpu' or an accelerator such as 'cuda'")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {given!r}: CUDA is not available on this machine")
+    try:
+        torch.zeros(1, device=device)
+    except Exception as error:  # RuntimeError, NotImplementedError, AssertionError (backend not built)
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise ValueError(f"device {given!r} is not available on this machine ({reason[:160]})") from None
 
 
 def _have_cpp_compiler() -> bool:
@@ -89,18 +108,19 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
                  render_fps: float | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  device: Any = "cpu", dtype: Any = torch.float64, compile: bool = False,
                  differentiable: bool = False, **env_kwargs: Any) -> None:
-        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1)
+        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1, maximum=_validate.MAX_NUM_ENVS)
         self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         try:
             self.device = torch.device(device)
         except (RuntimeError, TypeError):
             raise ValueError(f"device must be a torch device such as 'cpu' or 'cuda', got {device!r}") from None
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise ValueError(f"device {device!r}: CUDA is not available on this machine")
+        _check_device(self.device, device)
         self.dtype = _torch_dtype(dtype)
-        if not isinstance(compile, bool) or not isinstance(differentiable, bool):
-            raise ValueError(f"compile and differentiable must be bools, got {compile!r}, {differentiable!r}")
+        for name, flag in (("compile", compile), ("differentiable", differentiable)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{name} must be a bool, got {flag!r}")
+        compile, differentiable = bool(compile), bool(differentiable)
         self.differentiable = differentiable
         self._cfg = cfg = EnvConfig.from_options(env_kwargs)
         if cfg.hybrid and self.dtype != torch.float64:
@@ -167,24 +187,73 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     def set_episode_params(self, *, quad_mass: Any = None, load_mass: Any = None, cable_length: Any = None,
                            attitude_gain: Any = None) -> None:
         """Replace physical parameters of the current episodes by tensors (scalars or (N,)),
-        e.g. with ``requires_grad=True`` in differentiable mode. The observation is not
-        recomputed; the next step uses them."""
+        e.g. with ``requires_grad=True`` in differentiable mode. Each value is validated as the
+        constructor validates it (real and finite; masses in [1e-4, 1e4] kg, the cable length in
+        [1e-3, 1e3] m, the attitude gain in (0, 1e6] 1/s; shape (), (1,) or (N,)) and moved to
+        the engine's device and dtype (its graph kept). A new ``cable_length`` moves the state
+        onto its Ω_x with the package's projection (centre of mass and momentum kept, the cable
+        vector rescaled to L), as the next step's projection would; with the hybrid cable only
+        the taut rows are projected, and a slack row must fit within the new length. The
+        observation is not recomputed; the next step uses the new values."""
         self._require_reset()
         params = self._params
         updates = {}
+        limits = {"quad_mass": _validate.MASS_RANGE, "load_mass": _validate.MASS_RANGE,
+                  "cable_length": _validate.CABLE_LENGTH_RANGE, "attitude_gain": (0.0, _validate.MAX_RATE)}
         for name, value in (("quad_mass", quad_mass), ("load_mass", load_mass), ("cable_length", cable_length),
                             ("attitude_gain", attitude_gain)):
             if value is None:
                 continue
             if name == "attitude_gain" and not self._cfg.lagged:
                 raise ValueError("attitude_gain needs an environment built with attitude_gain")
-            tensor = value if isinstance(value, torch.Tensor) else self._tensor(value)
-            if not bool(torch.all(torch.isfinite(tensor.detach()) & (tensor.detach() > 0))):
-                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+            tensor = self._episode_parameter(value, name, *limits[name])
             if name in ("load_mass", "attitude_gain"):
                 tensor = torch.broadcast_to(tensor, (self.num_envs,))
             updates[name] = tensor
-        self._params = params._replace(**updates)
+        new_params = params._replace(**updates)
+        if "cable_length" in updates:
+            self._move_onto_cable_length(new_params)
+        self._params = new_params
+
+    def _episode_parameter(self, value: Any, name: str, low: float, high: float) -> torch.Tensor:
+        """`value` (a number, array or tensor of shape (), (1,) or (N,)) as a tensor of the
+        engine's dtype on its device, within [low, high] (low excluded when 0), or a ValueError
+        naming `name`."""
+        if isinstance(value, torch.Tensor):
+            if value.dtype == torch.bool or value.is_complex():
+                raise ValueError(f"{name} must be real numbers (not {value.dtype}), got {value!r}")
+            tensor = value.to(device=self.device, dtype=self.dtype)
+        else:
+            tensor = self._tensor(_validate.real_array(value, name))
+        if tuple(tensor.shape) not in ((), (1,), (self.num_envs,)):
+            raise ValueError(f"{name} must be a scalar or have shape ({self.num_envs},), got shape {tuple(tensor.shape)}")
+        checked = tensor.detach()
+        inside = (checked > low) if low == 0.0 else (checked >= low)
+        if not bool(torch.all(torch.isfinite(checked) & inside & (checked <= high))):
+            bound = f"(0, {high:g}]" if low == 0.0 else f"[{low:g}, {high:g}]"
+            raise ValueError(f"{name} must be finite and lie in {bound}, got {value!r}")
+        return tensor
+
+    def _move_onto_cable_length(self, params: EpisodeParams) -> None:
+        """Project the state onto Ω_x of ``params.cable_length`` (taut rows only with the
+        hybrid cable, where a slack row must satisfy 0.05·L <= |P − p| <= L)."""
+        n, cfg = self.num_envs, self._cfg
+        with self._grad_context():
+            x = tuple(self._table.unbind(0))
+            projected = project_components(x, params.quad_mass, params.load_mass, params.cable_length)
+            projected = tuple(torch.broadcast_to(c, (n,)) for c in projected)
+            if cfg.hybrid:
+                taut = self._state.cable_taut
+                length = torch.linalg.vector_norm(torch.stack(x[6:9]) - torch.stack(x[0:3]), dim=0).detach()
+                L = torch.broadcast_to(params.cable_length.detach() if isinstance(params.cable_length, torch.Tensor)
+                                       else self._tensor(params.cable_length), (n,))
+                bad = ~taut & ((length > L) | (length < MIN_LENGTH_RATIO * L))
+                if bool(bad.any()):
+                    raise ValueError(f"cable_length must lie in [|P - p|, |P - p|/{MIN_LENGTH_RATIO}] for the slack "
+                                     f"rows {torch.nonzero(bad).flatten().tolist()} (their span |P - p| is "
+                                     f"{length[bad].tolist()} m)")
+                projected = tuple(torch.where(taut, c, old) for c, old in zip(projected, x))
+            self._set_table(torch.stack(projected))
 
     def detach(self, leaves: bool = False) -> torch.Tensor:
         """Cut the autograd graph of the current state, observation and episode parameters in
@@ -272,7 +341,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
               ) -> tuple[torch.Tensor, dict[str, Any]]:
         if isinstance(seed, (list, tuple)):
             raise ValueError("TorchSlungLoadVectorEnv.reset seeds one generator for the batch: pass an int seed")
-        super().reset(seed=seed)
+        super().reset(seed=_validate.seed(seed))
         cfg, n = self._cfg, self.num_envs
         options = _validate.mapping(options, "reset options")
         mask = self._pop_reset_mask(options)
@@ -522,8 +591,10 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             host = actions  # checked below (shape, finite)
         elif not isinstance(actions, torch.Tensor):
             host = _validate.real_array(actions, "actions")  # float64, finite
-        elif actions.device.type == "cpu" and not actions.requires_grad:
-            host = actions.numpy()
+        elif actions.dtype == torch.bool or actions.is_complex():
+            raise ValueError(f"actions must be real numbers (not {actions.dtype})")
+        elif actions.device.type == "cpu" and not actions.requires_grad and actions.dtype != torch.bfloat16:
+            host = actions.numpy()  # (bfloat16 has no numpy dtype: it takes the tensor path)
         if host is not None:  # numpy transposes 4x faster than torch
             if host.shape != (n, 3):
                 raise ValueError(f"actions must have shape ({n}, 3), got shape {host.shape}")

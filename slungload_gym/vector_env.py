@@ -93,7 +93,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
                  render_fps: float | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **env_kwargs: Any) -> None:
-        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1)
+        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1, maximum=_validate.MAX_NUM_ENVS)
         self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         self._cfg = cfg = EnvConfig.from_options(env_kwargs)
@@ -163,7 +163,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         if isinstance(seed, (list, tuple)):
             raise ValueError("SlungLoadVectorEnv.reset seeds one generator for the batch: pass an int seed")
-        super().reset(seed=seed)
+        super().reset(seed=_validate.seed(seed))
         cfg, n = self._cfg, self.num_envs
         options = _validate.mapping(options, "reset options")
         mask = self._pop_reset_mask(options)
