@@ -134,7 +134,8 @@ def _positive_or_range(value: Any, name: str, minimum: float | None, maximum: fl
 
 
 def _pair(value: Any, name: str) -> tuple[Any, Any]:
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) != 2:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or np.ndim(value) == 0 \
+            or len(value) != 2:
         raise ValueError(f"{name} must be a (low, high) pair, got {value!r}")
     return value[0], value[1]
 
@@ -318,7 +319,9 @@ class EnvConfig:
         if np.any(ctrl_low < np.array(box.low)) or np.any(ctrl_high > np.array(box.high)):
             raise ValueError(
                 f"the force box [{box.low}, {box.high}] N must contain the paper controller's "
-                f"range [{tuple(ctrl_low)}, {tuple(ctrl_high)}] N; enlarge horizontal_force_ratio/vertical_force_ratio")
+                f"range [{tuple(ctrl_low)}, {tuple(ctrl_high)}] N; enlarge horizontal_force_ratio/vertical_force_ratio "
+                f"(the box scales with nominal_params, which defaults to params: F̂ = (M + m̂)g = "
+                f"{nominal_params.hover_force:g} N)")
 
         try:
             dtype = None if observation_dtype is None else np.dtype(observation_dtype)

@@ -177,8 +177,9 @@ class CircleTask(Task):
         if self.angular_rate > MAX_RATE:
             raise ValueError(f"period must be >= 2π/{MAX_RATE:g} s (angular rate <= {MAX_RATE:g} 1/s), got {period!r}")
         if self.radius * self.angular_rate > MAX_SPEED:
-            raise ValueError(f"period must be >= 2π·radius/{MAX_SPEED:g} m/s = {2.0 * math.pi * self.radius / MAX_SPEED:g} s "
-                             f"(the reference speed radius·2π/period <= {MAX_SPEED:g} m/s), got {period!r}")
+            raise ValueError(f"period must be >= 2π·radius/{MAX_SPEED:g} m/s = {2.0 * math.pi * self.radius / MAX_SPEED:g} s: "
+                             f"the reference speed radius·2π/period must be <= {MAX_SPEED:g} m/s, got radius={radius!r}, "
+                             f"period={period!r}")
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return np.tile(self.center, (n, 1))
