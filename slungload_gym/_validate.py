@@ -90,7 +90,10 @@ def number(value: Any, name: str, *, positive: bool = False, nonneg: bool = Fals
     ValueError naming `name`. Bools, strings, complex numbers and None are refused."""
     if not _is_real_scalar(value):
         raise ValueError(f"{name} must be a real number, got {value!r}")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:  # an int beyond the float range
+        raise ValueError(f"{name} must be finite, got {value!r}") from None
     if not math.isfinite(out):
         raise ValueError(f"{name} must be finite, got {value!r}")
     if positive and out <= 0.0:

@@ -112,6 +112,9 @@ class HoverTask(Task):
     def __init__(self, target: Any = (0.0, 0.0, 0.5), target_range: float = 0.0) -> None:
         self.target = _vec3(target, "task target")
         self.target_range = _number(target_range, "target_range", nonneg=True, maximum=MAX_POSITION)
+        if np.max(np.abs(self.target)) + self.target_range > MAX_POSITION:
+            raise ValueError(f"target_range: the drawn targets target ± target_range must lie within ±{MAX_POSITION:g} m, "
+                             f"got target={target!r}, target_range={target_range!r}")
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.target_range if self.target_range else np.zeros((n, 3))
@@ -172,6 +175,9 @@ class CircleTask(Task):
     def __init__(self, center: Any = (0.0, 0.0, 0.5), radius: float = 1.0, period: float = 10.0) -> None:
         self.center = _vec3(center, "circle center")
         self.radius = _number(radius, "radius", nonneg=True, maximum=MAX_POSITION)
+        if np.max(np.abs(self.center[:2])) + self.radius > MAX_POSITION:
+            raise ValueError(f"radius: the circle center ± radius must lie within ±{MAX_POSITION:g} m, got "
+                             f"center={center!r}, radius={radius!r}")
         self.period = _number(period, "period", positive=True)
         self.angular_rate = 2.0 * math.pi / self.period
         if self.angular_rate > MAX_RATE:

@@ -347,7 +347,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         mask = self._pop_reset_mask(options)
         state_tensor = options.get("state")
         if isinstance(state_tensor, torch.Tensor):
-            options["state"] = state_tensor.detach().cpu().numpy()  # validated on the host
+            options["state"] = _validate.host_array(state_tensor, "state")  # validated on the host
         overrides = cfg.parse_options(options, n)
         with self._grad_context():
             if self._state is None:
@@ -461,7 +461,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         """Replace the physical states ((N, dim) or (dim,)); validated on the host, then the given
         tensor itself is used (its graph kept in differentiable mode). Returns the observations."""
         self._require_reset()
-        host = state.detach().cpu().numpy() if isinstance(state, torch.Tensor) else state
+        host = _validate.host_array(state, "state")
         checked = self._cfg.validate_state(host, self.num_envs)
         with self._grad_context():
             if isinstance(state, torch.Tensor) and state.shape[-1] == self._cfg.state_dim:

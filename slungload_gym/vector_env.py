@@ -99,10 +99,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         self._cfg = cfg = EnvConfig.from_options(env_kwargs)
         if max_episode_steps is None:
             max_episode_steps = cfg.task.max_episode_steps
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) \
-                or max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)
         low, high = cfg.observation_bounds()
         self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)

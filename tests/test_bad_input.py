@@ -438,7 +438,7 @@ NUMBER_OPTIONS = {
 
 # task_kwargs numbers: (task, typical, lo, lo inclusive, hi, hi inclusive, the name in messages)
 TASK_NUMBERS = {
-    "target_range": ("hover", 0.5, 0.0, True, 1e4, True, "target_range"),
+    "target_range": ("hover", 0.5, 0.0, True, 1e4 - 0.5, True, "target_range"),  # the default target's z = 0.5
     "radius": ("circle", 1.0, 0.0, True, 1e4 / 10.0, True, "radius"),
     "period": ("circle", 10.0, 2 * math.pi * 1.0 / 1e3, True, None, False, "period"),
     "segment_duration": ("square", 10.0, 1e-6, True, None, False, "segment_duration"),
@@ -582,6 +582,21 @@ def constructor_cases() -> list[Case]:
                   [{"time": np.float32(0.04), "delta_velocity": np.array([1, 0, 0])}],
                   [{"time": 0.02 * k, "delta_velocity": (0.2, 0.0, 0.0)} for k in range(5)]]:
         add("impulses", f"impulses={value!r}", {"impulses": value}, None)
+
+    # Combinations whose reach leaves the position bound (or the speed bound) though each value is in range.
+    for kwargs, name in [({"task_kwargs": {"target": (1e4, 0.0, 0.0), "target_range": 1.0}}, "target_range"),
+                         ({"task_kwargs": {"target": (0.0, -9e3, 0.0), "target_range": 2e3}}, "target_range"),
+                         ({"task": "circle", "task_kwargs": {"center": (9.5e3, 0.0, 0.5), "radius": 600.0,
+                                                             "period": 1e3}}, "radius"),
+                         ({"task": "circle", "task_kwargs": {"radius": 1e3, "period": 6.0}}, "radius"),
+                         ({"task": "circle", "task_kwargs": {"period": 1e-300}}, "period"),
+                         ({"load_mass": 2 ** 1100}, "load_mass"), ({"wind_force": (2 ** 1100, 0, 0)}, "wind_force")]:
+        add("combinations", f"{kwargs}", kwargs, name)
+    for kwargs in [{"task_kwargs": {"target": (9e3, 0.0, 0.0), "target_range": 1e3}},
+                   {"task": "circle", "task_kwargs": {"center": (9e3, 0.0, 0.5), "radius": 1e3, "period": 2 * math.pi}},
+                   {"task": "circle", "task_kwargs": {"radius": 0.0, "period": 2 * math.pi * (1e-6 + 1e-15)}},
+                   {"load_mass": 2 ** 10}, {"wind_force": (2 ** 10, 0, 0)}]:
+        add("combinations", f"{kwargs}", kwargs, None)
 
     # Integers.
     for value in [0, -1, 1.5, 3.0, "3", True, False, math.nan, math.inf, None, [3], np.array([3]), 100_001, 3j,
@@ -783,6 +798,30 @@ def reset_cases() -> list[Case]:
         for label, value in [("hover", x), ("list", list(x)), ("batched", batch(x)),
                              ("moving", np.r_[x[:3], 1e3, 0.0, 0.0, x[6:9], 1e3, 0.0, 0.0])]:
             add("state", f"state {label}", {"state": value}, None)
+        # set_state takes what the "state" option takes.
+        def set_state(value, kind=kind):
+            def run():
+                env = _shared(kind)
+                env.reset(seed=0)
+                obs = env.set_state(value)
+                return [(obs, 0.0, {}, env.observation_space)] + _rollout(env, 1)[1:]
+            return run
+        states = [("nan", np.where(np.arange(12) == 3, np.nan, x), "state"), ("1e16", np.full(12, 1e16), "state"),
+                  ("shape (11,)", x[:11], "state"), ("off |P - p| = L", off_length, "state"),
+                  ("off the velocity constraint", off_velocity, "state"), ("load above the quad", above, "state"),
+                  ("bools", np.ones(12, dtype=bool), "state"), ("list with a bool", [True] + list(x[1:]), "state"),
+                  ("str", "x", "state"), ("None", None, "state"), ("hover", x, None), ("list", list(x), None),
+                  ("batched", batch(x), None)]
+        if torch is not None:
+            states += [("bfloat16 tensor", torch.tensor(x, dtype=torch.bfloat16), "state"),
+                       ("bool tensor", torch.ones(12, dtype=torch.bool), "state"),
+                       ("complex tensor", torch.tensor(x) + 1j, "state"),
+                       ("float64 tensor", torch.tensor(x), None),
+                       ("tensor that requires grad", torch.tensor(x, requires_grad=True), None)]
+        for label, value, name in states:
+            cases.append(Case(f"reset/{kind}/set_state", f"{kind}:set_state {label}", set_state(value), name))
+            if torch is not None and isinstance(value, torch.Tensor):
+                add("state", f"state {label}", {"state": value}, name)
         for label, value in [("str", "str"), ("list of pairs", [("target", (0, 0, 1))]), ("unknown key", {"foo": 1}),
                              ("int", 3)]:
             add("options", f"options {label}", value, "reset options|foo")
