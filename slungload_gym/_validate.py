@@ -76,7 +76,7 @@ def _contains_bool(value: Any) -> bool:
 
 
 def _is_real_scalar(value: Any) -> bool:
-    if isinstance(value, (bool, np.bool_)):
+    if isinstance(value, (bool, np.bool_, np.timedelta64, np.datetime64)):  # numpy's timedelta64 is an integer type
         return False
     if isinstance(value, numbers.Real):
         return True
@@ -121,9 +121,11 @@ def real_array(value: Any, name: str, *, max_abs: float | None = None, allow_mas
         value = np.ma.getdata(value)
     if isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be numeric, got {value!r}")
+    if isinstance(value, (list, tuple)) and any(is_tensor(item) for item in value):
+        value = [host_array(item, name) for item in value]  # rows as tensors (numpy cannot read those with a graph)
     try:
         raw = np.asarray(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, RuntimeError):
         raise ValueError(f"{name} must be numeric, got {value!r}") from None
     if raw.dtype.kind not in "fiu":
         raise ValueError(f"{name} must be real numbers (not {raw.dtype}), got {value!r}")
@@ -151,7 +153,7 @@ def integer(value: Any, name: str, *, minimum: int = 1, maximum: int | None = No
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iu" \
             and not isinstance(value, np.ma.MaskedArray):
         value = value.item()
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Integral, np.integer)):
+    if isinstance(value, (bool, np.bool_, np.timedelta64)) or not isinstance(value, (numbers.Integral, np.integer)):
         raise ValueError(f"{name} must be an integer, got {value!r}")
     out = int(value)
     if out < minimum or (maximum is not None and out > maximum):

@@ -324,6 +324,9 @@ class EnvConfig:
                 f"{nominal_params.hover_force:g} N)")
 
         try:
+            if type(observation_dtype).__module__ == "torch" and str(observation_dtype) in ("torch.float32",
+                                                                                           "torch.float64"):
+                observation_dtype = str(observation_dtype)[len("torch."):]  # torch.float32 -> "float32"
             dtype = None if observation_dtype is None else np.dtype(observation_dtype)
         except TypeError:
             dtype = None

@@ -46,7 +46,7 @@ def parse_impulses(impulses: Sequence[Mapping[str, Any] | Impulse] | None) -> tu
         return ()
     if isinstance(impulses, (Mapping, Impulse)):
         raise ValueError("impulses must be a sequence of dicts, not a single dict")
-    if isinstance(impulses, (str, bytes)) or not isinstance(impulses, (Sequence, np.ndarray)):
+    if isinstance(impulses, (str, bytes)) or not isinstance(impulses, (Sequence, np.ndarray)) or np.ndim(impulses) == 0:
         raise ValueError(f"impulses must be None or a list of dicts with keys time, body, delta_velocity; "
                          f"got {type(impulses).__name__} {impulses!r}")
     out = []

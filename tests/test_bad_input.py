@@ -279,6 +279,7 @@ def test_unknown_options_are_refused_by_name_in_every_engine():
 # info) may be non-finite. Built systematically below; the counts are checked at the end.
 # =============================================================================================
 
+import decimal
 import fractions
 import re
 from typing import Any, Callable, NamedTuple
@@ -384,8 +385,9 @@ def _bad_numbers(typical: float, lo: float | None, lo_incl: bool, hi: float | No
     """Bad values of every kind for a real-number option with the range (lo, hi)."""
     bad = [math.nan, math.inf, -math.inf, np.float64(math.nan), np.array(math.inf), np.float32("nan"),
            "0.5", b"1", "nan", 1j, complex(typical, 0.0), True, False, np.True_, [typical] * 3,
-           np.array([typical] * 3), np.ones((2, 2)) * typical, {}, _Opaque(), fractions.Fraction(1, 3) * 1j
-           if False else set(), np.ma.masked_array(typical, mask=True)]
+           np.array([typical] * 3), np.ones((2, 2)) * typical, {}, _Opaque(), set(),
+           np.ma.masked_array(typical, mask=True), np.timedelta64(1, "s"), decimal.Decimal("0.5"), 10 ** 400,
+           np.str_("1"), np.array([])]
     if not none_valid:
         bad.append(None)
     if lo is not None:
@@ -403,6 +405,8 @@ def _valid_numbers(typical: float, lo: float | None, lo_incl: bool, hi: float | 
              np.longdouble(typical)]
     if float(typical) == int(typical):
         valid += [int(typical), np.int64(int(typical)), np.array(int(typical))]
+    if lo is not None and hi is not None and lo <= 0.5 <= hi:
+        valid.append(fractions.Fraction(1, 2))
     if lo is not None:
         valid += [lo] if lo_incl else [TINY if lo == 0.0 else lo * (1 + 1e-12)]
     if hi is not None:
@@ -469,7 +473,7 @@ VECTOR_OPTIONS = {  # name: (where, max_abs, typical, the name in messages, None
     "wind_force": (None, 1e5, (0.5, 0.0, 0.0), "wind_force", False),
     "quad_wind_force": (None, 1e5, (0.0, 0.3, 0.0), "quad_wind_force", False),
     "target": ("hover", 1e4, (0.0, 0.0, 1.0), "target", False),
-    "center": ("circle", 1e4, (0.0, 0.0, 1.0), "center", False),
+    "center": ("circle", 1e4 - 1.0, (0.0, 0.0, 1.0), "center|radius", False),  # center ± the default radius 1
     "origin": ("velocity", 1e4, (0.0, 0.0, 1.0), "origin", False),
     "velocity": ("velocity", 1e3, (0.1, 0.0, 0.0), "velocity", True),
 }
@@ -533,8 +537,11 @@ def constructor_cases() -> list[Case]:
         add("choices", f"task={value!r}", {"task": value}, None)
     for value in [np.float16, "int32", None, int, "half", bool, np.int64, "complex64", 3, "float32x"]:
         add("choices", f"observation_dtype={value!r}", {"observation_dtype": value}, "observation_dtype")
-    for value in [np.float32, np.float64, "float32", "float64", np.dtype("float64"), float, "float"]:
+    for value in [np.float32, np.float64, "float32", "float64", np.dtype("float64"), float, "float"] + \
+            ([torch.float32, torch.float64] if torch is not None else []):
         add("choices", f"observation_dtype={value!r}", {"observation_dtype": value}, None)
+    if torch is not None:
+        add("choices", "observation_dtype=torch.float16", {"observation_dtype": torch.float16}, "observation_dtype")
     for value in [1, 0, "yes", 1.0, np.array([True])]:
         add("choices", f"terminate_on_slack={value!r}", {"cable_model": "hybrid", "terminate_on_slack": value},
             "terminate_on_slack")
@@ -562,7 +569,8 @@ def constructor_cases() -> list[Case]:
     for value in [None, {}, {"target": (0, 0, 1)}]:
         add("objects", f"task_kwargs={value!r}", {"task_kwargs": value}, None)
     for value, name in [
-            (5, "impulses"), ("abc", "impulses"), (1.0, "impulses"), (True, "impulses"),
+            (5, "impulses"), ("abc", "impulses"), (1.0, "impulses"), (True, "impulses"), (np.array(5), "impulses"),
+            (np.ma.masked, "impulses"),
             ({"time": 0.04, "delta_velocity": (1, 0, 0)}, "impulses"), ([5], r"impulses\[0\]"),
             (["time"], r"impulses\[0\]"), ([{"time": 1.0}], r"impulses\[0\]"),
             ([{"time": 1.0, "delta_velocity": (1, 0, 0), "foo": 1}], r"impulses\[0\]"),
@@ -600,7 +608,7 @@ def constructor_cases() -> list[Case]:
 
     # Integers.
     for value in [0, -1, 1.5, 3.0, "3", True, False, math.nan, math.inf, None, [3], np.array([3]), 100_001, 3j,
-                  np.float64(3.0), np.array(3.0)]:
+                  np.float64(3.0), np.array(3.0), np.timedelta64(3, "s"), 2 ** 100, np.bool_(True)]:
         add("integers", f"substeps={value!r}", {"substeps": value}, "substeps")
     for value in [1, 3, np.int64(3), np.int32(2), np.uint8(4), np.array(3), 50]:
         add("integers", f"substeps={value!r}", {"substeps": value}, None)
@@ -617,7 +625,7 @@ def vector_cases() -> list[Case]:
         def add(label, make, name, kind=kind):
             cases.append(Case(f"vector/{kind}", f"{kind}:{label}", lambda: _rollout(make(), 2), name))
 
-        for value in [0, -1, 1.5, "2", True, False, None, math.nan, [2], np.array([2]), 2 ** 62, 2 ** 26 + 1, 2j,
+        for value in [0, -1, 1.5, "2", True, False, None, math.nan, [2], np.array([2]), 2 ** 62, 10 ** 30, 2j,
                       np.float64(2.0)]:
             add(f"num_envs={value!r}", lambda value=value: cls(value), "num_envs")
         for value in [1, 2, np.int64(3), np.array(2), np.uint16(2)]:
@@ -922,6 +930,9 @@ def action_cases() -> list[Case]:
                           "torch bfloat16": torch.tensor(one, dtype=torch.bfloat16),
                           "torch float16": torch.tensor(one, dtype=torch.float16),
                           "torch int64": torch.tensor([1, 0, -1])})
+        if torch is not None and n is not None:
+            add("list of tensor rows that require grad", [torch.tensor(one, requires_grad=True)] * n, False)
+            add("list of tensor rows with a bool row", [torch.tensor(one), torch.tensor([True, False, True])], True)
         for label, value in valid.items():
             if label == "non-contiguous" and n is not None:
                 value = np.array([one] * N_ENVS * 2)[::2]
