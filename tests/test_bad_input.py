@@ -731,6 +731,26 @@ def torch_cases() -> list[Case]:
             valid += [torch.tensor(1)] if name != "attitude_gain" else []
         for value in valid:
             add("set_episode_params", f"{name}={value!r}", episode_params(name, value, lagged), None)
+    def hybrid_length(value, slack):
+        def run():
+            env = _torch(cable_model="hybrid")
+            env.reset(seed=0)
+            if slack:  # the load 0.3 m inside the sphere, at rest: |P - p| = 0.6
+                x = _hover_state()
+                x[8] -= 0.3
+                env.set_state(x)
+            env.set_episode_params(cable_length=value)
+            taut = env.episode_state.cable_taut
+            length = torch.linalg.vector_norm(env.state[:, 6:9] - env.state[:, 0:3], dim=1)
+            assert bool(torch.all(torch.where(taut, (length - value).abs() < 1e-12, length <= value)))
+            obs, reward, terminated, truncated, info = env.step(np.full((N_ENVS, 3), 0.1))
+            return [(obs, reward, info, env.observation_space)]
+        return run
+
+    for value, slack, name in [(1.2, False, None), (0.5, False, None), (0.6, True, None), (1.5, True, None),
+                               (0.5, True, "cable_length"), (13.0, True, "cable_length")]:
+        add("set_episode_params", f"hybrid cable_length={value} ({'slack' if slack else 'taut'})",
+            hybrid_length(value, slack), name)
     add("set_episode_params", "attitude_gain without the lag", episode_params("attitude_gain", 3.0, False),
         "attitude_gain")
     add("set_episode_params", "load_mass=None (kept)", episode_params("load_mass", None, False), None)
