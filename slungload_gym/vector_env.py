@@ -44,7 +44,7 @@ class SlungLoadVectorEnv(ConfigAccessors, VectorEnv):
     """N independent :class:`~slungload_gym.env.SlungLoadEnv` sub-environments, batched natively.
 
     Args:
-        num_envs: N.
+        num_envs: N, from 1 to ``_validate.MAX_NUM_ENVS`` = 2**26.
         max_episode_steps: per-sub-env truncation (the single env gets it from gym.make's
             TimeLimit); None = the task's registered length (hover 500, square 3000, circle 1500,
             velocity 1000). ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``

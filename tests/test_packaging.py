@@ -40,3 +40,25 @@ def test_wheel_carries_checkpoints_and_hyperparameters(wheel):
     assert any(n.startswith("slungload_train/hyperparams/") and n.endswith(".yml") for n in names)
     assert "slungload_gym/py.typed" in names
     assert "slungload_gym/analysis/attitude_gain.py" in names and "slungload_benchmarks/bench.py" in names
+
+
+def test_validation_never_imports_torch():
+    """The boundary validation reads torch tensors when torch is loaded (``sys.modules``) and
+    never imports it: bad and valid inputs of every kind through the numpy envs leave torch out."""
+    code = (
+        "import sys, numpy as np, slungload_gym\n"
+        "from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv\n"
+        "for kwargs in ({'wind_force': (True, 0, 0)}, {'load_mass': np.array(0.2)}, {'impulses': 5},\n"
+        "               {'task': 'circle', 'task_kwargs': {'period': 1e-300}}, {'load_mass': 2 ** 1100}):\n"
+        "    try:\n"
+        "        SlungLoadEnv(**kwargs)\n"
+        "    except ValueError:\n"
+        "        pass\n"
+        "env = SlungLoadEnv(attitude_gain=np.array(3.0)); env.reset(seed=np.int64(1)); env.step([0.1, 0.0, 0.0])\n"
+        "try:\n"
+        "    env.step([True, 0.0, 0.0])\n"
+        "except ValueError:\n"
+        "    pass\n"
+        "venv = SlungLoadVectorEnv(2); venv.reset(seed=np.uint32(2)); venv.step([[0.0] * 3, [0.1] * 3])\n"
+        "assert 'torch' not in sys.modules, 'torch was imported'\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
