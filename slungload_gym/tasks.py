@@ -113,8 +113,8 @@ class HoverTask(Task):
         self.target = _vec3(target, "task target")
         self.target_range = _number(target_range, "target_range", nonneg=True, maximum=MAX_POSITION)
         if np.max(np.abs(self.target)) + self.target_range > MAX_POSITION:
-            raise ValueError(f"target_range: the drawn targets target ± target_range must lie within ±{MAX_POSITION:g} m, "
-                             f"got target={target!r}, target_range={target_range!r}")
+            raise ValueError(f"target_range: the drawn targets target ± target_range must lie within "
+                             f"±{MAX_POSITION:g} m, got target={target!r}, target_range={target_range!r}")
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.target_range if self.target_range else np.zeros((n, 3))
@@ -181,10 +181,12 @@ class CircleTask(Task):
         self.period = _number(period, "period", positive=True)
         self.angular_rate = 2.0 * math.pi / self.period
         if self.angular_rate > MAX_RATE:
-            raise ValueError(f"period must be >= 2π/{MAX_RATE:g} s (angular rate <= {MAX_RATE:g} 1/s), got {period!r}")
+            raise ValueError(f"period must be >= 2π/{MAX_RATE:g} s (angular rate <= {MAX_RATE:g} 1/s), "
+                             f"got {period!r}")
         if self.radius * self.angular_rate > MAX_SPEED:
-            raise ValueError(f"period must be >= 2π·radius/{MAX_SPEED:g} m/s = {2.0 * math.pi * self.radius / MAX_SPEED:g} s: "
-                             f"the reference speed radius·2π/period must be <= {MAX_SPEED:g} m/s, got radius={radius!r}, "
+            shortest = 2.0 * math.pi * self.radius / MAX_SPEED
+            raise ValueError(f"period must be >= 2π·radius/{MAX_SPEED:g} m/s = {shortest:g} s: the reference speed "
+                             f"radius·2π/period must be <= {MAX_SPEED:g} m/s, got radius={radius!r}, "
                              f"period={period!r}")
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:

@@ -226,7 +226,8 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
         else:
             tensor = self._tensor(_validate.real_array(value, name))
         if tuple(tensor.shape) not in ((), (1,), (self.num_envs,)):
-            raise ValueError(f"{name} must be a scalar or have shape ({self.num_envs},), got shape {tuple(tensor.shape)}")
+            raise ValueError(f"{name} must be a scalar or have shape ({self.num_envs},), "
+                             f"got shape {tuple(tensor.shape)}")
         checked = tensor.detach()
         inside = (checked > low) if low == 0.0 else (checked >= low)
         if not bool(torch.all(torch.isfinite(checked) & inside & (checked <= high))):

@@ -645,13 +645,14 @@ def vector_cases() -> list[Case]:
     for value in ["jax", None, 1, "Numpy", ("numpy",)]:
         cases.append(Case("vector/backend", f"vector:backend={value!r}",
                           lambda value=value: _rollout(make_vector_env(2, backend=value)), "backend"))
-    cases.append(Case("vector/backend", "vector:backend='numpy'", lambda: _rollout(make_vector_env(2, backend="numpy")), None))
+    cases.append(Case("vector/backend", "vector:backend='numpy'", lambda: _rollout(make_vector_env(2, backend="numpy")),
+                      None))
     for option in ("device", "dtype", "compile", "differentiable"):
         cases.append(Case("vector/backend", f"vector:{option} on numpy",
                           lambda option=option: make_vector_env(2, **{option: "cpu"}), option))
     if torch is not None:
-        cases.append(Case("vector/backend", "vector:backend='torch'", lambda: _rollout(make_vector_env(2, backend="torch")),
-                          None))
+        cases.append(Case("vector/backend", "vector:backend='torch'",
+                          lambda: _rollout(make_vector_env(2, backend="torch")), None))
     return cases
 
 
@@ -816,7 +817,8 @@ def reset_cases() -> list[Case]:
         above = x.copy()
         above[6:9], above[8] = x[0:3], x[2] - 0.9
         for label, value in [("nan", np.where(np.arange(12) == 3, np.nan, x)), ("1e16", np.full(12, 1e16)),
-                             ("shape (11,)", x[:11]), ("shape (13,)", np.r_[x, 0.0]), ("shape (3, 12)", np.tile(x, (3, 1))),
+                             ("shape (11,)", x[:11]), ("shape (13,)", np.r_[x, 0.0]),
+                             ("shape (3, 12)", np.tile(x, (3, 1))),
                              ("off |P - p| = L", off_length), ("off the velocity constraint", off_velocity),
                              ("load above the quad", above), ("bools", np.ones(12, dtype=bool)), ("str", "x"),
                              ("list with a bool", [True] + list(x[1:])), ("complex", x + 0j), ("0-d", np.array(1.0)),
@@ -993,4 +995,5 @@ def test_table_covers_every_family():
     for family, counts in families.items():
         key = family.split("/")[0]
         top[key] = tuple(a + b for a, b in zip(top.get(key, (0, 0)), counts))
-    print(f"\n{len(TABLE)} cases: " + ", ".join(f"{k} {r + a} ({r} refused, {a} accepted)" for k, (r, a) in top.items()))
+    print(f"\n{len(TABLE)} cases: "
+          + ", ".join(f"{k} {r + a} ({r} refused, {a} accepted)" for k, (r, a) in top.items()))
