@@ -212,7 +212,7 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             updates[name] = tensor
         new_params = params._replace(**updates)
         if "cable_length" in updates:
-            self._move_onto_cable_length(new_params)
+            self._move_onto_cable_length(new_params, params.cable_length)
         self._params = new_params
 
     def _episode_parameter(self, value: Any, name: str, low: float, high: float) -> torch.Tensor:
@@ -235,14 +235,20 @@ class TorchSlungLoadVectorEnv(ConfigAccessors, VectorEnv):
             raise ValueError(f"{name} must be finite and lie in {bound}, got {value!r}")
         return tensor
 
-    def _move_onto_cable_length(self, params: EpisodeParams) -> None:
+    def _move_onto_cable_length(self, params: EpisodeParams, old_length: Any) -> None:
         """Project the state onto Ω_x of ``params.cable_length`` (taut rows only with the
-        hybrid cable, where a slack row must satisfy 0.05·L <= |P − p| <= L)."""
+        hybrid cable, where a slack row must satisfy 0.05·L <= |P − p| <= L).
+
+        The move is x + (Π_L(x) − Π_L₀(x)), L₀ the length the state lies on (Π the package's
+        projection): the same as Π_L(x) to rounding, with its gradient in L, and exactly x when
+        L = L₀, so a parameter that only becomes a tensor (to take gradients) changes nothing."""
         n, cfg = self.num_envs, self._cfg
         with self._grad_context():
             x = tuple(self._table.unbind(0))
-            projected = project_components(x, params.quad_mass, params.load_mass, params.cable_length)
-            projected = tuple(torch.broadcast_to(c, (n,)) for c in projected)
+            M, m = params.quad_mass, params.load_mass
+            moved = project_components(x, M, m, params.cable_length)
+            unmoved = project_components(x, M, m, old_length)
+            projected = tuple(torch.broadcast_to(c + (a - b), (n,)) for c, a, b in zip(x, moved, unmoved))
             if cfg.hybrid:
                 taut = self._state.cable_taut
                 length = torch.linalg.vector_norm(torch.stack(x[6:9]) - torch.stack(x[0:3]), dim=0).detach()
