@@ -997,3 +997,50 @@ def test_table_covers_every_family():
         top[key] = tuple(a + b for a, b in zip(top.get(key, (0, 0)), counts))
     print(f"\n{len(TABLE)} cases: "
           + ", ".join(f"{k} {r + a} ({r} refused, {a} accepted)" for k, (r, a) in top.items()))
+
+
+# --- the inputs that main refused behave as their plain equivalents -------------------------------
+
+def _trajectory(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    out = [_numpy(obs)]
+    for action in actions:
+        obs, reward, *_ = env.step(action)
+        out += [_numpy(obs), np.atleast_1d(_numpy(reward))]
+    return np.concatenate([np.ravel(np.asarray(x, dtype=np.float64)) for x in out])
+
+
+def test_newly_accepted_inputs_behave_as_their_plain_equivalents():
+    rng = np.random.default_rng(4)
+    actions = rng.uniform(-1.0, 1.0, (20, 3))
+    plain = _trajectory(SlungLoadEnv(load_mass=0.2, attitude_gain=3.0), 5, actions)
+    assert np.array_equal(_trajectory(SlungLoadEnv(load_mass=np.array(0.2), attitude_gain=np.array(3.0)),
+                                      np.int64(5), actions), plain)
+    vector = [np.stack([a, -a]) for a in actions]
+    plain = _trajectory(SlungLoadVectorEnv(2), 5, vector)
+    assert np.array_equal(_trajectory(SlungLoadVectorEnv(2), np.uint8(5), vector), plain)
+    if torch is None:
+        return
+    grad = [torch.tensor(a, requires_grad=True) for a in vector]
+    assert np.array_equal(_trajectory(SlungLoadVectorEnv(2), 5, grad), plain)
+    assert np.array_equal(_trajectory(SlungLoadEnv(), 5, [torch.tensor(a, requires_grad=True) for a in actions]),
+                          _trajectory(SlungLoadEnv(), 5, actions))
+    bf16 = [torch.tensor(a, dtype=torch.bfloat16) for a in vector]
+    assert np.array_equal(_trajectory(_torch(), np.int64(5), bf16),
+                          _trajectory(_torch(), 5, [a.to(torch.float64) for a in bf16]))
+
+
+def test_set_episode_params_with_the_current_length_changes_nothing():
+    """A parameter made a tensor (to take gradients) with its current value leaves the state as
+    it is, bit for bit; a new length moves it onto its own Ω_x."""
+    env = _torch(differentiable=True)
+    env.reset(seed=2)
+    before = env.state.detach().clone()
+    length = torch.tensor(env.params.cable_length, dtype=torch.float64, requires_grad=True)
+    env.set_episode_params(cable_length=length, quad_mass=torch.tensor(env.params.quad_mass))
+    assert torch.equal(env.state.detach(), before)
+    (grad,) = torch.autograd.grad(env.state[:, 6:9].sum(), length)  # the quad moves with L along n
+    assert float(grad.abs()) > 0.0
+    env.set_episode_params(cable_length=1.3)
+    residuals = dynamics.manifold_residuals(env.state.detach().numpy(), SlungLoadParams(cable_length=1.3))
+    assert np.abs(residuals["cable_length"]).max() < 1e-12 and np.abs(residuals["cable_velocity"]).max() < 1e-12
