@@ -118,8 +118,9 @@ def split_observation(obs: Any) -> dict[str, np.ndarray]:
 
 def _positive_or_range(value: Any, name: str, minimum: float | None, maximum: float
                        ) -> float | tuple[float, float]:
-    """A positive number, or a (low, high) range with 0 < low <= high, within [minimum, maximum]."""
-    if isinstance(value, (tuple, list, np.ndarray)):
+    """A positive number (a 0-d array too), or a (low, high) range with 0 < low <= high, within
+    [minimum, maximum]."""
+    if isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray) and value.ndim > 0):
         if len(value) != 2:
             raise ValueError(f"{name} range must be (low, high), got {value!r}")
         low = _number(value[0], f"{name} low", positive=True, minimum=minimum, maximum=maximum)
@@ -131,7 +132,8 @@ def _positive_or_range(value: Any, name: str, minimum: float | None, maximum: fl
 
 
 def _pair(value: Any, name: str) -> tuple[Any, Any]:
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) != 2:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or np.ndim(value) == 0 \
+            or len(value) != 2:
         raise ValueError(f"{name} must be a (low, high) pair, got {value!r}")
     return value[0], value[1]
 
@@ -315,9 +317,14 @@ class EnvConfig:
         if np.any(ctrl_low < np.array(box.low)) or np.any(ctrl_high > np.array(box.high)):
             raise ValueError(
                 f"the force box [{box.low}, {box.high}] N must contain the paper controller's "
-                f"range [{tuple(ctrl_low)}, {tuple(ctrl_high)}] N; enlarge horizontal_force_ratio/vertical_force_ratio")
+                f"range [{tuple(ctrl_low)}, {tuple(ctrl_high)}] N; enlarge horizontal_force_ratio/vertical_force_ratio "
+                f"(the box scales with nominal_params, which defaults to params: F̂ = (M + m̂)g = "
+                f"{nominal_params.hover_force:g} N)")
 
         try:
+            if type(observation_dtype).__module__ == "torch" and str(observation_dtype) in ("torch.float32",
+                                                                                           "torch.float64"):
+                observation_dtype = str(observation_dtype)[len("torch."):]  # torch.float32 -> "float32"
             dtype = None if observation_dtype is None else np.dtype(observation_dtype)
         except TypeError:
             dtype = None

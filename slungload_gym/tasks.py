@@ -23,7 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ._ops import ARRAY_OPS, FLOAT_OPS  # noqa: F401  (re-exported: the helpers the tasks' references use)
-from ._validate import MAX_POSITION, MAX_SPEED, real_array, vector3
+from ._validate import CONTROL_PERIOD_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, real_array, vector3
 from ._kernel import join as _join
 from ._validate import number as _number
 
@@ -112,6 +112,9 @@ class HoverTask(Task):
     def __init__(self, target: Any = (0.0, 0.0, 0.5), target_range: float = 0.0) -> None:
         self.target = _vec3(target, "task target")
         self.target_range = _number(target_range, "target_range", nonneg=True, maximum=MAX_POSITION)
+        if np.max(np.abs(self.target)) + self.target_range > MAX_POSITION:
+            raise ValueError(f"target_range: the drawn targets target ± target_range must lie within "
+                             f"±{MAX_POSITION:g} m, got target={target!r}, target_range={target_range!r}")
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.target_range if self.target_range else np.zeros((n, 3))
@@ -149,7 +152,9 @@ class SquareTask(Task):
             raise ValueError(f"waypoints must be a finite (K, 3) array with K >= 1, got shape {points.shape}")
         self.waypoints = points
         self._columns = tuple(np.ascontiguousarray(points[:, i]) for i in range(3))
-        self.segment_duration = _number(segment_duration, "segment_duration", positive=True)
+        # At least 1 µs (the shortest control period): t/segment_duration stays an exact int64.
+        self.segment_duration = _number(segment_duration, "segment_duration", positive=True,
+                                        minimum=CONTROL_PERIOD_RANGE[0])
 
     def reference(self, t, q, ops):
         index = ops.segment_index(t, self.segment_duration, len(self.waypoints))
@@ -170,8 +175,19 @@ class CircleTask(Task):
     def __init__(self, center: Any = (0.0, 0.0, 0.5), radius: float = 1.0, period: float = 10.0) -> None:
         self.center = _vec3(center, "circle center")
         self.radius = _number(radius, "radius", nonneg=True, maximum=MAX_POSITION)
+        if np.max(np.abs(self.center[:2])) + self.radius > MAX_POSITION:
+            raise ValueError(f"radius: the circle center ± radius must lie within ±{MAX_POSITION:g} m, got "
+                             f"center={center!r}, radius={radius!r}")
         self.period = _number(period, "period", positive=True)
         self.angular_rate = 2.0 * math.pi / self.period
+        if self.angular_rate > MAX_RATE:
+            raise ValueError(f"period must be >= 2π/{MAX_RATE:g} s (angular rate <= {MAX_RATE:g} 1/s), "
+                             f"got {period!r}")
+        if self.radius * self.angular_rate > MAX_SPEED:
+            shortest = 2.0 * math.pi * self.radius / MAX_SPEED
+            raise ValueError(f"period must be >= 2π·radius/{MAX_SPEED:g} m/s = {shortest:g} s: the reference speed "
+                             f"radius·2π/period must be <= {MAX_SPEED:g} m/s, got radius={radius!r}, "
+                             f"period={period!r}")
 
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return np.tile(self.center, (n, 1))

@@ -44,7 +44,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N independent :class:`~slungload_gym.env.SlungLoadEnv` sub-environments, batched natively.
 
     Args:
-        num_envs: N.
+        num_envs: N, from 1 to ``_validate.MAX_NUM_ENVS`` = 2**26.
         max_episode_steps: per-sub-env truncation (the single env gets it from gym.make's
             TimeLimit); None = the task's registered length (hover 500, square 3000, circle 1500,
             velocity 1000). ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``
@@ -93,16 +93,13 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
                  render_fps: float | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **env_kwargs: Any) -> None:
-        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1)
+        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1, maximum=_validate.MAX_NUM_ENVS)
         self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         self._cfg = cfg = EnvConfig.from_options(env_kwargs)
         if max_episode_steps is None:
             max_episode_steps = cfg.task.max_episode_steps
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) \
-                or max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)
         low, high = cfg.observation_bounds()
         self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
@@ -163,7 +160,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         if isinstance(seed, (list, tuple)):
             raise ValueError("SlungLoadVectorEnv.reset seeds one generator for the batch: pass an int seed")
-        super().reset(seed=seed)
+        super().reset(seed=_validate.seed(seed))
         cfg, n = self._cfg, self.num_envs
         options = _validate.mapping(options, "reset options")
         mask = self._pop_reset_mask(options)
