@@ -54,7 +54,7 @@ for _env_id, (_task, _steps) in ENV_IDS.items():
         register(
             id=_env_id,
             entry_point="slungload_gym.env:SlungLoadEnv",
-            vector_entry_point="slungload_gym.vector_env:make_vector_env",
+            vector_entry_point="slungload_gym.vectorize:make_vector_env",
             max_episode_steps=_steps,
             kwargs={"task": _task},
         )

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 from . import _validate, dynamics
 from ._validate import (CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, MAX_SUBSTEPS,
@@ -45,6 +46,8 @@ __all__ = [
     "controller_force",
     "controller_integral_rate",
     "ConfigAccessors",
+    "SubEnvAttributes",
+    "parse_autoreset_mode",
 ]
 
 # name -> code; info["termination"] holds the code (an integer, 0 = not terminated).
@@ -550,6 +553,22 @@ class EnvConfig:
                 components += (0.0, 0.0, 1.0)  # r starts at e3, the hover thrust direction
             x = join(project_components(components, p.quad_mass, mass, L), (n,))
         return {"load_mass": mass, "attitude_gain": gain, "task_params": q, "state": x}
+
+_AUTORESET_NAMES = {"next_step": AutoresetMode.NEXT_STEP, "nextstep": AutoresetMode.NEXT_STEP,
+                    "same_step": AutoresetMode.SAME_STEP, "samestep": AutoresetMode.SAME_STEP,
+                    "disabled": AutoresetMode.DISABLED}
+
+
+def parse_autoreset_mode(mode: Any) -> AutoresetMode:
+    """An :class:`~gymnasium.vector.AutoresetMode` from itself or its name ("next_step",
+    "same_step", "disabled", any case, or the enum's values "NextStep", "SameStep", "Disabled")."""
+    if isinstance(mode, AutoresetMode):
+        return mode
+    if isinstance(mode, str) and mode.lower() in _AUTORESET_NAMES:
+        return _AUTORESET_NAMES[mode.lower()]
+    raise ValueError(f"autoreset_mode must be an AutoresetMode or one of 'next_step', 'same_step', 'disabled'; "
+                     f"got {mode!r}")
+
 
 class SubEnvAttributes:
     """Gymnasium's ``VectorEnv.call`` / ``get_attr`` / ``set_attr`` for the native vector envs

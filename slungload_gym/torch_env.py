@@ -25,10 +25,9 @@ from . import _validate, functional
 from ._hybrid import MIN_LENGTH_RATIO
 from ._kernel import project_components
 from ._ops import torch_ops
-from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices
+from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices, parse_autoreset_mode
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
-from .vector_env import parse_autoreset_mode
 
 _PARAMETER_KEYS = ("load_mass", "attitude_gain")  # info keys that are EpisodeParams fields
 _EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _info_values)

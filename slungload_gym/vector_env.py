@@ -12,34 +12,15 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _validate, functional
-from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices
+from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices, parse_autoreset_mode
 from ._kernel import join
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 from ._ops import ARRAY_OPS
 
-__all__ = ["SlungLoadVectorEnv", "parse_autoreset_mode", "make_vector_env", "BACKENDS"]
-
-BACKENDS = ("numpy", "torch")
-_TORCH_ONLY = ("device", "dtype", "compile", "differentiable")
+__all__ = ["SlungLoadVectorEnv"]
 
 _TRAIL_LENGTH = 250
-_AUTORESET_NAMES = {"next_step": AutoresetMode.NEXT_STEP, "nextstep": AutoresetMode.NEXT_STEP,
-                    "same_step": AutoresetMode.SAME_STEP, "samestep": AutoresetMode.SAME_STEP,
-                    "disabled": AutoresetMode.DISABLED}
-
-
-def parse_autoreset_mode(mode: Any) -> AutoresetMode:
-    """An :class:`~gymnasium.vector.AutoresetMode` from itself or its name ("next_step",
-    "same_step", "disabled", any case, or the enum's values "NextStep", "SameStep", "Disabled")."""
-    if isinstance(mode, AutoresetMode):
-        return mode
-    if isinstance(mode, str) and mode.lower() in _AUTORESET_NAMES:
-        return _AUTORESET_NAMES[mode.lower()]
-    raise ValueError(f"autoreset_mode must be an AutoresetMode or one of 'next_step', 'same_step', 'disabled'; "
-                     f"got {mode!r}")
-
-
 class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N independent :class:`~slungload_gym.env.SlungLoadEnv` sub-environments, batched natively.
 
@@ -378,25 +359,3 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None
         return state
-
-
-def make_vector_env(num_envs: int = 1, *, backend: str = "numpy", **kwargs: Any) -> VectorEnv:
-    """The registered ``vector_entry_point``: ``backend="numpy"`` (default) builds
-    :class:`SlungLoadVectorEnv`; ``backend="torch"`` builds
-    :class:`~slungload_gym.torch_env.TorchSlungLoadVectorEnv` (imports torch; keywords
-    ``device``, ``dtype``, ``compile``, ``differentiable``). Every other keyword is the envs'."""
-    if backend == "numpy":
-        given = [key for key in _TORCH_ONLY if key in kwargs]
-        if given:
-            raise ValueError(f"{', '.join(given)} need backend='torch' (got backend='numpy')")
-        return SlungLoadVectorEnv(num_envs, **kwargs)
-    if backend == "torch":
-        try:
-            from .torch_env import TorchSlungLoadVectorEnv
-        except ModuleNotFoundError as error:
-            if error.name != "torch":
-                raise
-            raise ModuleNotFoundError("backend='torch' needs torch: pip install -c constraints.txt torch",
-                                      name="torch") from None
-        return TorchSlungLoadVectorEnv(num_envs, **kwargs)
-    raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")

@@ -287,7 +287,7 @@ from typing import Any, Callable, NamedTuple
 from gymnasium.vector import AutoresetMode
 
 from slungload_gym.disturbances import Impulse
-from slungload_gym.vector_env import make_vector_env
+from slungload_gym.vectorize import make_vector_env
 
 try:
     import torch
