@@ -13,12 +13,26 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> zipfile.ZipFile:
+def built(tmp_path_factory) -> tuple[zipfile.ZipFile, str]:
+    """The wheel ``pip wheel .`` builds (as ``pip install .`` does), and what the build printed."""
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out),
-                    str(ROOT)], check=True, capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out),
+                           str(ROOT)], check=True, capture_output=True, text=True, timeout=300)
     (path,) = out.glob("slungload_gym-*.whl")
-    return zipfile.ZipFile(path)
+    return zipfile.ZipFile(path), done.stdout + done.stderr
+
+
+@pytest.fixture(scope="module")
+def wheel(built) -> zipfile.ZipFile:
+    return built[0]
+
+
+def test_the_build_prints_no_setuptools_warning(built):
+    """Issue 24: every install printed "Package 'slungload_baselines.checkpoints' is absent from the
+    `packages` configuration" (and the same for slungload_train.hyperparams)."""
+    printed = built[1]
+    assert "absent from the `packages` configuration" not in printed, printed
+    assert "Warning" not in printed, printed
 
 
 def test_wheel_top_level_names_are_the_projects_own(wheel):
