@@ -29,6 +29,7 @@ from slungload_gym.analysis.linearization import (
     make_controller,
 )
 from slungload_gym.analysis.routh import routh_first_column, routh_sign_changes
+from slungload_gym.cli import argument_error, make_output_dir
 from slungload_gym.control import PaperGains
 from slungload_gym.dynamics import SlungLoadParams
 
@@ -304,7 +305,7 @@ def _print_report(report: dict[str, Any], out=None) -> None:
 
 
 def _build_parser(prog: str = "slungload analyze") -> argparse.ArgumentParser:
-    from slungload_gym.cli import HelpFormatter
+    from slungload_gym.cli import HelpFormatter, output_dir
 
     parser = argparse.ArgumentParser(
         prog=prog, formatter_class=HelpFormatter,
@@ -325,9 +326,24 @@ def _build_parser(prog: str = "slungload analyze") -> argparse.ArgumentParser:
     parser.add_argument("--dt", type=float, default=0.02,
                         help="control period of the sampled-data check [s] (the env's); 0 skips it")
     parser.add_argument("--substeps", type=int, default=dynamics.DEFAULT_SUBSTEPS, help="RK4 substeps per period (as the env)")
-    parser.add_argument("--out", default="outputs/analysis", help="output directory")
+    parser.add_argument("--out", type=output_dir, default="outputs/analysis", help="output directory")
     parser.add_argument("--no-plots", action="store_true", help="skip the root-locus PNGs")
     return parser
+
+
+def _as_flag_error(error: ValueError) -> str:
+    """A ValueError of the parameter classes, said with the flag: ``PaperGains.k_theta must be finite``
+    becomes ``argument --k-theta: must be finite`` (and ``attitude_gain must ...`` ``argument --attitude-gain: ...``)."""
+    import re
+
+    text = str(error)
+    known = {f.name for f in fields(PaperGains)} | {f.name for f in fields(SlungLoadParams)} | {"attitude_gain"}
+    found = re.match(r"^(?:PaperGains\.|SlungLoadParams\.)?([a-z_]+)\b[: ]*(.*)$", text, re.S)
+    if found and found.group(1) in known:
+        rest = re.sub(r"\b(?:PaperGains|SlungLoadParams)\.([a-z_]+)", lambda m: "--" + m.group(1).replace("_", "-"),
+                      found.group(2))
+        return f"argument --{found.group(1).replace('_', '-')}: {rest}"
+    return re.sub(r"\b(?:PaperGains|SlungLoadParams)\.([a-z_]+)", lambda m: "--" + m.group(1).replace("_", "-"), text)
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "slungload analyze") -> int:
@@ -336,26 +352,28 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload analyze") -> 
     Returns 0 on success, 2 on bad input (message on stderr naming the problem) or when the
     plots need matplotlib and it is missing (analysis.json is still written).
     """
-    args = _build_parser(prog).parse_args(argv)
+    parser = _build_parser(prog)
+    args = parser.parse_args(argv)
     try:
         gains = PaperGains(**{f.name: getattr(args, f.name) for f in fields(PaperGains)})
         params = SlungLoadParams(**{f.name: getattr(args, f.name) for f in fields(SlungLoadParams)})
         nominal = None
         if args.nominal_load_mass is not None:
             if not (math.isfinite(args.nominal_load_mass) and args.nominal_load_mass > 0.0):
-                raise ValueError(f"--nominal-load-mass must be positive, got {args.nominal_load_mass!r}")
+                return argument_error(parser, f"argument --nominal-load-mass: must be a finite number > 0, "
+                                              f"got {args.nominal_load_mass!r}")
             nominal = SlungLoadParams(params.quad_mass, args.nominal_load_mass, params.cable_length, params.gravity)
         check_attitude_gain(args.attitude_gain)
-        if not (math.isfinite(args.dt) and args.dt >= 0.0) or args.substeps < 1:
-            raise ValueError(f"--dt must be ≥ 0 and --substeps ≥ 1, got {args.dt!r}, {args.substeps!r}")
+        if not (math.isfinite(args.dt) and args.dt >= 0.0):
+            return argument_error(parser, f"argument --dt: must be a finite number ≥ 0, got {args.dt!r}")
+        if args.substeps < 1:
+            return argument_error(parser, f"argument --substeps: must be a positive integer, got {args.substeps!r}")
         report = analyze(params, gains, args.attitude_gain, nominal=nominal,
                          dt=args.dt if args.dt > 0.0 else None, substeps=args.substeps)
     except ValueError as exc:
-        print(f"slungload analyze: error: {exc}", file=sys.stderr)
-        return 2
+        return argument_error(parser, _as_flag_error(exc))
     _print_report(report)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(args.out)
     status = 0
     if not args.no_plots:
         k_theta_values = tuple(dict.fromkeys((0.0, gains.k_theta, -5.0, 2.0)))

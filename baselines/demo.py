@@ -19,7 +19,8 @@ import numpy as np
 
 import slungload_gym  # noqa: F401  (registers the env ids)
 from slungload_gym import termination_name
-from slungload_gym.cli import HelpFormatter, non_negative_int, positive_float, slungload_env_id
+from slungload_gym.cli import (HelpFormatter, argument_error, make_output_dir, non_negative_float, non_negative_int,
+                               output_dir, positive_float, slungload_env_id)
 
 from .metrics import SETTLE_RADIUS, EpisodeRecorder
 from .reference import ReferencePolicy
@@ -38,10 +39,11 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
                         help="the paper's rigid cable, or the hybrid slack–taut cable")
     parser.add_argument("--restitution", type=float, default=0.0,
                         help="hybrid cable: the jerk's restitution e in [0, 1]")
-    parser.add_argument("--kick", type=float, default=3.0,
+    parser.add_argument("--kick", type=non_negative_float, default=3.0,
                         help="hybrid cable: upward Δv [m/s] given to the load at t = 2 s (0 = none)")
-    parser.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output directory")
+    parser.add_argument("--out", type=output_dir, default="outputs/demo", help="output directory")
     args = parser.parse_args(argv)
+    args.out = Path(args.out)
     if not 0.0 <= args.restitution <= 1.0:
         parser.error(f"argument --restitution: must lie in [0, 1], got {args.restitution}")
     given = argv if argv is not None else sys.argv[1:]
@@ -54,7 +56,11 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
         kwargs.update(cable_model="hybrid", restitution=args.restitution)
         if args.kick > 0.0:
             kwargs["impulses"] = [dict(time=2.0, body="load", delta_velocity=(0.0, 0.0, args.kick))]
-    env = gym.make(args.env_id, **kwargs)
+    try:
+        env = gym.make(args.env_id, **kwargs)
+    except ValueError as error:  # a value the env refuses (e.g. k̄ above its bound): name our flag
+        return argument_error(parser, f"argument {_flag_of(error)}: {error}")
+    make_output_dir(args.out)  # before the work: an unwritable --out is refused at once
     policy = ReferencePolicy.from_env(env)
     start = time.perf_counter()
     traj = rollout(env, policy, seed=args.seed)
@@ -76,11 +82,14 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
         **{k: v for k, v in episode.as_dict().items() if k not in ("termination", "terminated")},
         "wall_time_s": wall,
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    _standard_panels(traj, f"The paper's controller (14)–(15) on {args.env_id}, seed {args.seed}", args.out / "demo.png")
+    # the hybrid run writes its own names: a taut demo's demo.png and metrics.json stay as they were
+    suffix = "_hybrid" if args.cable_model == "hybrid" else ""
+    demo_png, metrics_json = args.out / f"demo{suffix}.png", args.out / f"metrics{suffix}.json"
+    _standard_panels(traj, f"The paper's controller (14)–(15) on {args.env_id}, seed {args.seed}"
+                     + (f", hybrid cable (e = {args.restitution:g})" if suffix else ""), demo_png)
     if args.cable_model == "hybrid":
         metrics.update(_hybrid_figure(traj, base, args.restitution, args.out / "hybrid.png"))
-    (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    metrics_json.write_text(json.dumps(metrics, indent=2))
     width = max(map(len, metrics))
     for key, value in metrics.items():
         if key == "attitude_gain":
@@ -89,11 +98,24 @@ def main(argv: list[str] | None = None, prog: str = "slungload demo") -> int:
     if ended_by != "time_limit":
         print(f"terminated early at t = {metrics['simulated_s']:.4g} s: {ended_by}")
     print("units: m, deg, s, N² (effort), N (mean_force); definitions in baselines/metrics.py")
-    print(f"plot: {args.out / 'demo.png'}")
+    print(f"plot: {demo_png}")
+    print(f"metrics: {metrics_json}")
     if args.cable_model == "hybrid":
         print(f"plot: {args.out / 'hybrid.png'} (|P − p| and the tension; slack phases shaded)")
     env.close()
     return 0
+
+
+_FLAGS = {"attitude_gain": "--attitude-gain", "restitution": "--restitution", "impulses": "--kick",
+          "cable_model": "--cable-model"}
+
+
+def _flag_of(error: ValueError) -> str:
+    """The demo flag behind the env parameter a ValueError names first (``--env-id`` if none)."""
+    import re
+
+    names = re.findall(r"[A-Za-z_]+", str(error))
+    return next((_FLAGS[name] for name in names if name in _FLAGS), "--env-id")
 
 
 def drop_and_catch(restitution: float = 0.0, duration: float = 1.0, dt: float = 0.02):

@@ -17,7 +17,8 @@ as reset options; SAME_STEP autoreset; residual models in
 :class:`~slungload_gym.wrappers.ResidualPaperControlVectorWrapper`); ``--sequential`` runs the
 single-env loop (:func:`evaluate_scenario`). Prints means with 95 % bootstrap CIs (rliable,
 :mod:`baselines.aggregate`): over the episodes for a single policy, over the members for a group.
-Writes ``episodes.csv`` (one row per episode), ``summary.csv`` and ``summary.json`` into ``--out``.
+Writes ``episodes.csv`` (one row per episode), ``summary.csv`` and ``summary.json`` into ``--out``,
+atomically as a set, then ``manifest.json`` (their sizes and SHA-256) (:func:`write_outputs`).
 Metric definitions: :mod:`baselines.metrics`.
 """
 
@@ -27,6 +28,7 @@ import argparse
 import csv
 import json
 import os
+import tempfile
 import time
 import zipfile
 from dataclasses import dataclass, field
@@ -38,7 +40,7 @@ import numpy as np
 from slungload_baselines.metrics import METRIC_NAMES, EpisodeMetrics, EpisodeRecorder, episode_metrics, summarize
 from slungload_baselines.suite import SUITE, Scenario, get_scenario
 from slungload_gym import termination_name
-from slungload_gym.cli import HelpFormatter, argument_error, positive_int
+from slungload_gym.cli import HelpFormatter, argument_error, make_output_dir, output_dir, positive_int
 from slungload_gym.wrappers import AUGMENTED_FEATURES, ResidualPaperControlWrapper
 
 __all__ = ["LoadedPolicy", "load_policy", "evaluate_scenario", "evaluate_scenario_batched", "episode_starts",
@@ -440,21 +442,88 @@ def format_table(entries: Sequence[dict], name_key: str) -> str:
     return "\n".join(lines)
 
 
+OUTPUT_FILES = ("episodes.csv", "summary.csv", "summary.json")
+MANIFEST = "manifest.json"
+
+
 def write_outputs(result: dict, out: Path) -> None:
+    """Write ``episodes.csv``, ``summary.csv``, ``summary.json`` and, last, ``manifest.json`` (each
+    file's size and SHA-256, and a run id) into ``out``, atomically as a set: each file is written
+    in full to a temporary file in ``out`` and moved over the old one (``os.replace``) only when all
+    are written, under an exclusive lock on ``out/.evaluate.lock``, so that of near-simultaneous
+    evaluations into one folder the last to finish leaves its whole set, a failed one leaves the
+    previous set, and no reader ever sees a half-written file."""
+    import hashlib
+    import io
+    import uuid
+
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fields = ["policy", "group", "scenario", "episode", "seed", *METRIC_NAMES, "termination"]
-    with open(out / "episodes.csv", "w", newline="") as fh:
+    texts: dict[str, str] = {}
+    with io.StringIO(newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(result["episodes"])
-    with open(out / "summary.csv", "w", newline="") as fh:
+        texts["episodes.csv"] = fh.getvalue()
+    with io.StringIO(newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["policy", "group", "scenario", "episodes"]
                         + [f"{n}_{s}" for n in METRIC_NAMES for s in ("mean", "std")])
         for s in result["summaries"]:
             writer.writerow([s["policy"], s["group"], s["scenario"], s["episodes"]]
                             + [s["metrics"][n][k] for n in METRIC_NAMES for k in ("mean", "std")])
-    (out / "summary.json").write_text(json.dumps(result, indent=1))
+        texts["summary.csv"] = fh.getvalue()
+    texts["summary.json"] = json.dumps(result, indent=1)
+    data = {name: text.encode() for name, text in texts.items()}
+    manifest = {"run": uuid.uuid4().hex, "files": {name: {"bytes": len(blob), "sha256": hashlib.sha256(blob).hexdigest()}
+                                                   for name, blob in data.items()}}
+    data[MANIFEST] = json.dumps(manifest, indent=1).encode()
+    staged: dict[str, str] = {}
+    try:
+        for name, blob in data.items():
+            fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{name}.", suffix=".tmp")
+            staged[name] = tmp
+            with os.fdopen(fd, "wb") as fh:
+                os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 would outlive the move
+                fh.write(blob)
+                fh.flush()
+                os.fsync(fh.fileno())
+        with _locked(out / ".evaluate.lock"):
+            for name in (*OUTPUT_FILES, MANIFEST):  # the manifest last: it names a complete set
+                os.replace(staged.pop(name), out / name)
+    finally:
+        for tmp in staged.values():  # a failure before the moves: the previous set stays whole
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+class _locked:
+    """An exclusive ``flock`` on ``path`` (where fcntl exists) for the duration of a ``with``."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.fh = path, None
+
+    def __enter__(self):
+        try:
+            import fcntl
+        except ImportError:  # no flock (Windows): the os.replace calls stay atomic one by one
+            return self
+        self.fh = open(self.path, "a")
+        fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc):
+        if self.fh is not None:
+            self.fh.close()  # releases the lock
 
 
 def policy_specs(text: str) -> list[str]:
@@ -496,7 +565,7 @@ def build_parser(prog: str = "slungload evaluate") -> argparse.ArgumentParser:
                         help="comma-separated scenario names")
     parser.add_argument("--episodes", type=positive_int, default=None,
                         help="episodes per scenario (seeds[0], seeds[0]+1, …) (default: the scenario's fixed set)")
-    parser.add_argument("--out", default="outputs/evaluate", help="output directory for CSV/JSON")
+    parser.add_argument("--out", type=output_dir, default="outputs/evaluate", help="output directory for CSV/JSON")
     parser.add_argument("--sequential", action="store_true",
                         help="run one episode at a time on the single env (default: all episodes of a scenario "
                              "batched on the native vector env; same episodes, same metrics)")
@@ -515,6 +584,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload evaluate") ->
         policies = [load_policy(spec) for spec in specs]
     except (ValueError, FileNotFoundError) as error:
         return argument_error(parser, f"argument --policy: {error}")
+    make_output_dir(args.out)  # refused now, not after the evaluation
     result = evaluate(policies, scenarios, args.episodes, batched=not args.sequential)
     write_outputs(result, Path(args.out))
     print(format_table(result["summaries"], "policy"))
@@ -532,7 +602,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload evaluate") ->
             print("\nmean [95 % CI]: percentile stratified bootstrap (rliable); a single policy's CI is over its "
                   "episodes (\"CI over: episodes\"), a group's over its members' means (\"seeds\"):")
             print(table)
-    print(f"\nwrote {args.out}/episodes.csv, summary.csv, summary.json")
+    print(f"\nwrote {args.out}/episodes.csv, summary.csv, summary.json (manifest.json: their sizes and hashes)")
     return 0
 
 

@@ -27,6 +27,7 @@ import numpy as np
 import slungload_gym  # noqa: F401  (registers the env ids)
 from slungload_gym import termination_name
 from slungload_gym.analysis import closed_loop_jacobian
+from slungload_gym.cli import make_output_dir, output_dir
 from slungload_gym.control import PaperGains
 from slungload_gym.dynamics import SlungLoadParams, hover_state
 
@@ -415,12 +416,11 @@ def main(argv: list[str] | None = None, prog: str = "slungload reproduce") -> in
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("study", choices=[*STUDIES, "all"], help="which study to run")
-    parser.add_argument("--out", type=Path, default=Path("outputs/reproduce"), help="output directory")
+    parser.add_argument("--out", type=output_dir, default="outputs/reproduce", help="output directory")
     args = parser.parse_args(argv)
     names = list(STUDIES) if args.study == "all" else [args.study]
     for name in names:
-        out = args.out / name
-        out.mkdir(parents=True, exist_ok=True)
+        out = make_output_dir(Path(args.out) / name)
         metrics = STUDIES[name](out)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
         print(f"== {name} -> {out}")

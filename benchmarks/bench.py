@@ -45,7 +45,8 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import slungload_gym  # noqa: F401  (registers the slungload_gym/* ids)
 from slungload_baselines.machine import cpu_model
-from slungload_gym.cli import HelpFormatter, non_negative_int, positive_float, positive_int, registered_env_id
+from slungload_gym.cli import (HelpFormatter, make_output_dir, non_negative_int, output_dir, output_file, positive_float,
+                               positive_int, slungload_env_id)
 
 OUR_ID = "slungload_gym/SlungLoad-v1"
 VECTOR_NS = (1, 16, 256, 1024, 4096)
@@ -329,11 +330,13 @@ def bench_ppo(make_venvs: dict[str, Callable[[], Any]], n_steps: int, iterations
     VecEnv, repeats interleaved across the VecEnvs."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.logger import Logger
 
     models, callbacks = {}, {}
     for name, make_venv in make_venvs.items():
         model = PPO("MlpPolicy", make_venv(), n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs, seed=seed,
                     device="cpu", verbose=0)
+        model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default leaves an empty /tmp/SB3-* folder
         model.learn(total_timesteps=n_steps * model.env.num_envs)  # warm-up: setup, first reset, torch kernels
         callbacks[name] = CallbackList([])
         callbacks[name].init_callback(model)
@@ -521,9 +524,10 @@ def compute_ratios(results: dict[str, Any]) -> dict[str, Any]:
     if hybrid:
         put("hybrid_single_vs_taut", best(hybrid["single"].get("hybrid")), best(hybrid["single"].get("taut")),
             "hybrid cable / taut cable, single env steps/s, no event")
-        largest = hybrid["vector"].get("4096") or hybrid["vector"][max(hybrid["vector"], key=int)]
+        n_largest = "4096" if "4096" in hybrid["vector"] else max(hybrid["vector"], key=int)
+        largest = hybrid["vector"][n_largest]  # --quick times N = 256 only: the label says which N was timed
         put("hybrid_vector4096_vs_taut", best(largest.get("hybrid")), best(largest.get("taut")),
-            "hybrid cable / taut cable, vector env N=4096 env-steps/s, no event")
+            f"hybrid cable / taut cable, vector env N={n_largest} env-steps/s, no event")
     ppo = results.get("ppo", {})
     engines = [ppo[key]["learn"]["best"] for key in ("adapter", "adapter_torch") if key in ppo]
     put("ppo_adapter_vs_null", max(engines) if engines else None, ppo.get("null", {}).get("learn", {}).get("best"),
@@ -655,10 +659,10 @@ def markdown(results: dict[str, Any]) -> str:
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter)
     parser.add_argument("--quick", action="store_true", help="short version (<= ~30 s): N up to 1024, shorter repeats")
-    parser.add_argument("--out", default="outputs/bench", help="output folder for bench.json and bench.md")
-    parser.add_argument("--env-id", type=registered_env_id, default=OUR_ID,
-                        help="the env to measure as 'ours' (a registered id; its vector_entry_point is the native "
-                             "vector env, else SyncVectorEnv)")
+    parser.add_argument("--out", type=output_dir, default="outputs/bench", help="output folder for bench.json and bench.md")
+    parser.add_argument("--env-id", type=slungload_env_id, default=OUR_ID,
+                        help="the slungload_gym env to measure as 'ours' (a registered id; its vector_entry_point "
+                             "is the native vector env, else SyncVectorEnv)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="seed of the resets and the action pools")
     parser.add_argument("--repeats", type=positive_int, default=None,
                         help="timed repeats per measurement (default: 7, quick 2)")
@@ -667,7 +671,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--no-sb3", action="store_true", help="skip the SB3 adapter / PPO measurements")
     parser.add_argument("--profile", action="store_true",
                         help="also cProfile the single env and the vector env at the largest N (profile_*.txt)")
-    parser.add_argument("--copy-to", default=None, help="also write the markdown table to this path (e.g. docs/benchmark.md)")
+    parser.add_argument("--copy-to", type=output_file, default=None,
+                        help="also write the markdown table to this path (e.g. docs/benchmark.md)")
     return parser
 
 
@@ -685,8 +690,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     target_s = args.target_seconds or (0.05 if quick else 0.2)
     vector_ns = QUICK_VECTOR_NS if quick else VECTOR_NS
     seed = args.seed
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(args.out)
 
     def log(message: str) -> None:
         print(f"[{time.perf_counter() - start:6.1f} s] {message}", flush=True)

@@ -159,6 +159,9 @@ def run_ppo(scenario_name: str, seed: int, budget: float, targets: dict, workdir
     kwargs["policy_kwargs"] = policy_kwargs_from_config(kwargs.get("policy_kwargs"))
     policy_name = kwargs.pop("policy", "MlpPolicy")
     model = algo_class("ppo")(policy_name, env, seed=seed, device="cpu", verbose=0, **kwargs)
+    from slungload_train.train import quiet_logger
+
+    model.set_logger(quiet_logger(0))  # SB3's default logger leaves an empty /tmp/SB3-* folder
     wrapper = residual_wrapper_kwargs(run_cfg) if residual else {}
     tracker = _Tracker(targets, _marks(2.0, budget, 2.0, budget),
                        lambda: _evaluate(model, "sb3", scenario, residual, wrapper))

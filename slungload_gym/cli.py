@@ -17,12 +17,15 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 from typing import Callable
 
 __all__ = ["main", "build_parser", "HelpFormatter", "positive_int", "non_negative_int", "positive_float",
-           "existing_file", "registered_env_id", "slungload_env_id", "argument_error", "missing_dependency_message",
+           "non_negative_float", "existing_file", "yaml_file", "output_dir", "output_file", "make_output_dir",
+           "OutputError", "registered_env_id", "slungload_env_id", "argument_error", "missing_dependency_message",
            "SUBCOMMANDS", "OPTIONAL_DEPENDENCIES"]
 
 # name -> (module, one-line help)
@@ -89,6 +92,17 @@ def positive_float(text: str) -> float:
     return value
 
 
+def non_negative_float(text: str) -> float:
+    """argparse ``type=``: a finite number ≥ 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number ≥ 0, got {text!r}")
+    return value
+
+
 def _integer(text: str) -> int:
     try:
         return int(text)
@@ -110,6 +124,87 @@ def existing_file(*suffixes: str, what: str = "file") -> Callable[[str], str]:
 
     check.__name__ = f"{what.replace(' ', '_')}_path"
     return check
+
+
+def yaml_file(*suffixes: str, what: str = "yml file") -> Callable[[str], str]:
+    """argparse ``type=``: :func:`existing_file` whose text parses as YAML into a mapping (or nothing):
+    a corrupt file is refused while parsing the arguments, with the parser's line and column."""
+    exists = existing_file(*suffixes, what=what)
+
+    def check(text: str) -> str:
+        import yaml  # the rl/sweep extras' PyYAML; missing, it is the one-line missing-dependency message
+
+        exists(text)
+        try:
+            table = yaml.safe_load(Path(text).read_text())
+        except (yaml.YAMLError, UnicodeDecodeError) as error:
+            mark = getattr(error, "problem_mark", None)
+            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+            problem = getattr(error, "problem", None) or type(error).__name__
+            raise argparse.ArgumentTypeError(f"{what} {text!r} is not valid YAML: {problem}{where}") from None
+        except OSError as error:
+            raise argparse.ArgumentTypeError(f"cannot read {what} {text!r}: {error.strerror or error}") from None
+        if table is not None and not isinstance(table, dict):
+            raise argparse.ArgumentTypeError(f"{what} {text!r} must hold a mapping of entries, "
+                                             f"not a {type(table).__name__}")
+        return text
+
+    check.__name__ = f"{what.replace(' ', '_')}_path"
+    return check
+
+
+def _nearest_existing(path: Path) -> Path:
+    path = Path(os.path.abspath(path))
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def output_dir(text: str) -> str:
+    """argparse ``type=``: a folder to write into, existing or creatable: not a file, not below a file,
+    its nearest existing folder writable. (:func:`make_output_dir` creates it when the work starts.)"""
+    if not text:
+        raise argparse.ArgumentTypeError("must name a folder, got ''")
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} exists and is not a folder")
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise argparse.ArgumentTypeError(f"cannot create {text!r}: {str(base)!r} is a file, not a folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"cannot write {text!r}: {str(base)!r} is not writable")
+    return text
+
+
+def output_file(text: str) -> str:
+    """argparse ``type=``: a file to write, existing or creatable: not a folder, its folder as :func:`output_dir`."""
+    if not text:
+        raise argparse.ArgumentTypeError("must name a file, got ''")
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder, not a file")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise argparse.ArgumentTypeError(f"cannot write {text!r}: not writable")
+    output_dir(str(path.parent) if str(path.parent) else ".")
+    return text
+
+
+class OutputError(ValueError):
+    """An output folder that cannot be created or written; its message starts ``argument --FLAG:``."""
+
+
+def make_output_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """Create the output folder ``path`` (and its parents) and check that a file can be written in it;
+    raises :class:`OutputError` (``argument --out: cannot write ...``) instead of an ``OSError`` (a
+    read-only file system, a path below a file, no space)."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as error:
+        raise OutputError(f"argument {flag}: cannot write to {str(path)!r}: {error.strerror or error}") from None
+    return path
 
 
 def registered_env_id(text: str) -> str:
@@ -211,6 +306,9 @@ def _dispatch(argv: list[str]) -> int:
         if message is None:
             raise
         print(message, file=sys.stderr)
+        return 2
+    except OutputError as error:  # an --out folder found unwritable when the command started writing
+        print(f"slungload {name}: error: {error}", file=sys.stderr)
         return 2
     return int(result or 0)
 

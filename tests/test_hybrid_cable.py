@@ -413,7 +413,7 @@ def test_demo_hybrid_drops_catches_and_recovers_from_a_slackening_kick(tmp_path,
     from slungload_gym import cli
 
     assert cli.main(["demo", "--cable-model", "hybrid", "--restitution", "0.2", "--out", str(tmp_path)]) == 0
-    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    metrics = json.loads((tmp_path / "metrics_hybrid.json").read_text())  # the taut demo keeps metrics.json
     assert metrics["env_slack_steps"] > 5 and metrics["env_min_length_ratio"] < 0.9  # the kick slackened it
     assert metrics["ended_by"] == "time_limit" and metrics["final_error"] < 0.2  # and the controller recovered
     W = (M + m) * g

@@ -243,6 +243,11 @@ def make_train_env(scenario: Scenario, num_envs: int, dtype: Any = torch.float32
 # ------------------------------------------------------------------------------------------------
 
 
+#: a rough upper estimate of the autograd graph's bytes per sub-env and window step (the BPTT window
+#: keeps every step's state, action and intermediate tensors alive until the backward pass)
+APG_BYTES_PER_ENV_STEP = 16_000
+
+
 @dataclass
 class APGConfig:
     """One run's hyperparameters (``train/hyperparams/apg.yml``, keyed by scenario)."""
@@ -539,8 +544,16 @@ def train(scenario: str, residual: bool = False, seed: int = 0, out: str | os.Pa
     config = load_config(scenario, residual, hyperparams, n_timesteps=timesteps, n_envs=n_envs,
                          eval_freq=eval_freq, n_eval_episodes=n_eval_episodes)
     name = run_name(scenario, residual, seed)
-    run_dir = Path(out) / name
-    (run_dir / "best").mkdir(parents=True, exist_ok=True)
+    from slungload_train.train import available_memory_bytes, create_run_dir
+
+    available = available_memory_bytes()
+    need = int(config.n_envs) * max(int(config.horizon), int(config.long_horizon)) * APG_BYTES_PER_ENV_STEP
+    if available is not None and need > available:
+        raise ValueError(f"argument --n-envs: {config.n_envs:,} sub-envs need about {need / 2**30:,.1f} GiB for "
+                         f"the backpropagated windows, more than the {available / 2**30:,.1f} GiB of memory "
+                         f"available here; use fewer")
+    run_dir = create_run_dir(out, name)  # refuses a run folder that exists (another run into it)
+    (run_dir / "best").mkdir()
     t_start = time.perf_counter()
     trainer = APGTrainer(sc, residual, seed, config)
     warmup = trainer.warmup()

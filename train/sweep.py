@@ -203,6 +203,7 @@ def make_objective(algo: str, scenario: str, residual: bool, timesteps: int, n_e
                     std = float(run_cfg["action_noise_std"])
                     algo_kwargs["action_noise"] = NormalActionNoise(np.zeros(3), std * np.ones(3))
                 model = algo_class(algo)(policy, env, seed=seed, device="cpu", verbose=0, **algo_kwargs)
+                model.set_logger(tr.quiet_logger(0))  # SB3's default logger leaves an empty /tmp/SB3-* folder
                 reporter = _TrialReporter(trial, BaseCallback, sign)
                 evaluation = EvalCallback(eval_env, n_eval_episodes=int(n_eval_episodes),
                                           eval_freq=max(int(timesteps) // (int(n_evals) * env.num_envs), 1),
@@ -288,7 +289,12 @@ def open_storage(url: str, heartbeat_interval: int | None = None, grace_period: 
     engine_kwargs: dict[str, Any] = {}
     if parsed.get_backend_name() == "sqlite":
         if parsed.database and parsed.database != ":memory:":
-            Path(parsed.database).expanduser().parent.mkdir(parents=True, exist_ok=True)
+            folder = Path(parsed.database).expanduser().parent
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+            except OSError as error:
+                raise ValueError(f"argument --storage: cannot create the SQLite folder {str(folder)!r}: "
+                                 f"{error.strerror or error}") from None
         engine_kwargs["connect_args"] = {"timeout": 60}  # workers sharing one file wait for its lock
     else:
         engine_kwargs["pool_pre_ping"] = True
@@ -419,11 +425,11 @@ def _objective_text(study, value: float) -> str:
 # --- command line --------------------------------------------------------------------------------
 
 def build_parser(prog: str = "slungload sweep") -> argparse.ArgumentParser:
-    from slungload_gym.cli import HelpFormatter, existing_file, non_negative_int, positive_int
+    from slungload_gym.cli import HelpFormatter, non_negative_int, output_file, positive_int, yaml_file
 
     from slungload_train.train import ALGOS
 
-    yml = existing_file(".yml", ".yaml", what="yml file")
+    yml = yaml_file(".yml", ".yaml", what="yml file")
     p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0], formatter_class=HelpFormatter)
     p.add_argument("--algo", choices=ALGOS, default="ppo", help="the SB3 algorithm")
     p.add_argument("--scenario", default="hover-lag", help="the benchmark-suite scenario to train on")
@@ -458,7 +464,7 @@ def build_parser(prog: str = "slungload sweep") -> argparse.ArgumentParser:
     p.add_argument("--torch-threads", type=positive_int, default=1, help="torch.set_num_threads per worker")
     p.add_argument("--export-best", action="store_true",
                    help="write the study's best trial as a hyperparameter yml (--out) instead of running trials")
-    p.add_argument("--out", default=None, help="the yml --export-best writes")
+    p.add_argument("--out", type=output_file, default=None, help="the yml --export-best writes")
     return p
 
 
@@ -484,6 +490,9 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload sweep") -> in
     if not args.export_best:  # before any trial starts: a missing rl extra is one line, not a failed trial
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
+    problem = storage_url_problem(args.storage)
+    if problem:
+        return argument_error(parser, f"argument --storage: {problem}")
     name = args.study or study_name(args.algo, args.scenario, args.residual)
     try:
         if args.export_best:
@@ -515,7 +524,15 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload sweep") -> in
               f"Install: pip install -c constraints.txt -e '.[sweep]'", file=sys.stderr)
         return 2
     except (ValueError, KeyError) as error:  # a bad yml, a clashing or missing study
-        print(f"{prog}: error: {error}", file=sys.stderr)
+        text = str(error)
+        if args.search_space and text.startswith(f"{Path(args.search_space)}:"):
+            text = f"argument --search-space: {text}"
+        elif args.hyperparams and text.startswith(f"{Path(args.hyperparams)}:"):
+            text = f"argument --hyperparams: {text}"
+        print(f"{prog}: error: {text}", file=sys.stderr)
+        return 2
+    except OSError as error:  # --export-best's --out, unwritable after all
+        print(f"{prog}: error: argument --out: cannot write {args.out!r}: {error.strerror or error}", file=sys.stderr)
         return 2
     except Exception as error:  # the database: unreachable, refused, ...
         import sqlalchemy
@@ -546,6 +563,25 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload sweep") -> in
     except ValueError:
         print(f"study {name!r}: {summary}; no complete trial yet")
     return 0
+
+
+def storage_url_problem(url: str) -> str | None:
+    """What is wrong with an RDB storage URL before any connection: not a URL, or a dialect that
+    SQLAlchemy does not know (``bogus://x``); None when SQLAlchemy can load its dialect. (A missing
+    database driver, e.g. psycopg, is reported when the storage opens.)"""
+    import sqlalchemy
+
+    try:
+        sqlalchemy.engine.make_url(url).get_dialect()
+    except sqlalchemy.exc.NoSuchModuleError:
+        scheme = url.split("://", 1)[0]
+        return (f"unknown database {scheme!r} in {_safe_url(url)}; use sqlite:///PATH or "
+                f"postgresql+psycopg://USER@HOST/DB")
+    except sqlalchemy.exc.ArgumentError as error:
+        return f"not a database URL: {url!r} ({error})"
+    except ModuleNotFoundError:
+        return None  # the dialect's driver: reported as a missing optional dependency when opened
+    return None
 
 
 def _safe_url(url: str) -> str:

@@ -84,11 +84,12 @@ VEC_ENVS = ("native", "dummy")
 
 def _argument_types() -> dict[str, Any]:
     """``type=`` per :class:`Args` field: bad values end in argparse's error (exit code 2)."""
-    from slungload_gym.cli import existing_file, non_negative_int, positive_int
+    from slungload_gym.cli import non_negative_int, output_dir, positive_int, yaml_file
 
     return {"seed": non_negative_int, "timesteps": positive_int, "n_envs": positive_int, "eval_freq": positive_int,
             "n_eval_episodes": positive_int, "checkpoint_freq": positive_int, "torch_threads": positive_int,
-            "verbose": non_negative_int, "hyperparams": existing_file(".yml", ".yaml", what="hyperparameter file")}
+            "verbose": non_negative_int, "hyperparams": yaml_file(".yml", ".yaml", what="hyperparameter file"),
+            "out": output_dir}
 
 
 def build_parser(prog: str = "slungload train") -> argparse.ArgumentParser:
@@ -204,6 +205,82 @@ def run_name(args: Args) -> str:
     return f"{args.algo}{'-residual' if args.residual else ''}_{args.scenario}_s{args.seed}"
 
 
+class RunFolderExists(ValueError):
+    """``create_run_dir``: the run folder is there already (another run into it, running or done)."""
+
+
+def create_run_dir(out: str | os.PathLike, name: str) -> Path:
+    """Create the run folder ``<out>/<name>`` for one run alone: ``os.mkdir`` without ``exist_ok`` is
+    the lock, so of two runs of one configuration into one ``--out`` exactly one gets the folder and
+    the other a :class:`RunFolderExists` (``argument --out: ...``) before it writes anything."""
+    from slungload_gym.cli import make_output_dir
+
+    run_dir = make_output_dir(out) / name
+    try:
+        os.mkdir(run_dir)
+    except FileExistsError:
+        raise RunFolderExists(f"argument --out: the run folder {str(run_dir)!r} exists already (another run of "
+                              f"{name}, running or finished); remove it, or give another --out or --seed") from None
+    except OSError as error:
+        raise ValueError(f"argument --out: cannot create {str(run_dir)!r}: {error.strerror or error}") from None
+    return run_dir
+
+
+#: bytes per sub-env of the training process beyond its fixed cost, by vector env (measured with
+#: tracemalloc and the resident size at N = 1024 and 4096 sub-envs, then doubled for headroom):
+#: the native vector env's (N, ...) arrays and the SB3 adapter's buffers; a DummyVecEnv's single envs.
+BYTES_PER_SUB_ENV = {"native": 8_000, "dummy": 64_000}
+
+
+def available_memory_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo (else the physical memory), or None where neither is known."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def training_memory_bytes(algo: str, vec_env: str, n_envs: int, hp: dict, obs_dim: int = 20) -> int:
+    """A rough upper estimate of what ``n_envs`` sub-envs cost a run: the envs themselves
+    (:data:`BYTES_PER_SUB_ENV`) and, for PPO, its rollout buffer (n_steps rows of float32
+    observation, action and six scalars per sub-env, plus the float64 copy SB3 makes of a rollout)."""
+    per_env = BYTES_PER_SUB_ENV["native" if vec_env == "native" else "dummy"]
+    if algo == "ppo":
+        per_env += int(hp.get("n_steps", 2048)) * (obs_dim + 3 + 6) * (4 + 8)
+    return int(n_envs) * per_env
+
+
+def check_memory(algo: str, vec_env: str, n_envs: int, hp: dict, available: int | None = None) -> None:
+    """A ``ValueError`` naming ``--n-envs`` when the estimate of :func:`training_memory_bytes`
+    exceeds the memory available, instead of a run that the kernel kills without a word."""
+    available = available_memory_bytes() if available is None else available
+    need = training_memory_bytes(algo, vec_env, n_envs, hp)
+    if available is not None and need > available:
+        raise ValueError(f"argument --n-envs: {n_envs:,} sub-envs need about {_gib(need)} for the envs"
+                         + (" and PPO's rollout buffer" if algo == "ppo" else "")
+                         + f", more than the {_gib(available)} of memory available here; use fewer")
+
+
+def _gib(n: int) -> str:
+    return f"{n / 2**30:,.1f} GiB"
+
+
+def quiet_logger(verbose: int):
+    """An SB3 logger with no output folder: SB3's own default (``configure_logger`` without a
+    tensorboard folder) creates an empty ``/tmp/SB3-<timestamp>`` folder per run. Prints SB3's
+    table to stdout when ``verbose`` ≥ 1, as SB3 does."""
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger
+
+    return Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose >= 1 else [])
+
+
 def _json_ready(value: Any) -> Any:
     if isinstance(value, dict):
         return {str(k): _json_ready(v) for k, v in value.items()}
@@ -294,8 +371,9 @@ def train(args: Args) -> Path:
     timesteps = int(run_cfg.get("n_timesteps", 100_000) if args.timesteps is None else args.timesteps)
     if timesteps < 1:
         raise ValueError(f"--timesteps must be ≥ 1, got {timesteps}")
-    run_dir = Path(args.out) / run_name(args)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    check_memory(args.algo, resolve_vec_env(args), int(args.n_envs or run_cfg.get("n_envs", 16 if args.algo == "ppo" else 1)),
+                 hp)
+    run_dir = create_run_dir(args.out, run_name(args))
 
     set_random_seed(args.seed)
     env = make_train_env(args, run_cfg, run_dir / "monitor.csv")
@@ -322,6 +400,8 @@ def train(args: Args) -> Path:
     model = algo_class(args.algo)(policy, env, seed=args.seed, device="cpu", verbose=args.verbose,
                                    tensorboard_log=str(run_dir / "tb") if args.tensorboard else None,
                                    **algo_kwargs)
+    if not args.tensorboard:
+        model.set_logger(quiet_logger(args.verbose))
     planned = planned_timesteps(model, timesteps)
     if planned != timesteps:
         print(f"note: {args.algo} stops only between whole rollouts of {planned_timesteps(model, 1)} steps: "
@@ -452,8 +532,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload train") -> in
     try:
         train(args)
     except ValueError as error:
-        print(f"{prog}: error: {error}", file=sys.stderr)
-        return 2
+        return argument_error(parser, str(error))
     return 0
 
 
