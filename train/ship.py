@@ -184,8 +184,32 @@ def _pct(values: Sequence[float]) -> str:
     return f"{point:+.1f} % [{low:+.1f}, {high:+.1f}]"
 
 
-def _runs(g: Mapping[str, Any]) -> str:
+def _runs(g: Mapping[str, Any], deterministic: bool = False) -> str:
+    if deterministic:  # the scenario's held-out episodes are one episode repeated (deterministic_scenarios)
+        return "1 episode (deterministic)" if g["unit"] == "episodes" else f"{g['n']} seeds × 1 episode"
     return f"{g['n']} episodes" if g["unit"] == "episodes" else f"{g['n']} seeds"
+
+
+# --- scenarios without a random start (issue 24) ------------------------------------------------------
+
+def deterministic_scenarios(aggregates: Mapping[str, Any]) -> set[str]:
+    """The scenarios whose held-out episodes are one episode repeated: the (deterministic) reference
+    scored the same on every episode, i.e. its CI over the episodes has zero width for every metric.
+    ``square`` and ``circle`` start at rest on their reference (no random start), so their 100 seeds
+    give one episode: the tables report them as one deterministic episode, not as 100."""
+    found = set()
+    for g in aggregates["groups"]:
+        if g["group"] == "reference" and g["unit"] == "episodes" and g["stats"] and all(
+                stat["mean"][1] == stat["mean"][2] for stat in g["stats"].values()):
+            found.add(g["scenario"])
+    return found
+
+
+def _episodes_text(info: Mapping[str, Any], deterministic: bool) -> str:
+    seeds = f"seeds {info['seeds'][0]}–{info['seeds'][-1]}"
+    if deterministic:
+        return f"1 deterministic episode: no random start, so its {info['episodes']} {seeds} give the same episode"
+    return f"{info['episodes']} episodes, {seeds}"
 
 
 def _group_rows(aggregates: Mapping[str, Any], scenario: str, checkpoints: Sequence[dict] | None = None) -> list[dict]:
@@ -202,6 +226,7 @@ def _comparison(aggregates: Mapping[str, Any], group: str, scenario: str) -> dic
 
 
 def readme_table(aggregates: Mapping[str, Any], checkpoints: Sequence[dict]) -> str:
+    once = deterministic_scenarios(aggregates)
     lines = ["| scenario | policy | CI over | success | RMSE [m] | return | RMSE vs reference | P(RMSE < ref) |",
              "|---|---|---|---|---|---|---|---|"]
     for scenario in HEADLINE:
@@ -214,9 +239,10 @@ def readme_table(aggregates: Mapping[str, Any], checkpoints: Sequence[dict]) -> 
                 pi = _ci(comp["improvement"]["rmse"], 2)
             else:
                 vs = pi = "—"
-            lines.append(f"| {scenario} | {g['group']} | {_runs(g)} | {_ci(s['success']['mean'], 2)} | "
+            lines.append(f"| {scenario} | {g['group']} | {_runs(g, scenario in once)} | {_ci(s['success']['mean'], 2)} | "
                          f"{_ci(s['rmse']['mean'], 3)} | {_ci(s['episode_return']['mean'], 1)} | {vs} | {pi} |")
-    lines += ["", "Each shipped checkpoint on its training scenario (means over the 100 held-out episodes; "
+    lines += ["", "Each shipped checkpoint on its training scenario (means over the 100 held-out episodes"
+              + (f", one deterministic episode on {' and '.join(sorted(once))}" if once else "") + "; "
                   "`tests/test_train_smoke.py` re-evaluates 10 of them per checkpoint against the stored "
                   "per-episode values):", "",
               "| checkpoint (`baselines/checkpoints/`) | scenario | success | RMSE [m] | final err [m] | settle [s] "
@@ -235,20 +261,20 @@ def results_tables(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any
     """The generated block of docs/results.md."""
     lines = []
     scenarios = suite_result["scenarios"]
+    once = deterministic_scenarios(aggregates)
     lines.append(f"Bootstrap: rliable {aggregates.get('rliable_version', '')} percentile stratified bootstrap, "
                  f"{aggregates['reps']} resamples, 95 % intervals, numpy seed {aggregates['bootstrap_seed']}. "
                  "**CI over seeds** for a group of training seeds (a run's score = its mean over the episodes); "
                  "**CI over episodes** for the single reference policy.\n")
     lines.append("### Headline: mean, median and IQM with 95 % CIs\n")
     for scenario in HEADLINE:
-        lines.append(f"**{scenario}** ({scenarios[scenario]['episodes']} episodes, seeds "
-                     f"{scenarios[scenario]['seeds'][0]}–{scenarios[scenario]['seeds'][-1]})\n")
+        lines.append(f"**{scenario}** ({_episodes_text(scenarios[scenario], scenario in once)})\n")
         lines.append("| policy | CI over | metric | mean | median | IQM |")
         lines.append("|---|---|---|---|---|---|")
         for g in _group_rows(aggregates, scenario, checkpoints):
             for k in ("episode_return", "rmse", "success"):
                 st = g["stats"][k]
-                lines.append(f"| {g['group']} | {_runs(g)} | {TITLES[k]} | {_ci(st['mean'], DIGITS[k])} | "
+                lines.append(f"| {g['group']} | {_runs(g, scenario in once)} | {TITLES[k]} | {_ci(st['mean'], DIGITS[k])} | "
                              f"{_ci(st['median'], DIGITS[k])} | {_ci(st['iqm'], DIGITS[k])} |")
         lines.append("")
     lines.append("### Against the reference\n")
@@ -279,12 +305,13 @@ def results_tables(suite_result: Mapping[str, Any], aggregates: Mapping[str, Any
         if not rows:
             continue
         info = scenarios[scenario]
-        lines.append(f"#### {scenario} — {info['description']} ({info['episodes']} episodes per policy, seeds "
-                     f"{info['seeds'][0]}–{info['seeds'][-1]})\n")
+        count = (_episodes_text(info, True) if scenario in once
+                 else f"{info['episodes']} episodes per policy, seeds {info['seeds'][0]}–{info['seeds'][-1]}")
+        lines.append(f"#### {scenario} — {info['description']} ({count})\n")
         lines.append("| policy | CI over | " + " | ".join(TITLES[k] for k in metrics) + " |")
         lines.append("|---|---|" + "---|" * len(metrics))
         for g in rows:
-            lines.append(f"| {g['group']} | {_runs(g)} | "
+            lines.append(f"| {g['group']} | {_runs(g, scenario in once)} | "
                          + " | ".join(_ci(g["stats"][k]["mean"], DIGITS[k]) for k in metrics) + " |")
         terminations = defaultdict(int)
         for g in rows:
