@@ -141,11 +141,7 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
                    vmax=np.log10(hi), s=7, marker=marker)
         handles.append(ax.scatter([], [], color=cmap(0.75), marker=marker, s=30, label=rf"$k_\theta$ = {kt:g}"))
         window = critical_attitude_gain(params, g_i)
-        if window.is_empty:
-            note = rf"$k_\theta$ = {kt:g}: unstable for every $\bar k$"
-        else:
-            note = rf"$k_\theta$ = {kt:g}: stable for " + " ∪ ".join(
-                rf"$\bar k\in$({a:.3f}, {'∞' if math.isinf(b) else f'{b:.3f}'})" for a, b in window.intervals)
+        note = window_note(kt, window.intervals)
         for edge in (window.lower, window.upper):
             if math.isfinite(edge) and lo <= edge <= hi:
                 roots = _upper_half(np.roots(alpha + edge * beta))
@@ -161,7 +157,7 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
                 f"({a:.3f}, {b:.4g}{' (scan end)' if sampled.stable_at_scan_end and j == len(sampled.intervals) - 1 else ''})"
                 for j, (a, b) in enumerate(sampled.intervals)) if sampled.intervals else "none")
         notes.append(note)
-        for a, b in window.intervals:
+        for a, b in merged_intervals(window.intervals):
             bars.plot([a, min(b, 1e6)], [row + 0.15] * 2, color=cmap(0.45), lw=5, solid_capstyle="butt")
         if sampled is not None:
             for a, b in sampled.intervals:
@@ -198,6 +194,28 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
         bars.set_title(r"stable sets in $\bar k$", fontsize=9)
     bars.legend(handles=bar_handles, loc="lower right", fontsize=7)
     return _save_figure(fig, plt, out_dir, filename)
+
+
+def merged_intervals(intervals: Sequence[tuple[float, float]], rel: float = 1e-6) -> list[tuple[float, float]]:
+    """``intervals`` (sorted, disjoint) with the gaps narrower than ``rel`` × the edge joined: at
+    k_θ = 0 :func:`critical_attitude_gain` returns (0.6363636364, 0.6363636632) ∪ (0.6363636632, ∞),
+    split at one point where a root touches the imaginary axis, which a 3-digit legend showed as an
+    empty interval "(0.636, 0.636)". For display only; the analysis keeps the exact edges."""
+    out: list[list[float]] = []
+    for a, b in intervals:
+        if out and a - out[-1][1] <= rel * max(abs(a), 1e-300):
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([float(a), float(b)])
+    return [(a, b) for a, b in out]
+
+
+def window_note(k_theta: float, intervals: Sequence[tuple[float, float]]) -> str:
+    """Fig. 4's legend line for one k_θ: its stable set of k̄ (continuous loop), merged for display."""
+    if not intervals:
+        return rf"$k_\theta$ = {k_theta:g}: unstable for every $\bar k$"
+    return rf"$k_\theta$ = {k_theta:g}: stable for " + " ∪ ".join(
+        rf"$\bar k\in$({a:.3f}, {'∞' if math.isinf(b) else f'{b:.3f}'})" for a, b in merged_intervals(intervals))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -280,9 +298,8 @@ def _print_report(report: dict[str, Any], out=None) -> None:
         print("  no attitude gain k̄ > 0 stabilizes this closed loop"
               + ("" if w["z_chain_stable"] else " (z chain unstable: need k_i,z < k_p,z·k_v,z)"), file=out)
     else:
-        print("  stable for k̄ ∈ " + " ∪ ".join(f"({a if isinstance(a, str) else f'{a:.6g}'}, "
-                                               f"{b if isinstance(b, str) else f'{b:.6g}'})" for a, b in w["intervals"])
-              + " s⁻¹", file=out)
+        shown = merged_intervals([(float(a), float(b)) for a, b in w["intervals"]])  # "inf" strings too
+        print("  stable for k̄ ∈ " + " ∪ ".join(f"({a:.6g}, {b:.6g})" for a, b in shown) + " s⁻¹", file=out)
     sd = report.get("sampled_data")
     if sd is not None:
         st = sd["stable_set"]

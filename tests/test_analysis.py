@@ -537,7 +537,7 @@ def test_cli_options_and_errors(tmp_path, capsys):
     assert not report["lag"]["stable"]  # 0.5 < k_p/k_v (Theorem 3)
     assert not (tmp_path / "fig3_root_locus_k_theta.png").exists() and "sampled_data" not in report
     assert analysis_report.main(["--no-plots", "--out", str(tmp_path), "--kv-h", "-1"]) == 2
-    assert "kv_h" in capsys.readouterr().err
+    assert "argument --kv-h:" in capsys.readouterr().err  # the flag, not PaperGains.kv_h (issue 24)
     assert analysis_report.main(["--no-plots", "--out", str(tmp_path), "--nominal-load-mass", "0.01"]) == 2
     assert "authority" in capsys.readouterr().err
 

@@ -364,3 +364,31 @@ def test_bench_quick_labels_the_hybrid_ratio_with_the_n_it_timed():
     ratio = bench.compute_ratios(results)["hybrid_vector4096_vs_taut"]
     assert "N=256" in ratio["what"] and "4096" not in ratio["what"]
     assert ratio["value"] == pytest.approx(0.7)
+
+
+# --- Fig. 4's legend: no empty interval ----------------------------------------------------------------
+
+def test_fig4_legend_and_report_show_no_empty_interval(tmp_path, monkeypatch, capsys):
+    """At k_θ = 0 the continuous window is (0.6364, ∞) split at one point; the legend showed "(0.636, 0.636)"."""
+    import re
+
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from slungload_baselines import analysis_report
+
+    captured = {}
+    monkeypatch.setattr(analysis_report, "_save_figure",
+                        lambda fig, plt_, out_dir, filename: captured.setdefault("fig", fig))
+    analysis_report.plot_root_locus_attitude_gain(k_theta_values=(0.0, -2.0, -5.0, 2.0), out_dir=tmp_path)
+    try:
+        text = "\n".join(t.get_text() for t in captured["fig"].axes[0].texts)
+    finally:
+        plt.close(captured["fig"])
+    intervals = re.findall(r"\(([0-9.]+), ([0-9.]+|∞)", text)
+    assert intervals and all(a != b for a, b in intervals), text
+    assert r"$k_\theta$ = 0: stable for $\bar k\in$(0.636, ∞)" in text
+    monkeypatch.undo()
+    assert cli.main(["analyze", "--k-theta", "0", "--no-plots", "--dt", "0", "--out", str(tmp_path)]) == 0
+    line = next(l for l in capsys.readouterr().out.splitlines() if l.startswith("  stable for k̄ ∈"))
+    assert line == "  stable for k̄ ∈ (0.636364, inf) s⁻¹"
