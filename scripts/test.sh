@@ -5,6 +5,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${VENV:-.venv}"
+echo "scripts/test.sh: setting up $VENV (CPU torch, SB3, every extra) and running the whole test suite:" \
+     "about 10 minutes on a 2-core machine" >&2
 python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip install -q -c constraints.txt torch==2.13.0
@@ -15,6 +17,8 @@ if [ -z "${SLUNGLOAD_TEST_POSTGRES_URL:-}" ]; then
     PGDIR="$(mktemp -d /tmp/slungload-pg.XXXXXX)"  # short: a unix socket path has ~100 characters
     chmod 711 "$PGDIR"  # the server's user (postgres, when root) must reach $PGDIR/server
     trap 'bash scripts/postgres.sh stop "$PGDIR/server"; rm -rf "$PGDIR"' EXIT
+    echo "scripts/test.sh: starting a throwaway PostgreSQL for the sweep tests; as root without initdb/pg_ctl" \
+         "this first runs apt-get install postgresql (set SLUNGLOAD_TEST_POSTGRES_URL to use your own server)" >&2
     if PGURL="$(bash scripts/postgres.sh start "$PGDIR/server" 2>"$PGDIR/start.log")"; then
         export SLUNGLOAD_TEST_POSTGRES_URL="$PGURL"
         tail -n 1 "$PGDIR/start.log" >&2
