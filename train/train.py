@@ -9,7 +9,8 @@ the env(s) in the residual wrapper of :mod:`slungload_gym.wrappers` (the agent c
 paper's controller). Hyperparameters come from ``train/hyperparams/{algo}.yml``: the merge of
 ``default``, ``default-residual`` (residual runs), ``<scenario>`` and ``<scenario>-residual``.
 
-The run directory ``<out>/<algo>[-residual]_<scenario>_s<seed>/`` receives ``model.zip`` and its
+The run directory ``<out>/<algo>[-residual]_<scenario>_s<seed>/`` (created by this run alone: one
+that exists is refused, :func:`create_run_dir`) receives ``model.zip`` and its
 sidecar ``model.json`` (everything ``slungload evaluate`` needs), ``monitor.csv`` (training
 episodes), ``evaluations.npz`` + ``best/best_model.zip`` (EvalCallback), ``checkpoints/``,
 ``tb/`` (tensorboard) and ``learning_curve.png``.
