@@ -74,6 +74,8 @@ CASES = [
     (["analyze", "--dt", "-1", "--no-plots"], "--dt", ()),
     (["train", "--n-envs", "100000000", "--scenario", "hover"], "--n-envs", ("stable_baselines3", "yaml")),
     (["train", "--algo", "apg", "--n-envs", "100000000", "--scenario", "hover"], "--n-envs", ("yaml",)),
+    (["sweep", "--n-envs", "100000000", "--trials", "1", "--storage", "sqlite:///{tmp}/s.db"], "--n-envs",
+     ("optuna", "stable_baselines3")),
 ]
 
 

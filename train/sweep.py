@@ -508,6 +508,9 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload sweep") -> in
 
         hp = load_hyperparams(args.algo, args.scenario, args.residual, args.hyperparams)
         n_envs = int(args.n_envs or hp.get("n_envs", 16 if args.algo == "ppo" else 1))
+        from slungload_train.train import check_memory
+
+        check_memory(args.algo, "native" if args.algo == "ppo" else "dummy", n_envs, hp)  # argument --n-envs: ...
         config = {"algo": args.algo, "scenario": args.scenario, "residual": bool(args.residual),
                   "timesteps": int(args.timesteps), "n_envs": n_envs, "seed": int(args.seed)}
         config["objective"] = args.objective
