@@ -227,9 +227,10 @@ def create_run_dir(out: str | os.PathLike, name: str) -> Path:
     return run_dir
 
 
-#: bytes per sub-env of the training process beyond its fixed cost, by vector env (measured with
-#: tracemalloc and the resident size at N = 1024 and 4096 sub-envs, then doubled for headroom):
-#: the native vector env's (N, ...) arrays and the SB3 adapter's buffers; a DummyVecEnv's single envs.
+#: bytes per sub-env of the training process beyond its fixed cost, by vector env: tracemalloc's peak
+#: over building, resetting and stepping VecMonitor(SB3VecEnvAdapter(native)) measured 1.8 kB per
+#: sub-env (N = 1024 … 8192) and VecMonitor(DummyVecEnv(single envs)) 13 kB (N = 16 … 256); about 4–5×
+#: that here, for what tracemalloc does not see (object headers of the interpreter, allocator slack).
 BYTES_PER_SUB_ENV = {"native": 8_000, "dummy": 64_000}
 
 
