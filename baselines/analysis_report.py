@@ -29,6 +29,7 @@ from slungload_gym.analysis.linearization import (
     make_controller,
 )
 from slungload_gym.analysis.routh import routh_first_column, routh_sign_changes
+from slungload_gym.cli import argument_error, make_output_dir
 from slungload_gym.control import PaperGains
 from slungload_gym.dynamics import SlungLoadParams
 
@@ -140,11 +141,7 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
                    vmax=np.log10(hi), s=7, marker=marker)
         handles.append(ax.scatter([], [], color=cmap(0.75), marker=marker, s=30, label=rf"$k_\theta$ = {kt:g}"))
         window = critical_attitude_gain(params, g_i)
-        if window.is_empty:
-            note = rf"$k_\theta$ = {kt:g}: unstable for every $\bar k$"
-        else:
-            note = rf"$k_\theta$ = {kt:g}: stable for " + " ∪ ".join(
-                rf"$\bar k\in$({a:.3f}, {'∞' if math.isinf(b) else f'{b:.3f}'})" for a, b in window.intervals)
+        note = window_note(kt, window.intervals)
         for edge in (window.lower, window.upper):
             if math.isfinite(edge) and lo <= edge <= hi:
                 roots = _upper_half(np.roots(alpha + edge * beta))
@@ -160,7 +157,7 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
                 f"({a:.3f}, {b:.4g}{' (scan end)' if sampled.stable_at_scan_end and j == len(sampled.intervals) - 1 else ''})"
                 for j, (a, b) in enumerate(sampled.intervals)) if sampled.intervals else "none")
         notes.append(note)
-        for a, b in window.intervals:
+        for a, b in merged_intervals(window.intervals):
             bars.plot([a, min(b, 1e6)], [row + 0.15] * 2, color=cmap(0.45), lw=5, solid_capstyle="butt")
         if sampled is not None:
             for a, b in sampled.intervals:
@@ -197,6 +194,28 @@ def plot_root_locus_attitude_gain(params: SlungLoadParams = SlungLoadParams(), g
         bars.set_title(r"stable sets in $\bar k$", fontsize=9)
     bars.legend(handles=bar_handles, loc="lower right", fontsize=7)
     return _save_figure(fig, plt, out_dir, filename)
+
+
+def merged_intervals(intervals: Sequence[tuple[float, float]], rel: float = 1e-6) -> list[tuple[float, float]]:
+    """``intervals`` (sorted, disjoint) with the gaps narrower than ``rel`` × the edge joined: at
+    k_θ = 0 :func:`critical_attitude_gain` returns (0.6363636364, 0.6363636632) ∪ (0.6363636632, ∞),
+    split at one point where a root touches the imaginary axis, which a 3-digit legend showed as an
+    empty interval "(0.636, 0.636)". For display only; the analysis keeps the exact edges."""
+    out: list[list[float]] = []
+    for a, b in intervals:
+        if out and a - out[-1][1] <= rel * max(abs(a), 1e-300):
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([float(a), float(b)])
+    return [(a, b) for a, b in out]
+
+
+def window_note(k_theta: float, intervals: Sequence[tuple[float, float]]) -> str:
+    """Fig. 4's legend line for one k_θ: its stable set of k̄ (continuous loop), merged for display."""
+    if not intervals:
+        return rf"$k_\theta$ = {k_theta:g}: unstable for every $\bar k$"
+    return rf"$k_\theta$ = {k_theta:g}: stable for " + " ∪ ".join(
+        rf"$\bar k\in$({a:.3f}, {'∞' if math.isinf(b) else f'{b:.3f}'})" for a, b in merged_intervals(intervals))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -279,9 +298,8 @@ def _print_report(report: dict[str, Any], out=None) -> None:
         print("  no attitude gain k̄ > 0 stabilizes this closed loop"
               + ("" if w["z_chain_stable"] else " (z chain unstable: need k_i,z < k_p,z·k_v,z)"), file=out)
     else:
-        print("  stable for k̄ ∈ " + " ∪ ".join(f"({a if isinstance(a, str) else f'{a:.6g}'}, "
-                                               f"{b if isinstance(b, str) else f'{b:.6g}'})" for a, b in w["intervals"])
-              + " s⁻¹", file=out)
+        shown = merged_intervals([(float(a), float(b)) for a, b in w["intervals"]])  # "inf" strings too
+        print("  stable for k̄ ∈ " + " ∪ ".join(f"({a:.6g}, {b:.6g})" for a, b in shown) + " s⁻¹", file=out)
     sd = report.get("sampled_data")
     if sd is not None:
         st = sd["stable_set"]
@@ -304,7 +322,7 @@ def _print_report(report: dict[str, Any], out=None) -> None:
 
 
 def _build_parser(prog: str = "slungload analyze") -> argparse.ArgumentParser:
-    from slungload_gym.cli import HelpFormatter
+    from slungload_gym.cli import HelpFormatter, output_dir
 
     parser = argparse.ArgumentParser(
         prog=prog, formatter_class=HelpFormatter,
@@ -325,9 +343,24 @@ def _build_parser(prog: str = "slungload analyze") -> argparse.ArgumentParser:
     parser.add_argument("--dt", type=float, default=0.02,
                         help="control period of the sampled-data check [s] (the env's); 0 skips it")
     parser.add_argument("--substeps", type=int, default=dynamics.DEFAULT_SUBSTEPS, help="RK4 substeps per period (as the env)")
-    parser.add_argument("--out", default="outputs/analysis", help="output directory")
+    parser.add_argument("--out", type=output_dir, default="outputs/analysis", help="output directory")
     parser.add_argument("--no-plots", action="store_true", help="skip the root-locus PNGs")
     return parser
+
+
+def _as_flag_error(error: ValueError) -> str:
+    """A ValueError of the parameter classes, said with the flag: ``PaperGains.k_theta must be finite``
+    becomes ``argument --k-theta: must be finite`` (and ``attitude_gain must ...`` ``argument --attitude-gain: ...``)."""
+    import re
+
+    text = str(error)
+    known = {f.name for f in fields(PaperGains)} | {f.name for f in fields(SlungLoadParams)} | {"attitude_gain"}
+    found = re.match(r"^(?:PaperGains\.|SlungLoadParams\.)?([a-z_]+)\b[: ]*(.*)$", text, re.S)
+    if found and found.group(1) in known:
+        rest = re.sub(r"\b(?:PaperGains|SlungLoadParams)\.([a-z_]+)", lambda m: "--" + m.group(1).replace("_", "-"),
+                      found.group(2))
+        return f"argument --{found.group(1).replace('_', '-')}: {rest}"
+    return re.sub(r"\b(?:PaperGains|SlungLoadParams)\.([a-z_]+)", lambda m: "--" + m.group(1).replace("_", "-"), text)
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "slungload analyze") -> int:
@@ -336,26 +369,28 @@ def main(argv: Sequence[str] | None = None, prog: str = "slungload analyze") -> 
     Returns 0 on success, 2 on bad input (message on stderr naming the problem) or when the
     plots need matplotlib and it is missing (analysis.json is still written).
     """
-    args = _build_parser(prog).parse_args(argv)
+    parser = _build_parser(prog)
+    args = parser.parse_args(argv)
     try:
         gains = PaperGains(**{f.name: getattr(args, f.name) for f in fields(PaperGains)})
         params = SlungLoadParams(**{f.name: getattr(args, f.name) for f in fields(SlungLoadParams)})
         nominal = None
         if args.nominal_load_mass is not None:
             if not (math.isfinite(args.nominal_load_mass) and args.nominal_load_mass > 0.0):
-                raise ValueError(f"--nominal-load-mass must be positive, got {args.nominal_load_mass!r}")
+                return argument_error(parser, f"argument --nominal-load-mass: must be a finite number > 0, "
+                                              f"got {args.nominal_load_mass!r}")
             nominal = SlungLoadParams(params.quad_mass, args.nominal_load_mass, params.cable_length, params.gravity)
         check_attitude_gain(args.attitude_gain)
-        if not (math.isfinite(args.dt) and args.dt >= 0.0) or args.substeps < 1:
-            raise ValueError(f"--dt must be ≥ 0 and --substeps ≥ 1, got {args.dt!r}, {args.substeps!r}")
+        if not (math.isfinite(args.dt) and args.dt >= 0.0):
+            return argument_error(parser, f"argument --dt: must be a finite number ≥ 0, got {args.dt!r}")
+        if args.substeps < 1:
+            return argument_error(parser, f"argument --substeps: must be a positive integer, got {args.substeps!r}")
         report = analyze(params, gains, args.attitude_gain, nominal=nominal,
                          dt=args.dt if args.dt > 0.0 else None, substeps=args.substeps)
     except ValueError as exc:
-        print(f"slungload analyze: error: {exc}", file=sys.stderr)
-        return 2
+        return argument_error(parser, _as_flag_error(exc))
     _print_report(report)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(args.out)
     status = 0
     if not args.no_plots:
         k_theta_values = tuple(dict.fromkeys((0.0, gains.k_theta, -5.0, 2.0)))
