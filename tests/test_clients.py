@@ -398,3 +398,56 @@ def test_vector_env_call_get_attr_set_attr_like_sync_vector_env():
         venv.call("_state")
     with pytest.raises(ValueError, match="name must be a public attribute"):
         venv.get_attr("no_such_attribute")
+
+
+# ---------------------------------------------------------------------------------------------
+# rl-zoo3 (the documented commands), and a CleanRL-style loop on the torch engine
+
+
+def test_rl_zoo3_train_and_enjoy_as_documented(tmp_path):
+    """docs/training.md's rl-zoo3 commands, with a tiny ZOO.yml. rl-zoo3 builds SB3 VecEnvs of
+    gym.make single envs, so it reaches the numpy engine only. enjoy imports `requests` (which
+    rl-zoo3 does not declare; the docs say to install it)."""
+    pytest.importorskip("rl_zoo3")
+    import subprocess
+    import sys
+
+    (tmp_path / "ZOO.yml").write_text(f"{HOVER_ID}:\n  n_timesteps: 256\n  policy: 'MlpPolicy'\n  n_envs: 2\n"
+                                      "  n_steps: 64\n  batch_size: 64\n  n_epochs: 1\n")
+    common = ["--algo", "ppo", "--env", HOVER_ID, "--gym-packages", "slungload_gym", "-f", "logs"]
+    train = subprocess.run([sys.executable, "-m", "rl_zoo3.train", *common, "-conf", "ZOO.yml", "--num-threads", "1",
+                            "--eval-freq", "-1"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert train.returncode == 0, train.stderr[-3000:]
+    model = next((tmp_path / "logs" / "ppo").glob("*/slungload_gym-SlungLoad-v1.zip"))
+    enjoy = subprocess.run([sys.executable, "-m", "rl_zoo3.enjoy", *common, "-n", "50", "--no-render"], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=300)
+    assert enjoy.returncode == 0, enjoy.stderr[-3000:]
+    assert model.name in enjoy.stdout
+
+
+def test_cleanrl_style_loop_on_the_torch_engine():
+    """A CleanRL-style rollout with tensors end to end (as its Isaac/EnvPool scripts do): a torch
+    policy, the torch engine's NEXT_STEP autoreset, episode returns summed by the loop."""
+    torch = pytest.importorskip("torch")
+    n = 8
+    envs = gym.make_vec(HOVER_ID, num_envs=n, vectorization_mode="vector_entry_point", backend="torch",
+                        dtype=torch.float32, **SHORT)
+    torch.manual_seed(0)
+    actor = torch.nn.Sequential(torch.nn.Linear(envs.single_observation_space.shape[0], 32), torch.nn.Tanh(),
+                                torch.nn.Linear(32, 3), torch.nn.Tanh())
+    obs, _ = envs.reset(seed=0)
+    running = torch.zeros(n)
+    returns, pending = [], torch.zeros(n, dtype=torch.bool)
+    for _ in range(80):
+        with torch.no_grad():
+            action = actor(obs) + 0.3 * torch.randn(n, 3)
+        obs, reward, terminated, truncated, _ = envs.step(action)
+        assert obs.dtype == torch.float32 and torch.isfinite(obs).all() and torch.isfinite(reward).all()
+        assert (reward[pending] == 0).all()  # NEXT_STEP: the step after an end only resets
+        running += reward
+        done = terminated | truncated
+        returns += running[done].tolist()
+        running[done] = 0.0
+        pending = done
+    assert len(returns) >= n and all(0.0 < r <= SHORT["max_episode_steps"] for r in returns)
+    envs.close()
