@@ -1,7 +1,9 @@
 """Real third-party clients over the registered envs (no mocks): TorchRL's GymEnv (Gymnasium's
 AsyncVectorEnv of single envs in subprocesses) and GymWrapper (the native vector env in SAME_STEP
-and DISABLED autoreset), Gymnasium's vector wrappers over the native vector env, and a
-CleanRL-style single-env wrapper stack in a SyncVectorEnv. The TorchRL tests are skipped when
+and DISABLED autoreset, and the torch engine in float32 and float64), Gymnasium's vector wrappers
+over the native vector env, a CleanRL-style single-env wrapper stack in a SyncVectorEnv and a
+CleanRL-style tensor loop on the torch engine, skrl's default trainer and SB3's PPO on both
+engines, and rl-zoo3's train and enjoy (numpy: it builds SB3 VecEnvs of gym.make single envs). The TorchRL tests are skipped when
 torchrl / tensordict are not installed (extra ``torchrl``, also in ``dev``)."""
 
 from __future__ import annotations
@@ -451,3 +453,31 @@ def test_cleanrl_style_loop_on_the_torch_engine():
         pending = done
     assert len(returns) >= n and all(0.0 < r <= SHORT["max_episode_steps"] for r in returns)
     envs.close()
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_sb3_ppo_learns_on_the_native_vector_env(backend, tmp_path):
+    """SB3's PPO over the package's VecEnv adapter on each engine (the torch one seen through
+    numpy), a short learn, then a save/load round trip that predicts the same actions."""
+    pytest.importorskip("stable_baselines3")
+    torch = pytest.importorskip("torch")
+    from stable_baselines3 import PPO
+
+    from slungload_baselines.sb3_vec_env import make_sb3_vec_env
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        venv = make_sb3_vec_env(HOVER_ID, 4, backend=backend, **SHORT)
+        model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
+        model.learn(total_timesteps=256)
+        assert model.num_timesteps >= 256
+        obs = venv.reset()
+        assert obs.dtype == np.float32 and np.isfinite(obs).all()
+        model.save(tmp_path / "ppo")
+        again = PPO.load(tmp_path / "ppo", device="cpu")
+        np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0],
+                                      again.predict(obs, deterministic=True)[0])
+        venv.close()
+    finally:
+        torch.set_num_threads(threads)
