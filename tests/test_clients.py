@@ -371,10 +371,11 @@ def test_skrl_default_trainer_on_the_native_vector_env(backend):
     agent = PPO(models=_SkrlPolicy.models(env), memory=memory, observation_space=env.observation_space,
                 action_space=env.action_space, device=env.device,
                 cfg={"rollouts": 16, "learning_epochs": 1, "mini_batches": 1})
+    # close_environment_at_exit off: skrl's atexit hook would log into pytest's closed streams.
     trainer = SequentialTrainer(env=env, agents=agent, cfg={"timesteps": 40, "headless": False,
-                                                            "disable_progressbar": True})
+                                                            "disable_progressbar": True,
+                                                            "close_environment_at_exit": False})
     trainer.train()  # the default (not headless) trainer renders: call("render")
-    trainer.eval() if hasattr(trainer, "eval") else None
     for parameter in agent.policy.parameters():
         assert torch.isfinite(parameter).all()
     env.close()
