@@ -304,11 +304,20 @@ COVERED = {
     "slungload evaluate --policy baselines/checkpoints/": "tests/test_train_smoke.py (re-evaluates every shipped checkpoint)",
     "python -m pytest tests/": "CI itself",
     ".venv/bin/pip install -q -c constraints.txt torch==2.13.0": "scripts/test.sh (the same two installs)",
+    "pip install -e '.[rl,mpc]'": "the install: CI's fresh venv (.[rl,dev] includes osqp)",
+    "slungload evaluate --policy lqr,mpc": "tests/test_model_based.py::test_cli_evaluates_lqr_and_mpc_as_documented",
+    "pytest tests/test_model_based.py": "CI itself",
     "python3 -m venv .venv && .venv/bin/pip install -q -e \".[plot]\"  ": "the install: CI's fresh venv",
 }
 # bash commands that no test runs, with the reason; the list is short and each is stated here.
 NOT_RUN = {
     "python -m slungload_train.ship runs/": "ships a trained run: minutes of evaluation per run; its table writers are tested",
+    "python -m slungload_baselines.tune_model_based": "the weights search (about 8 min); tests/test_model_based.py "
+                                                      "re-evaluates the stored weights' rows",
+    "OPENBLAS_NUM_THREADS=1 python -m slungload_train.ship --model-based": "700 episodes per controller (about 4 min); "
+                                                                           "10 of them are re-run by tests/test_model_based.py",
+    "OPENBLAS_NUM_THREADS=1 python benchmarks/mpc_solve.py": "a timing benchmark (minutes); its constraint check runs on "
+                                                             "300 states in tests/test_model_based.py",
 }
 RUN = ("slungload --version",)
 

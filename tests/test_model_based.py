@@ -260,3 +260,17 @@ def test_ten_episodes_reproduce_the_stored_suite_values(kind):
         for key in ("rmse", "final_error", "episode_return"):
             got = np.array([getattr(m, key) for _, m in results])
             assert got == pytest.approx(np.array(stored[kind][name][key][:10]), rel=1e-5, abs=1e-9), (name, key)
+
+
+def test_cli_evaluates_lqr_and_mpc_as_documented(tmp_path, capsys):
+    """docs/results.md's `slungload evaluate --policy lqr,mpc --suite hover-lag` (2 episodes here)."""
+    pytest.importorskip("osqp")
+    from slungload_gym.cli import main
+
+    code = main(["evaluate", "--policy", "lqr,mpc", "--suite", "hover-lag", "--episodes", "2",
+                 "--out", str(tmp_path / "out")])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "lqr" in printed and "mpc" in printed
+    written = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert written, "evaluate wrote nothing"
