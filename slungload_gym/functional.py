@@ -179,23 +179,16 @@ def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
     return -ops.asin(ny), ops.atan2(nx, nz)
 
 
-def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any, t: Any, finite: Any,
-             ops: Any, eta_next: Any = None, hybrid: Any = None) -> StepResult:
-    """Observation, reward and termination at state x after the held command u, delivered as η·u
-    (StepResult with ``time`` = t and ``thrust_efficiency`` = eta_next, default η).
-
-    ``hybrid`` (hybrid cable): (taut, slack_events, jerks, energy_loss) of the period.
-    """
-    M, m, L = params.quad_mass, params.load_mass, params.cable_length
-    p_ref, v_ref = config.task.reference(t, params.task_params, ops)
-    epx, epy, epz = x[0] - p_ref[0], x[1] - p_ref[1], x[2] - p_ref[2]
-    evx, evy, evz = x[3] - v_ref[0], x[4] - v_ref[1], x[5] - v_ref[2]
+def _observation(config: Any, x: tuple, p_ref: tuple, v_ref: tuple, L: Any, hybrid: Any, ops: Any
+                 ) -> tuple[tuple, Any]:
+    """The observation components (e_p, e_v, n, w[, r][, |P − p|/L]) at x, and the cable's length
+    |P − p| (hybrid cable; None for the taut model)."""
     dx, dy, dz = x[6] - x[0], x[7] - x[1], x[8] - x[2]
-    wx, wy, wz = x[9] - x[3], x[10] - x[4], x[11] - x[5]
+    length = None
     if hybrid is None:
         nx, ny, nz = dx / L, dy / L, dz / L
     elif hybrid[0] is True:  # floats, taut: as the taut model (|d| = L to rounding)
-        taut, length, ratio = True, L, 1.0
+        length, ratio = L, 1.0
         nx, ny, nz = dx / L, dy / L, dz / L
     else:
         taut = hybrid[0]
@@ -206,52 +199,83 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
         # Slack: at most 1 − 2⁻²⁴ (the largest float32 below 1), so that a float32 observation keeps
         # the phase: ratio == 1 exactly when taut.
         ratio = ops.where(taut, 1.0, ops.clip(length / L, 0.0, SLACK_RATIO_MAX))
-    obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
+    obs = (x[0] - p_ref[0], x[1] - p_ref[1], x[2] - p_ref[2], x[3] - v_ref[0], x[4] - v_ref[1], x[5] - v_ref[2],
+           nx, ny, nz, x[9] - x[3], x[10] - x[4], x[11] - x[5])
+    if config.lagged:
+        obs = obs + (x[12], x[13], x[14])
+    if hybrid is not None:
+        obs = obs + (ratio,)
+    return obs, length
+
+
+def _delivered_force(config: Any, x: tuple, u: Sequence[Any], eta: Any) -> Sequence[Any]:
+    """The force the quad delivers under the held command u: η·u, along r as (uᵀr)r of (21)
+    with the attitude lag, plus the wind on the quad."""
     if config.lagged:
         rx, ry, rz = x[12], x[13], x[14]
-        obs = obs + (rx, ry, rz)
         along = eta * (u[0] * rx + u[1] * ry + u[2] * rz)
         delivered = (along * rx, along * ry, along * rz)  # (uᵀr)r of (21)
     elif config.disturbances.battery_drain_rate != 0.0:
         delivered = (eta * u[0], eta * u[1], eta * u[2])
     else:
         delivered = u
-    if hybrid is not None:
-        obs = obs + (ratio,)
     if config.quad_force is not None:
         f = config.quad_force
         delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
-    tension = tension_components(x, delivered, config.load_force, M, m, L)[3]  # (6), E1
-    if hybrid is not None:  # a cable cannot push; a slack one carries nothing
-        tension = ops.where(taut, ops.maximum(tension, 0.0), 0.0)
+    return delivered
 
+
+def _reward_terms(config: Any, ep2: Any, ev2: Any, nz: Any, u: Sequence[Any]) -> tuple[Any, Any, Any, Any]:
+    """The reward's exponent terms (position, velocity, swing, effort) from |e_p|², |e_v|², n_z
+    and the commanded force u (effort relative to the nominal hover force F̂)."""
+    weights = config.reward
+    F = config.force_box.nominal_hover_force
+    dz_force = u[2] - F
+    return (-weights.position * ep2, -weights.velocity * ev2, -weights.swing * (1.0 - nz),
+            -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz_force * dz_force) / (F * F))
+
+
+def _termination_code(config: Any, finite: Any, nz: Any, tension: Any, ep2: Any, length: Any, L: Any, hybrid: Any,
+                      ops: Any) -> Any:
+    """The code into TERMINATION_REASONS (0 = running); the first that holds wins."""
+    limits = config.termination
+    if hybrid is None:
+        return ops.select(
+            [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
+             ep2 > limits.max_position_error_sq],
+            [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+    went_slack = (hybrid[1] > 0) | (hybrid[0] == False)  # noqa: E712
+    slack = went_slack if config.terminate_on_slack else went_slack & False
+    return ops.select(
+        [finite == False, length < MIN_LENGTH_RATIO * L, nz <= 0.0, slack,  # noqa: E712
+         nz < limits.min_cable_cos, ep2 > limits.max_position_error_sq],
+        [NON_FINITE, LOAD_CONTACT, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+
+
+def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any, t: Any, finite: Any,
+             ops: Any, eta_next: Any = None, hybrid: Any = None) -> StepResult:
+    """Observation, reward and termination at state x after the held command u, delivered as η·u
+    (StepResult with ``time`` = t and ``thrust_efficiency`` = eta_next, default η).
+
+    ``hybrid`` (hybrid cable): (taut, slack_events, jerks, energy_loss) of the period.
+    """
+    L = params.cable_length
+    p_ref, v_ref = config.task.reference(t, params.task_params, ops)
+    obs, length = _observation(config, x, p_ref, v_ref, L, hybrid, ops)
+    tension = tension_components(x, _delivered_force(config, x, u, eta), config.load_force, params.quad_mass,
+                                 params.load_mass, L)[3]  # (6), E1
+    if hybrid is not None:  # a cable cannot push; a slack one carries nothing
+        tension = ops.where(hybrid[0], ops.maximum(tension, 0.0), 0.0)
+
+    epx, epy, epz, evx, evy, evz, _, _, nz, wx, wy, wz = obs[:12]
     ep2 = epx * epx + epy * epy + epz * epz
     ev2 = evx * evx + evy * evy + evz * evz
     w2 = wx * wx + wy * wy + wz * wz
     inside = (ep2 <= config.inside_position_sq) & (ev2 <= config.inside_velocity_sq) & (w2 <= config.inside_velocity_sq)
-    weights, limits = config.reward, config.termination
-    position = -weights.position * ep2
-    velocity = -weights.velocity * ev2
-    swing = -weights.swing * (1.0 - nz)
-    F = config.force_box.nominal_hover_force
-    dz_force = u[2] - F
-    effort = -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz_force * dz_force) / (F * F)
-    reward = weights.alive_bonus * ops.exp(position + velocity + swing + effort)
-
-    if hybrid is None:
-        code = ops.select(
-            [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
-             ep2 > limits.max_position_error_sq],
-            [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
-    else:
-        went_slack = (hybrid[1] > 0) | (taut == False)  # noqa: E712
-        slack = went_slack if config.terminate_on_slack else went_slack & False
-        code = ops.select(
-            [finite == False, length < MIN_LENGTH_RATIO * L, nz <= 0.0, slack,  # noqa: E712
-             nz < limits.min_cable_cos, ep2 > limits.max_position_error_sq],
-            [NON_FINITE, LOAD_CONTACT, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+    terms = _reward_terms(config, ep2, ev2, nz, u)
+    reward = config.reward.alive_bonus * ops.exp(terms[0] + terms[1] + terms[2] + terms[3])
+    code = _termination_code(config, finite, nz, tension, ep2, length, L, hybrid, ops)
     reward = ops.where(finite, reward, 0.0)
-    terms = (position, velocity, swing, effort)
     # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and reward
     # free of inf/NaN (NaN -> 0, ±inf -> ±max float). Floats test first; arrays always clamp (no
     # host sync).
