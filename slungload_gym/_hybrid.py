@@ -244,6 +244,75 @@ def _catch(model, z, e, mu, inv_L, ops):
     return _select(ops, taut, z, _inset(model, z)), taut, loss
 
 
+def _locate_event(model, z, taut, remaining, active, on, G0, dG0, inv_L, ops):
+    """Where an event falls in the step of length `remaining` from z (rows in `active`): a
+    crossing G ≤ 0 at its end, or a dip of G's cubic Hermite interpolant confirmed on the
+    integrator. Returns (z1, G1, Ġ1 at the step's end, the rows with an event, the end of their
+    bracket, G there)."""
+    z1 = model.step(z, remaining, on)
+    G1, dG1 = _event_values(model, z1, taut, inv_L, ops)
+    crossed = active & (G1 <= 0.0)
+    margin = 0.0
+    if model.exact_slack and taut is not True:
+        margin = ops.where(taut, 0.0, _dot(model.q, model.q) * (remaining * remaining) ** 2
+                           * (inv_L * inv_L) / 64.0)
+    maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
+                                      + margin)
+    candidate, bracket_end, G_end = crossed, remaining, G1
+    if ops.any(maybe):
+        dip, s_min = _hermite_dip(G0, dG0, G1, dG1, remaining, margin, ops)
+        dip = maybe & dip
+        if ops.any(dip):
+            sigma = s_min * remaining
+            G_mid, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
+            dip = dip & (G_mid <= 0.0)
+            bracket_end, G_end = ops.where(dip, sigma, bracket_end), ops.where(dip, G_mid, G_end)
+            candidate = candidate | dip
+    return z1, G1, dG1, candidate, bracket_end, G_end
+
+
+def _event_time(model, z, taut, on, candidate, bracket_end, G0, G_end, G1, inv_L, ops):
+    """The event's step length σ from z, to TIME_TOLERANCE: Illinois iterations on [0, bracket_end]
+    (G0 and G_end at its ends, G1 at the step's end), vectorised over the rows with an event
+    (`candidate`)."""
+    a, b = 0.0 * G1, ops.where(candidate, bracket_end, 0.0 * G1)
+    Ga, Gb = ops.maximum(G0, 0.0), G_end
+    last_left = last_right = False
+    for _ in range(MAX_ROOT_ITERATIONS):
+        # A row stops as soon as its own bracket is narrow enough, so its event time does not
+        # depend on the other rows of the batch (the engines agree bitwise).
+        open_rows = candidate & (b - a > TIME_TOLERANCE)
+        if not ops.any(open_rows):
+            break
+        sigma = b - Gb * (b - a) / ops.where(Gb - Ga < 0.0, Gb - Ga, -1.0)
+        sigma = ops.where((sigma > a) & (sigma < b), sigma, 0.5 * (a + b))
+        G_sigma, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
+        left = open_rows & (G_sigma > 0.0)
+        right = open_rows & _not(G_sigma > 0.0)
+        Ga = ops.where(right & last_right, 0.5 * Ga, Ga)
+        Gb = ops.where(left & last_left, 0.5 * Gb, Gb)
+        a, Ga = ops.where(left, sigma, a), ops.where(left, G_sigma, Ga)
+        b, Gb = ops.where(right, sigma, b), ops.where(right, G_sigma, Gb)
+        last_left, last_right = left, right
+    return b
+
+
+def _apply_event(model, z, z1, taut, active, candidate, sigma, on, e, mu, inv_L, tally, ops, time):
+    """The events σ into the step from z (rows in `candidate`; the others of `active` end at
+    z1): a taut cable goes slack, a slack one jerks (:func:`_catch`). Counts them in `tally`
+    (logged at `time` + σ) and returns (z, taut) just after them."""
+    z_event = model.step(z, sigma, on)
+    to_slack, to_jerk = candidate & taut, candidate & _not(taut)
+    z_slack = _go_slack(model, z_event)
+    z_jerk, caught, loss = _catch(model, z_event, e, mu, inv_L, ops)
+    if tally.log is not None:
+        tally.log.append({"time": time + sigma, "kind": "slack" if taut else "jerk", "before": z_event,
+                          "after": z_slack if taut else z_jerk, "energy_loss": 0.0 if taut else loss})
+    tally.add(ops, to_slack, to_jerk, loss)
+    z = _select(ops, active, _select(ops, to_slack, z_slack, _select(ops, to_jerk, z_jerk, z1)), z)
+    return z, (taut & _not(to_slack)) | (to_jerk & caught)
+
+
 def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
     """One RK4 substep of length h with event location. `start` is (G, Ġ) at z when known.
     Returns (z, taut, (G, Ġ) at the end or None)."""
@@ -252,57 +321,12 @@ def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
         on = 1.0 if taut is True else 0.0 if taut is False else ops.where(taut, 1.0, 0.0)
         G0, dG0 = _event_values(model, z, taut, inv_L, ops) if start is None else start
         start = None
-        z1 = model.step(z, remaining, on)
-        G1, dG1 = _event_values(model, z1, taut, inv_L, ops)
-        crossed = active & (G1 <= 0.0)
-        margin = 0.0
-        if model.exact_slack and taut is not True:
-            margin = ops.where(taut, 0.0, _dot(model.q, model.q) * (remaining * remaining) ** 2
-                               * (inv_L * inv_L) / 64.0)
-        maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
-                                          + margin)
-        candidate, bracket_end, G_end = crossed, remaining, G1
-        if ops.any(maybe):
-            dip, s_min = _hermite_dip(G0, dG0, G1, dG1, remaining, margin, ops)
-            dip = maybe & dip
-            if ops.any(dip):
-                sigma = s_min * remaining
-                G_mid, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
-                dip = dip & (G_mid <= 0.0)
-                bracket_end, G_end = ops.where(dip, sigma, bracket_end), ops.where(dip, G_mid, G_end)
-                candidate = candidate | dip
+        z1, G1, dG1, candidate, bracket_end, G_end = _locate_event(model, z, taut, remaining, active, on, G0, dG0,
+                                                                   inv_L, ops)
         if not ops.any(candidate):
             return _select(ops, active, z1, z), taut, (G1, dG1) if active is True else None
-        # Illinois iterations on the step length σ, vectorised over the rows with an event.
-        a, b = 0.0 * G1, ops.where(candidate, bracket_end, 0.0 * G1)
-        Ga, Gb = ops.maximum(G0, 0.0), G_end
-        last_left = last_right = False
-        for _ in range(MAX_ROOT_ITERATIONS):
-            # A row stops as soon as its own bracket is narrow enough, so its event time does not
-            # depend on the other rows of the batch (the engines agree bitwise).
-            open_rows = candidate & (b - a > TIME_TOLERANCE)
-            if not ops.any(open_rows):
-                break
-            sigma = b - Gb * (b - a) / ops.where(Gb - Ga < 0.0, Gb - Ga, -1.0)
-            sigma = ops.where((sigma > a) & (sigma < b), sigma, 0.5 * (a + b))
-            G_sigma, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
-            left = open_rows & (G_sigma > 0.0)
-            right = open_rows & _not(G_sigma > 0.0)
-            Ga = ops.where(right & last_right, 0.5 * Ga, Ga)
-            Gb = ops.where(left & last_left, 0.5 * Gb, Gb)
-            a, Ga = ops.where(left, sigma, a), ops.where(left, G_sigma, Ga)
-            b, Gb = ops.where(right, sigma, b), ops.where(right, G_sigma, Gb)
-            last_left, last_right = left, right
-        z_event = model.step(z, b, on)
-        to_slack, to_jerk = candidate & taut, candidate & _not(taut)
-        z_slack = _go_slack(model, z_event)
-        z_jerk, caught, loss = _catch(model, z_event, e, mu, inv_L, ops)
-        if tally.log is not None:
-            tally.log.append({"time": t0 + elapsed + b, "kind": "slack" if taut else "jerk", "before": z_event,
-                              "after": z_slack if taut else z_jerk, "energy_loss": 0.0 if taut else loss})
-        tally.add(ops, to_slack, to_jerk, loss)
-        z = _select(ops, active, _select(ops, to_slack, z_slack, _select(ops, to_jerk, z_jerk, z1)), z)
-        taut = (taut & _not(to_slack)) | (to_jerk & caught)
+        b = _event_time(model, z, taut, on, candidate, bracket_end, G0, G_end, G1, inv_L, ops)
+        z, taut = _apply_event(model, z, z1, taut, active, candidate, b, on, e, mu, inv_L, tally, ops, t0 + elapsed)
         elapsed = elapsed + ops.where(candidate, b, 0.0)
         remaining = ops.where(candidate, remaining - b, 0.0)
         active = candidate & (remaining > 0.0)
