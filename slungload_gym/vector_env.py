@@ -262,16 +262,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         cfg, n = self._cfg, self.num_envs
-        if type(actions) is np.ndarray and actions.dtype in (np.float32, np.float64):
-            a = actions.astype(np.float64)  # fast path
-        else:
-            a = _validate.real_array(actions, "actions")
-        if a.shape != (n, 3):
-            raise ValueError(f"actions must have shape ({n}, 3), got shape {a.shape}")
-        a = a.T.copy()  # three contiguous (N,) rows
-        if not np.isfinite(a).all():
-            bad = np.flatnonzero(~np.isfinite(a).all(axis=0))
-            raise ValueError(f"actions must be finite (NaN or inf in sub-env(s) {bad.tolist()})")
+        a = self._action_rows(actions)
         mode = self.autoreset_mode
         pending = self._needs_reset.copy()
         if mode == AutoresetMode.DISABLED and pending.any():
@@ -313,29 +304,51 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if mode != AutoresetMode.SAME_STEP:
             self._needs_reset = done.copy()
         elif done.any():
-            idx = np.flatnonzero(done)
-            final_obs = np.full(n, None, dtype=object)
-            for i in idx:
-                final_obs[i] = obs[i].copy()
-            final_info: dict[str, Any] = {}
-            for key in list(info):
-                if key.startswith("_"):
-                    continue
-                final_info[key] = info[key].copy()
-                final_info[f"_{key}"] = done.copy()
-            self._reset_rows(idx, {})
-            reset_obs, reset_info = self._observe_rows(idx)
-            obs[idx] = reset_obs
-            for key, value in reset_info.items():
-                info[key][idx] = value
-            info["final_obs"] = final_obs
-            info["_final_obs"] = done.copy()
-            info["final_info"] = final_info
-            info["_final_info"] = done.copy()
+            self._reset_same_step(done, obs, info)
         self._obs = obs
         if self.render_mode == "human":
             self.render()
         return obs.copy(), reward, terminated, truncated, info
+
+    def _action_rows(self, actions: Any) -> np.ndarray:
+        """The actions (N, 3) as three contiguous float64 (N,) rows, checked (shape, finite)."""
+        n = self.num_envs
+        if type(actions) is np.ndarray and actions.dtype in (np.float32, np.float64):
+            a = actions.astype(np.float64)  # fast path
+        else:
+            a = _validate.real_array(actions, "actions")
+        if a.shape != (n, 3):
+            raise ValueError(f"actions must have shape ({n}, 3), got shape {a.shape}")
+        a = a.T.copy()  # three contiguous (N,) rows
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=0))
+            raise ValueError(f"actions must be finite (NaN or inf in sub-env(s) {bad.tolist()})")
+        return a
+
+    def _reset_same_step(self, done: np.ndarray, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """SAME_STEP autoreset of the ended sub-envs `done`, in place: their final observation
+        and info go to ``info["final_obs"]`` and ``info["final_info"]`` (with ``_key`` masks),
+        then their rows of `obs` and `info` take the next episode's first observation and
+        reset info."""
+        idx = np.flatnonzero(done)
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in idx:
+            final_obs[i] = obs[i].copy()
+        final_info: dict[str, Any] = {}
+        for key in list(info):
+            if key.startswith("_"):
+                continue
+            final_info[key] = info[key].copy()
+            final_info[f"_{key}"] = done.copy()
+        self._reset_rows(idx, {})
+        reset_obs, reset_info = self._observe_rows(idx)
+        obs[idx] = reset_obs
+        for key, value in reset_info.items():
+            info[key][idx] = value
+        info["final_obs"] = final_obs
+        info["_final_obs"] = done.copy()
+        info["final_info"] = final_info
+        info["_final_info"] = done.copy()
 
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
