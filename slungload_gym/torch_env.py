@@ -445,48 +445,62 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         count = rows.size
         if count == 0:
             return
-        cfg = self._cfg
-        episode = cfg.sample_episodes(self.np_random, count, overrides)
+        episode = self._cfg.sample_episodes(self.np_random, count, overrides)
         idx = torch.from_numpy(rows).to(self.device)
         keep = self._tensor(mask, torch.bool) if keep is None else keep
-        graph_free = not self.differentiable
-
-        def scatter(table: torch.Tensor, values: torch.Tensor) -> torch.Tensor:  # out of place
-            fresh = table.detach().index_copy(1, idx, values)
-            return fresh if graph_free else torch.where(keep[None, :], fresh, table)  # gradients stop at the rows
-
-        params = self._params
-        gain = params.attitude_gain
         # One host table (count, P + D) of the new parameters and states, moved to the device at once.
-        host = [episode["load_mass"][:, None]] + ([] if gain is None else [episode["attitude_gain"][:, None]]) \
+        host = [episode["load_mass"][:, None]] \
+            + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][:, None]]) \
             + [episode["task_params"], episode["state"]]
         new_rows = self._tensor(np.ascontiguousarray(np.concatenate(host, 1).T))
+        parameter_count = new_rows.shape[0] - episode["state"].shape[1]
+        self._reset_parameter_rows(idx, keep, new_rows[:parameter_count])
+        self._reset_state_rows(idx, keep, new_rows[parameter_count:], episode["state"])
+
+    def _scatter_rows(self, table: torch.Tensor, values: torch.Tensor, idx: torch.Tensor, keep: torch.Tensor
+                      ) -> torch.Tensor:
+        """`table` (P, N) with its columns `idx` replaced by `values` (P, count), out of place;
+        in differentiable mode gradients stop at those rows (`keep`, the same rows as a mask)."""
+        fresh = table.detach().index_copy(1, idx, values)
+        return fresh if not self.differentiable else torch.where(keep[None, :], fresh, table)
+
+    def _reset_parameter_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor) -> None:
+        """The episode parameters (m, k̄ with the lag, the task's) of the rows `idx` from `values`
+        (P, count), as :meth:`_reset_rows` draws them."""
+        params = self._params
+        gain = params.attitude_gain
         old = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
-        k = len(old)
         # Out of place: info values may alias the episode parameters. Their (P, N) table is kept
         # between resets while the parameters are its rows.
         cached = self._param_table
-        if cached is None or len(cached[1]) != k or any(a is not b for a, b in zip(cached[1], old)):
+        if cached is None or len(cached[1]) != len(old) or any(a is not b for a, b in zip(cached[1], old)):
             n = self.num_envs
             cached = (torch.stack([torch.broadcast_to(c, (n,)) for c in old]), ())
-        table = scatter(cached[0], new_rows[:k])
+        table = self._scatter_rows(cached[0], values, idx, keep)
         fresh = table.unbind(0)
         self._param_table = (table, fresh)
         self._params = params._replace(load_mass=fresh[0], attitude_gain=None if gain is None else fresh[1],
                                        task_params=tuple(fresh[1 if gain is None else 2:]))
+
+    def _reset_state_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor,
+                          host_states: np.ndarray) -> None:
+        """The physical states of the rows `idx` from `values` (D, count) (`host_states`: the
+        same (count, D) on the host), their step and impulse pointer at 0 and their cable phase,
+        then the reset kicks under the new episode parameters."""
+        cfg = self._cfg
+        graph_free = not self.differentiable
         state = self._state
-        values = new_rows[k:]
         if graph_free:
             # The state table, step and pointer are this env's own buffers (observations, infos and
             # `state` are fresh tensors): write the reset rows in place, in one scatter each.
             self._table.index_copy_(1, idx, values)
             table = self._table
         else:
-            table = scatter(self._table, values)
+            table = self._scatter_rows(self._table, values, idx, keep)
         pointer, taut = state.impulse_pointer, state.cable_taut
         if cfg.hybrid:
             taut = taut.clone()
-            taut[idx] = torch.as_tensor(cfg.cable_taut(episode["state"], self._tolerance), device=self.device)
+            taut[idx] = torch.as_tensor(cfg.cable_taut(host_states, self._tolerance), device=self.device)
         if cfg.disturbances.impulses or cfg.hybrid:  # the hybrid cable: a separating full-length cable jerks
             kicked = functional.reset_kicks(cfg, self._params, tuple(table.unbind(0)), self.ops, taut)
             table = torch.where(keep[None, :], torch.stack(kicked[0]), table)
