@@ -261,41 +261,12 @@ class EnvConfig:
         restitution: float = 0.0,
         terminate_on_slack: bool | None = None,
     ) -> None:
-        params = SlungLoadParams() if params is None else params
-        if not isinstance(params, SlungLoadParams):
-            raise ValueError(f"params must be a SlungLoadParams, got {type(params).__name__}")
-        self.load_mass_spec = None if load_mass is None else _positive_or_range(load_mass, "load_mass", *MASS_RANGE)
-        # What the controller and the force box assume (Remark 2, E8): ``params`` as given, whatever
-        # the true load mass (``load_mass``) is. v0 used the true mass or the range's midpoint here.
-        if nominal_params is None:
-            nominal_params = params
-        if isinstance(self.load_mass_spec, float):
-            params = SlungLoadParams(params.quad_mass, self.load_mass_spec, params.cable_length, params.gravity)
-        self.params = params
-        if not isinstance(nominal_params, SlungLoadParams):
-            raise ValueError(f"nominal_params must be a SlungLoadParams, got {type(nominal_params).__name__}")
-        self.nominal_params = nominal_params
-
+        self._build_masses(params, load_mass, nominal_params)
         self.attitude_gain_spec = (None if attitude_gain is None
                                    else _positive_or_range(attitude_gain, "attitude_gain", None, MAX_RATE))
         self.lagged = self.attitude_gain_spec is not None
         self.state_dim = dynamics.AUGMENTED_STATE_DIM if self.lagged else dynamics.STATE_DIM
-
-        if not isinstance(cable_model, str) or cable_model not in CABLE_MODELS:
-            raise ValueError(f"cable_model must be one of {CABLE_MODELS}, got {cable_model!r}")
-        self.cable_model = cable_model
-        self.hybrid = cable_model == "hybrid"
-        self.restitution = _number(restitution, "restitution", nonneg=True, maximum=1.0)
-        if not self.hybrid and self.restitution != 0.0:
-            raise ValueError(f"restitution={restitution!r} needs cable_model='hybrid' (the taut cable never jerks)")
-        if terminate_on_slack is None:
-            terminate_on_slack = not self.hybrid
-        if not isinstance(terminate_on_slack, (bool, np.bool_)):
-            raise ValueError(f"terminate_on_slack must be None or a bool, got {terminate_on_slack!r}")
-        if not self.hybrid and not terminate_on_slack:
-            raise ValueError("terminate_on_slack=False needs cable_model='hybrid' (the taut model (5)–(6) is "
-                             "invalid once the tension vanishes)")
-        self.terminate_on_slack = bool(terminate_on_slack)
+        self._build_cable(cable_model, restitution, terminate_on_slack)
 
         self.task = make_task(task, **_validate.mapping(task_kwargs, "task_kwargs"))
         self.dt = _number(control_period, "control_period", positive=True, minimum=CONTROL_PERIOD_RANGE[0],
@@ -314,6 +285,49 @@ class EnvConfig:
             defaults[2] if initial_velocity_range is None else initial_velocity_range)
         self.reward = RewardWeights(position_weight, velocity_weight, swing_weight, effort_weight, alive_bonus)
         self.termination = TerminationLimits(max_cable_angle, max_position_error)
+        self._build_force_box(horizontal_force_ratio, vertical_force_ratio)
+        self._build_observation(observation_dtype, observation_velocity_bound)
+
+    def _build_masses(self, params: SlungLoadParams | None, load_mass: float | tuple[float, float] | None,
+                      nominal_params: SlungLoadParams | None) -> None:
+        """``params`` (the true M, m, L, g), ``load_mass_spec`` and ``nominal_params``."""
+        params = SlungLoadParams() if params is None else params
+        if not isinstance(params, SlungLoadParams):
+            raise ValueError(f"params must be a SlungLoadParams, got {type(params).__name__}")
+        self.load_mass_spec = None if load_mass is None else _positive_or_range(load_mass, "load_mass", *MASS_RANGE)
+        # What the controller and the force box assume (Remark 2, E8): ``params`` as given, whatever
+        # the true load mass (``load_mass``) is. v0 used the true mass or the range's midpoint here.
+        if nominal_params is None:
+            nominal_params = params
+        if isinstance(self.load_mass_spec, float):
+            params = SlungLoadParams(params.quad_mass, self.load_mass_spec, params.cable_length, params.gravity)
+        self.params = params
+        if not isinstance(nominal_params, SlungLoadParams):
+            raise ValueError(f"nominal_params must be a SlungLoadParams, got {type(nominal_params).__name__}")
+        self.nominal_params = nominal_params
+
+    def _build_cable(self, cable_model: str, restitution: float, terminate_on_slack: bool | None) -> None:
+        """``cable_model`` and ``hybrid``, ``restitution`` and ``terminate_on_slack``."""
+        if not isinstance(cable_model, str) or cable_model not in CABLE_MODELS:
+            raise ValueError(f"cable_model must be one of {CABLE_MODELS}, got {cable_model!r}")
+        self.cable_model = cable_model
+        self.hybrid = cable_model == "hybrid"
+        self.restitution = _number(restitution, "restitution", nonneg=True, maximum=1.0)
+        if not self.hybrid and self.restitution != 0.0:
+            raise ValueError(f"restitution={restitution!r} needs cable_model='hybrid' (the taut cable never jerks)")
+        if terminate_on_slack is None:
+            terminate_on_slack = not self.hybrid
+        if not isinstance(terminate_on_slack, (bool, np.bool_)):
+            raise ValueError(f"terminate_on_slack must be None or a bool, got {terminate_on_slack!r}")
+        if not self.hybrid and not terminate_on_slack:
+            raise ValueError("terminate_on_slack=False needs cable_model='hybrid' (the taut model (5)–(6) is "
+                             "invalid once the tension vanishes)")
+        self.terminate_on_slack = bool(terminate_on_slack)
+
+    def _build_force_box(self, horizontal_force_ratio: float, vertical_force_ratio: tuple[float, float]) -> None:
+        """``force_box``, scaled by the nominal hover force; it must contain the paper
+        controller's force range."""
+        nominal_params = self.nominal_params
         self.force_box = ForceBox(nominal_params.hover_force, horizontal_force_ratio, vertical_force_ratio)
         ctrl_low, ctrl_high = PaperController(PaperGains(), nominal_params).force_bounds()
         box = self.force_box
@@ -324,6 +338,8 @@ class EnvConfig:
                 f"(the box scales with nominal_params, which defaults to params: F̂ = (M + m̂)g = "
                 f"{nominal_params.hover_force:g} N)")
 
+    def _build_observation(self, observation_dtype: Any, observation_velocity_bound: float) -> None:
+        """``observation_dtype``, ``obs_dim`` and the observation box's bounds."""
         try:
             if type(observation_dtype).__module__ == "torch" and str(observation_dtype) in ("torch.float32",
                                                                                            "torch.float64"):
