@@ -253,18 +253,7 @@ class SlungLoadRenderer:
         slack = float(np.linalg.norm(P - p)) < self.cable_length * (1.0 - 1e-9)  # hybrid cable only
 
         surface.set_clip(None)
-        key = tuple(limits.ravel().tolist())
-        if key != self._background_key:  # the legend, panels, grid and ticks change only with the limits
-            surface.fill(COLOURS["background"])
-            surface.blit(self._legend, (FRAME_WIDTH - 6 - self._legend.get_width(), 2))
-            for (name, (i, j), title), left in zip(_VIEWS, _PANEL_LEFT):
-                rect = (left, _PANEL_TOP, _PANEL_WIDTH, _PANEL_BOTTOM - _PANEL_TOP)
-                self._views[name] = _View(rect, limits[i], limits[j])
-                self._draw_grid(self._views[name], name, title)
-            self._background = surface.copy()
-            self._background_key = key
-        else:
-            surface.blit(self._background, (0, 0))
+        self._draw_background(limits)
         surface.blit(self._label(f"t = {time:.2f} s", small=False), (8, 6))
         for name, (i, j), _ in _VIEWS:
             view = self._views[name]
@@ -303,6 +292,23 @@ class SlungLoadRenderer:
             if self.fps:
                 self._clock.tick(self.fps)
         return frame
+
+    def _draw_background(self, limits: np.ndarray) -> None:
+        """The legend, the panels' views, grid and ticks for the axis `limits`: drawn when the
+        limits change, else blitted from the copy kept of the last drawing."""
+        surface = self.surface
+        key = tuple(limits.ravel().tolist())
+        if key != self._background_key:
+            surface.fill(COLOURS["background"])
+            surface.blit(self._legend, (FRAME_WIDTH - 6 - self._legend.get_width(), 2))
+            for (name, (i, j), title), left in zip(_VIEWS, _PANEL_LEFT):
+                rect = (left, _PANEL_TOP, _PANEL_WIDTH, _PANEL_BOTTOM - _PANEL_TOP)
+                self._views[name] = _View(rect, limits[i], limits[j])
+                self._draw_grid(self._views[name], name, title)
+            self._background = surface.copy()
+            self._background_key = key
+        else:
+            surface.blit(self._background, (0, 0))
 
     def _to_array(self) -> np.ndarray:
         """The surface as a new (480, 640, 3) uint8 array (from its 32-bit pixel buffer, else via tobytes)."""
