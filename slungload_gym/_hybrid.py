@@ -244,31 +244,17 @@ def _catch(model, z, e, mu, inv_L, ops):
     return _select(ops, taut, z, _inset(model, z)), taut, loss
 
 
-def _locate_event(model, z, taut, remaining, active, on, G0, dG0, inv_L, ops):
-    """Where an event falls in the step of length `remaining` from z (rows in `active`): a
-    crossing G ≤ 0 at its end, or a dip of G's cubic Hermite interpolant confirmed on the
-    integrator. Returns (z1, G1, Ġ1 at the step's end, the rows with an event, the end of their
-    bracket, G there)."""
-    z1 = model.step(z, remaining, on)
-    G1, dG1 = _event_values(model, z1, taut, inv_L, ops)
-    crossed = active & (G1 <= 0.0)
-    margin = 0.0
-    if model.exact_slack and taut is not True:
-        margin = ops.where(taut, 0.0, _dot(model.q, model.q) * (remaining * remaining) ** 2
-                           * (inv_L * inv_L) / 64.0)
-    maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
-                                      + margin)
-    candidate, bracket_end, G_end = crossed, remaining, G1
-    if ops.any(maybe):
-        dip, s_min = _hermite_dip(G0, dG0, G1, dG1, remaining, margin, ops)
-        dip = maybe & dip
-        if ops.any(dip):
-            sigma = s_min * remaining
-            G_mid, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
-            dip = dip & (G_mid <= 0.0)
-            bracket_end, G_end = ops.where(dip, sigma, bracket_end), ops.where(dip, G_mid, G_end)
-            candidate = candidate | dip
-    return z1, G1, dG1, candidate, bracket_end, G_end
+def _confirmed_dip(model, z, taut, remaining, on, maybe, G0, dG0, G1, dG1, margin, inv_L, ops):
+    """The rows of `maybe` whose cubic Hermite interpolant of G dips below `margin` inside the step
+    of length `remaining` from z, confirmed on the integrator (G ≤ 0 at the dip): (dip, σ there,
+    G there)."""
+    dip, s_min = _hermite_dip(G0, dG0, G1, dG1, remaining, margin, ops)
+    dip = maybe & dip
+    if not ops.any(dip):
+        return dip, None, None
+    sigma = s_min * remaining
+    G_mid, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
+    return dip & (G_mid <= 0.0), sigma, G_mid
 
 
 def _event_time(model, z, taut, on, candidate, bracket_end, G0, G_end, G1, inv_L, ops):
@@ -321,8 +307,23 @@ def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
         on = 1.0 if taut is True else 0.0 if taut is False else ops.where(taut, 1.0, 0.0)
         G0, dG0 = _event_values(model, z, taut, inv_L, ops) if start is None else start
         start = None
-        z1, G1, dG1, candidate, bracket_end, G_end = _locate_event(model, z, taut, remaining, active, on, G0, dG0,
-                                                                   inv_L, ops)
+        # Locate: a crossing G ≤ 0 at the step's end, or a dip of G's Hermite interpolant.
+        z1 = model.step(z, remaining, on)
+        G1, dG1 = _event_values(model, z1, taut, inv_L, ops)
+        crossed = active & (G1 <= 0.0)
+        margin = 0.0
+        if model.exact_slack and taut is not True:
+            margin = ops.where(taut, 0.0, _dot(model.q, model.q) * (remaining * remaining) ** 2
+                               * (inv_L * inv_L) / 64.0)
+        maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
+                                          + margin)
+        candidate, bracket_end, G_end = crossed, remaining, G1
+        if ops.any(maybe):
+            dip, sigma, G_mid = _confirmed_dip(model, z, taut, remaining, on, maybe, G0, dG0, G1, dG1, margin, inv_L,
+                                               ops)
+            if sigma is not None:
+                bracket_end, G_end = ops.where(dip, sigma, bracket_end), ops.where(dip, G_mid, G_end)
+                candidate = candidate | dip
         if not ops.any(candidate):
             return _select(ops, active, z1, z), taut, (G1, dG1) if active is True else None
         b = _event_time(model, z, taut, on, candidate, bracket_end, G0, G_end, G1, inv_L, ops)
