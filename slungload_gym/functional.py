@@ -179,33 +179,23 @@ def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
     return -ops.asin(ny), ops.atan2(nx, nz)
 
 
-def _observation(config: Any, x: tuple, p_ref: tuple, v_ref: tuple, L: Any, hybrid: Any, ops: Any
-                 ) -> tuple[tuple, Any]:
-    """The observation components (e_p, e_v, n, w[, r][, |P − p|/L]) at x, and the cable's length
-    |P − p| (hybrid cable; None for the taut model)."""
+def _cable_direction(x: tuple, L: Any, hybrid: Any, ops: Any) -> tuple[Any, Any, Any, Any, Any]:
+    """The observed cable direction n = (P − p)/L (taut) or (P − p)/|P − p| (hybrid cable, slack),
+    then (hybrid cable; None for the taut model) the length |P − p| and the observed ratio
+    |P − p|/L: (n_x, n_y, n_z, length, ratio)."""
     dx, dy, dz = x[6] - x[0], x[7] - x[1], x[8] - x[2]
-    length = None
     if hybrid is None:
-        nx, ny, nz = dx / L, dy / L, dz / L
-    elif hybrid[0] is True:  # floats, taut: as the taut model (|d| = L to rounding)
-        length, ratio = L, 1.0
-        nx, ny, nz = dx / L, dy / L, dz / L
-    else:
-        taut = hybrid[0]
-        length = sqrt(dx * dx + dy * dy + dz * dz)
-        # n = (P − p)/|P − p|; on the taut cable d/L as in the taut model (|d| = L to rounding).
-        scale = ops.where(taut, L, ops.maximum(length, 1e-300))
-        nx, ny, nz = dx / scale, dy / scale, dz / scale
-        # Slack: at most 1 − 2⁻²⁴ (the largest float32 below 1), so that a float32 observation keeps
-        # the phase: ratio == 1 exactly when taut.
-        ratio = ops.where(taut, 1.0, ops.clip(length / L, 0.0, SLACK_RATIO_MAX))
-    obs = (x[0] - p_ref[0], x[1] - p_ref[1], x[2] - p_ref[2], x[3] - v_ref[0], x[4] - v_ref[1], x[5] - v_ref[2],
-           nx, ny, nz, x[9] - x[3], x[10] - x[4], x[11] - x[5])
-    if config.lagged:
-        obs = obs + (x[12], x[13], x[14])
-    if hybrid is not None:
-        obs = obs + (ratio,)
-    return obs, length
+        return dx / L, dy / L, dz / L, None, None
+    if hybrid[0] is True:  # floats, taut: as the taut model (|d| = L to rounding)
+        return dx / L, dy / L, dz / L, L, 1.0
+    taut = hybrid[0]
+    length = sqrt(dx * dx + dy * dy + dz * dz)
+    # n = (P − p)/|P − p|; on the taut cable d/L as in the taut model (|d| = L to rounding).
+    scale = ops.where(taut, L, ops.maximum(length, 1e-300))
+    # Slack: at most 1 − 2⁻²⁴ (the largest float32 below 1), so that a float32 observation keeps
+    # the phase: ratio == 1 exactly when taut.
+    return (dx / scale, dy / scale, dz / scale, length,
+            ops.where(taut, 1.0, ops.clip(length / L, 0.0, SLACK_RATIO_MAX)))
 
 
 def _delivered_force(config: Any, x: tuple, u: Sequence[Any], eta: Any) -> Sequence[Any]:
@@ -225,14 +215,17 @@ def _delivered_force(config: Any, x: tuple, u: Sequence[Any], eta: Any) -> Seque
     return delivered
 
 
-def _reward_terms(config: Any, ep2: Any, ev2: Any, nz: Any, u: Sequence[Any]) -> tuple[Any, Any, Any, Any]:
-    """The reward's exponent terms (position, velocity, swing, effort) from |e_p|², |e_v|², n_z
-    and the commanded force u (effort relative to the nominal hover force F̂)."""
+def _reward(config: Any, ep2: Any, ev2: Any, nz: Any, u: Sequence[Any], ops: Any) -> tuple[Any, tuple]:
+    """The reward and its exponent's terms (position, velocity, swing, effort) from |e_p|², |e_v|²,
+    n_z and the commanded force u (effort relative to the nominal hover force F̂)."""
     weights = config.reward
+    position = -weights.position * ep2
+    velocity = -weights.velocity * ev2
+    swing = -weights.swing * (1.0 - nz)
     F = config.force_box.nominal_hover_force
     dz_force = u[2] - F
-    return (-weights.position * ep2, -weights.velocity * ev2, -weights.swing * (1.0 - nz),
-            -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz_force * dz_force) / (F * F))
+    effort = -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz_force * dz_force) / (F * F)
+    return weights.alive_bonus * ops.exp(position + velocity + swing + effort), (position, velocity, swing, effort)
 
 
 def _termination_code(config: Any, finite: Any, nz: Any, tension: Any, ep2: Any, length: Any, L: Any, hybrid: Any,
@@ -261,19 +254,25 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
     """
     L = params.cable_length
     p_ref, v_ref = config.task.reference(t, params.task_params, ops)
-    obs, length = _observation(config, x, p_ref, v_ref, L, hybrid, ops)
+    epx, epy, epz = x[0] - p_ref[0], x[1] - p_ref[1], x[2] - p_ref[2]
+    evx, evy, evz = x[3] - v_ref[0], x[4] - v_ref[1], x[5] - v_ref[2]
+    wx, wy, wz = x[9] - x[3], x[10] - x[4], x[11] - x[5]
+    nx, ny, nz, length, ratio = _cable_direction(x, L, hybrid, ops)
+    obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
+    if config.lagged:
+        obs = obs + (x[12], x[13], x[14])
+    if hybrid is not None:
+        obs = obs + (ratio,)
     tension = tension_components(x, _delivered_force(config, x, u, eta), config.load_force, params.quad_mass,
                                  params.load_mass, L)[3]  # (6), E1
     if hybrid is not None:  # a cable cannot push; a slack one carries nothing
         tension = ops.where(hybrid[0], ops.maximum(tension, 0.0), 0.0)
 
-    epx, epy, epz, evx, evy, evz, _, _, nz, wx, wy, wz = obs[:12]
     ep2 = epx * epx + epy * epy + epz * epz
     ev2 = evx * evx + evy * evy + evz * evz
     w2 = wx * wx + wy * wy + wz * wz
     inside = (ep2 <= config.inside_position_sq) & (ev2 <= config.inside_velocity_sq) & (w2 <= config.inside_velocity_sq)
-    terms = _reward_terms(config, ep2, ev2, nz, u)
-    reward = config.reward.alive_bonus * ops.exp(terms[0] + terms[1] + terms[2] + terms[3])
+    reward, terms = _reward(config, ep2, ev2, nz, u, ops)
     code = _termination_code(config, finite, nz, tension, ep2, length, L, hybrid, ops)
     reward = ops.where(finite, reward, 0.0)
     # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and reward
@@ -323,12 +322,8 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
     if fresh is not None:
         rest = _at_rest(config, state, ops)
         moved = Transition(*(_pick(fresh, a, b, ops) for a, b in zip(rest, moved)))
-    return moved.state, _evaluate(config, params, moved, ops)
-
-
-def _evaluate(config: Any, params: EpisodeParams, moved: Transition, ops: Any) -> StepResult:
-    return evaluate(config, params, moved.state.x, moved.force, moved.eta, moved.time, moved.finite, ops,
-                    moved.eta_next, moved.hybrid)
+    return moved.state, evaluate(config, params, moved.state.x, moved.force, moved.eta, moved.time, moved.finite,
+                                 ops, moved.eta_next, moved.hybrid)
 
 
 def _thrust_efficiency(config: Any, t: Any, ops: Any) -> Any:
@@ -391,7 +386,9 @@ def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
 def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -> StepResult:
     """The observation and info at the current state with the nominal hover force as the held
     command (the reset-time convention); ``finite`` is taken as true."""
-    return _evaluate(config, params, _at_rest(config, state, ops), ops)
+    at_rest = _at_rest(config, state, ops)
+    return evaluate(config, params, state.x, at_rest.force, at_rest.eta, at_rest.time, at_rest.finite, ops,
+                    at_rest.eta_next, at_rest.hybrid)
 
 
 def manifold_tolerance(dtype: Any = None) -> float:
