@@ -179,6 +179,72 @@ def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
     return -ops.asin(ny), ops.atan2(nx, nz)
 
 
+def _cable_direction(x: tuple, L: Any, hybrid: Any, ops: Any) -> tuple[Any, Any, Any, Any, Any]:
+    """The observed cable direction n = (P − p)/L (taut) or (P − p)/|P − p| (hybrid cable, slack),
+    then (hybrid cable; None for the taut model) the length |P − p| and the observed ratio
+    |P − p|/L: (n_x, n_y, n_z, length, ratio)."""
+    dx, dy, dz = x[6] - x[0], x[7] - x[1], x[8] - x[2]
+    if hybrid is None:
+        return dx / L, dy / L, dz / L, None, None
+    if hybrid[0] is True:  # floats, taut: as the taut model (|d| = L to rounding)
+        return dx / L, dy / L, dz / L, L, 1.0
+    taut = hybrid[0]
+    length = sqrt(dx * dx + dy * dy + dz * dz)
+    # n = (P − p)/|P − p|; on the taut cable d/L as in the taut model (|d| = L to rounding).
+    scale = ops.where(taut, L, ops.maximum(length, 1e-300))
+    # Slack: at most 1 − 2⁻²⁴ (the largest float32 below 1), so that a float32 observation keeps
+    # the phase: ratio == 1 exactly when taut.
+    return (dx / scale, dy / scale, dz / scale, length,
+            ops.where(taut, 1.0, ops.clip(length / L, 0.0, SLACK_RATIO_MAX)))
+
+
+def _delivered_force(config: Any, x: tuple, u: Sequence[Any], eta: Any) -> Sequence[Any]:
+    """The force the quad delivers under the held command u: η·u, along r as (uᵀr)r of (21)
+    with the attitude lag, plus the wind on the quad."""
+    if config.lagged:
+        rx, ry, rz = x[12], x[13], x[14]
+        along = eta * (u[0] * rx + u[1] * ry + u[2] * rz)
+        delivered = (along * rx, along * ry, along * rz)  # (uᵀr)r of (21)
+    elif config.disturbances.battery_drain_rate != 0.0:
+        delivered = (eta * u[0], eta * u[1], eta * u[2])
+    else:
+        delivered = u
+    if config.quad_force is not None:
+        f = config.quad_force
+        delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
+    return delivered
+
+
+def _reward(config: Any, ep2: Any, ev2: Any, nz: Any, u: Sequence[Any], ops: Any) -> tuple[Any, tuple]:
+    """The reward and its exponent's terms (position, velocity, swing, effort) from |e_p|², |e_v|²,
+    n_z and the commanded force u (effort relative to the nominal hover force F̂)."""
+    weights = config.reward
+    position = -weights.position * ep2
+    velocity = -weights.velocity * ev2
+    swing = -weights.swing * (1.0 - nz)
+    F = config.force_box.nominal_hover_force
+    dz_force = u[2] - F
+    effort = -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz_force * dz_force) / (F * F)
+    return weights.alive_bonus * ops.exp(position + velocity + swing + effort), (position, velocity, swing, effort)
+
+
+def _termination_code(config: Any, finite: Any, nz: Any, tension: Any, ep2: Any, length: Any, L: Any, hybrid: Any,
+                      ops: Any) -> Any:
+    """The code into TERMINATION_REASONS (0 = running); the first that holds wins."""
+    limits = config.termination
+    if hybrid is None:
+        return ops.select(
+            [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
+             ep2 > limits.max_position_error_sq],
+            [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+    went_slack = (hybrid[1] > 0) | (hybrid[0] == False)  # noqa: E712
+    slack = went_slack if config.terminate_on_slack else went_slack & False
+    return ops.select(
+        [finite == False, length < MIN_LENGTH_RATIO * L, nz <= 0.0, slack,  # noqa: E712
+         nz < limits.min_cable_cos, ep2 > limits.max_position_error_sq],
+        [NON_FINITE, LOAD_CONTACT, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+
+
 def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any, t: Any, finite: Any,
              ops: Any, eta_next: Any = None, hybrid: Any = None) -> StepResult:
     """Observation, reward and termination at state x after the held command u, delivered as η·u
@@ -186,72 +252,29 @@ def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta
 
     ``hybrid`` (hybrid cable): (taut, slack_events, jerks, energy_loss) of the period.
     """
-    M, m, L = params.quad_mass, params.load_mass, params.cable_length
+    L = params.cable_length
     p_ref, v_ref = config.task.reference(t, params.task_params, ops)
     epx, epy, epz = x[0] - p_ref[0], x[1] - p_ref[1], x[2] - p_ref[2]
     evx, evy, evz = x[3] - v_ref[0], x[4] - v_ref[1], x[5] - v_ref[2]
-    dx, dy, dz = x[6] - x[0], x[7] - x[1], x[8] - x[2]
     wx, wy, wz = x[9] - x[3], x[10] - x[4], x[11] - x[5]
-    if hybrid is None:
-        nx, ny, nz = dx / L, dy / L, dz / L
-    elif hybrid[0] is True:  # floats, taut: as the taut model (|d| = L to rounding)
-        taut, length, ratio = True, L, 1.0
-        nx, ny, nz = dx / L, dy / L, dz / L
-    else:
-        taut = hybrid[0]
-        length = sqrt(dx * dx + dy * dy + dz * dz)
-        # n = (P − p)/|P − p|; on the taut cable d/L as in the taut model (|d| = L to rounding).
-        scale = ops.where(taut, L, ops.maximum(length, 1e-300))
-        nx, ny, nz = dx / scale, dy / scale, dz / scale
-        # Slack: at most 1 − 2⁻²⁴ (the largest float32 below 1), so that a float32 observation keeps
-        # the phase: ratio == 1 exactly when taut.
-        ratio = ops.where(taut, 1.0, ops.clip(length / L, 0.0, SLACK_RATIO_MAX))
+    nx, ny, nz, length, ratio = _cable_direction(x, L, hybrid, ops)
     obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
     if config.lagged:
-        rx, ry, rz = x[12], x[13], x[14]
-        obs = obs + (rx, ry, rz)
-        along = eta * (u[0] * rx + u[1] * ry + u[2] * rz)
-        delivered = (along * rx, along * ry, along * rz)  # (uᵀr)r of (21)
-    elif config.disturbances.battery_drain_rate != 0.0:
-        delivered = (eta * u[0], eta * u[1], eta * u[2])
-    else:
-        delivered = u
+        obs = obs + (x[12], x[13], x[14])
     if hybrid is not None:
         obs = obs + (ratio,)
-    if config.quad_force is not None:
-        f = config.quad_force
-        delivered = (delivered[0] + f[0], delivered[1] + f[1], delivered[2] + f[2])
-    tension = tension_components(x, delivered, config.load_force, M, m, L)[3]  # (6), E1
+    tension = tension_components(x, _delivered_force(config, x, u, eta), config.load_force, params.quad_mass,
+                                 params.load_mass, L)[3]  # (6), E1
     if hybrid is not None:  # a cable cannot push; a slack one carries nothing
-        tension = ops.where(taut, ops.maximum(tension, 0.0), 0.0)
+        tension = ops.where(hybrid[0], ops.maximum(tension, 0.0), 0.0)
 
     ep2 = epx * epx + epy * epy + epz * epz
     ev2 = evx * evx + evy * evy + evz * evz
     w2 = wx * wx + wy * wy + wz * wz
     inside = (ep2 <= config.inside_position_sq) & (ev2 <= config.inside_velocity_sq) & (w2 <= config.inside_velocity_sq)
-    weights, limits = config.reward, config.termination
-    position = -weights.position * ep2
-    velocity = -weights.velocity * ev2
-    swing = -weights.swing * (1.0 - nz)
-    F = config.force_box.nominal_hover_force
-    dz_force = u[2] - F
-    effort = -weights.effort * (u[0] * u[0] + u[1] * u[1] + dz_force * dz_force) / (F * F)
-    reward = weights.alive_bonus * ops.exp(position + velocity + swing + effort)
-
-    if hybrid is None:
-        code = ops.select(
-            [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
-             ep2 > limits.max_position_error_sq],
-            [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
-    else:
-        went_slack = (hybrid[1] > 0) | (taut == False)  # noqa: E712
-        slack = went_slack if config.terminate_on_slack else went_slack & False
-        code = ops.select(
-            [finite == False, length < MIN_LENGTH_RATIO * L, nz <= 0.0, slack,  # noqa: E712
-             nz < limits.min_cable_cos, ep2 > limits.max_position_error_sq],
-            [NON_FINITE, LOAD_CONTACT, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+    reward, terms = _reward(config, ep2, ev2, nz, u, ops)
+    code = _termination_code(config, finite, nz, tension, ep2, length, L, hybrid, ops)
     reward = ops.where(finite, reward, 0.0)
-    terms = (position, velocity, swing, effort)
     # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and reward
     # free of inf/NaN (NaN -> 0, ±inf -> ±max float). Floats test first; arrays always clamp (no
     # host sync).
@@ -299,12 +322,8 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
     if fresh is not None:
         rest = _at_rest(config, state, ops)
         moved = Transition(*(_pick(fresh, a, b, ops) for a, b in zip(rest, moved)))
-    return moved.state, _evaluate(config, params, moved, ops)
-
-
-def _evaluate(config: Any, params: EpisodeParams, moved: Transition, ops: Any) -> StepResult:
-    return evaluate(config, params, moved.state.x, moved.force, moved.eta, moved.time, moved.finite, ops,
-                    moved.eta_next, moved.hybrid)
+    return moved.state, evaluate(config, params, moved.state.x, moved.force, moved.eta, moved.time, moved.finite,
+                                 ops, moved.eta_next, moved.hybrid)
 
 
 def _thrust_efficiency(config: Any, t: Any, ops: Any) -> Any:
@@ -367,7 +386,9 @@ def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
 def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -> StepResult:
     """The observation and info at the current state with the nominal hover force as the held
     command (the reset-time convention); ``finite`` is taken as true."""
-    return _evaluate(config, params, _at_rest(config, state, ops), ops)
+    at_rest = _at_rest(config, state, ops)
+    return evaluate(config, params, state.x, at_rest.force, at_rest.eta, at_rest.time, at_rest.finite, ops,
+                    at_rest.eta_next, at_rest.hybrid)
 
 
 def manifold_tolerance(dtype: Any = None) -> float:
