@@ -595,3 +595,21 @@ def test_fig4_draws_the_sampled_stable_sets(tmp_path, monkeypatch):
         assert all(h.get_linestyle() != "None" for h in bars.get_legend().legend_handles)
     finally:
         plt.close(fig)
+
+
+@pytest.mark.parametrize("k_theta", [0.0, -0.5, -2.0])
+def test_critical_attitude_gain_intervals_are_separated_by_unstable_gains(k_theta):
+    """Each gap between two stable intervals holds an unstable gain on the full 13×13 Jacobian,
+    and just below the window's lower edge the loop is unstable: at k_θ = 0 a double root of a
+    Hurwitz determinant used to come back as two roots 8e-16 apart, cutting the stable set into
+    two touching intervals with a 'gap' that was stable."""
+    gains = replace(GAINS, k_theta=k_theta)
+    window = critical_attitude_gain(PARAMS, gains)
+    assert window.intervals
+    for (_, hi), (lo, _) in zip(window.intervals[:-1], window.intervals[1:]):
+        jac = closed_loop_jacobian(PARAMS, gains, 0.5 * (hi + lo))
+        assert np.any(np.linalg.eigvals(jac).real >= 0.0), (hi, lo)
+    below = window.lower * (1.0 - 1e-3)
+    assert np.any(np.linalg.eigvals(closed_loop_jacobian(PARAMS, gains, below)).real > 0.0)
+    inside = window.lower * (1.0 + 1e-3)
+    assert np.all(np.linalg.eigvals(closed_loop_jacobian(PARAMS, gains, inside)).real < 0.0)

@@ -92,6 +92,10 @@ def _stable_set_from_pencil(alpha: np.ndarray, beta: np.ndarray, k_max: float) -
     stable: list[tuple[float, float]] = []
     for lo, hi in zip(edges[:-1], edges[1:]):
         if hi - lo <= 1e-12 * max(1.0, lo):
+            # A sliver below the roots' resolution (a double root found as two): it joins the
+            # stable interval before it, so that a stable set is not cut in two touching parts.
+            if stable and stable[-1][1] == lo:
+                stable[-1] = (stable[-1][0], hi)
             continue
         sample = max(k_max, 2.0 * lo, lo + 1.0) if math.isinf(hi) else 0.5 * (lo + hi)
         if np.all(np.roots(alpha + sample * beta).real < 0.0):
