@@ -266,6 +266,18 @@ def tags_of(out: Path) -> set[str]:
     return episodes | summary | {json.loads((out / "summary.json").read_text())["tag"]}
 
 
+def second_write_fails(folder, monkeypatch, module, name, failing):
+    """A second evaluate.write_outputs into `folder` with module.name replaced by `failing` raises
+    OSError and leaves the first set whole."""
+    from slungload_baselines import evaluate
+
+    monkeypatch.setattr(module, name, failing)
+    with pytest.raises(OSError):
+        evaluate.write_outputs(fake_result("second"), folder)
+    monkeypatch.undo()
+    assert tags_of(folder) == {"first"}
+
+
 def test_a_failed_write_leaves_the_previous_set_whole(tmp_path, monkeypatch):
     from slungload_baselines import evaluate
 
@@ -277,11 +289,7 @@ def test_a_failed_write_leaves_the_previous_set_whole(tmp_path, monkeypatch):
             raise OSError(28, "No space left on device")
         return real_dumps(obj, *args, **kwargs)
 
-    monkeypatch.setattr(evaluate.json, "dumps", failing_dumps)
-    with pytest.raises(OSError):
-        evaluate.write_outputs(fake_result("second"), tmp_path)
-    monkeypatch.undo()
-    assert tags_of(tmp_path) == {"first"}
+    second_write_fails(tmp_path, monkeypatch, evaluate.json, "dumps", failing_dumps)
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 
@@ -299,11 +307,7 @@ def test_a_failed_move_leaves_no_temporary_file_and_the_old_set(tmp_path, monkey
             raise OSError(28, "No space left on device")
         return real_fdopen(fd, *args, **kwargs)
 
-    monkeypatch.setattr(evaluate.os, "fdopen", failing_fdopen)
-    with pytest.raises(OSError):
-        evaluate.write_outputs(fake_result("second"), tmp_path)
-    monkeypatch.undo()
-    assert tags_of(tmp_path) == {"first"}
+    second_write_fails(tmp_path, monkeypatch, evaluate.os, "fdopen", failing_fdopen)
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".evaluate.lock")) == \
         ["episodes.csv", "manifest.json", "summary.csv", "summary.json"]
 

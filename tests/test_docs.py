@@ -437,13 +437,19 @@ BROWSER_PAGES = {"home": "index.html", "env": "environments/generated/SlungLoad-
 SCREENSHOTS = Path(os.environ.get("SLUNGLOAD_SCREENSHOTS", ROOT / "outputs" / "docs-screenshots"))
 
 
-def test_browser_loads_pages_with_images_and_no_console_error(site, tmp_path):
+def _chromium() -> str:
+    """Chromium's path; a failure in CI without it, else a skip (and tornado, which _cdp needs)."""
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         if IN_CI:
             pytest.fail("CI must install Chromium (scripts/test.sh: apt-get install -y chromium)")
         pytest.skip("no chromium on PATH (apt-get install chromium); CI installs it and runs this test")
     _require("tornado")
+    return chromium
+
+
+def test_browser_loads_pages_with_images_and_no_console_error(site, tmp_path):
+    chromium = _chromium()
     from _cdp import open_pages
 
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
@@ -462,12 +468,7 @@ def test_browser_loads_pages_with_images_and_no_console_error(site, tmp_path):
 
 def test_browser_check_reports_a_broken_page(tmp_path):
     """The browser check can fail: a page with a missing image and a console error is reported."""
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        if IN_CI:
-            pytest.fail("CI must install Chromium (scripts/test.sh: apt-get install -y chromium)")
-        pytest.skip("no chromium on PATH (apt-get install chromium); CI installs it and runs this test")
-    _require("tornado")
+    chromium = _chromium()
     from _cdp import open_pages
 
     bad = tmp_path / "bad.html"
