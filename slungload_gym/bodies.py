@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple, Sequence
 
-__all__ = ["Vector", "Body", "PhysicalState", "Physics", "CablePhase", "flatten", "unflatten", "state_size"]
+__all__ = ["Body", "PhysicalState", "Physics", "CablePhase", "flatten", "unflatten", "state_size"]
 
 Vector = tuple  # (x, y, z) components: floats, (N,) arrays or (N,) tensors
 
