@@ -162,7 +162,7 @@ class MPCPolicy(ModelBasedBase):
     def from_env(cls, env: Any, weights: ModelBasedWeights | None = None, *, nominal: SlungLoadParams | None = None,
                  **kwargs: Any) -> "MPCPolicy":
         base = getattr(env, "unwrapped", env)
-        return cls(**cls.env_parts(env, weights, nominal), max_cable_angle=base.config.max_cable_angle, **kwargs)
+        return cls(**cls.env_parts(env, weights, nominal), max_cable_angle=base.config.termination.max_cable_angle, **kwargs)
 
     def preview_terms(self, steps: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None,
                                                          np.ndarray | None]:

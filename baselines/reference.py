@@ -23,7 +23,7 @@ from typing import Any, Callable
 import numpy as np
 
 from slungload_gym.control import PaperController, PaperGains
-from slungload_gym.core import controller_force, controller_integral_rate
+from slungload_gym.control import controller_force, controller_integral_rate
 from slungload_gym.dynamics import SlungLoadParams
 
 __all__ = ["ReferencePolicy"]

@@ -17,7 +17,7 @@ from __future__ import annotations
 from gymnasium.envs.registration import register, registry
 
 from .control import PaperController, PaperGains
-from .core import TERMINATION_CODES, TERMINATION_REASONS, termination_name
+from .config import TERMINATION_CODES, TERMINATION_REASONS, termination_name
 from .dynamics import SlungLoadParams
 from .env import OBSERVATION_SLICES, OBSERVATION_SLICES_LAG, SlungLoadEnv, split_observation
 from .vector_env import SlungLoadVectorEnv

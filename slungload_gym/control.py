@@ -16,6 +16,8 @@ channel the *load*'s. Both come from the observation: ``P − p_ref = e_p + L̂�
 an Array API namespace: numbers, lists and numpy arrays run on numpy (float64), any other array
 (torch tensors, through ``array_api_compat``) on its own namespace, dtype and device, and keeps
 its autograd graph (the differentiable trainer of ``slungload_train.apg`` uses the same law).
+:func:`controller_force` and :func:`controller_integral_rate` feed the law straight from an
+environment's observations (the layout of :mod:`slungload_gym.observation`).
 """
 
 from __future__ import annotations
@@ -29,8 +31,9 @@ import numpy as np
 from ._ops import namespace_of
 from ._validate import number as _number
 from .dynamics import SlungLoadParams, saturation
+from .observation import OBSERVATION_SLICES
 
-__all__ = ["PaperGains", "PaperController"]
+__all__ = ["PaperGains", "PaperController", "controller_force", "controller_integral_rate"]
 
 
 def _arrays(*values: Any) -> tuple[Any, list]:
@@ -170,3 +173,18 @@ class PaperController:
         return self.force(x[..., 0:3] - np.asarray(target_position, dtype=np.float64),
                           x[..., 3:6] - np.asarray(target_velocity, dtype=np.float64),
                           n, x[..., 9:12] - x[..., 3:6], integral)
+
+
+def controller_force(controller: PaperController, observation: Any, integral: Any) -> np.ndarray:
+    """The paper's force (15) [N] from observations (..., 12|15) and ξ (...): the observation is
+    enough for the law, given the controller's nominal parameters."""
+    obs = np.asarray(observation, dtype=np.float64)
+    s = OBSERVATION_SLICES
+    return controller.force(obs[..., s["position_error"]], obs[..., s["velocity_error"]],
+                            obs[..., s["cable_direction"]], obs[..., s["relative_velocity"]], integral)
+
+
+def controller_integral_rate(controller: PaperController, observation: Any, integral: Any) -> np.ndarray:
+    """ξ̇ of (15) (E6: −e_z) from observations (..., 12|15)."""
+    obs = np.asarray(observation, dtype=np.float64)
+    return controller.integral_rate(obs[..., OBSERVATION_SLICES["position_error"]], integral)

@@ -11,15 +11,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .core import (
-    OBSERVATION_SLICES,
-    OBSERVATION_SLICES_LAG,
-    ConfigAccessors,
-    EnvConfig,
-    observation_slices,
-    split_observation,
-)
-from . import _validate
+from .config import EnvConfig
+from .core import ConfigAccessors
+from .observation import (OBSERVATION_SLICES, OBSERVATION_SLICES_LAG, observation_bounds, observation_slices,
+                          split_observation)
+from . import _validate, episode_start
 from ._validate import HOST_FLOAT_DTYPES, real_array
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
@@ -225,7 +221,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         # Every option is declared once, by EnvConfig (the signature below is built from it).
         self._cfg = EnvConfig.from_options(options)
         cfg = self._cfg
-        low, high = cfg.observation_bounds()
+        low, high = observation_bounds(cfg)
         self.observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._set_render_mode(render_mode, render_fps)
@@ -290,8 +286,8 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=_validate.seed(seed))
         cfg = self._cfg
-        overrides = cfg.parse_options(options, 1)
-        episode = cfg.sample_episodes(self.np_random, 1, overrides)
+        overrides = episode_start.parse_options(cfg, options, 1)
+        episode = episode_start.sample_episodes(cfg, self.np_random, 1, overrides)
         p = cfg.params
         gain = episode["attitude_gain"]
         self._params = EpisodeParams(p.quad_mass, float(episode["load_mass"][0]), p.cable_length,
@@ -300,7 +296,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         x = tuple(episode["state"][0].tolist())
         if cfg.hybrid:
             x, pointer, taut = functional.reset_kicks(cfg, self._params, x, FLOAT_OPS,
-                                                      bool(cfg.cable_taut(episode["state"])[0]))
+                                                      bool(episode_start.cable_taut(cfg, episode["state"])[0]))
         else:
             (x, pointer), taut = functional.reset_kicks(cfg, self._params, x, FLOAT_OPS), None
         self._state = EpisodeState(x, 0, pointer, taut)
@@ -310,11 +306,11 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         """Replace the physical state (validated like reset's "state" option); time and episode
         parameters are kept. Returns the new observation."""
         self._require_reset()
-        checked = self._cfg.validate_state(state, 1)
+        checked = episode_start.validate_state(self._cfg, state, 1)
         x, taut = tuple(checked[0].tolist()), None
         if self._cfg.hybrid:
-            x, taut = functional.release_boundary(self._cfg, self._params, x, bool(self._cfg.cable_taut(checked)[0]),
-                                                  FLOAT_OPS)
+            x, taut = functional.release_boundary(self._cfg, self._params, x,
+                                                  bool(episode_start.cable_taut(self._cfg, checked)[0]), FLOAT_OPS)
         self._state = self._state._replace(x=x, cable_taut=taut)
         obs, _ = self._observe()
         return obs

@@ -21,11 +21,13 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
-from . import _validate, functional
+from . import _validate, episode_start, functional
 from ._hybrid import MIN_LENGTH_RATIO
 from ._kernel import project_components
 from ._ops import torch_ops
-from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices, parse_autoreset_mode
+from .config import EnvConfig
+from .core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
+from .observation import observation_bounds, observation_slices
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
 
@@ -138,7 +140,7 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if max_episode_steps is None:
             max_episode_steps = cfg.task.max_episode_steps
         self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)
-        low, high = cfg.observation_bounds()
+        low, high = observation_bounds(cfg)
         self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -395,7 +397,7 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         state_tensor = options.get("state")
         if isinstance(state_tensor, torch.Tensor):
             options["state"] = _validate.host_array(state_tensor, "state")  # validated on the host
-        overrides = cfg.parse_options(options, n, tolerance=self._tolerance)
+        overrides = episode_start.parse_options(cfg, options, n, tolerance=self._tolerance)
         with self._grad_context():
             if self._state is None:
                 self._allocate()
@@ -445,7 +447,7 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         count = rows.size
         if count == 0:
             return
-        episode = self._cfg.sample_episodes(self.np_random, count, overrides)
+        episode = episode_start.sample_episodes(self._cfg, self.np_random, count, overrides)
         idx = torch.from_numpy(rows).to(self.device)
         keep = self._tensor(mask, torch.bool) if keep is None else keep
         # One host table (count, P + D) of the new parameters and states, moved to the device at once.
@@ -500,7 +502,7 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         pointer, taut = state.impulse_pointer, state.cable_taut
         if cfg.hybrid:
             taut = taut.clone()
-            taut[idx] = torch.as_tensor(cfg.cable_taut(host_states, self._tolerance), device=self.device)
+            taut[idx] = torch.as_tensor(episode_start.cable_taut(cfg, host_states, self._tolerance), device=self.device)
         if cfg.disturbances.impulses or cfg.hybrid:  # the hybrid cable: a separating full-length cable jerks
             kicked = functional.reset_kicks(cfg, self._params, tuple(table.unbind(0)), self.ops, taut)
             table = torch.where(keep[None, :], torch.stack(kicked[0]), table)
@@ -523,13 +525,13 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         tensor itself is used (its graph kept in differentiable mode). Returns the observations."""
         self._require_reset()
         host = _validate.host_array(state, "state")
-        checked = self._cfg.validate_state(host, self.num_envs, self._tolerance)
+        checked = episode_start.validate_state(self._cfg, host, self.num_envs, self._tolerance)
         with self._grad_context():
             if isinstance(state, torch.Tensor) and state.shape[-1] == self._cfg.state_dim:
                 x = torch.broadcast_to(state.to(self.device, self.dtype), (self.num_envs, self._cfg.state_dim))
             else:
                 x = self._tensor(checked)
-            taut = self._cfg.cable_taut(checked, self._tolerance)
+            taut = episode_start.cable_taut(self._cfg, checked, self._tolerance)
             table = x.t().contiguous()  # a copy (differentiable): the caller's tensor is never written
             if taut is not None:
                 taut = torch.as_tensor(taut, device=self.device)

@@ -11,8 +11,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from . import _validate, functional
-from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices, parse_autoreset_mode
+from . import _validate, episode_start, functional
+from .config import EnvConfig
+from .core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
+from .observation import observation_bounds, observation_slices
 from ._kernel import join
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
@@ -81,7 +83,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if max_episode_steps is None:
             max_episode_steps = cfg.task.max_episode_steps
         self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)
-        low, high = cfg.observation_bounds()
+        low, high = observation_bounds(cfg)
         self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -145,7 +147,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         cfg, n = self._cfg, self.num_envs
         options = _validate.mapping(options, "reset options")
         mask = self._pop_reset_mask(options)
-        overrides = cfg.parse_options(options, n)
+        overrides = episode_start.parse_options(cfg, options, n)
         if self._state is None:
             self._allocate()
         idx = np.flatnonzero(mask)
@@ -180,13 +182,14 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if idx.size == 0:
             return
         cfg = self._cfg
-        episode = cfg.sample_episodes(self.np_random, idx.size, overrides)
+        episode = episode_start.sample_episodes(cfg, self.np_random, idx.size, overrides)
         p = cfg.params
         params = EpisodeParams(p.quad_mass, episode["load_mass"], p.cable_length, episode["attitude_gain"],
                                tuple(np.ascontiguousarray(c) for c in episode["task_params"].T))
         x = tuple(np.ascontiguousarray(c) for c in episode["state"].T)
         if cfg.hybrid:
-            x, pointer, taut = functional.reset_kicks(cfg, params, x, ARRAY_OPS, cfg.cable_taut(episode["state"]))
+            taut = episode_start.cable_taut(cfg, episode["state"])
+            x, pointer, taut = functional.reset_kicks(cfg, params, x, ARRAY_OPS, taut)
             self._state.cable_taut[idx] = taut
         else:
             x, pointer = functional.reset_kicks(cfg, params, x, ARRAY_OPS)
@@ -242,8 +245,8 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         """Replace the physical states ((N, dim) or one (dim,) for all, validated like the reset
         option); times and episode parameters are kept. Returns the observations."""
         self._require_reset()
-        x = self._cfg.validate_state(state, self.num_envs)
-        taut = self._cfg.cable_taut(x)
+        x = episode_start.validate_state(self._cfg, state, self.num_envs)
+        taut = episode_start.cable_taut(self._cfg, x)
         x = tuple(np.ascontiguousarray(c) for c in x.T)
         if taut is not None:
             x, taut = functional.release_boundary(self._cfg, self._params, x, taut, ARRAY_OPS)

@@ -35,8 +35,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .control import PaperController, PaperGains
-from .core import controller_force, controller_integral_rate
+from .control import PaperController, PaperGains, controller_force, controller_integral_rate
 
 __all__ = ["ResidualPaperControlWrapper", "ResidualPaperControlVectorWrapper", "XI_FEATURE_CLIP",
            "AUGMENTED_FEATURES"]

@@ -188,7 +188,7 @@ def test_info_entries_follow_info_spec_in_every_shell(options):
     """The single env builds its info as a dict display (its hot path) and the vector env from
     the same values: both must have info_spec's names, in its order, with its kinds."""
     from slungload_gym import functional
-    from slungload_gym.core import EnvConfig
+    from slungload_gym.config import EnvConfig
 
     spec = functional.info_spec(EnvConfig.from_options(dict(options)))
     env = gym.make(HOVER_ID, **options)
@@ -259,7 +259,7 @@ def test_extreme_states_are_refused_or_stay_finite(scale, axis):
 def test_unknown_options_are_refused_by_name_in_every_engine():
     import inspect
 
-    from slungload_gym.core import EnvConfig
+    from slungload_gym.config import EnvConfig
 
     # The options are declared once (EnvConfig) and the env's signature is built from them.
     assert [p for p in inspect.signature(SlungLoadEnv).parameters][:-2] == list(EnvConfig.option_names())
@@ -980,7 +980,7 @@ def test_table(case: Case) -> None:
 def test_table_covers_every_family():
     """The table's size (the issue asks for at least 900 cases) and its coverage: every family
     has refusals and valid inputs, and every constructor option appears."""
-    from slungload_gym.core import EnvConfig
+    from slungload_gym.config import EnvConfig
 
     families = {}
     for case in TABLE:

@@ -60,7 +60,7 @@ import torch
 
 from slungload_baselines.suite import SUITE, Scenario, get_scenario
 from slungload_gym.control import PaperController, PaperGains
-from slungload_gym.core import OBSERVATION_SLICES
+from slungload_gym.observation import OBSERVATION_SLICES
 from slungload_gym.wrappers import AUGMENTED_FEATURES, XI_FEATURE_CLIP
 
 __all__ = ["APGPolicy", "APGConfig", "TorchReference", "APGTrainer", "detach_env", "load_apg_policy",
@@ -356,7 +356,7 @@ class APGTrainer:
         self.iteration_count = 0
         self.num_timesteps = 0
         self._last_horizon = int(cfg.horizon)
-        cos_max = env.config.min_cable_cos
+        cos_max = env.config.termination.min_cable_cos
         angle_max = math.acos(cos_max)
         self._barrier_cos = math.cos(cfg.barrier_fraction * angle_max)
         self._barrier_scale = 1.0 / (self._barrier_cos - cos_max) ** 2
