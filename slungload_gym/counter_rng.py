@@ -1,0 +1,341 @@
+"""Counter-based random draws (Philox4x32-10) written once over an array namespace.
+
+A counter-based generator is a pure function ``words = philox(counter, key)``: no state is
+carried from one draw to the next, so any draw can be computed anywhere, in any order, in one
+vectorised operation (Salmon, Moraes, Dror & Shaw, "Parallel random numbers: as easy as 1, 2, 3",
+SC'11; the generator of Random123's ``philox4x32_10`` and cuRAND's ``Philox_4x32_10``; JAX's
+default, Threefry-2x32, is its sibling from the same paper). This module computes it with integer array operations only, so
+numpy, torch on CPU and torch on CUDA give bitwise the same words, and the torch path traces
+under ``torch.compile(fullgraph=True)`` without a graph break.
+
+Words
+-----
+:func:`philox4x32` maps a 4-word counter and a 2-word key (each word an integer array in
+[0, 2³²), broadcast together) to 4 words. The words are held as ``uint64`` on numpy (the exact
+32×32 → 64-bit product is one multiply) and as ``int64`` on torch (torch's unsigned types lack
+arithmetic on CPU and CUDA), where the 32×32 product is split into two 32×16-bit products that
+stay below 2⁴⁸, so no step overflows. :class:`WordBackend` holds that one difference; the
+rounds are written once. It is checked against Random123's published known-answer vectors.
+
+Draws
+-----
+The counter of a draw encodes where it belongs: ``(block j, episode k, sub-env i, stream s)``.
+
+* ``j`` counts 4-word blocks within one episode (the draw index; ``first_block`` shifts it, e.g.
+  by ``step · blocks_per_step`` for per-step kicks, per row if an array);
+* ``k`` the episode of that sub-env (0 after a seeded reset, +1 at each further reset);
+* ``i`` the sub-env index (or 0 when every sub-env has its own key, see below);
+* ``s`` the purpose of the draw (initial state, per-episode parameters, kicks, ...), so that
+  adding a draw of one purpose never shifts another.
+
+So episode k of sub-env i is a pure function of ``(key, i, k)``: independent of N, of the other
+rows and of when each sub-env resets. Value ``v`` of a draw comes from block ``v // per_block``,
+so a longer draw extends a shorter one (prefix property). Per block:
+
+* :func:`uniform` float64: 2 values from 53 bits each (``(w₀ >> 5)·2²⁶ + (w₁ >> 6)``, times
+  2⁻⁵³), float32: 4 values from 24 bits each (``(w >> 8)·2⁻²⁴``); both exact, on [0, 1),
+  scaled to [low, high) (a value that rounds up to ``high`` is moved to the float below it);
+* :func:`normal`: 2 standard normals by Box–Muller from two float64 uniforms,
+  ``√(−2 ln(1 − u₁))·(cos, sin)(2π u₂)``, computed in float64 (cast to float32 when asked), so
+  the tail reaches 8.57σ. ``log``/``cos``/``sin`` are not correctly rounded in every libm, so
+  normals agree across numpy and torch to a few ulp, not bitwise; words and uniforms are bitwise.
+
+Keys
+----
+A key is 2 words. :func:`key_from_generator` draws one from a ``numpy.random.Generator``: the
+env's ``np_random`` right after ``super().reset(seed=seed)``, so Gymnasium's seeding convention
+holds (the key is a function of the seed; ``seed=None`` gives fresh entropy). :func:`key_from_seed`
+is the same from a seed (``np.random.default_rng(seed)`` is what ``gymnasium.utils.seeding.np_random``
+builds). :func:`keys_from_seeds` gives one key per row.
+
+Wiring it into the engines (a later step: it changes every registered env's random stream, so
+the ids move to their next version)
+--------------------------------------------------------------------------------------------
+* Single env: in ``reset(seed=s)`` after ``super().reset(seed=s)``: ``self._key =
+  key_from_generator(self.np_random)`` and ``self._episode = 0`` when ``s`` is given, else
+  ``self._episode += 1``; draw the initial state with ``normal``/``uniform(self._key, 0,
+  self._episode, count, stream=STREAM_INITIAL_STATE)`` and the per-episode parameters with
+  ``stream=STREAM_PARAMETERS``; kicks at step t with ``stream=STREAM_KICKS, first_block=t·b``.
+* Vector env (numpy or torch, N rows): at ``reset(seed=s)`` give row i the key of seed ``s + i``
+  (``keys_from_seeds(s + np.arange(N))``, once per seeded reset, on the host; moved to the
+  device once) with sub-env index 0 and episode 0; then row i draws exactly what a single env
+  seeded ``s + i`` draws (the ``SyncVectorEnv`` convention), on every engine. Inside the step,
+  ``episode = where(done, episode + 1, episode)``, the draws are made for all N rows with their
+  own counters and selected with ``where(done, new, old)``: no host draw, no scatter, no
+  synchronisation, one graph. ``sub_env`` is for callers that share one key over rows (e.g. the
+  quads of a team, or a key taken from the vector env's own ``np_random``).
+* Pass ``backend=torch_words(device)`` (or let it be inferred from a tensor argument); build the
+  backend outside a compiled function.
+
+Importing this module does not import torch; :func:`torch_words` does.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from ._validate import integer, is_tensor
+
+__all__ = [
+    "PHILOX_ROUNDS", "STREAM_INITIAL_STATE", "STREAM_PARAMETERS", "STREAM_KICKS",
+    "WordBackend", "NUMPY_WORDS", "torch_words", "backend_for", "philox4x32", "block_words",
+    "uniform", "normal", "key_from_generator", "key_from_seed", "keys_from_seeds",
+]
+
+# Philox4x32 constants (Salmon et al. 2011, section 4.2; Random123 philox.h): the round
+# multipliers and the Weyl key increments (golden ratio and sqrt(3) - 1, in 32 bits).
+PHILOX_M0, PHILOX_M1 = 0xD2511F53, 0xCD9E8D57
+PHILOX_W0, PHILOX_W1 = 0x9E3779B9, 0xBB67AE85
+PHILOX_ROUNDS = 10
+WORD_MASK = 0xFFFFFFFF
+WORD_LIMIT = 1 << 32
+
+# Stream tags (counter word 3): one per purpose of a draw.
+STREAM_INITIAL_STATE, STREAM_PARAMETERS, STREAM_KICKS = 0, 1, 2
+
+_VALUES_PER_BLOCK = {("uniform", 64): 2, ("uniform", 32): 4, ("normal", 64): 2, ("normal", 32): 2}
+
+
+class WordBackend:
+    """How 32-bit words are held and multiplied on one array namespace.
+
+    ``wide_product``: the namespace's word dtype holds the exact 64-bit product of two words
+    (numpy ``uint64``); otherwise (``int64``) the product is split into 16-bit halves of the
+    multiplier. ``device`` places the arrays it creates.
+    """
+
+    def __init__(self, xp: Any, word_dtype: Any, *, wide_product: bool, device: Any = None) -> None:
+        self.xp = xp
+        self.word_dtype = word_dtype
+        self.wide_product = wide_product
+        self.device = device
+
+    def mulhilo(self, word: Any, multiplier: int) -> tuple[Any, Any]:
+        """The high and low 32-bit words of ``word · multiplier`` (exact)."""
+        if self.wide_product:
+            product = word * multiplier
+            return product >> 32, product & WORD_MASK
+        # word·M = (word·M_hi)·2¹⁶ + word·M_lo, each partial product < 2⁴⁸
+        high_part = word * (multiplier >> 16)
+        low_sum = word * (multiplier & 0xFFFF) + ((high_part & 0xFFFF) << 16)  # < 2⁴⁸ + 2³²
+        return (high_part >> 16) + (low_sum >> 32), low_sum & WORD_MASK
+
+    def words(self, value: Any, name: str) -> Any:
+        """`value` (an int or an integer array of words in [0, 2³²)) in this backend's word
+        dtype, or a ValueError naming `name`."""
+        return self.counter(value, name, limit=WORD_LIMIT)
+
+    def counter(self, value: Any, name: str, limit: int) -> Any:
+        """`value` as words in [0, limit), or a ValueError naming `name` (range checked only
+        outside torch.compile, where it would need the data on the host)."""
+        xp = self.xp
+        if isinstance(value, (list, tuple)):
+            value = np.asarray(value)
+        if not hasattr(value, "dtype") or getattr(value, "ndim", 1) == 0 and isinstance(value, np.ndarray):
+            value = integer(value, name, minimum=0, maximum=limit - 1)
+            return xp.asarray(value, dtype=self.word_dtype, device=self.device)
+        if not _is_integer_dtype(value.dtype):
+            raise ValueError(f"{name} must hold integers, got dtype {value.dtype}")
+        if not self.tracing() and math.prod(value.shape) and (int(xp.min(value)) < 0 or int(xp.max(value)) >= limit):
+            raise ValueError(f"{name} must lie in [0, {limit}), got values in "
+                             f"[{int(xp.min(value))}, {int(xp.max(value))}]")
+        return xp.asarray(xp.astype(value, self.word_dtype), device=self.device)
+
+    def tracing(self) -> bool:
+        """Whether a torch.compile trace is running (values are not known then)."""
+        if self.xp is np:
+            return False
+        import torch
+
+        return torch.compiler.is_compiling()
+
+
+def _is_integer_dtype(dtype: Any) -> bool:
+    if isinstance(dtype, np.dtype):
+        return dtype.kind in "iu"
+    return not (dtype.is_floating_point or dtype.is_complex) and str(dtype) != "torch.bool"
+
+
+NUMPY_WORDS = WordBackend(np, np.uint64, wide_product=True)
+
+
+def torch_words(device: Any = None) -> WordBackend:
+    """The torch backend (int64 words, split products) on `device` (imports torch)."""
+    import array_api_compat.torch as torch_xp
+
+    return WordBackend(torch_xp, torch_xp.int64, wide_product=False, device=device)
+
+
+def backend_for(*values: Any) -> WordBackend:
+    """The torch backend on the device of the first tensor among `values`, else numpy's."""
+    for value in values:
+        if is_tensor(value):
+            return torch_words(value.device)
+    return NUMPY_WORDS
+
+
+def philox4x32(counter: Sequence[Any], key: Sequence[Any], *, rounds: int = PHILOX_ROUNDS,
+               backend: WordBackend | None = None) -> tuple[Any, Any, Any, Any]:
+    """Philox4x32-`rounds` of a 4-word `counter` and a 2-word `key` (ints or integer arrays of
+    words in [0, 2³²), broadcast together): 4 word arrays in the backend's word dtype."""
+    backend = backend_for(*counter, *key) if backend is None else backend
+    if len(counter) != 4:
+        raise ValueError(f"counter must have 4 words, got {len(counter)}")
+    if len(key) != 2:
+        raise ValueError(f"key must have 2 words, got {len(key)}")
+    rounds = integer(rounds, "rounds", minimum=1, maximum=16)
+    c0, c1, c2, c3 = (backend.words(word, f"counter[{n}]") for n, word in enumerate(counter))
+    k0, k1 = (backend.words(word, f"key[{n}]") for n, word in enumerate(key))
+    return _rounds((c0, c1, c2, c3), (k0, k1), rounds, backend)
+
+
+def _rounds(counter: tuple, key: tuple, rounds: int, backend: WordBackend) -> tuple[Any, Any, Any, Any]:
+    c0, c1, c2, c3 = counter
+    k0, k1 = key
+    zero = (c0 ^ c1 ^ c2 ^ c3 ^ k0 ^ k1) & 0  # every lane and key word broadcast to one shape
+    c0, c1, c2, c3, k0, k1 = c0 + zero, c1 + zero, c2 + zero, c3 + zero, k0 + zero, k1 + zero
+    for round_index in range(rounds):
+        if round_index:  # the key schedule: a Weyl sequence (Random123 _philox4x32bumpkey)
+            k0, k1 = (k0 + PHILOX_W0) & WORD_MASK, (k1 + PHILOX_W1) & WORD_MASK
+        hi0, lo0 = backend.mulhilo(c0, PHILOX_M0)
+        hi1, lo1 = backend.mulhilo(c2, PHILOX_M1)
+        c0, c1, c2, c3 = hi1 ^ c1 ^ k0, lo1, hi0 ^ c3 ^ k1, lo0
+    return c0, c1, c2, c3
+
+
+def block_words(key: Sequence[Any], sub_env: Any, episode: Any, blocks: int, *, stream: int = 0,
+                first_block: Any = 0, backend: WordBackend | None = None) -> tuple[Any, Any, Any, Any]:
+    """The 4 words of blocks ``first_block … first_block + blocks − 1`` of ``(key, sub_env,
+    episode, stream)``: each of shape ``rows + (blocks,)``, where ``rows`` is the broadcast shape
+    of the key words, `sub_env`, `episode` and `first_block` (ints or integer arrays)."""
+    backend = backend_for(*key, sub_env, episode, first_block) if backend is None else backend
+    if len(key) != 2:
+        raise ValueError(f"key must have 2 words, got {len(key)}")
+    blocks = integer(blocks, "blocks", minimum=1, maximum=WORD_LIMIT)
+    stream = integer(stream, "stream", minimum=0, maximum=WORD_MASK)
+    xp = backend.xp
+    k0, k1 = (backend.words(word, f"key[{n}]")[..., None] for n, word in enumerate(key))
+    sub_env = backend.words(sub_env, "sub_env")[..., None]
+    episode = backend.words(episode, "episode")[..., None]
+    first = backend.counter(first_block, "first_block", limit=WORD_LIMIT - blocks + 1)[..., None]
+    block = first + xp.arange(blocks, dtype=backend.word_dtype, device=backend.device)
+    stream_word = xp.asarray(stream, dtype=backend.word_dtype, device=backend.device)
+    return _rounds((block, episode, sub_env, stream_word), (k0, k1), PHILOX_ROUNDS, backend)
+
+
+def _float_bits(dtype: Any, xp: Any) -> int:
+    """64 or 32 for a float64/float32 dtype (a name, numpy's or the namespace's), else a ValueError."""
+    for bits, name, native in ((64, "float64", np.float64), (32, "float32", np.float32)):
+        if isinstance(dtype, str):
+            if dtype == name:
+                return bits
+        elif dtype is native or dtype == getattr(xp, name):
+            return bits
+    raise ValueError(f"dtype must be float64 or float32, got {dtype!r}")
+
+
+def _unit_values(words: tuple, bits: int, backend: WordBackend) -> Any:
+    """Uniform values on [0, 1) from block words, ``rows + (blocks, per_block)``, exact."""
+    xp = backend.xp
+    if bits == 64:
+        pairs = [((words[n] >> 5) << 26) + (words[n + 1] >> 6) for n in (0, 2)]  # 53 bits
+        return xp.stack([xp.astype(p, xp.float64) for p in pairs], axis=-1) * 2.0 ** -53
+    return xp.stack([xp.astype(w >> 8, xp.float32) for w in words], axis=-1) * 2.0 ** -24
+
+
+def _draw_blocks(key: Sequence[Any], sub_env: Any, episode: Any, count: int, kind: tuple[str, int],
+                 stream: int, first_block: Any, backend: WordBackend | None) -> tuple[tuple, int, WordBackend]:
+    backend = backend_for(*key, sub_env, episode, first_block) if backend is None else backend
+    count = integer(count, "count", minimum=1, maximum=1 << 40)
+    blocks = -(-count // _VALUES_PER_BLOCK[kind])
+    words = block_words(key, sub_env, episode, blocks, stream=stream, first_block=first_block, backend=backend)
+    return words, count, backend
+
+
+def _flatten(values: Any, count: int, xp: Any) -> Any:
+    """``rows + (blocks, per_block)`` → ``rows + (count,)`` (values in draw order)."""
+    return xp.reshape(values, values.shape[:-2] + (values.shape[-2] * values.shape[-1],))[..., :count]
+
+
+def uniform(key: Sequence[Any], sub_env: Any, episode: Any, count: int, *, low: Any = 0.0, high: Any = 1.0,
+            dtype: Any = "float64", stream: int = 0, first_block: Any = 0,
+            backend: WordBackend | None = None) -> Any:
+    """`count` uniform values on [low, high) per row, shape ``rows + (count,)``.
+
+    float64 values carry 53 random bits, float32 values 24 (see the module docstring); `low`
+    and `high` are floats or arrays broadcast against the result (``high > low`` checked for
+    floats).
+    """
+    if not hasattr(low, "shape") and not hasattr(high, "shape"):
+        low = float(_finite(low, "low"))
+        high = float(_finite(high, "high"))
+        if not high > low:
+            raise ValueError(f"high must be > low, got low={low!r}, high={high!r}")
+    backend = backend_for(*key, sub_env, episode, first_block, low, high) if backend is None else backend
+    bits = _float_bits(dtype, backend.xp)
+    words, count, backend = _draw_blocks(key, sub_env, episode, count, ("uniform", bits), stream,
+                                         first_block, backend)
+    xp = backend.xp
+    unit = _flatten(_unit_values(words, bits, backend), count, xp)
+    if isinstance(low, float) and low == 0.0 and high == 1.0:
+        return unit
+    float_dtype = xp.float64 if bits == 64 else xp.float32
+    low_array = xp.asarray(low, dtype=float_dtype, device=backend.device)
+    high_array = xp.asarray(high, dtype=float_dtype, device=backend.device)
+    scaled = low_array + (high_array - low_array) * unit
+    return xp.where(scaled < high_array, scaled, xp.nextafter(high_array, low_array))
+
+
+def _finite(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite real number, got {value!r}")
+    return float(value)
+
+
+def normal(key: Sequence[Any], sub_env: Any, episode: Any, count: int, *, dtype: Any = "float64",
+           stream: int = 0, first_block: Any = 0, backend: WordBackend | None = None) -> Any:
+    """`count` standard normal values per row, shape ``rows + (count,)``, by Box–Muller from
+    two 53-bit uniforms per pair (computed in float64, cast to float32 when asked)."""
+    backend = backend_for(*key, sub_env, episode, first_block) if backend is None else backend
+    bits = _float_bits(dtype, backend.xp)
+    words, count, backend = _draw_blocks(key, sub_env, episode, count, ("normal", bits), stream,
+                                         first_block, backend)
+    xp = backend.xp
+    unit = _unit_values(words, 64, backend)
+    radius = xp.sqrt(-2.0 * xp.log(1.0 - unit[..., 0]))  # 1 − u ∈ (0, 1]: finite radius ≤ 8.57
+    angle = (2.0 * math.pi) * unit[..., 1]
+    pairs = xp.stack([radius * xp.cos(angle), radius * xp.sin(angle)], axis=-1)
+    values = _flatten(pairs, count, xp)
+    return values if bits == 64 else xp.astype(values, xp.float32)
+
+
+def key_from_generator(np_random: np.random.Generator) -> tuple[int, int]:
+    """A 2-word key drawn from a numpy Generator (the env's ``np_random`` after
+    ``reset(seed=...)``): the Gymnasium seeding convention carried over to the counter draws."""
+    if not isinstance(np_random, np.random.Generator):
+        raise ValueError(f"np_random must be a numpy.random.Generator, got {type(np_random).__name__}")
+    words = np_random.integers(0, WORD_LIMIT, size=2, dtype=np.uint64)
+    return int(words[0]), int(words[1])
+
+
+def key_from_seed(seed: int) -> tuple[int, int]:
+    """The key that an env seeded with `seed` draws: ``key_from_generator(default_rng(seed))``
+    (``gymnasium.utils.seeding.np_random(seed)`` builds the same Generator)."""
+    return key_from_generator(np.random.default_rng(integer(seed, "seed", minimum=0)))
+
+
+def keys_from_seeds(seeds: Any) -> tuple[np.ndarray, np.ndarray]:
+    """One key per seed (e.g. ``s + arange(N)`` for the rows of a vector env seeded s): two
+    ``(N,)`` uint64 arrays of words."""
+    seeds = np.asarray(seeds)
+    if seeds.ndim != 1 or seeds.dtype.kind not in "iu":
+        raise ValueError(f"seeds must be a 1-d integer array, got shape {seeds.shape} dtype {seeds.dtype}")
+    if seeds.size and int(seeds.min()) < 0:
+        raise ValueError(f"seeds must be >= 0, got {int(seeds.min())}")
+    keys = np.array([key_from_generator(np.random.default_rng(int(s))) for s in seeds], dtype=np.uint64)
+    keys = keys.reshape(-1, 2)
+    return keys[:, 0].copy(), keys[:, 1].copy()
