@@ -55,6 +55,15 @@ KEY = rng.key_from_seed(2026)
 N_KS = 10 ** 6
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """One thread (the project's rule; on a shared machine two threads ran these draws 7x slower)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def as_numpy(x):
     return x.cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
 
@@ -285,15 +294,13 @@ def test_bad_philox_inputs():
 
 
 def draw_step(key0, key1, sub_env, episode, step):
-    """A small function of the shape an engine step would use: all draws for all rows."""
-    backend = TORCH_CPU
+    """A small function of the shape an engine step would use: draws for all rows, with
+    per-row counters (each draw adds about 300 graph nodes, so the test keeps two)."""
     key = (key0, key1)
-    initial = rng.normal(key, sub_env, episode, 6, stream=rng.STREAM_INITIAL_STATE, backend=backend)
-    mass = rng.uniform(key, sub_env, episode, 1, low=0.1, high=0.3, stream=rng.STREAM_PARAMETERS, backend=backend)
-    kicks = rng.uniform(key, sub_env, episode, 4, dtype=torch.float32, stream=rng.STREAM_KICKS,
-                        first_block=step, backend=backend)
-    words = rng.block_words(key, sub_env, episode, 2, backend=backend)
-    return initial, mass, kicks, torch.stack(words)
+    initial = rng.normal(key, sub_env, episode, 6, stream=rng.STREAM_INITIAL_STATE, backend=TORCH_CPU)
+    kicks = rng.uniform(key, sub_env, episode, 4, low=-1.0, high=3.0, dtype=torch.float32,
+                        stream=rng.STREAM_KICKS, first_block=step, backend=TORCH_CPU)
+    return initial, kicks
 
 
 TORCH_CPU = BACKENDS["torch"]
@@ -306,18 +313,15 @@ def test_compiles_without_graph_break_and_matches_eager_and_numpy():
             torch.arange(n) * 2)
     explanation = torch._dynamo.explain(draw_step)(*args)
     assert explanation.graph_break_count == 0 and explanation.graph_count == 1
-    compiled = torch.compile(draw_step, fullgraph=True)
-    eager = draw_step(*args)
-    out = compiled(*args)
-    for c, e in zip(out, eager):
-        assert c.dtype == e.dtype
-    np.testing.assert_array_equal(out[1].numpy(), eager[1].numpy())
-    np.testing.assert_array_equal(out[2].numpy(), eager[2].numpy())
-    np.testing.assert_array_equal(out[3].numpy(), eager[3].numpy())
-    np.testing.assert_allclose(out[0].numpy(), eager[0].numpy(), rtol=1e-15, atol=1e-15)
-    numpy_args = [a.numpy() for a in args]
-    np.testing.assert_array_equal(out[2].numpy(), rng.uniform(numpy_args[:2], *numpy_args[2:4], 4, dtype="float32",
-                                                              stream=rng.STREAM_KICKS, first_block=numpy_args[4]))
+    initial, kicks = torch.compile(draw_step, fullgraph=True)(*args)
+    eager_initial, eager_kicks = draw_step(*args)
+    assert initial.dtype == torch.float64 and kicks.dtype == torch.float32
+    np.testing.assert_array_equal(kicks.numpy(), eager_kicks.numpy())
+    np.testing.assert_allclose(initial.numpy(), eager_initial.numpy(), rtol=1e-15, atol=1e-15)
+    key0, key1, sub_env, episode, step = (a.numpy() for a in args)
+    np.testing.assert_array_equal(kicks.numpy(), rng.uniform((key0, key1), sub_env, episode, 4, low=-1.0, high=3.0,
+                                                             dtype="float32", stream=rng.STREAM_KICKS,
+                                                             first_block=step))
 
 
 def test_import_does_not_import_torch():
