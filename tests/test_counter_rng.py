@@ -219,8 +219,7 @@ def test_sub_env_draws_independent_of_batch_size(backend):
         episode = 2 * sub_env + 1
         batch = as_numpy(rng.uniform(KEY, xp.asarray(sub_env, device=device), xp.asarray(episode, device=device),
                                      9, backend=backend))
-        keys = rng.keys_from_seeds(40 + sub_env)
-        keyed = as_numpy(rng.normal([xp.asarray(k.astype(np.int64), device=device) for k in keys], 0,
+        keyed = as_numpy(rng.normal(rng.keys_from_seeds(40, n, backend=backend), 0,
                                     xp.asarray(sub_env, device=device), 9, backend=backend))
         assert batch.shape == (n, 9)
         for i in (i for i in rows if i < n):
@@ -241,12 +240,30 @@ def test_longer_draws_extend_shorter_ones():
 def test_keys_follow_gymnasium_seeding():
     from gymnasium.utils import seeding
 
+    from slungload_gym import SlungLoadEnv
+
     generator, _ = seeding.np_random(123)
+    generator.random(5)  # draws from np_random do not change the key
     assert rng.key_from_generator(generator) == rng.key_from_seed(123)
-    assert rng.key_from_seed(123) != rng.key_from_seed(124)
-    k0, k1 = rng.keys_from_seeds(np.array([123, 124]))
-    assert (int(k0[0]), int(k1[0])) == rng.key_from_seed(123)
-    assert (int(k0[1]), int(k1[1])) == rng.key_from_seed(124)
+    env = SlungLoadEnv()
+    env.reset(seed=77)
+    assert rng.key_from_generator(env.np_random) == rng.key_from_seed(77)
+    env.reset()  # an unseeded reset keeps the generator, so the key (the episode counter moves on)
+    assert rng.key_from_generator(env.np_random) == rng.key_from_seed(77)
+    fresh, _ = seeding.np_random(None)  # 128 bits of entropy: still a pure function of them
+    assert rng.key_from_generator(fresh) == rng.key_from_seed(fresh.bit_generator.seed_seq.entropy)
+    spawned = np.random.Generator(np.random.PCG64(np.random.SeedSequence(123).spawn(1)[0]))
+    assert rng.key_from_generator(spawned) != rng.key_from_seed(123)
+
+
+@pytest.mark.parametrize("seed", [0, 2026, 2 ** 32 - 3, 2 ** 64 - 2, 2 ** 96 - 1, 2 ** 128 - 5])
+def test_keys_from_seeds_equal_single_seed_keys(seed):
+    """Row i of a vector env seeded s gets the key of seed s + i (carries across word boundaries)."""
+    expected = np.array([rng.key_from_seed(seed + i) for i in range(5)], dtype=np.uint64).T
+    assert len({tuple(k) for k in expected.T}) == 5
+    for name, backend in BACKENDS.items():
+        keys = np.stack([as_numpy(k).astype(np.uint64) for k in rng.keys_from_seeds(seed, 5, backend=backend)])
+        np.testing.assert_array_equal(keys, expected, err_msg=name)
 
 
 BAD_INPUTS = [
@@ -289,8 +306,14 @@ def test_bad_philox_inputs():
         rng.philox4x32((0, 0, 0, 0), (0, 0), rounds=0)
     with pytest.raises(ValueError, match="np_random"):
         rng.key_from_generator(np.random.RandomState(0))
-    with pytest.raises(ValueError, match="seeds"):
-        rng.keys_from_seeds(np.array([1, -2]))
+    with pytest.raises(ValueError, match="seed"):
+        rng.keys_from_seeds(-1, 3)
+    with pytest.raises(ValueError, match="seed"):
+        rng.keys_from_seeds(2 ** 128 - 2, 3)
+    with pytest.raises(ValueError, match="rows"):
+        rng.keys_from_seeds(0, 0)
+    with pytest.raises(ValueError, match="seed"):
+        rng.key_from_seed(2 ** 128)
 
 
 def draw_step(key0, key1, sub_env, episode, step):
