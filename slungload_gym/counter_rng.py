@@ -4,22 +4,19 @@ A counter-based generator is a pure function ``words = philox(counter, key)``: n
 carried from one draw to the next, so any draw can be computed anywhere, in any order, in one
 vectorised operation (Salmon, Moraes, Dror & Shaw, "Parallel random numbers: as easy as 1, 2, 3",
 SC'11; the generator of Random123's ``philox4x32_10`` and cuRAND's ``Philox_4x32_10``; JAX's
-default, Threefry-2x32, is its sibling from the same paper). This module computes it with integer array operations only, so
-numpy, torch on CPU and torch on CUDA give bitwise the same words, and the torch path traces
-under ``torch.compile(fullgraph=True)`` without a graph break.
+default, Threefry-2x32, is its sibling from the same paper). This module computes it with
+integer array operations only, so numpy, torch on CPU and torch on CUDA give bitwise the same
+words, and the torch path traces under ``torch.compile(fullgraph=True)`` without a graph break.
 
-Words
------
-:func:`philox4x32` maps a 4-word counter and a 2-word key (each word an integer array in
-[0, 2³²), broadcast together) to 4 words. The words are held as ``uint64`` on numpy (the exact
+**Words.** :func:`philox4x32` maps a 4-word counter and a 2-word key (each word an integer
+array in [0, 2³²), broadcast together) to 4 words. The words are held as ``uint64`` on numpy (the exact
 32×32 → 64-bit product is one multiply) and as ``int64`` on torch (torch's unsigned types lack
 arithmetic on CPU and CUDA), where the 32×32 product is split into two 32×16-bit products that
 stay below 2⁴⁸, so no step overflows. :class:`WordBackend` holds that one difference; the
 rounds are written once. It is checked against Random123's published known-answer vectors.
 
-Draws
------
-The counter of a draw encodes where it belongs: ``(block j, episode k, sub-env i, stream s)``.
+**Draws.** The counter of a draw encodes where it belongs: ``(block j, episode k, sub-env i,
+stream s)``.
 
 * ``j`` counts 4-word blocks within one episode (the draw index; ``first_block`` shifts it, e.g.
   by ``step · blocks_per_step`` for per-step kicks, per row if an array);
@@ -40,19 +37,17 @@ so a longer draw extends a shorter one (prefix property). Per block:
   the tail reaches 8.57σ. ``log``/``cos``/``sin`` are not correctly rounded in every libm, so
   normals agree across numpy and torch to a few ulp, not bitwise; words and uniforms are bitwise.
 
-Keys
-----
-A key is 2 words. :func:`key_from_seed` hashes a seed into one (Philox of the seed's words
-under a fixed key). :func:`key_from_generator` gives the key of the env's ``np_random`` right
-after ``super().reset(seed=seed)``: ``key_from_seed`` of its seed sequence's entropy, which is
-the seed (``seed=None``: Gymnasium's 128 bits of fresh entropy), so Gymnasium's seeding convention
-holds and the key does not depend on what else was drawn. :func:`keys_from_seeds` gives the keys
+**Keys.** A key is 2 words. :func:`key_from_seed` hashes a seed into one (Philox of the seed's
+words under a fixed key). :func:`key_from_generator` gives the key of the env's ``np_random``
+right after ``super().reset(seed=seed)``: ``key_from_seed`` of its seed sequence's entropy,
+which is the seed (``seed=None``: Gymnasium's 128 bits of fresh entropy), so Gymnasium's seeding
+convention holds and the key does not depend on what else was drawn. :func:`keys_from_seeds` gives the keys
 of seeds ``s … s + N − 1`` in one array operation (at N = 65536 building N Generators instead
 took 5.8 s on the loaded development machine).
 
-Wiring it into the engines (a later step: it changes every registered env's random stream, so
-the ids move to their next version)
---------------------------------------------------------------------------------------------
+**Wiring it into the engines** (a later step: it changes every registered env's random stream,
+so the ids move to their next version):
+
 * Single env: in ``reset(seed=s)`` after ``super().reset(seed=s)``: ``self._key =
   key_from_generator(self.np_random)`` and ``self._episode = 0`` when ``s`` is given, else
   ``self._episode += 1``; draw the initial state with ``normal``/``uniform(self._key, 0,
@@ -60,14 +55,16 @@ the ids move to their next version)
   ``stream=STREAM_PARAMETERS``; kicks at step t with ``stream=STREAM_KICKS, first_block=t·b``.
 * Vector env (numpy or torch, N rows): at ``reset(seed=s)`` give row i the key of seed ``s + i``
   (``keys_from_seeds(s, N, backend=...)``, on the engine's device) with sub-env index 0 and
-  episode 0; then row i draws exactly what a single env
-  seeded ``s + i`` draws (the ``SyncVectorEnv`` convention), on every engine. Inside the step,
-  ``episode = where(done, episode + 1, episode)``, the draws are made for all N rows with their
-  own counters and selected with ``where(done, new, old)``: no host draw, no scatter, no
-  synchronisation, one graph. ``sub_env`` is for callers that share one key over rows (e.g. the
-  quads of a team, or a key taken from the vector env's own ``np_random``).
+  episode 0; then row i draws exactly what a single env seeded ``s + i`` draws (the
+  ``SyncVectorEnv`` convention), on every engine. Inside the step, ``episode = where(done,
+  episode + 1, episode)``, the draws are made for all N rows with their own counters and
+  selected with ``where(done, new, old)``: no host draw, no scatter, no synchronisation, one
+  graph. ``sub_env`` is for callers that share one key over rows (e.g. the quads of a team, or
+  a key taken from the vector env's own ``np_random`` when it was reset with ``seed=None``).
 * Pass ``backend=torch_words(device)`` (or let it be inferred from a tensor argument); build the
-  backend outside a compiled function.
+  backend outside a compiled function. Each Philox call adds about 300 nodes to a traced graph
+  (10 rounds of about 25 integer operations): draw all of a reset's values with one call (one
+  stream, enough values, then slice) rather than one call per quantity.
 
 Importing this module does not import torch; :func:`torch_words` does.
 """
