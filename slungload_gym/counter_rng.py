@@ -107,14 +107,17 @@ class WordBackend:
 
     ``wide_product``: the namespace's word dtype holds the exact 64-bit product of two words
     (numpy ``uint64``); otherwise (``int64``) the product is split into 16-bit halves of the
-    multiplier. ``device`` places the arrays it creates.
+    multiplier. ``device`` places the arrays it creates. ``check_values``: check that counter
+    and key arrays lie in range (off: no host synchronisation per draw on CUDA in eager mode).
     """
 
-    def __init__(self, xp: Any, word_dtype: Any, *, wide_product: bool, device: Any = None) -> None:
+    def __init__(self, xp: Any, word_dtype: Any, *, wide_product: bool, device: Any = None,
+                 check_values: bool = True) -> None:
         self.xp = xp
         self.word_dtype = word_dtype
         self.wide_product = wide_product
         self.device = device
+        self.check_values = check_values
 
     def mulhilo(self, word: Any, multiplier: int) -> tuple[Any, Any]:
         """The high and low 32-bit words of ``word · multiplier`` (exact)."""
@@ -132,8 +135,8 @@ class WordBackend:
         return self.counter(value, name, limit=WORD_LIMIT)
 
     def counter(self, value: Any, name: str, limit: int) -> Any:
-        """`value` as words in [0, limit), or a ValueError naming `name` (range checked only
-        outside torch.compile, where it would need the data on the host)."""
+        """`value` as words in [0, limit), or a ValueError naming `name` (the range is checked
+        when ``check_values`` is set, and never under torch.compile, where values are unknown)."""
         xp = self.xp
         if isinstance(value, (list, tuple)):
             value = np.asarray(value)
@@ -142,9 +145,12 @@ class WordBackend:
             return xp.asarray(value, dtype=self.word_dtype, device=self.device)
         if not _is_integer_dtype(value.dtype):
             raise ValueError(f"{name} must hold integers, got dtype {value.dtype}")
-        if not self.tracing() and math.prod(value.shape) and (int(xp.min(value)) < 0 or int(xp.max(value)) >= limit):
-            raise ValueError(f"{name} must lie in [0, {limit}), got values in "
-                             f"[{int(xp.min(value))}, {int(xp.max(value))}]")
+        if xp is not np:  # torch's unsigned types lack min and max
+            value = xp.astype(value, self.word_dtype)
+        if self.check_values and not self.tracing() and math.prod(value.shape):
+            low, high = int(xp.min(value)), int(xp.max(value))
+            if low < 0 or high >= limit:
+                raise ValueError(f"{name} must lie in [0, {limit}), got values in [{low}, {high}]")
         return xp.asarray(xp.astype(value, self.word_dtype), device=self.device)
 
     def tracing(self) -> bool:
@@ -165,11 +171,11 @@ def _is_integer_dtype(dtype: Any) -> bool:
 NUMPY_WORDS = WordBackend(np, np.uint64, wide_product=True)
 
 
-def torch_words(device: Any = None) -> WordBackend:
+def torch_words(device: Any = None, *, check_values: bool = True) -> WordBackend:
     """The torch backend (int64 words, split products) on `device` (imports torch)."""
     import array_api_compat.torch as torch_xp
 
-    return WordBackend(torch_xp, torch_xp.int64, wide_product=False, device=device)
+    return WordBackend(torch_xp, torch_xp.int64, wide_product=False, device=device, check_values=check_values)
 
 
 def backend_for(*values: Any) -> WordBackend:
@@ -229,13 +235,16 @@ def block_words(key: Sequence[Any], sub_env: Any, episode: Any, blocks: int, *, 
     return _rounds((block, episode, sub_env, stream_word), (k0, k1), PHILOX_ROUNDS, backend)
 
 
-def _float_bits(dtype: Any, xp: Any) -> int:
-    """64 or 32 for a float64/float32 dtype (a name, numpy's or the namespace's), else a ValueError."""
-    for bits, name, native in ((64, "float64", np.float64), (32, "float32", np.float32)):
+def _float_bits(dtype: Any) -> int:
+    """64 or 32 for a float64/float32 dtype (a name, a numpy or a torch dtype), else a ValueError."""
+    for bits, name in ((64, "float64"), (32, "float32")):
         if isinstance(dtype, str):
-            if dtype == name:
-                return bits
-        elif dtype is native or dtype == getattr(xp, name):
+            found = dtype == name
+        elif isinstance(dtype, (type, np.dtype)):
+            found = np.dtype(dtype) == np.dtype(name)
+        else:  # a torch dtype (float16 and bfloat16 have 2 bytes)
+            found = bool(getattr(dtype, "is_floating_point", False)) and getattr(dtype, "itemsize", 0) * 8 == bits
+        if found:
             return bits
     raise ValueError(f"dtype must be float64 or float32, got {dtype!r}")
 
@@ -278,7 +287,7 @@ def uniform(key: Sequence[Any], sub_env: Any, episode: Any, count: int, *, low: 
         if not high > low:
             raise ValueError(f"high must be > low, got low={low!r}, high={high!r}")
     backend = backend_for(*key, sub_env, episode, first_block, low, high) if backend is None else backend
-    bits = _float_bits(dtype, backend.xp)
+    bits = _float_bits(dtype)
     words, count, backend = _draw_blocks(key, sub_env, episode, count, ("uniform", bits), stream,
                                          first_block, backend)
     xp = backend.xp
@@ -304,7 +313,7 @@ def normal(key: Sequence[Any], sub_env: Any, episode: Any, count: int, *, dtype:
     """`count` standard normal values per row, shape ``rows + (count,)``, by Box–Muller from
     two 53-bit uniforms per pair (computed in float64, cast to float32 when asked)."""
     backend = backend_for(*key, sub_env, episode, first_block) if backend is None else backend
-    bits = _float_bits(dtype, backend.xp)
+    bits = _float_bits(dtype)
     words, count, backend = _draw_blocks(key, sub_env, episode, count, ("normal", bits), stream,
                                          first_block, backend)
     xp = backend.xp

@@ -49,6 +49,7 @@ BACKENDS = {
     "numpy-split": WordBackend(np, np.int64, wide_product=False),
     "torch": rng.torch_words("cpu"),
 }
+TORCH_CPU = BACKENDS["torch"]
 if torch.cuda.is_available():
     BACKENDS["torch-cuda"] = rng.torch_words("cuda")
 KEY = rng.key_from_seed(2026)
@@ -227,6 +228,22 @@ def test_sub_env_draws_independent_of_batch_size(backend):
             np.testing.assert_array_equal(keyed[i], per_seed[i])
 
 
+def test_inputs_of_any_integer_and_float_dtype_spelling():
+    reference = rng.uniform(KEY, 3, 4, 5, dtype="float32")
+    spellings = [dict(dtype=np.float32), dict(dtype=np.dtype("float32")), dict(dtype=torch.float32),
+                 dict(dtype=np.dtype("float32"), backend=TORCH_CPU)]
+    for kwargs in spellings:
+        out = as_numpy(rng.uniform(KEY, 3, 4, 5, **kwargs))
+        np.testing.assert_array_equal(out, reference, err_msg=str(kwargs))
+    for sub_env in (np.int64(3), np.array(3, dtype=np.uint8), torch.tensor(3, dtype=torch.uint32),
+                    torch.tensor([3], dtype=torch.int16)):
+        np.testing.assert_array_equal(as_numpy(rng.uniform(KEY, sub_env, 4, 5, dtype="float32")).ravel(),
+                                      reference, err_msg=repr(sub_env))
+    unchecked = rng.torch_words("cpu", check_values=False)
+    np.testing.assert_array_equal(as_numpy(rng.uniform(KEY, torch.tensor([3]), 4, 5, dtype="float32",
+                                                       backend=unchecked))[0], reference)
+
+
 def test_longer_draws_extend_shorter_ones():
     long = rng.uniform(KEY, 2, 5, 11)
     np.testing.assert_array_equal(rng.uniform(KEY, 2, 5, 4), long[:4])
@@ -273,6 +290,9 @@ BAD_INPUTS = [
     (dict(episode=2 ** 32), "episode"),
     (dict(episode=np.array([0.0, 1.0])), "episode"),
     (dict(episode=torch.tensor([1.0])), "episode"),
+    (dict(episode=torch.tensor([2 ** 32])), "episode"),
+    (dict(episode=np.array([True])), "episode"),
+    (dict(episode=torch.tensor([True])), "episode"),
     (dict(episode=True), "episode"),
     (dict(key=(1, -1)), "key[1]"),
     (dict(key=(1,)), "key"),
@@ -284,6 +304,8 @@ BAD_INPUTS = [
     (dict(first_block=2 ** 32 - 1), "first_block"),
     (dict(dtype="float16"), "dtype"),
     (dict(dtype=np.int64), "dtype"),
+    (dict(dtype=torch.float16), "dtype"),
+    (dict(dtype=torch.int32), "dtype"),
     (dict(low=1.0, high=1.0), "high"),
     (dict(low=float("nan")), "low"),
     (dict(high="1"), "high"),
@@ -325,8 +347,6 @@ def draw_step(key0, key1, sub_env, episode, step):
                         stream=rng.STREAM_KICKS, first_block=step, backend=TORCH_CPU)
     return initial, kicks
 
-
-TORCH_CPU = BACKENDS["torch"]
 
 
 def test_compiles_without_graph_break_and_matches_eager_and_numpy():
