@@ -61,9 +61,9 @@ so the ids move to their next version):
   selected with ``where(done, new, old)``: no host draw, no scatter, no synchronisation, one
   graph. ``sub_env`` is for callers that share one key over rows (e.g. the quads of a team, or
   a key taken from the vector env's own ``np_random`` when it was reset with ``seed=None``).
-* Pass ``backend=torch_words(device)`` (or let it be inferred from a tensor argument); build the
-  backend outside a compiled function. Each Philox call adds about 300 nodes to a traced graph
-  (10 rounds of about 25 integer operations): draw all of a reset's values with one call (one
+* Pass ``backend=torch_words(device)`` (or let it be inferred from a tensor argument: that too
+  traces without a graph break). Each Philox call adds about 300 nodes to a traced graph (10
+  rounds of about 25 integer operations): draw all of a reset's values with one call (one
   stream, enough values, then slice) rather than one call per quantity.
 
 Importing this module does not import torch; :func:`torch_words` does.
@@ -145,8 +145,8 @@ class WordBackend:
             return xp.asarray(value, dtype=self.word_dtype, device=self.device)
         if not _is_integer_dtype(value.dtype):
             raise ValueError(f"{name} must hold integers, got dtype {value.dtype}")
-        if xp is not np:  # torch's unsigned types lack min and max
-            value = xp.astype(value, self.word_dtype)
+        if xp is not np:  # a numpy array onto the device; torch's unsigned types lack min and max
+            value = xp.astype(xp.asarray(value, device=self.device), self.word_dtype)
         if self.check_values and not self.tracing() and math.prod(value.shape):
             low, high = int(xp.min(value)), int(xp.max(value))
             if low < 0 or high >= limit:

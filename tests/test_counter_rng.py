@@ -239,6 +239,9 @@ def test_inputs_of_any_integer_and_float_dtype_spelling():
                     torch.tensor([3], dtype=torch.int16)):
         np.testing.assert_array_equal(as_numpy(rng.uniform(KEY, sub_env, 4, 5, dtype="float32")).ravel(),
                                       reference, err_msg=repr(sub_env))
+    numpy_key = tuple(np.array([k], dtype=np.uint64) for k in KEY)  # numpy words onto the torch backend
+    np.testing.assert_array_equal(as_numpy(rng.uniform(numpy_key, np.array([3]), 4, 5, dtype="float32",
+                                                       backend=TORCH_CPU))[0], reference)
     unchecked = rng.torch_words("cpu", check_values=False)
     np.testing.assert_array_equal(as_numpy(rng.uniform(KEY, torch.tensor([3]), 4, 5, dtype="float32",
                                                        backend=unchecked))[0], reference)
