@@ -3,10 +3,11 @@ termination, info, NEXT_STEP autoreset) of the numpy engine against the torch en
 compiled, in one run on one machine.
 
     python benchmarks/engines.py [--sizes 256 4096 65536] [--threads 1 2] [--device cpu|cuda]
-                                 [--out benchmarks/engines.json]
+                                 [--dtypes float64 float32] [--out benchmarks/engines.json]
 
 Uniform random actions in [−1, 1]³ (episodes end every few dozen steps, so autoresets are part
-of every measurement), float64 physics, 0.02 s period, 3 substeps, with and without the attitude
+of every measurement), float64 physics (``--dtypes``: the torch engine also in float32; the numpy
+engine is float64 only), 0.02 s period, 3 substeps, with and without the attitude
 lag. Each figure is the best of ``--repeats`` timed blocks of env-steps/s, the engines' blocks
 interleaved. Compile times: "cold" compiles into an empty inductor cache in a fresh process;
 "warm" is a second fresh process on the same cache.
@@ -56,35 +57,35 @@ def _time_envs(cases: dict, seconds: float, repeats: int) -> dict:
     return best
 
 
-def measure(sizes, threads, device: str, seconds: float, repeats: int, engines) -> list[dict]:
+def measure(sizes, threads, device: str, seconds: float, repeats: int, engines, dtypes=("float64",)) -> list[dict]:
     import torch
 
     from slungload_gym import SlungLoadVectorEnv
     from slungload_gym.torch_env import TorchSlungLoadVectorEnv
 
     rows = []
-    for lag in (False, True):
-        kwargs = {"attitude_gain": 3.0} if lag else {}
-        for n in sizes:
-            np_actions = _actions(n)
-            t_actions = [torch.as_tensor(a, device=device) for a in np_actions]
-            for thread_count in threads:
-                torch.set_num_threads(thread_count)
-                row = {"N": n, "lag": lag, "threads": thread_count, "device": device}
-                cases = {}
-                if "numpy" in engines and device == "cpu":
-                    cases["numpy"] = (SlungLoadVectorEnv(n, **kwargs), np_actions)
-                if "eager" in engines:
-                    cases["torch_eager"] = (TorchSlungLoadVectorEnv(n, device=device, **kwargs), t_actions)
-                if "compiled" in engines:
-                    cases["torch_compiled"] = (TorchSlungLoadVectorEnv(n, device=device, compile=True, **kwargs),
-                                               t_actions)
-                row.update(_time_envs(cases, seconds, repeats))
-                for key in ("torch_eager", "torch_compiled"):
-                    if key in row and "numpy" in row:
-                        row[f"{key}_vs_numpy"] = row[key] / row["numpy"]
-                rows.append(row)
-                print(json.dumps(row), flush=True)
+    for lag, n, dtype_name, thread_count in [(lag, n, d, t) for lag in (False, True) for n in sizes
+                                             for d in dtypes for t in threads]:
+        options = {"attitude_gain": 3.0} if lag else {}
+        dtype = getattr(torch, dtype_name)
+        np_actions = _actions(n)
+        t_actions = [torch.as_tensor(a, device=device, dtype=dtype) for a in np_actions]
+        torch.set_num_threads(thread_count)
+        row = {"N": n, "lag": lag, "threads": thread_count, "device": device, "dtype": dtype_name}
+        cases = {}
+        if "numpy" in engines and device == "cpu" and dtype_name == "float64":
+            cases["numpy"] = (SlungLoadVectorEnv(n, **options), np_actions)
+        if "eager" in engines:
+            cases["torch_eager"] = (TorchSlungLoadVectorEnv(n, device=device, dtype=dtype, **options), t_actions)
+        if "compiled" in engines:
+            cases["torch_compiled"] = (TorchSlungLoadVectorEnv(n, device=device, dtype=dtype, compile=True,
+                                                               **options), t_actions)
+        row.update(_time_envs(cases, seconds, repeats))
+        for key in ("torch_eager", "torch_compiled"):
+            if key in row and "numpy" in row:
+                row[f"{key}_vs_numpy"] = row[key] / row["numpy"]
+        rows.append(row)
+        print(json.dumps(row), flush=True)
     return rows
 
 
@@ -120,7 +121,8 @@ LAG_TARGET = 0.8  # lag / no-lag, compiled
 def target_rows(rows: list[dict]) -> list[tuple[str, int, float, float]]:
     """(ratio, N, measured, minimum) for each target the rows allow."""
     def best(n: int, lag: bool, key: str) -> float | None:
-        values = [row[key] for row in rows if row["N"] == n and row["lag"] == lag and key in row]
+        values = [row[key] for row in rows if row["N"] == n and row["lag"] == lag and key in row
+                  and row.get("dtype", "float64") == "float64"]
         return max(values) if values else None
 
     out = []
@@ -137,15 +139,17 @@ def target_rows(rows: list[dict]) -> list[tuple[str, int, float, float]]:
 def markdown(results: dict) -> str:
     lines = [f"# Engine benchmark ({results['machine']['device']}, {results['machine']['cpu']})", "",
              f"torch {results['machine']['torch']}, numpy {results['machine']['numpy']}, Python "
-             f"{results['machine']['python']}; float64, 0.02 s, 3 substeps, random actions, NEXT_STEP autoreset. "
+             f"{results['machine']['python']}; float64 unless the dtype column says otherwise, 0.02 s, 3 substeps, "
+             "random actions, NEXT_STEP autoreset. "
              "env-steps/s, best of the repeats.", "",
-             "| N | lag | threads | numpy | torch eager | torch compiled | compiled / numpy |",
-             "|---|---|---|---|---|---|---|"]
+             "| N | lag | dtype | threads | numpy | torch eager | torch compiled | compiled / numpy |",
+             "|---|---|---|---|---|---|---|---|"]
     for row in results["rows"]:
         def fmt(key):
             return f"{row[key] / 1e3:,.0f}k" if key in row else "–"
         ratio = f"{row['torch_compiled_vs_numpy']:.2f}×" if "torch_compiled_vs_numpy" in row else "–"
-        lines.append(f"| {row['N']} | {'yes' if row['lag'] else 'no'} | {row['threads']} | {fmt('numpy')} | "
+        lines.append(f"| {row['N']} | {'yes' if row['lag'] else 'no'} | {row.get('dtype', 'float64')} | "
+                     f"{row['threads']} | {fmt('numpy')} | "
                      f"{fmt('torch_eager')} | {fmt('torch_compiled')} | {ratio} |")
     targets = target_rows(results["rows"])
     if targets:
@@ -172,6 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=16,
                         help="timed blocks per engine, interleaved (many short blocks: on a shared machine whose "
                              "speed swings by 2x within seconds, each engine then meets its fast phases)")
+    parser.add_argument("--dtypes", nargs="+", default=["float64"], choices=["float64", "float32"],
+                        help="the torch engine's dtypes (numpy runs in float64 only)")
     parser.add_argument("--no-compile-times", action="store_true")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "engines.json"))
     args = parser.parse_args(argv)
@@ -187,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                "torch": torch.__version__,
                "device": torch.cuda.get_device_name() if args.device.startswith("cuda") else "CPU"}
     results = {"machine": machine, "rows": measure(args.sizes, args.threads, args.device, args.seconds,
-                                                   args.repeats, args.engines)}
+                                                   args.repeats, args.engines, args.dtypes)}
     if not args.no_compile_times and "compiled" in args.engines:
         results["compile"] = dict(N=args.sizes[0], **compile_times(args.sizes[0], args.device))
     out = Path(args.out)
