@@ -39,6 +39,7 @@ __all__ = [
     "TERMINATION_REASONS",
     "TERMINATION_CODES",
     "termination_name",
+    "TEAM_ENV_ID",
 ]
 
 # id -> (task, max_episode_steps)
@@ -58,3 +59,10 @@ for _env_id, (_task, _steps) in ENV_IDS.items():
             max_episode_steps=_steps,
             kwargs={"task": _task},
         )
+
+# Team lift (issue 22): n quadrotors, one load (slungload_gym.team; its vector entry point
+# builds the numpy or the torch team engine).
+TEAM_ENV_ID = "slungload_gym/SlungLoadTeam-v0"
+if TEAM_ENV_ID not in registry:
+    register(id=TEAM_ENV_ID, entry_point="slungload_gym.team.env:SlungLoadTeamEnv",
+             vector_entry_point="slungload_gym.team.vector_env:make_team_vector_env", max_episode_steps=500)

@@ -1,0 +1,367 @@
+"""The team environments' configuration: every constructor option validated once, the per-
+quadrotor force boxes, the observation bounds, reset-option parsing and episode sampling
+(batched numpy with N rows; the single team env calls it with N = 1, so that it draws what a
+vector env of one sub-env draws, and with ``num_quads=1`` what ``SlungLoad-v1`` draws)."""
+
+from __future__ import annotations
+
+import inspect
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .. import _validate
+from .._kernel import join
+from .._ops import ARRAY_OPS
+from .._validate import CABLE_LENGTH_RANGE, CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_GRAVITY, MAX_POSITION, \
+    MAX_RATE, MAX_SPEED, MAX_SUBSTEPS, real_array
+from .._validate import number as _number
+from ..bodies import Physics, state_size
+from ..core import ForceBox, InitialRanges, RewardWeights, TerminationLimits
+from ..disturbances import Disturbances
+from ..dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
+from ..functional import MANIFOLD_TOLERANCE
+from ..tasks import Task, make_task
+from . import model
+
+__all__ = ["TeamConfig", "RESET_OPTION_KEYS", "MAX_QUADS"]
+
+RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
+MAX_QUADS = 64
+_PAPER = SlungLoadParams()  # Section VII: the defaults of every quadrotor and the load
+
+
+def _per_quad(value: Any, name: str, n: int, default: float, limits: tuple[float, float]) -> tuple:
+    """A tuple of n positive numbers within `limits` (one number is every quadrotor's)."""
+    if value is None:
+        return (default,) * n
+    if isinstance(value, (str, bytes)) or np.ndim(value) > 1:
+        raise ValueError(f"{name} must be a number or a sequence of num_quads={n} numbers, got {value!r}")
+    if np.ndim(value) == 0:
+        return (_number(value, name, positive=True, minimum=limits[0], maximum=limits[1]),) * n
+    if len(value) != n:
+        raise ValueError(f"{name} must have num_quads={n} entries, got {len(value)}: {value!r}")
+    return tuple(_number(v, f"{name}[{i}]", positive=True, minimum=limits[0], maximum=limits[1])
+                 for i, v in enumerate(value))
+
+
+def _mass_or_range(value: Any, name: str) -> float | tuple[float, float]:
+    if isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray) and value.ndim > 0):
+        if len(value) != 2:
+            raise ValueError(f"{name} range must be (low, high), got {value!r}")
+        low = _number(value[0], f"{name} low", positive=True, minimum=MASS_RANGE[0], maximum=MASS_RANGE[1])
+        high = _number(value[1], f"{name} high", positive=True, minimum=MASS_RANGE[0], maximum=MASS_RANGE[1])
+        if low > high:
+            raise ValueError(f"{name} range must have low <= high, got {value!r}")
+        return (low, high)
+    return _number(value, name, positive=True, minimum=MASS_RANGE[0], maximum=MASS_RANGE[1])
+
+
+class TeamConfig:
+    """Every constructor option of the team environments, validated, plus derived constants."""
+
+    def __init__(
+        self,
+        *,
+        num_quads: int = 3,
+        quad_masses: Any = None,
+        cable_lengths: Any = None,
+        load_mass: float | tuple[float, float] = _PAPER.load_mass,
+        nominal_load_mass: float | None = None,
+        gravity: float = _PAPER.gravity,
+        formation_angle: float | None = None,
+        attitude_gain: float | tuple[float, float] | None = None,
+        task: str | Task = "hover",
+        task_kwargs: Mapping[str, Any] | None = None,
+        control_period: float = 0.02,
+        substeps: int = DEFAULT_SUBSTEPS,
+        battery_drain_rate: float = 0.0,
+        min_thrust_efficiency: float = 0.0,
+        wind_force: Any = (0.0, 0.0, 0.0),
+        quad_wind_force: Any = (0.0, 0.0, 0.0),
+        initial_position_range: float | None = None,
+        initial_swing_range: float | None = None,
+        initial_velocity_range: float | None = None,
+        position_weight: float = 1.0,
+        velocity_weight: float = 0.1,
+        swing_weight: float = 1.0,
+        effort_weight: float = 0.1,
+        alive_bonus: float = 1.0,
+        max_cable_angle: float = math.radians(60.0),
+        max_position_error: float = 3.0,
+        horizontal_force_ratio: float = 0.75,
+        vertical_force_ratio: tuple[float, float] = (0.05, 2.0),
+        observation_dtype: Any = np.float32,
+        observation_velocity_bound: float = 50.0,
+    ) -> None:
+        self._build_team(num_quads, quad_masses, cable_lengths, load_mass, nominal_load_mass, gravity)
+        self.attitude_gain_spec = None if attitude_gain is None else _gain_spec(attitude_gain)
+        self.lagged = self.attitude_gain_spec is not None
+        self.state_dim = state_size(self.num_quads, self.lagged)
+        self.task = make_task(task, **_validate.mapping(task_kwargs, "task_kwargs"))
+        self.dt = _number(control_period, "control_period", positive=True, minimum=CONTROL_PERIOD_RANGE[0],
+                          maximum=CONTROL_PERIOD_RANGE[1])
+        self.substeps = _validate.integer(substeps, "substeps", minimum=1, maximum=MAX_SUBSTEPS)
+        self.disturbances = Disturbances(wind_force, battery_drain_rate, min_thrust_efficiency, None, 0.0, 0.5,
+                                         quad_wind_force)
+        self.load_force = self.disturbances.load_force
+        self.quad_forces = None if self.disturbances.quad_force is None else (self.disturbances.quad_force,) * \
+            self.num_quads
+        defaults = self.task.initial_ranges
+        self.initial_ranges = InitialRanges(
+            defaults[0] if initial_position_range is None else initial_position_range,
+            defaults[1] if initial_swing_range is None else initial_swing_range,
+            defaults[2] if initial_velocity_range is None else initial_velocity_range)
+        self.reward = RewardWeights(position_weight, velocity_weight, swing_weight, effort_weight, alive_bonus)
+        self.termination = TerminationLimits(max_cable_angle, max_position_error)
+        self._build_formation(formation_angle)
+        self.force_boxes = tuple(ForceBox((M + self.nominal_load_mass / self.num_quads) * self.gravity,
+                                          horizontal_force_ratio, vertical_force_ratio) for M in self.quad_masses)
+        self._build_observation(observation_dtype, observation_velocity_bound)
+
+    def _build_team(self, num_quads: Any, quad_masses: Any, cable_lengths: Any, load_mass: Any,
+                    nominal_load_mass: Any, gravity: Any) -> None:
+        n = self.num_quads = _validate.integer(num_quads, "num_quads", minimum=1, maximum=MAX_QUADS)
+        self.quad_masses = _per_quad(quad_masses, "quad_masses", n, _PAPER.quad_mass, MASS_RANGE)
+        self.cable_lengths = _per_quad(cable_lengths, "cable_lengths", n, _PAPER.cable_length, CABLE_LENGTH_RANGE)
+        self.load_mass_spec = _mass_or_range(load_mass, "load_mass")
+        spec = self.load_mass_spec
+        if nominal_load_mass is None:  # what the force boxes assume: the mass, or the range's midpoint
+            nominal_load_mass = spec if isinstance(spec, float) else 0.5 * (spec[0] + spec[1])
+        self.nominal_load_mass = _number(nominal_load_mass, "nominal_load_mass", positive=True,
+                                         minimum=MASS_RANGE[0], maximum=MASS_RANGE[1])
+        self.gravity = _number(gravity, "gravity", positive=True, maximum=MAX_GRAVITY)
+
+    def _build_formation(self, formation_angle: Any) -> None:
+        """The formation's cable directions (the reset's swing is about them, the swing reward
+        measures from them): ``formation_angle`` from the vertical, default 30° (0 for n = 1)."""
+        default = 0.0 if self.num_quads == 1 else math.radians(30.0)
+        angle = default if formation_angle is None else _number(formation_angle, "formation_angle", nonneg=True)
+        if angle >= self.termination.max_cable_angle or angle >= 0.5 * math.pi:
+            raise ValueError(f"formation_angle must be below max_cable_angle={self.termination.max_cable_angle:g} "
+                             f"rad (and pi/2), got {formation_angle!r}")
+        self.formation_angle = angle
+        self.formation = model.formation_directions(self.num_quads, angle)
+        self.formation_chart = model.formation_angles(self.formation)
+
+    def _build_observation(self, observation_dtype: Any, observation_velocity_bound: Any) -> None:
+        try:
+            dtype = None if observation_dtype is None else np.dtype(observation_dtype)
+        except TypeError:
+            dtype = None
+        if dtype not in (np.float32, np.float64):
+            raise ValueError(f"observation_dtype must be float32 or float64, got {observation_dtype!r}")
+        self.observation_dtype = dtype
+        self.per_quad_obs = 9 if self.lagged else 6  # n_i, w_i[, r_i]
+        self.obs_dim = 6 + self.per_quad_obs * self.num_quads
+        self.observation_position_bound = 2.0 * self.termination.max_position_error
+        self.observation_velocity_bound = _number(observation_velocity_bound, "observation_velocity_bound",
+                                                  positive=True, maximum=MAX_SPEED)
+        self.inside_position_sq = self.observation_position_bound ** 2
+        self.inside_velocity_sq = self.observation_velocity_bound ** 2
+
+    @classmethod
+    def from_options(cls, options: Mapping[str, Any]) -> "TeamConfig":
+        names = cls.option_names()
+        unknown = sorted(set(options) - set(names))
+        if unknown:
+            raise _validate.UnknownOptionError(
+                f"unexpected keyword argument {unknown[0]!r}: unknown option(s) {unknown}; the options are "
+                f"{list(names)} (see help(slungload_gym.team.SlungLoadTeamEnv))")
+        return cls(**options)
+
+    @classmethod
+    def option_names(cls) -> tuple[str, ...]:
+        return tuple(name for name in inspect.signature(cls.__init__).parameters if name != "self")
+
+    @classmethod
+    def signature(cls, first: Sequence[inspect.Parameter] = (), last: Sequence[inspect.Parameter] = ()
+                  ) -> inspect.Signature:
+        options = [p for name, p in inspect.signature(cls.__init__).parameters.items() if name != "self"]
+        return inspect.Signature([*first, *options, *last], return_annotation=None)
+
+    # -- derived --------------------------------------------------------------------------------
+    @property
+    def hover_forces(self) -> tuple:
+        """F̂_i = (M_i + m̂/n)·g [N], each quadrotor's share of the nominal weight."""
+        return tuple(box.nominal_hover_force for box in self.force_boxes)
+
+    def physics(self, load_mass: Any, gains: Any) -> Physics:
+        """The :class:`~slungload_gym.bodies.Physics` of episodes with these load masses and gains."""
+        return Physics(load_mass, self.quad_masses, self.cable_lengths, self.gravity, gains, self.load_force,
+                       self.quad_forces)
+
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        high = np.ones(self.obs_dim)
+        high[0:3] = self.observation_position_bound
+        high[3:6] = self.observation_velocity_bound
+        for i in range(self.num_quads):
+            start = 6 + self.per_quad_obs * i
+            high[start + 3:start + 6] = self.observation_velocity_bound
+        return (-high).astype(self.observation_dtype), high.astype(self.observation_dtype)
+
+    def force_from_action(self, action: Any) -> np.ndarray:
+        """u_i = offset_i + scale_i·clip(a_i, −1, 1) [N], batched over (..., n, 3)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.ndim < 2 or a.shape[-2:] != (self.num_quads, 3):
+            raise ValueError(f"action must have trailing shape ({self.num_quads}, 3), got shape {a.shape}")
+        offset, scale = self._box_arrays()
+        return offset + scale * np.clip(a, -1.0, 1.0)
+
+    def action_from_force(self, force: Any) -> np.ndarray:
+        """a_i = (u_i − offset_i)/scale_i (not clipped), batched over (..., n, 3)."""
+        u = np.asarray(force, dtype=np.float64)
+        if u.ndim < 2 or u.shape[-2:] != (self.num_quads, 3):
+            raise ValueError(f"force must have trailing shape ({self.num_quads}, 3), got shape {u.shape}")
+        offset, scale = self._box_arrays()
+        return (u - offset) / scale
+
+    def _box_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return (np.array([box.offset for box in self.force_boxes]), np.array([box.scale for box in self.force_boxes]))
+
+    # -- reset-time work (batched numpy, N rows) ------------------------------------------------
+    def parse_options(self, options: Mapping[str, Any] | None, rows: int,
+                      tolerance: float = MANIFOLD_TOLERANCE) -> dict[str, np.ndarray]:
+        """Validate reset options for N sub-envs, each broadcast to N rows."""
+        options = _validate.mapping(options, "reset options")
+        unknown = [key for key in options if key not in RESET_OPTION_KEYS]
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; allowed keys are {list(RESET_OPTION_KEYS)}")
+        out: dict[str, np.ndarray] = {}
+        if options.get("load_mass") is not None:
+            mass = _batch(options["load_mass"], rows, (), "load_mass")
+            if not np.all((mass >= MASS_RANGE[0]) & (mass <= MASS_RANGE[1])):
+                raise ValueError(f"reset option load_mass must lie in [{MASS_RANGE[0]:g}, {MASS_RANGE[1]:g}] kg, "
+                                 f"got {options['load_mass']!r}")
+            out["load_mass"] = mass
+        if options.get("attitude_gain") is not None:
+            if not self.lagged:
+                raise ValueError("reset option attitude_gain needs an environment built with attitude_gain")
+            gain = np.asarray(_batch(options["attitude_gain"], rows, (), "attitude_gain")) if \
+                np.ndim(options["attitude_gain"]) == 0 else _batch(options["attitude_gain"], rows,
+                                                                   (self.num_quads,), "attitude_gain")
+            if not np.all((gain > 0.0) & (gain <= MAX_RATE)):
+                raise ValueError(f"reset option attitude_gain must lie in (0, {MAX_RATE:g}]")
+            out["attitude_gain"] = np.array(np.broadcast_to(gain.reshape(rows, -1), (rows, self.num_quads)))
+        if options.get("target") is not None:
+            if not self.task.supports_target:
+                raise ValueError(f"reset option 'target' is not supported by the {self.task.name!r} task")
+            out["target"] = _batch(options["target"], rows, (3,), "target")
+            if np.any(np.abs(out["target"]) > MAX_POSITION):
+                raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m")
+        if options.get("state") is not None:
+            out["state"] = self.validate_state(options["state"], rows, out.get("load_mass"), tolerance)
+        return out
+
+    def validate_state(self, state: Any, rows: int, load_mass: Any = None,
+                       tolerance: float = MANIFOLD_TOLERANCE) -> np.ndarray:
+        """A user-given flat state (dim,) or (N, dim) -> (N, dim), every cable checked: at its
+        length and its relative velocity tangent (within `tolerance`), n_z > 0, |r_i| = 1."""
+        n = self.num_quads
+        x = real_array(state, "state")
+        plain, dims = state_size(n, False), (state_size(n, False), state_size(n, True)) if self.lagged \
+            else (state_size(n, False),)
+        if x.ndim not in (1, 2) or x.shape[-1] not in dims or (x.ndim == 2 and x.shape[0] != rows):
+            raise ValueError(f"state must have shape ({' or '.join(map(str, dims))},) or (num_envs={rows}, dim) "
+                             f"for num_quads={n} (layout p, v, P_1..P_n, V_1..V_n[, r_1..r_n]), got {x.shape}")
+        x = np.array(np.broadcast_to(x, (rows, x.shape[-1])))
+        positions = np.concatenate([x[:, 0:3], x[:, 6:6 + 3 * n]], axis=1)
+        if np.any(np.abs(positions) > MAX_POSITION):
+            raise ValueError(f"state positions must lie within ±{MAX_POSITION:g} m")
+        if np.any(np.abs(np.concatenate([x[:, 3:6], x[:, 6 + 3 * n:plain]], axis=1)) > MAX_SPEED):
+            raise ValueError(f"state velocities must lie within ±{MAX_SPEED:g} m/s")
+        if self.lagged and x.shape[-1] == plain:
+            x = np.concatenate([x, np.tile([0.0, 0.0, 1.0], (rows, n))], axis=1)
+        for i, L in enumerate(self.cable_lengths):
+            d = x[:, 6 + 3 * i:9 + 3 * i] - x[:, 0:3]
+            w = x[:, 6 + 3 * n + 3 * i:9 + 3 * n + 3 * i] - x[:, 3:6]
+            length = np.abs(np.linalg.norm(d, axis=1) - L)
+            if np.any(length > tolerance):
+                raise ValueError(f"state violates cable {i}'s length constraint |P_{i} - p| = L_{i} = {L} "
+                                 f"(residual {length.max():.3g} m > {tolerance:.3g})")
+            radial = np.abs(np.sum(d * w, axis=1))
+            if np.any(radial > tolerance):
+                raise ValueError(f"state violates cable {i}'s velocity constraint (P_{i} - p)ᵀ(V_{i} - v) = 0 "
+                                 f"(residual {radial.max():.3g} m²/s > {tolerance:.3g})")
+            if np.any(d[:, 2] <= 0.0):
+                raise ValueError(f"state has the load at or above quadrotor {i}: n_z <= 0 is outside the chart (E2)")
+            if self.lagged and np.any(np.abs(np.linalg.norm(x[:, plain + 3 * i:plain + 3 * i + 3], axis=1) - 1.0)
+                                      > tolerance):
+                raise ValueError(f"state violates quadrotor {i}'s thrust direction constraint |r_{i}| = 1")
+        return x
+
+    def sample_episodes(self, rng: np.random.Generator, rows: int, overrides: Mapping[str, np.ndarray]
+                        ) -> dict[str, Any]:
+        """Draw N episodes in the single env's order (load mass, attitude gains, task parameters,
+        load offset, swing angles (N, n, 2), load velocity, relative velocities (N, n, 3)), so
+        that n = 1 draws what ``SlungLoad-v1`` draws."""
+        n = self.num_quads
+        spec = self.load_mass_spec
+        mass = rng.uniform(spec[0], spec[1], size=rows) if isinstance(spec, tuple) else np.full(rows, spec)
+        if "load_mass" in overrides:
+            mass = overrides["load_mass"].copy()
+        gains = None
+        if self.lagged:
+            g = self.attitude_gain_spec
+            gains = rng.uniform(g[0], g[1], size=(rows, n)) if isinstance(g, tuple) else np.full((rows, n), g)
+            if "attitude_gain" in overrides:
+                gains = overrides["attitude_gain"].copy()
+        q = self.task.sample_params(rng, rows)
+        if "target" in overrides:
+            q = self.task.with_target(q, overrides["target"])
+        ranges = self.initial_ranges
+        offset = rng.uniform(-1.0, 1.0, size=(rows, 3)) * ranges.position
+        angles = rng.uniform(-1.0, 1.0, size=(rows, n, 2)) * ranges.swing
+        load_velocity = rng.uniform(-1.0, 1.0, size=(rows, 3)) * ranges.velocity
+        swing_velocity = rng.uniform(-1.0, 1.0, size=(rows, n, 3)) * ranges.velocity
+        if "state" in overrides:
+            x = overrides["state"].copy()
+        else:
+            x = self._start_states(q, mass, gains, offset, angles, load_velocity, swing_velocity)
+        return {"load_mass": mass, "attitude_gain": gains, "task_params": q, "state": x}
+
+    def _start_states(self, q: np.ndarray, mass: np.ndarray, gains: Any, offset: np.ndarray, angles: np.ndarray,
+                      load_velocity: np.ndarray, swing_velocity: np.ndarray) -> np.ndarray:
+        """The random starts about p_ref(0): cable i at the chart angles (φ_i, θ_i) of its
+        formation direction plus the drawn ones, then projected onto the n-cable manifold."""
+        rows, n = offset.shape[0], self.num_quads
+        p_ref, v_ref = self.task.reference(np.zeros(rows), tuple(np.asarray(q, dtype=np.float64).T), ARRAY_OPS)
+        p = [p_ref[k] + offset[:, k] for k in range(3)]
+        v = [v_ref[k] + load_velocity[:, k] for k in range(3)]
+        P, V = [], []
+        for i, L in enumerate(self.cable_lengths):
+            phi = self.formation_chart[i][0] + angles[:, i, 0]
+            theta = self.formation_chart[i][1] + angles[:, i, 1]
+            cos_phi = np.cos(phi)
+            direction = (cos_phi * np.sin(theta), -np.sin(phi), cos_phi * np.cos(theta))  # n̂ of (8)
+            sv = swing_velocity[:, i, :].T
+            radial = sv[0] * direction[0] + sv[1] * direction[1] + sv[2] * direction[2]
+            P += [p[k] + L * direction[k] for k in range(3)]
+            V += [v[k] + (sv[k] - radial * direction[k]) for k in range(3)]
+        components = (*p, *v, *P, *V)
+        if self.lagged:
+            components += (0.0, 0.0, 1.0) * n  # r_i start at e3, the hover thrust direction
+        c = model.constants(self.physics(mass, None if gains is None else tuple(gains.T)))
+        return join(model.project(components, c), (rows,))
+
+
+def _gain_spec(value: Any) -> float | tuple[float, float]:
+    if isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray) and value.ndim > 0):
+        if len(value) != 2:
+            raise ValueError(f"attitude_gain range must be (low, high), got {value!r}")
+        low = _number(value[0], "attitude_gain low", positive=True, maximum=MAX_RATE)
+        high = _number(value[1], "attitude_gain high", positive=True, maximum=MAX_RATE)
+        if low > high:
+            raise ValueError(f"attitude_gain range must have low <= high, got {value!r}")
+        return (low, high)
+    return _number(value, "attitude_gain", positive=True, maximum=MAX_RATE)
+
+
+def _batch(value: Any, rows: int, shape: tuple[int, ...], name: str) -> np.ndarray:
+    arr = real_array(value, f"reset option {name}")
+    if arr.shape == shape:
+        arr = np.broadcast_to(arr, (rows,) + shape)
+    elif arr.shape != (rows,) + shape:
+        raise ValueError(f"reset option {name} must have shape {shape} or {(rows,) + shape}, got {arr.shape}")
+    return np.array(arr)

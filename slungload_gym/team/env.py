@@ -1,0 +1,266 @@
+"""The single team Gymnasium environment :class:`SlungLoadTeamEnv`
+(``slungload_gym/SlungLoadTeam-v0``)."""
+
+from __future__ import annotations
+
+import inspect
+import math
+from collections import deque
+from typing import Any, Mapping
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .. import _validate
+from .._ops import FLOAT_OPS
+from ..functional import EpisodeState
+from . import model, step as team_step
+from .config import TeamConfig
+
+__all__ = ["SlungLoadTeamEnv", "make_params"]
+
+_TRAIL_LENGTH = 250
+
+
+def make_params(cfg: TeamConfig, load_mass: Any, gains: Any, task_params: tuple) -> team_step.TeamParams:
+    """The :class:`~slungload_gym.team.step.TeamParams` of episodes (floats or (N,) rows)."""
+    gains = None if gains is None else tuple(gains)
+    return team_step.TeamParams(load_mass, gains, task_params, model.constants(cfg.physics(load_mass, gains)))
+
+
+class SlungLoadTeamEnv(gym.Env):
+    r"""n quadrotors carry one point load on taut cables (issue 22), the single env's task.
+
+    ## Description
+
+    Load of mass m at p, quadrotor i of mass M_i at P_i on a massless cable of length L_i
+    (:mod:`slungload_gym.team.model`: the tensions solve A T = b, RK4 over the control period,
+    then the momentum-keeping projection onto the n-cable manifold). Each agent commands the
+    total non-gravity force u_i of its quadrotor; with ``attitude_gain`` the force turns with
+    the first-order attitude loop (21) per quadrotor. The load tracks the task's reference
+    (hover, square, circle, velocity) as in ``SlungLoad-v1``. With ``num_quads=1`` and the
+    default parameters this env equals ``SlungLoad-v1`` (state, observation, reward,
+    termination) under the same actions (tests/test_team_env.py, 1e-12).
+
+    ## Action Space
+
+    ``Box(-1, 1, (n, 3), float32)``: row i maps affinely to quadrotor i's force box, the single
+    env's ratios on F̂_i = (M_i + m̂/n)·g: u_x, u_y ∈ ±horizontal_force_ratio·F̂_i, u_z ∈
+    vertical_force_ratio·F̂_i. ``force_from_action`` / ``action_from_force`` map (…, n, 3).
+
+    ## Observation Space
+
+    ``Box`` of ``observation_dtype``, 6 + 6n entries (6 + 9n with the attitude loop): the load's
+    position error e_p = p − p_ref(t) and velocity error e_v = v − v_ref(t), then for each
+    quadrotor i its cable direction n_i = (P_i − p)/L_i, its relative velocity w_i = V_i − v
+    (and its thrust direction r_i with the loop). Bounds as the single env's.
+
+    ## Rewards
+
+    The single env's reward with its per-quadrotor terms averaged (see
+    :mod:`slungload_gym.team.step`): the swing term measures 1 − n_iᵀf_i from the formation's
+    cable directions f_i, the effort term |u_i − F̂_i e3|²/F̂_i².
+
+    ## Starting State
+
+    The load at p_ref(0) plus a uniform ±``initial_position_range`` offset, cable i at the chart
+    angles of its formation direction (``formation_angle`` from the vertical, default 30° for
+    n ≥ 2, azimuths 2πi/n) plus uniform ±``initial_swing_range``, random velocities as the
+    single env's, then projected onto the manifold. Reset options: ``state`` (the flat
+    (p, v, P_1…P_n, V_1…V_n[, r_1…r_n]) layout, every cable checked), ``target``, ``load_mass``,
+    ``attitude_gain`` (one value or n).
+
+    ## Episode End
+
+    ``info["termination"]`` codes as ``slungload_gym.TERMINATION_REASONS``: 1 non_finite, 2
+    out_of_chart (any n_z,i ≤ 0), 3 slack_cable (any T_i ≤ 0: the taut model no longer holds),
+    4 cable_angle (any cable beyond ``max_cable_angle`` from the vertical), 5 position_error.
+
+    ## Info
+
+    ``tension`` (n,) [N], ``cable_angles`` (n, 2), ``load_mass``, ``attitude_gain`` (n,),
+    ``thrust_efficiency``, ``time``, ``reference_position``, ``reference_velocity``, the
+    ``reward_*`` terms, ``termination``.
+
+    ## Arguments
+
+    ``num_quads`` (3), ``quad_masses`` (one number or n; 1.442 kg), ``cable_lengths`` (one or n;
+    0.9 m), ``load_mass`` (float or (low, high); 0.145 kg), ``nominal_load_mass`` (what the
+    force boxes assume; default the mass or the range's midpoint), ``gravity``,
+    ``formation_angle``, and the single env's ``attitude_gain``, ``task``, ``task_kwargs``,
+    ``control_period``, ``substeps``, ``battery_drain_rate``, ``min_thrust_efficiency``,
+    ``wind_force`` (on the load), ``quad_wind_force`` (on every quadrotor), the initial ranges,
+    the reward weights, ``max_cable_angle``, ``max_position_error``, the force-box ratios,
+    ``observation_dtype``, ``observation_velocity_bound``, ``render_mode``, ``render_fps``.
+    Not (yet) for the team: impulses, random kicks, the hybrid cable.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+
+    def __init__(self, *, render_mode: str | None = None, render_fps: float | None = None, **options: Any) -> None:
+        self._cfg = cfg = TeamConfig.from_options(options)
+        low, high = cfg.observation_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(cfg.num_quads, 3), dtype=np.float32)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
+        self.render_mode = render_mode
+        fps = 1.0 / cfg.dt if render_fps is None else _validate.number(render_fps, "render_fps", positive=True,
+                                                                      maximum=_validate.MAX_FPS)
+        self.metadata = dict(self.metadata, render_fps=fps)
+        self._clip_always = cfg.observation_dtype == np.float64
+        self._state: EpisodeState | None = None
+        self._params: team_step.TeamParams | None = None
+        self._renderer = None
+        self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
+        self._drawn_forces: tuple | None = None
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def config(self) -> TeamConfig:
+        return self._cfg
+
+    @property
+    def num_quads(self) -> int:
+        return self._cfg.num_quads
+
+    @property
+    def formation(self) -> np.ndarray:
+        """The formation's cable directions f_i, (n, 3)."""
+        return np.array(self._cfg.formation)
+
+    @property
+    def time(self) -> float:
+        return self._state.step * self._cfg.dt if self._state is not None else 0.0
+
+    @property
+    def load_mass(self) -> float:
+        return self._params.load_mass if self._state is not None else self._cfg.nominal_load_mass
+
+    @property
+    def state(self) -> np.ndarray:
+        """The flat physical state (p, v, P_1…P_n, V_1…V_n[, r_1…r_n]), a float64 copy."""
+        self._require_reset()
+        return np.array(self._state.x, dtype=np.float64)
+
+    @property
+    def episode_params(self) -> team_step.TeamParams:
+        self._require_reset()
+        return self._params
+
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        self._require_reset()
+        p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
+        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
+
+    def force_from_action(self, action: Any) -> np.ndarray:
+        return self._cfg.force_from_action(action)
+
+    def action_from_force(self, force: Any) -> np.ndarray:
+        return self._cfg.action_from_force(force)
+
+    force_from_action.__doc__ = TeamConfig.force_from_action.__doc__
+    action_from_force.__doc__ = TeamConfig.action_from_force.__doc__
+
+    def _require_reset(self) -> None:
+        if self._state is None:
+            raise RuntimeError("call reset() before using the environment's state")
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=_validate.seed(seed))
+        cfg = self._cfg
+        episode = cfg.sample_episodes(self.np_random, 1, cfg.parse_options(options, 1))
+        gains = episode["attitude_gain"]
+        self._params = make_params(cfg, float(episode["load_mass"][0]),
+                                   None if gains is None else tuple(float(g) for g in gains[0]),
+                                   tuple(float(c) for c in episode["task_params"][0]))
+        self._state = EpisodeState(tuple(episode["state"][0].tolist()), 0, 0, None)
+        result = team_step.observe(cfg, self._state, self._params, FLOAT_OPS)
+        self._last_obs = self._make_obs(result.observation, result.inside)
+        self._trail.clear()
+        self._drawn_forces = None
+        if self.render_mode is not None:
+            self._trail.append(self._state.x[0:3])
+        if self.render_mode == "human":
+            self.render()
+        return self._last_obs, self._info(result)
+
+    def _info(self, result: team_step.TeamResult) -> dict[str, Any]:
+        return team_step.info_values(self._cfg, self._params, result, FLOAT_OPS, np.float64, np.array, np.int64)
+
+    def _actions(self, action: Any) -> list:
+        n = self._cfg.num_quads
+        a = _validate.real_array(action, "action")
+        if a.shape != (n, 3):
+            raise ValueError(f"action must have shape ({n}, 3) (num_quads={n}), got shape {a.shape}")
+        rows = a.tolist()
+        if not all(math.isfinite(v) for row in rows for v in row):
+            raise ValueError(f"action must be finite, got {rows} (NaN or inf)")
+        return rows
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        a = self._actions(action)
+        self._state, result = team_step.step(self._cfg, self._state, self._params, a, FLOAT_OPS)
+        if result.finite:
+            self._last_obs = self._make_obs(result.observation, result.inside)
+            obs = self._last_obs
+        else:
+            obs = self._last_obs.copy()
+        if self.render_mode is not None:
+            self._trail.append(self._state.x[0:3])
+            self._drawn_forces = result.forces
+            if self.render_mode == "human":
+                self.render()
+        return obs, float(result.reward), result.termination != 0, False, self._info(result)
+
+    def _make_obs(self, obs_c: tuple, inside: bool) -> np.ndarray:
+        if inside and not self._clip_always:
+            return np.array(obs_c, dtype=self._cfg.observation_dtype)
+        clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
+        return clipped.astype(self._cfg.observation_dtype)
+
+    # ------------------------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        self._require_reset()
+        if self._renderer is None:
+            from ..render import TeamRenderer
+
+            self._renderer = TeamRenderer(max(self._cfg.cable_lengths), human=self.render_mode == "human",
+                                          fps=self.metadata["render_fps"])
+        n, x = self._cfg.num_quads, self.state
+        quads = x[6:6 + 3 * n].reshape(n, 3)
+        if self._cfg.lagged:
+            directions = x[6 + 6 * n:].reshape(n, 3)
+        elif self._drawn_forces is not None:
+            forces = np.array(self._drawn_forces)
+            directions = forces / np.linalg.norm(forces, axis=1, keepdims=True)
+        else:
+            directions = None
+        frame = self._renderer.draw_team(x[0:3], quads, directions, self.reference()[0], np.array(self._trail),
+                                         self.time)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+
+SlungLoadTeamEnv.__init__.__signature__ = TeamConfig.signature(  # type: ignore[attr-defined]
+    first=[inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)],
+    last=[inspect.Parameter("render_mode", inspect.Parameter.KEYWORD_ONLY, default=None, annotation="str | None"),
+          inspect.Parameter("render_fps", inspect.Parameter.KEYWORD_ONLY, default=None, annotation="float | None")])
