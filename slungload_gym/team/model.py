@@ -56,6 +56,7 @@ class TeamConstants(NamedTuple):
     inv_lengths: tuple  # 1/L_i
     total_mass: Any  # m + ΣM_i
     quad_shares: tuple  # M_i/(m + ΣM_i): where the centre of mass sits along the cables
+    scaled_diagonal: tuple  # L_i²(1/M_i + 1/m), the diagonal of the tension system in τ = T/L
     gravity: float
     attitude_gains: tuple | None  # k̄_i of (21), None without the lag
     load_force: tuple | None  # f_load, None for none
@@ -72,8 +73,10 @@ def constants(physics: Physics) -> TeamConstants:
     m = physics.load_mass
     total = m + sum(masses)
     gains = None if physics.attitude_gains is None else tuple(physics.attitude_gains)
-    return TeamConstants(len(masses), masses, m, lengths, tuple(1.0 / M for M in masses), 1.0 / m,
+    inv_m = 1.0 / m
+    return TeamConstants(len(masses), masses, m, lengths, tuple(1.0 / M for M in masses), inv_m,
                          tuple(1.0 / L for L in lengths), total, tuple(M / total for M in masses),
+                         tuple(L * L * (1.0 / M + inv_m) for M, L in zip(masses, lengths)),
                          physics.gravity, gains, physics.load_force,
                          None if physics.quad_forces is None else tuple(physics.quad_forces))
 
@@ -123,23 +126,30 @@ def _coupling_matrix(directions: Sequence[tuple], c: TeamConstants) -> list:
 
 
 def _accelerations(q: Sequence[tuple], d: Sequence[tuple], w: Sequence[tuple], c: TeamConstants
-                   ) -> tuple[list, tuple, list, tuple]:
-    """(ẇ_i, T, n_i, F): the cable vectors' accelerations ẇ_i = q_i − T_i n_i/M_i − F/m, the
-    tensions, the directions n_i = d_i/L_i and the cables' pull on the load F = Σ T_j n_j."""
-    directions = [(di[0] * inv_L, di[1] * inv_L, di[2] * inv_L) for di, inv_L in zip(d, c.inv_lengths)]
-    b = [qi[0] * ni[0] + qi[1] * ni[1] + qi[2] * ni[2] + (wi[0] * wi[0] + wi[1] * wi[1] + wi[2] * wi[2]) * inv_L
-         for qi, ni, wi, inv_L in zip(q, directions, w, c.inv_lengths)]
-    T = solve_spd(_coupling_matrix(directions, c), b)
-    F = [0.0, 0.0, 0.0]
-    for Ti, ni in zip(T, directions):
-        F = [F[0] + Ti * ni[0], F[1] + Ti * ni[1], F[2] + Ti * ni[2]]
+                   ) -> tuple[list, tuple, tuple]:
+    """(ẇ_i, T, F): the cable vectors' accelerations ẇ_i = q_i − T_i n_i/M_i − F/m, the
+    tensions and the cables' pull on the load F = Σ T_j n_j.
+
+    Solved for τ_i = T_i/L_i (so that d_i serves for n_i·L_i, fewer operations): the system
+    A T = b multiplied by L_i on both sides reads Σ_j (δ_ij L_i²/M_i + d_iᵀd_j/m) τ_j =
+    d_iᵀq_i + |w_i|² (its diagonal as on Ω: L_i²(1/M_i + 1/m))."""
     inv_m = c.inv_load_mass
+    b = [qi[0] * di[0] + qi[1] * di[1] + qi[2] * di[2] + (wi[0] * wi[0] + wi[1] * wi[1] + wi[2] * wi[2])
+         for qi, di, wi in zip(q, d, w)]
+    rows = []
+    for i, di in enumerate(d):
+        rows.append([(di[0] * dj[0] + di[1] * dj[1] + di[2] * dj[2]) * inv_m for dj in d[:i]]
+                    + [c.scaled_diagonal[i]])
+    tau = solve_spd(rows, b)
+    F = [tau[0] * d[0][0], tau[0] * d[0][1], tau[0] * d[0][2]]
+    for ti, di in zip(tau[1:], d[1:]):
+        F = [F[0] + ti * di[0], F[1] + ti * di[1], F[2] + ti * di[2]]
     Fm = (F[0] * inv_m, F[1] * inv_m, F[2] * inv_m)
     acc = []
-    for qi, ni, Ti, inv_M in zip(q, directions, T, c.inv_quad_masses):
-        s = Ti * inv_M
-        acc.append((qi[0] - s * ni[0] - Fm[0], qi[1] - s * ni[1] - Fm[1], qi[2] - s * ni[2] - Fm[2]))
-    return acc, T, directions, tuple(F)
+    for qi, di, ti, inv_M in zip(q, d, tau, c.inv_quad_masses):
+        s = ti * inv_M
+        acc.append((qi[0] - s * di[0] - Fm[0], qi[1] - s * di[1] - Fm[1], qi[2] - s * di[2] - Fm[2]))
+    return acc, tuple(ti * L for ti, L in zip(tau, c.cable_lengths)), tuple(F)
 
 
 def _cable_inputs(thrusts: Sequence[tuple], c: TeamConstants) -> list:
@@ -170,7 +180,7 @@ def tensions(x: Sequence[Any], thrusts: Sequence[tuple], c: TeamConstants) -> tu
 def cable_accelerations(x: Sequence[Any], thrusts: Sequence[tuple], c: TeamConstants) -> tuple[list, tuple]:
     """(ẇ_i, T): the relative accelerations V̇_i − v̇ and the tensions at x."""
     d, w = _cable_vectors(x, c.num_quads)
-    acc, T, _, _ = _accelerations(_cable_inputs(thrusts, c), d, w, c)
+    acc, T, _ = _accelerations(_cable_inputs(thrusts, c), d, w, c)
     return acc, T
 
 
@@ -204,7 +214,7 @@ def field(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants) -> tuple:
     n, g = c.num_quads, c.gravity
     thrusts = delivered_thrusts(x, u, c)
     d, w = _cable_vectors(x, n)
-    acc, T, directions, F = _accelerations(_cable_inputs(thrusts, c), d, w, c)
+    acc, _, F = _accelerations(_cable_inputs(thrusts, c), d, w, c)
     inv_m = c.inv_load_mass
     load_acc = [F[k] * inv_m for k in range(3)]
     if c.load_force is not None:
