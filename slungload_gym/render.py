@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SlungLoadRenderer", "FRAME_WIDTH", "FRAME_HEIGHT", "COLOURS", "measure_render_fps"]
+__all__ = ["SlungLoadRenderer", "TeamRenderer", "FRAME_WIDTH", "FRAME_HEIGHT", "COLOURS", "measure_render_fps"]
 
 FRAME_WIDTH = 640
 FRAME_HEIGHT = 480
@@ -106,6 +106,13 @@ def _tick_step(scale: float) -> float:
 def _tick_label(value: float) -> str:
     text = f"{value:.2f}".rstrip("0").rstrip(".")
     return "0" if text in ("-0", "") else text
+
+
+def _unit_or_up(direction: Any) -> np.ndarray:
+    """A thrust direction normalised, e3 where it is None, zero or not finite."""
+    r = np.array([0.0, 0.0, 1.0]) if direction is None else np.asarray(direction, dtype=float)
+    norm_r = float(np.linalg.norm(r))
+    return r / norm_r if np.isfinite(norm_r) and norm_r > 1e-12 else np.array([0.0, 0.0, 1.0])
 
 
 class SlungLoadRenderer:
@@ -241,17 +248,20 @@ class SlungLoadRenderer:
     def draw(self, load_position: Any, quad_position: Any, thrust_direction: Any, target: Any,
              trail: Any, time: float) -> np.ndarray:
         """Draw one frame; returns (480, 640, 3) uint8."""
-        pg, surface = self._pg, self.surface
         p = np.asarray(load_position, dtype=float).reshape(3)
-        P = np.asarray(quad_position, dtype=float).reshape(3)
-        r = np.array([0.0, 0.0, 1.0]) if thrust_direction is None else np.asarray(thrust_direction, dtype=float)
-        norm_r = float(np.linalg.norm(r))
-        r = r / norm_r if np.isfinite(norm_r) and norm_r > 1e-12 else np.array([0.0, 0.0, 1.0])
+        P = np.asarray(quad_position, dtype=float).reshape(1, 3)
+        slack = float(np.linalg.norm(P[0] - p)) < self.cable_length * (1.0 - 1e-9)  # hybrid cable only
+        return self._frame(p, P, None if thrust_direction is None else np.reshape(thrust_direction, (1, 3)), (slack,),
+                           target, trail, time)
+
+    def _frame(self, p: np.ndarray, quads: np.ndarray, directions: Any, slacks: Any, target: Any, trail: Any,
+               time: float) -> np.ndarray:
+        """A frame of the load at p and the quadrotors at quads (n, 3) with thrust directions (n, 3)
+        (None: vertical)."""
+        pg, surface = self._pg, self.surface
         target = np.asarray(target, dtype=float).reshape(3)
         trail = np.asarray(trail, dtype=float).reshape(-1, 3)
-        limits = self._limits(np.vstack([p, P, target]))
-        slack = float(np.linalg.norm(P - p)) < self.cable_length * (1.0 - 1e-9)  # hybrid cable only
-
+        limits = self._limits(np.vstack([p, quads, target]))
         surface.set_clip(None)
         self._draw_background(limits)
         surface.blit(self._label(f"t = {time:.2f} s", small=False), (8, 6))
@@ -263,24 +273,9 @@ class SlungLoadRenderer:
             t = view.ints(target[i], target[j])
             for sign in (-1, 1):
                 pg.draw.line(surface, COLOURS["target"], (t[0] - 6, t[1] - 6 * sign), (t[0] + 6, t[1] + 6 * sign), 3)
-            load_px, quad_px = view.ints(p[i], p[j]), view.ints(P[i], P[j])
-            if slack:  # the hybrid cable while slack: dashed
-                for a, b in zip(np.linspace(0.0, 1.0, 15)[0::2], np.linspace(0.0, 1.0, 15)[1::2]):
-                    pg.draw.line(surface, COLOURS["cable"], (load_px + a * (quad_px - load_px)).tolist(),
-                                 (load_px + b * (quad_px - load_px)).tolist(), 3)
-            else:
-                pg.draw.line(surface, COLOURS["cable"], load_px.tolist(), quad_px.tolist(), 3)
-            tip = view.ints(P[i] + _THRUST_LENGTH * r[i], P[j] + _THRUST_LENGTH * r[j])
-            pg.draw.line(surface, COLOURS["thrust"], quad_px.tolist(), tip.tolist(), 3)
-            # The quad: a bar across the thrust direction within the view plane (in the top view across
-            # the horizontal part of r, along x when r is vertical).
-            across = np.array([r[j], -r[i]]) if name == "side" else np.array([-r[j], r[i]])
-            norm = float(np.linalg.norm(across))
-            across = across / norm if norm > 1e-6 else np.array([1.0, 0.0])
-            half = max(_ARM * view.scale, 10.0) / view.scale
-            signs = np.array([-1.0, 1.0])
-            ends = view.ints(P[i] + half * across[0] * signs, P[j] + half * across[1] * signs)
-            pg.draw.line(surface, COLOURS["quad"], ends[0].tolist(), ends[1].tolist(), 5)
+            for k, P in enumerate(quads):
+                load_px = self._draw_quad(view, name, p, P, _unit_or_up(None if directions is None else directions[k]),
+                                          slacks[k])
             pg.draw.circle(surface, COLOURS["load"], load_px.tolist(), 7)
             surface.set_clip(None)
 
@@ -292,6 +287,31 @@ class SlungLoadRenderer:
             if self.fps:
                 self._clock.tick(self.fps)
         return frame
+
+    def _draw_quad(self, view: Any, name: str, p: np.ndarray, P: np.ndarray, r: np.ndarray, slack: bool) -> Any:
+        """One quadrotor in panel `view`: its cable to the load (dashed while slack), its thrust
+        direction and its bar; returns the load's pixel."""
+        pg, surface = self._pg, self.surface
+        i, j = dict((view_name, axes) for view_name, axes, _ in _VIEWS)[name]
+        load_px, quad_px = view.ints(p[i], p[j]), view.ints(P[i], P[j])
+        if slack:  # the hybrid cable while slack: dashed
+            for a, b in zip(np.linspace(0.0, 1.0, 15)[0::2], np.linspace(0.0, 1.0, 15)[1::2]):
+                pg.draw.line(surface, COLOURS["cable"], (load_px + a * (quad_px - load_px)).tolist(),
+                             (load_px + b * (quad_px - load_px)).tolist(), 3)
+        else:
+            pg.draw.line(surface, COLOURS["cable"], load_px.tolist(), quad_px.tolist(), 3)
+        tip = view.ints(P[i] + _THRUST_LENGTH * r[i], P[j] + _THRUST_LENGTH * r[j])
+        pg.draw.line(surface, COLOURS["thrust"], quad_px.tolist(), tip.tolist(), 3)
+        # The quad: a bar across the thrust direction within the view plane (in the top view across
+        # the horizontal part of r, along x when r is vertical).
+        across = np.array([r[j], -r[i]]) if name == "side" else np.array([-r[j], r[i]])
+        norm = float(np.linalg.norm(across))
+        across = across / norm if norm > 1e-6 else np.array([1.0, 0.0])
+        half = max(_ARM * view.scale, 10.0) / view.scale
+        signs = np.array([-1.0, 1.0])
+        ends = view.ints(P[i] + half * across[0] * signs, P[j] + half * across[1] * signs)
+        pg.draw.line(surface, COLOURS["quad"], ends[0].tolist(), ends[1].tolist(), 5)
+        return load_px
 
     def _draw_background(self, limits: np.ndarray) -> None:
         """The legend, the panels' views, grid and ticks for the axis `limits`: drawn when the
@@ -366,3 +386,17 @@ def measure_render_fps(n_frames: int = 300, env_id: str = "slungload_gym/SlungLo
     return {"frames_per_s": float(n_frames / times.sum()), "ms_per_frame_mean": float(1e3 * times.mean()),
             "ms_per_frame_median": float(1e3 * np.median(times)), "n_frames": int(n_frames),
             "frame_shape": list(shape), "library": f"pygame {pygame.version.ver}"}
+
+
+class TeamRenderer(SlungLoadRenderer):
+    """The team lift's frames: every quadrotor with its cable, thrust direction and bar, one load.
+
+    ``draw_team(load_position, quad_positions (n, 3), thrust_directions (n, 3) | None, target,
+    trail (N, 3), time)`` returns the frame as (480, 640, 3) uint8 (cables are taut)."""
+
+    def draw_team(self, load_position: Any, quad_positions: Any, thrust_directions: Any, target: Any, trail: Any,
+                  time: float) -> np.ndarray:
+        quads = np.asarray(quad_positions, dtype=float).reshape(-1, 3)
+        directions = None if thrust_directions is None else np.asarray(thrust_directions, dtype=float).reshape(-1, 3)
+        return self._frame(np.asarray(load_position, dtype=float).reshape(3), quads, directions,
+                           (False,) * len(quads), target, trail, time)

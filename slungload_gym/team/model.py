@@ -184,12 +184,17 @@ def cable_accelerations(x: Sequence[Any], thrusts: Sequence[tuple], c: TeamConst
     return acc, T
 
 
+def _is_one(eta: Any) -> bool:
+    """Whether η is the Python 1.0 of no battery drain (rows and tensors are never tested)."""
+    return isinstance(eta, float) and eta == 1.0
+
+
 def delivered_thrusts(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, eta: Any = 1.0) -> list:
     """The thrusts the quadrotors deliver under the held commands u_i: η·u_i, along r_i as
     (η u_iᵀr_i)r_i of (21) with the attitude loop (the wind is not included)."""
     n = c.num_quads
     if c.attitude_gains is None:
-        return list(u) if eta == 1.0 else [(eta * ui[0], eta * ui[1], eta * ui[2]) for ui in u]
+        return list(u) if _is_one(eta) else [(eta * ui[0], eta * ui[1], eta * ui[2]) for ui in u]
     o = 6 + 6 * n
     out = []
     for i, ui in enumerate(u):
@@ -341,7 +346,7 @@ def advance(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, dt: float, s
         raise ValueError(f"state must have {state_size(n, c.attitude_gains is not None)} components, got {len(x)}")
     h = dt / substeps
     if c.attitude_gains is not None:
-        u_eta = u if eta == 1.0 else [(eta * ui[0], eta * ui[1], eta * ui[2]) for ui in u]
+        u_eta = u if _is_one(eta) else [(eta * ui[0], eta * ui[1], eta * ui[2]) for ui in u]
         for _ in range(substeps):
             x = rk4_step(x, h, field, (u_eta, c))
         return project(x, c) if project_back else tuple(x)

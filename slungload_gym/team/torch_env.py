@@ -1,0 +1,251 @@
+"""The torch team engine :class:`TorchTeamVectorEnv`: N team sub-environments as (N,) torch
+tensors, stepped by the same pure step (:mod:`slungload_gym.team.step`) as the numpy engine,
+eager or under ``torch.compile``, and optionally differentiable (imports torch)."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .. import _validate
+from .._ops import torch_ops
+from ..bodies import Physics
+from ..core import SubEnvAttributes, parse_autoreset_mode
+from ..functional import EpisodeState, manifold_tolerance
+from . import model, step as team_step
+from .config import TeamConfig
+
+__all__ = ["TorchTeamVectorEnv"]
+
+
+class TorchTeamVectorEnv(SubEnvAttributes, VectorEnv):
+    """N team sub-environments on torch; the numpy :class:`~slungload_gym.team.vector_env.TeamVectorEnv`'s
+    API (NEXT_STEP or DISABLED autoreset), with every value a tensor on ``device``.
+
+    Args: ``num_envs``, ``max_episode_steps``, ``autoreset_mode`` and the team env's keywords,
+    plus ``device``, ``dtype`` (torch.float64 default, or float32), ``compile`` (the step under
+    ``torch.compile``, fixed shapes: ended rows are reset on the host, outside the graph) and
+    ``differentiable`` (keep the autograd graph: gradients flow to the actions and to a state
+    given with :meth:`set_state`, through RK4, the tensions' solve and the projection; they
+    stop at autoresets). Episodes are drawn on the host by the numpy engine's code and
+    generator, so from the same seed and actions both engines give the same rollouts.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, device: Any = "cpu",
+                 dtype: Any = torch.float64, compile: bool = False, differentiable: bool = False,
+                 **env_kwargs: Any) -> None:
+        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1, maximum=_validate.MAX_NUM_ENVS)
+        self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            raise ValueError("autoreset_mode SAME_STEP is not supported by the torch team engine (use "
+                             "NEXT_STEP or DISABLED, or the numpy engine)")
+        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
+        try:
+            self.device = torch.device(device)
+        except (RuntimeError, TypeError):
+            raise ValueError(f"device must be a torch device such as 'cpu' or 'cuda', got {device!r}") from None
+        if dtype not in (torch.float64, torch.float32):
+            raise ValueError(f"dtype must be torch.float64 or torch.float32, got {dtype!r}")
+        self.dtype = dtype
+        for name, flag in (("compile", compile), ("differentiable", differentiable)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{name} must be a bool, got {flag!r}")
+        self.differentiable = bool(differentiable)
+        self._cfg = cfg = TeamConfig.from_options(env_kwargs)
+        self.max_episode_steps = _validate.integer(cfg.task.max_episode_steps if max_episode_steps is None
+                                                   else max_episode_steps, "max_episode_steps", minimum=1)
+        low, high = cfg.observation_bounds()
+        self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(cfg.num_quads, 3), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.render_mode = None
+        self.ops = torch_ops(self.device, self.dtype)
+        self._obs_low = torch.as_tensor(low.astype(np.float64), dtype=self.dtype, device=self.device)
+        self._obs_high = torch.as_tensor(high.astype(np.float64), dtype=self.dtype, device=self.device)
+        self._obs_dtype = torch.float32 if cfg.observation_dtype == np.float32 else torch.float64
+        self._x: tuple | None = None
+        self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        self.compiled = bool(compile)
+        self._kernel = torch.compile(self._step_kernel, dynamic=False) if compile else self._step_kernel
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def config(self) -> TeamConfig:
+        return self._cfg
+
+    @property
+    def state(self) -> torch.Tensor:
+        """The flat physical states (N, dim)."""
+        self._require_reset()
+        return torch.stack(self._x, dim=1)
+
+    @property
+    def load_mass(self) -> torch.Tensor:
+        self._require_reset()
+        return self._mass
+
+    def force_from_action(self, action: Any) -> np.ndarray:
+        return self._cfg.force_from_action(action)
+
+    def action_from_force(self, force: Any) -> np.ndarray:
+        return self._cfg.action_from_force(force)
+
+    def _require_reset(self) -> None:
+        if self._x is None:
+            raise RuntimeError("call reset() before using the environment's state")
+
+    def _tensor(self, value: Any) -> torch.Tensor:
+        return torch.as_tensor(np.ascontiguousarray(value), dtype=self.dtype, device=self.device)
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
+              ) -> tuple[torch.Tensor, dict[str, Any]]:
+        if isinstance(seed, (list, tuple)):
+            raise ValueError("TorchTeamVectorEnv.reset seeds one generator for the batch: pass an int seed")
+        super().reset(seed=_validate.seed(seed))
+        N = self.num_envs
+        options = _validate.mapping(options, "reset options")
+        mask = options.pop("reset_mask", None)
+        mask = np.ones(N, dtype=bool) if mask is None else np.asarray(
+            mask.detach().cpu().numpy() if hasattr(mask, "detach") else mask)
+        if mask.shape != (N,) or mask.dtype != np.bool_:
+            raise ValueError(f"reset_mask must be a bool array of shape ({N},), got {mask.dtype} {mask.shape}")
+        if self._x is None and not mask.all():
+            raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
+        overrides = self._cfg.parse_options(options, N, manifold_tolerance(self.dtype))
+        self._reset_rows(mask, {key: value[mask] for key, value in overrides.items()})
+        self._needs_reset = self._needs_reset & ~torch.as_tensor(mask, device=self.device)
+        with self._grad_context():
+            result = team_step.observe(self._cfg, self._episode_state(), self._params(), self.ops)
+            obs = self._assemble(result.observation)
+            info = self._info(result, self._params())
+        self._obs = obs
+        return obs, info
+
+    def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray]) -> None:
+        """Draw new episodes for the rows `mask` on the host (the numpy engine's draws)."""
+        cfg, N = self._cfg, self.num_envs
+        rows = int(mask.sum())
+        if rows == 0:
+            return
+        episode = cfg.sample_episodes(self.np_random, rows, overrides)
+        if self._x is None:
+            self._x = tuple(torch.zeros(N, dtype=self.dtype, device=self.device) for _ in range(cfg.state_dim))
+            self._step_count = torch.zeros(N, dtype=self.dtype, device=self.device)
+            self._mass = torch.zeros(N, dtype=self.dtype, device=self.device)
+            self._gains = None if not cfg.lagged else torch.ones(N, cfg.num_quads, dtype=self.dtype,
+                                                                  device=self.device)
+            self._task_params = torch.zeros(N, cfg.task.num_params, dtype=self.dtype, device=self.device)
+        keep = torch.as_tensor(mask, device=self.device)
+        states = torch.zeros(N, cfg.state_dim, dtype=self.dtype, device=self.device)
+        states[keep] = self._tensor(episode["state"])
+        self._x = tuple(torch.where(keep, states[:, k], row) for k, row in enumerate(self._x))
+        self._step_count = torch.where(keep, 0.0, self._step_count)
+        mass = self._mass.clone()
+        mass[keep] = self._tensor(episode["load_mass"])
+        self._mass = mass
+        if self._gains is not None:
+            gains = self._gains.clone()
+            gains[keep] = self._tensor(episode["attitude_gain"])
+            self._gains = gains
+        task = self._task_params.clone()
+        task[keep] = self._tensor(episode["task_params"]).reshape(rows, -1)
+        self._task_params = task
+
+    def set_state(self, state: Any) -> torch.Tensor:
+        """Replace the physical states ((N, dim), validated on the host); a tensor keeps its
+        autograd graph (with ``differentiable=True``). Returns the observations."""
+        self._require_reset()
+        self._cfg.validate_state(state, self.num_envs, None, manifold_tolerance(self.dtype))
+        given = state if isinstance(state, torch.Tensor) else self._tensor(state)
+        given = torch.broadcast_to(given.to(self.device, self.dtype), (self.num_envs, self._cfg.state_dim))
+        self._x = tuple(given[:, k] for k in range(given.shape[1]))
+        with self._grad_context():
+            self._obs = self._assemble(team_step.observe(self._cfg, self._episode_state(), self._params(),
+                                                         self.ops).observation)
+        return self._obs
+
+    def _grad_context(self):
+        return torch.enable_grad() if self.differentiable else torch.no_grad()
+
+    def _episode_state(self) -> EpisodeState:
+        return EpisodeState(self._x, self._step_count, 0, None)
+
+    def _params(self) -> team_step.TeamParams:
+        return _team_params(self._cfg, self._mass, self._gains, self._task_params)
+
+    def _assemble(self, components: tuple) -> torch.Tensor:
+        obs = torch.stack(torch.broadcast_tensors(*components), dim=1)
+        return torch.clamp(obs, self._obs_low, self._obs_high).to(self._obs_dtype)
+
+    def _info(self, result: team_step.TeamResult, params: team_step.TeamParams) -> dict[str, torch.Tensor]:
+        N = self.num_envs
+        zero = torch.zeros(N, dtype=self.dtype, device=self.device)
+
+        def scalar(value: Any) -> torch.Tensor:
+            return zero + value
+
+        def vector(value: tuple) -> torch.Tensor:
+            if isinstance(value[0], tuple):
+                return torch.stack([vector(v) for v in value], dim=1)
+            return torch.stack([scalar(v) for v in value], dim=-1)
+
+        return team_step.info_values(self._cfg, params, result, self.ops, scalar, vector,
+                                     lambda value: torch.zeros(N, dtype=torch.int64, device=self.device) + value)
+
+    # ------------------------------------------------------------------------------------------
+    def _step_kernel(self, x: tuple, step_count: torch.Tensor, mass: torch.Tensor, gains: Any,
+                     task_params: torch.Tensor, actions: torch.Tensor, fresh: torch.Tensor) -> tuple:
+        """The pure step of every row (compiled with ``compile=True``): new state, observation,
+        reward, termination code and info."""
+        cfg = self._cfg
+        params = _team_params(cfg, mass, gains, task_params)
+        a = tuple(tuple(actions[:, i, k] for k in range(3)) for i in range(cfg.num_quads))
+        state, result = team_step.step(cfg, EpisodeState(x, step_count, 0, None), params, a, self.ops, fresh)
+        x_new = tuple(torch.broadcast_to(c, fresh.shape) for c in state.x)
+        return (x_new, state.step, self._assemble(result.observation), result.reward + 0.0 * mass,
+                result.termination, result.finite, self._info(result, params))
+
+    def step(self, actions: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+        self._require_reset()
+        N, n = self.num_envs, self._cfg.num_quads
+        a = actions if isinstance(actions, torch.Tensor) else torch.as_tensor(np.asarray(actions, dtype=np.float64))
+        a = a.to(self.device, self.dtype)
+        if a.shape != (N, n, 3):
+            raise ValueError(f"actions must have shape ({N}, {n}, 3), got shape {tuple(a.shape)}")
+        if not bool(torch.isfinite(a).all()):
+            raise ValueError("actions must be finite (NaN or inf)")
+        pending = self._needs_reset
+        if self.autoreset_mode == AutoresetMode.DISABLED and bool(pending.any()):
+            raise RuntimeError("sub-env(s) ended and autoreset is DISABLED: call reset(options={'reset_mask': mask})")
+        if bool(pending.any()):
+            self._reset_rows(pending.cpu().numpy(), {})
+        with self._grad_context():
+            x, step_count, obs, reward, code, finite, info = self._kernel(
+                self._x, self._step_count, self._mass, self._gains, self._task_params, a, pending)
+        obs = torch.where(finite[:, None], obs, self._obs)
+        self._x, self._step_count, self._obs = x, step_count, obs
+        terminated = (code != 0) & ~pending
+        truncated = (step_count >= self.max_episode_steps) & ~pending
+        reward = torch.where(pending, 0.0, reward)
+        self._needs_reset = terminated | truncated
+        for key in list(info):
+            info[f"_{key}"] = torch.ones(N, dtype=torch.bool, device=self.device)
+        return obs, reward, terminated, truncated, info
+
+
+def _team_params(cfg: TeamConfig, mass: torch.Tensor, gains: Any, task_params: torch.Tensor) -> team_step.TeamParams:
+    gain_rows = None if gains is None else tuple(gains[:, i] for i in range(cfg.num_quads))
+    rows = tuple(task_params[:, k] for k in range(cfg.task.num_params))
+    physics = Physics(mass, cfg.quad_masses, cfg.cable_lengths, cfg.gravity, gain_rows, cfg.load_force,
+                      cfg.quad_forces)
+    return team_step.TeamParams(mass, gain_rows, rows, model.constants(physics))
