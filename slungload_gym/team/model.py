@@ -37,6 +37,7 @@ from typing import Any, NamedTuple, Sequence
 
 from .._kernel import com_advance, rk4_step, sqrt
 from ..bodies import Physics, state_size
+from .linalg import solve_spd
 
 __all__ = ["TeamConstants", "constants", "solve_spd", "tensions", "cable_accelerations", "field", "advance",
            "project", "to_relative", "from_relative", "delivered_thrusts", "formation_directions",
@@ -79,36 +80,6 @@ def constants(physics: Physics) -> TeamConstants:
                          tuple(L * L * (1.0 / M + inv_m) for M, L in zip(masses, lengths)),
                          physics.gravity, gains, physics.load_force,
                          None if physics.quad_forces is None else tuple(physics.quad_forces))
-
-
-def solve_spd(A: Sequence[Sequence[Any]], b: Sequence[Any]) -> tuple:
-    """x with A x = b for a symmetric positive definite A (only A[i][j], j ≤ i, is read), by
-    an LDLᵀ factorisation in plain arithmetic (components: floats, (N,) arrays or tensors)."""
-    n = len(b)
-    if n == 1:
-        return (b[0] / A[0][0],)
-    lower = [[None] * n for _ in range(n)]
-    diag: list = [None] * n
-    for j in range(n):
-        s = A[j][j]
-        for k in range(j):
-            s = s - lower[j][k] * lower[j][k] * diag[k]
-        diag[j] = s
-        inv = 1.0 / s
-        for i in range(j + 1, n):
-            s = A[i][j]
-            for k in range(j):
-                s = s - lower[i][k] * lower[j][k] * diag[k]
-            lower[i][j] = s * inv
-    y = list(b)
-    for i in range(n):
-        for k in range(i):
-            y[i] = y[i] - lower[i][k] * y[k]
-    x = [y[i] / diag[i] for i in range(n)]
-    for i in reversed(range(n)):
-        for k in range(i + 1, n):
-            x[i] = x[i] - lower[k][i] * x[k]
-    return tuple(x)
 
 
 def _coupling_matrix(directions: Sequence[tuple], c: TeamConstants) -> list:
