@@ -26,6 +26,7 @@ ENV_DIR = DOCS / "environments" / "generated"
 API_DIR = DOCS / "api" / "generated"
 PACKAGES = ("slungload_gym", "slungload_baselines", "slungload_train")
 ENV_PREFIX = "slungload_gym/"
+SINGLE_ENTRY_POINT = "slungload_gym.env:SlungLoadEnv"
 # The hybrid slack–taut cable is a mode of every id, not an id: its page shows SlungLoad-v1 with it.
 HYBRID = ("SlungLoad-v1-hybrid", "slungload_gym/SlungLoad-v1", {"cable_model": "hybrid"})
 
@@ -33,12 +34,14 @@ HYBRID = ("SlungLoad-v1-hybrid", "slungload_gym/SlungLoad-v1", {"cable_model": "
 # ------------------------------------------------------------------------------------------------
 # Environments
 def env_ids() -> list[str]:
-    """Every registered id of this package (``gymnasium.registry``), in registration order."""
+    """Every registered id of this package's single env (``gymnasium.registry``), in registration order."""
     import gymnasium as gym
 
     import slungload_gym  # noqa: F401  (registers the ids)
 
-    return [env_id for env_id in gym.registry if env_id.startswith(ENV_PREFIX)]
+    # The team lift (slungload_gym.team) has its own, handwritten page: environments/team.md.
+    return [env_id for env_id in gym.registry if env_id.startswith(ENV_PREFIX)
+            and gym.spec(env_id).entry_point == SINGLE_ENTRY_POINT]
 
 
 def page_name(env_id: str) -> str:
