@@ -56,7 +56,7 @@ def test_eager_torch_equals_numpy(name):
 
 def test_compiled_torch_equals_numpy():
     torch.set_num_threads(1)
-    numpy_env, torch_env = pair(UNEQUAL, 4, compile=True)
+    numpy_env, torch_env = pair(dict(UNEQUAL, substeps=1), 4, compile=True)  # one substep: a third of the graph to compile
     assert torch_env.compiled
     assert_same_rollout(numpy_env, torch_env, steps=30)
 

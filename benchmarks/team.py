@@ -1,0 +1,68 @@
+"""Team-lift engine speed (issue 22), in one run: the numpy team vector env at n = 3 against the
+single-quadrotor numpy vector env, and the compiled torch team engine against the numpy team
+engine, at N = 4096 (float64, 0.02 s, 3 substeps, zero actions, NEXT_STEP autoreset).
+
+Blocks of 10 steps are interleaved, the best block counts. Writes benchmarks/team.json.
+
+    python benchmarks/team.py [--num-envs 4096] [--threads 1] [--blocks 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import slungload_gym  # noqa: F401  (registers the ids)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-envs", type=int, default=4096)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--blocks", type=int, default=7)
+    parser.add_argument("--out", default=str(Path(__file__).with_name("team.json")))
+    args = parser.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    N = args.num_envs
+    make = dict(num_envs=N, vectorization_mode="vector_entry_point")
+    engines = {
+        "single_numpy": (gym.make_vec("slungload_gym/SlungLoad-v1", **make), np.zeros((N, 3), np.float32)),
+        "team_numpy": (gym.make_vec("slungload_gym/SlungLoadTeam-v0", **make), np.zeros((N, 3, 3), np.float32)),
+    }
+    start = time.perf_counter()
+    compiled = gym.make_vec("slungload_gym/SlungLoadTeam-v0", backend="torch", compile=True, **make)
+    engines["team_torch_compiled"] = (compiled, torch.zeros(N, 3, 3, dtype=torch.float64))
+    for env, action in engines.values():
+        env.reset(seed=0)
+        env.step(action)
+    compile_seconds = time.perf_counter() - start
+    best = {name: float("inf") for name in engines}
+    for _ in range(args.blocks):
+        for name, (env, action) in engines.items():
+            t = time.perf_counter()
+            for _ in range(10):
+                env.step(action)
+            best[name] = min(best[name], (time.perf_counter() - t) / 10)
+    rates = {name: N / seconds for name, seconds in best.items()}
+    result = {
+        "num_envs": N, "num_quads": 3, "threads": args.threads, "torch": torch.__version__, "numpy": np.__version__,
+        "python": platform.python_version(), "machine": platform.processor() or platform.machine(),
+        "env_steps_per_s": {k: round(v) for k, v in rates.items()},
+        "team_over_single_numpy": rates["team_numpy"] / rates["single_numpy"],
+        "compiled_over_numpy_team": rates["team_torch_compiled"] / rates["team_numpy"],
+        "first_steps_with_compile_s": compile_seconds,
+    }
+    Path(args.out).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
