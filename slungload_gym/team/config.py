@@ -5,9 +5,8 @@ vector env of one sub-env draws, and with ``num_quads=1`` what ``SlungLoad-v1`` 
 
 from __future__ import annotations
 
-import inspect
 import math
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -18,7 +17,7 @@ from .._validate import CABLE_LENGTH_RANGE, CONTROL_PERIOD_RANGE, MASS_RANGE, MA
     MAX_RATE, MAX_SPEED, MAX_SUBSTEPS, real_array
 from .._validate import number as _number
 from ..bodies import Physics, state_size
-from ..core import ForceBox, InitialRanges, RewardWeights, TerminationLimits
+from ..core import EnvConfig, ForceBox, InitialRanges, RewardWeights, TerminationLimits
 from ..disturbances import Disturbances
 from ..dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
 from ..functional import MANIFOLD_TOLERANCE
@@ -161,25 +160,10 @@ class TeamConfig:
         self.inside_position_sq = self.observation_position_bound ** 2
         self.inside_velocity_sq = self.observation_velocity_bound ** 2
 
-    @classmethod
-    def from_options(cls, options: Mapping[str, Any]) -> "TeamConfig":
-        names = cls.option_names()
-        unknown = sorted(set(options) - set(names))
-        if unknown:
-            raise _validate.UnknownOptionError(
-                f"unexpected keyword argument {unknown[0]!r}: unknown option(s) {unknown}; the options are "
-                f"{list(names)} (see help(slungload_gym.team.SlungLoadTeamEnv))")
-        return cls(**options)
-
-    @classmethod
-    def option_names(cls) -> tuple[str, ...]:
-        return tuple(name for name in inspect.signature(cls.__init__).parameters if name != "self")
-
-    @classmethod
-    def signature(cls, first: Sequence[inspect.Parameter] = (), last: Sequence[inspect.Parameter] = ()
-                  ) -> inspect.Signature:
-        options = [p for name, p in inspect.signature(cls.__init__).parameters.items() if name != "self"]
-        return inspect.Signature([*first, *options, *last], return_annotation=None)
+    # The options come from the signature, each declared once (EnvConfig's own helpers).
+    from_options = classmethod(EnvConfig.from_options.__func__)
+    option_names = classmethod(EnvConfig.option_names.__func__)
+    signature = classmethod(EnvConfig.signature.__func__)
 
     # -- derived --------------------------------------------------------------------------------
     @property

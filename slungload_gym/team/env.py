@@ -14,6 +14,7 @@ from gymnasium import spaces
 
 from .. import _validate
 from .._ops import FLOAT_OPS
+from ..core import ConfigAccessors
 from ..functional import EpisodeState
 from . import model, step as team_step
 from .config import TeamConfig
@@ -29,7 +30,7 @@ def make_params(cfg: TeamConfig, load_mass: Any, gains: Any, task_params: tuple)
     return team_step.TeamParams(load_mass, gains, task_params, model.constants(cfg.physics(load_mass, gains)))
 
 
-class SlungLoadTeamEnv(gym.Env):
+class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
     r"""n quadrotors carry one point load on taut cables (issue 22), the single env's task.
 
     ## Description
@@ -103,13 +104,7 @@ class SlungLoadTeamEnv(gym.Env):
         low, high = cfg.observation_bounds()
         self.observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(cfg.num_quads, 3), dtype=np.float32)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                             f"got {render_mode!r}")
-        self.render_mode = render_mode
-        fps = 1.0 / cfg.dt if render_fps is None else _validate.number(render_fps, "render_fps", positive=True,
-                                                                      maximum=_validate.MAX_FPS)
-        self.metadata = dict(self.metadata, render_fps=fps)
+        self._set_render_mode(render_mode, render_fps)
         self._clip_always = cfg.observation_dtype == np.float64
         self._state: EpisodeState | None = None
         self._params: team_step.TeamParams | None = None
@@ -118,10 +113,6 @@ class SlungLoadTeamEnv(gym.Env):
         self._drawn_forces: tuple | None = None
 
     # ------------------------------------------------------------------------------------------
-    @property
-    def config(self) -> TeamConfig:
-        return self._cfg
-
     @property
     def num_quads(self) -> int:
         return self._cfg.num_quads
@@ -145,28 +136,10 @@ class SlungLoadTeamEnv(gym.Env):
         self._require_reset()
         return np.array(self._state.x, dtype=np.float64)
 
-    @property
-    def episode_params(self) -> team_step.TeamParams:
-        self._require_reset()
-        return self._params
-
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         self._require_reset()
         p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
         return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
-
-    def force_from_action(self, action: Any) -> np.ndarray:
-        return self._cfg.force_from_action(action)
-
-    def action_from_force(self, force: Any) -> np.ndarray:
-        return self._cfg.action_from_force(force)
-
-    force_from_action.__doc__ = TeamConfig.force_from_action.__doc__
-    action_from_force.__doc__ = TeamConfig.action_from_force.__doc__
-
-    def _require_reset(self) -> None:
-        if self._state is None:
-            raise RuntimeError("call reset() before using the environment's state")
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None

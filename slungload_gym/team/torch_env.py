@@ -15,7 +15,7 @@ from gymnasium.vector.utils import batch_space
 from .. import _validate
 from .._ops import torch_ops
 from ..bodies import Physics
-from ..core import SubEnvAttributes, parse_autoreset_mode
+from ..core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
 from ..functional import EpisodeState, manifold_tolerance
 from . import model, step as team_step
 from .config import TeamConfig
@@ -23,7 +23,7 @@ from .config import TeamConfig
 __all__ = ["TorchTeamVectorEnv"]
 
 
-class TorchTeamVectorEnv(SubEnvAttributes, VectorEnv):
+class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N team sub-environments on torch; the numpy :class:`~slungload_gym.team.vector_env.TeamVectorEnv`'s
     API (NEXT_STEP or DISABLED autoreset), with every value a tensor on ``device``.
 
@@ -79,10 +79,6 @@ class TorchTeamVectorEnv(SubEnvAttributes, VectorEnv):
 
     # ------------------------------------------------------------------------------------------
     @property
-    def config(self) -> TeamConfig:
-        return self._cfg
-
-    @property
     def state(self) -> torch.Tensor:
         """The flat physical states (N, dim)."""
         self._require_reset()
@@ -92,16 +88,6 @@ class TorchTeamVectorEnv(SubEnvAttributes, VectorEnv):
     def load_mass(self) -> torch.Tensor:
         self._require_reset()
         return self._mass
-
-    def force_from_action(self, action: Any) -> np.ndarray:
-        return self._cfg.force_from_action(action)
-
-    def action_from_force(self, force: Any) -> np.ndarray:
-        return self._cfg.action_from_force(force)
-
-    def _require_reset(self) -> None:
-        if self._x is None:
-            raise RuntimeError("call reset() before using the environment's state")
 
     def _tensor(self, value: Any) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(value), dtype=self.dtype, device=self.device)
@@ -114,13 +100,7 @@ class TorchTeamVectorEnv(SubEnvAttributes, VectorEnv):
         super().reset(seed=_validate.seed(seed))
         N = self.num_envs
         options = _validate.mapping(options, "reset options")
-        mask = options.pop("reset_mask", None)
-        mask = np.ones(N, dtype=bool) if mask is None else np.asarray(
-            mask.detach().cpu().numpy() if hasattr(mask, "detach") else mask)
-        if mask.shape != (N,) or mask.dtype != np.bool_:
-            raise ValueError(f"reset_mask must be a bool array of shape ({N},), got {mask.dtype} {mask.shape}")
-        if self._x is None and not mask.all():
-            raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
+        mask = self._pop_reset_mask(options)
         overrides = self._cfg.parse_options(options, N, manifold_tolerance(self.dtype))
         self._reset_rows(mask, {key: value[mask] for key, value in overrides.items()})
         self._needs_reset = self._needs_reset & ~torch.as_tensor(mask, device=self.device)
@@ -176,6 +156,11 @@ class TorchTeamVectorEnv(SubEnvAttributes, VectorEnv):
 
     def _grad_context(self):
         return torch.enable_grad() if self.differentiable else torch.no_grad()
+
+    @property
+    def _state(self) -> EpisodeState | None:
+        """The episode state (what ConfigAccessors' checks read): None before the first reset."""
+        return None if self._x is None else self._episode_state()
 
     def _episode_state(self) -> EpisodeState:
         return EpisodeState(self._x, self._step_count, 0, None)

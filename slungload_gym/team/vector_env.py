@@ -14,7 +14,7 @@ from gymnasium.vector.utils import batch_space
 from .. import _validate
 from .._kernel import join
 from .._ops import ARRAY_OPS
-from ..core import SubEnvAttributes, parse_autoreset_mode
+from ..core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
 from ..functional import EpisodeState
 from . import step as team_step
 from .config import TeamConfig
@@ -43,7 +43,7 @@ def make_team_vector_env(num_envs: int = 1, *, backend: str = "numpy", **kwargs:
     raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
 
 
-class TeamVectorEnv(SubEnvAttributes, VectorEnv):
+class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N independent :class:`~slungload_gym.team.env.SlungLoadTeamEnv` sub-environments as rows.
 
     Args as :class:`slungload_gym.SlungLoadVectorEnv` (``num_envs``, ``max_episode_steps``
@@ -77,10 +77,6 @@ class TeamVectorEnv(SubEnvAttributes, VectorEnv):
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
 
     @property
-    def config(self) -> TeamConfig:
-        return self._cfg
-
-    @property
     def state(self) -> np.ndarray:
         """The flat physical states (N, dim), a copy."""
         self._require_reset()
@@ -96,16 +92,6 @@ class TeamVectorEnv(SubEnvAttributes, VectorEnv):
         self._require_reset()
         return self._state.step.copy()
 
-    def force_from_action(self, action: Any) -> np.ndarray:
-        return self._cfg.force_from_action(action)
-
-    def action_from_force(self, force: Any) -> np.ndarray:
-        return self._cfg.action_from_force(force)
-
-    def _require_reset(self) -> None:
-        if self._state is None:
-            raise RuntimeError("call reset() before using the environment's state")
-
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -114,7 +100,7 @@ class TeamVectorEnv(SubEnvAttributes, VectorEnv):
         super().reset(seed=_validate.seed(seed))
         cfg, N = self._cfg, self.num_envs
         options = _validate.mapping(options, "reset options")
-        mask = _reset_mask(options.pop("reset_mask", None), N, self._state is None)
+        mask = self._pop_reset_mask(options)
         overrides = cfg.parse_options(options, N)
         if self._state is None:
             self._allocate()
@@ -261,15 +247,3 @@ def _own_row(value: Any, rows: int) -> np.ndarray:
     if isinstance(value, np.ndarray) and value.shape == (rows,) and value.flags.writeable:
         return value
     return np.array(np.broadcast_to(value, (rows,)), dtype=np.float64)
-
-
-def _reset_mask(mask: Any, rows: int, first: bool) -> np.ndarray:
-    """The ``reset_mask`` option as an (N,) bool array (all True when absent)."""
-    if mask is None:
-        return np.ones(rows, dtype=bool)
-    mask = mask.detach().cpu().numpy() if hasattr(mask, "detach") else np.asarray(mask)
-    if mask.shape != (rows,) or mask.dtype != np.bool_:
-        raise ValueError(f"reset_mask must be a bool array of shape ({rows},), got {mask.dtype} {mask.shape}")
-    if first and not mask.all():
-        raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
-    return mask
