@@ -105,9 +105,9 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._reset_rows(mask, {key: value[mask] for key, value in overrides.items()})
         self._needs_reset = self._needs_reset & ~torch.as_tensor(mask, device=self.device)
         with self._grad_context():
-            result = team_step.observe(self._cfg, self._episode_state(), self._params(), self.ops)
+            result = team_step.observe(self._cfg, self._episode_state(), self._current_params(), self.ops)
             obs = self._assemble(result.observation)
-            info = self._info(result, self._params())
+            info = self._info(result, self._current_params())
         self._obs = obs
         return obs, info
 
@@ -150,7 +150,7 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         given = torch.broadcast_to(given.to(self.device, self.dtype), (self.num_envs, self._cfg.state_dim))
         self._x = tuple(given[:, k] for k in range(given.shape[1]))
         with self._grad_context():
-            self._obs = self._assemble(team_step.observe(self._cfg, self._episode_state(), self._params(),
+            self._obs = self._assemble(team_step.observe(self._cfg, self._episode_state(), self._current_params(),
                                                          self.ops).observation)
         return self._obs
 
@@ -165,7 +165,12 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def _episode_state(self) -> EpisodeState:
         return EpisodeState(self._x, self._step_count, 0, None)
 
-    def _params(self) -> team_step.TeamParams:
+    @property
+    def _params(self) -> team_step.TeamParams | None:
+        """The episode parameters (ConfigAccessors' ``episode_params``): None before the first reset."""
+        return None if self._x is None else self._current_params()
+
+    def _current_params(self) -> team_step.TeamParams:
         return _team_params(self._cfg, self._mass, self._gains, self._task_params)
 
     def _assemble(self, components: tuple) -> torch.Tensor:
