@@ -11,7 +11,7 @@ import pytest
 
 import slungload_gym  # noqa: F401  (registers the ids)
 from slungload_gym import PaperController
-from slungload_gym.core import controller_force
+from slungload_gym.control import controller_force
 
 TEAM = "slungload_gym/SlungLoadTeam-v0"
 UNEQUAL = dict(num_quads=3, quad_masses=(1.0, 1.4, 1.8), cable_lengths=(0.7, 0.9, 1.2), load_mass=0.6)
