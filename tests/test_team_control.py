@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -23,8 +24,10 @@ from slungload_gym.analysis import eigenvalues as single_eigenvalues
 from slungload_gym.control import PaperController, PaperGains
 from slungload_gym.dynamics import SlungLoadParams
 from slungload_gym.tasks import SQUARE_WAYPOINTS
+from slungload_gym.bodies import Physics
+from slungload_gym.team import model
 from slungload_gym.team.analysis import (closed_loop_field, closed_loop_jacobian, continuous_eigenvalues,
-                                         hover_equilibrium, tangent_basis)
+                                         hover_equilibrium, sampled_closed_loop, tangent_basis)
 from slungload_gym.team.control import TeamController, formation_tensions, symmetric_formation
 
 G = 9.81
@@ -139,7 +142,7 @@ def test_team_total_force_is_the_paper_vertical_law_at_the_formation():
 def test_formation_tensions_are_the_minimum_norm_static_solution():
     rng = np.random.default_rng(1)
     for k in (2, 3, 4, 6):
-        directions = symmetric_formation(k, tilt=0.4, azimuth=0.3) + 0.05 * rng.normal(size=(k, 3))
+        directions = symmetric_formation(k, tilt=0.4) + 0.05 * rng.normal(size=(k, 3))
         if k == 2:  # keep e3 in the plane of the two cables
             directions[:, 1] = 0.0
         directions /= np.linalg.norm(directions, axis=1, keepdims=True)
@@ -285,3 +288,125 @@ def test_unknown_load_mass_within_the_integral_authority(k):
     xi_star = gains.sigma_i_z * needed / math.sqrt(gains.sigma_i_z ** 2 - needed ** 2) / gains.ki_z
     assert states[-1, -1] == pytest.approx(xi_star, rel=5e-3)  # still converging at 80 s
     np.testing.assert_allclose(tensions[-1], hover_equilibrium(masses, lengths, m).tensions, rtol=5e-3)
+
+
+# --- the package's own model and env -------------------------------------------------------------------
+
+
+def package_constants(k, load_mass=None):
+    masses, lengths, m = TEAMS[k]
+    return model.constants(Physics(m if load_mass is None else load_mass, masses, lengths, G, None, None, None))
+
+
+@pytest.mark.parametrize("k", sorted(TEAMS))
+def test_package_field_and_step_linearize_as_the_independent_model(k):
+    masses, lengths, m = TEAMS[k]
+    controller = controller_for(k)
+    c = package_constants(k)
+    z_eq = np.append(hover_equilibrium(masses, lengths, m).state, 0.0)
+
+    def package_field(x, u):
+        return np.array(model.field(tuple(x), [tuple(row) for row in u], c))
+
+    independent = closed_loop_jacobian(closed_loop_field(lambda x, u: team_field(x, u, masses, lengths, m)[0],
+                                                         controller), z_eq, k)
+    package = closed_loop_jacobian(closed_loop_field(package_field, controller), z_eq, k)
+    np.testing.assert_allclose(package, independent, atol=1e-6)
+    # One control period of the package's step (RK4 + projection), forces held, ξ by Euler, against
+    # the exact zero-order-hold discretization of the independent model's linearization.
+    dt = 0.02
+
+    def step(x, u):
+        return np.array(model.advance(tuple(x), [tuple(row) for row in u], c, dt, 10))
+
+    sampled = closed_loop_jacobian(sampled_closed_loop(step, controller, dt), z_eq, k)
+    np.testing.assert_allclose(sampled, zero_order_hold_jacobian(k, controller, z_eq, dt), atol=1e-6)
+    assert np.abs(np.linalg.eigvals(sampled)).max() < 1.0
+    assert continuous_eigenvalues(sampled, dt).real.max() < -0.2
+
+
+def zero_order_hold_jacobian(k, controller, z_eq, dt, h=1e-6):
+    """Bᵀ Φ B of z_{k+1} = Φ z_k: x' = e^{A dt} x + Γ u, u = K z, ξ' = ξ − dt e3ᵀp (independent model)."""
+    from scipy.linalg import expm
+
+    masses, lengths, m = TEAMS[k]
+    x_eq, size = z_eq[:-1], z_eq.size - 1
+    u_eq = controller.force_from_state(x_eq).ravel()
+
+    def f(x, u):
+        return team_field(x, u.reshape(k, 3), masses, lengths, m)[0]
+
+    def central(func, at):
+        return np.stack([(func(at + h * e) - func(at - h * e)) / (2 * h) for e in np.eye(at.size)], axis=1)
+
+    A = central(lambda x: f(x, u_eq), x_eq)
+    B = central(lambda u: f(x_eq, u), u_eq)
+    K = central(lambda z: controller.force_from_state(z[:-1], integral=z[-1]).ravel(), z_eq)
+    block = np.zeros((size + 3 * k, size + 3 * k))
+    block[:size, :size], block[:size, size:] = A * dt, B * dt
+    held = expm(block)  # [[e^{A dt}, Γ], [0, I]]
+    phi = np.zeros((size + 1, size + 1))
+    phi[:size, :size] = held[:size, :size]
+    phi[:size] += held[:size, size:] @ K
+    phi[size, size], phi[size, 2] = 1.0, -dt
+    basis = tangent_basis(x_eq, k)
+    return basis.T @ phi @ basis
+
+
+def run_env(env, controller, seed, steps):
+    """The controller on the env through its observations (ξ by Euler at the period); the load's
+    error norms, the smallest tension and the termination code."""
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed)
+    xi, errors, tension = 0.0, [], np.inf
+    for _ in range(steps):
+        forces = controller.force_from_observation(obs, xi)
+        xi += base.config.dt * float(controller.integral_rate(np.asarray(obs[0:3], dtype=np.float64)))
+        obs, _, terminated, truncated, info = env.step(base.action_from_force(forces))
+        errors.append(np.linalg.norm(base.state[0:3] - info["reference_position"]))
+        tension = min(tension, float(np.min(info["tension"])))
+        if terminated or truncated:
+            break
+    return np.array(errors), tension, int(info["termination"]), xi
+
+
+def make_team_env(k, steps, **options):
+    masses, lengths, m = TEAMS[k]
+    options = {"load_mass": m, **options}
+    return gym.make("slungload_gym/SlungLoadTeam-v0", num_quads=k, quad_masses=masses, cable_lengths=lengths,
+                    observation_dtype=np.float64, max_episode_steps=steps, **options)
+
+
+def test_one_quadrotor_env_observation_gives_the_paper_force():
+    env = gym.make("slungload_gym/SlungLoadTeam-v0", num_quads=1, observation_dtype=np.float64)
+    obs, _ = env.reset(seed=3)
+    team = TeamController.from_env(env)
+    paper = PaperController(PaperGains(), SlungLoadParams())
+    expected = paper.force(obs[0:3], obs[3:6], obs[6:9], obs[9:12], 0.4)
+    np.testing.assert_allclose(team.force_from_observation(obs, 0.4)[0], expected, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("k", sorted(TEAMS))
+def test_env_hover_from_its_random_starts(k):
+    env = make_team_env(k, 2000, task="hover")
+    controller = TeamController.from_env(env)
+    for seed in range(2):
+        errors, tension, code, _ = run_env(env, controller, seed, 2000)  # 40 s
+        assert code == 0 and errors.size == 2000  # no termination in 40 s
+        assert tension > 0.0
+        assert errors[-1] < 0.01, errors[-1]
+
+
+@pytest.mark.parametrize("k", sorted(TEAMS))
+def test_env_square_and_unknown_mass(k):
+    masses, lengths, m = TEAMS[k]
+    env = make_team_env(k, 6000, task="square", task_kwargs={"segment_duration": 20.0})
+    errors, tension, code, _ = run_env(env, TeamController.from_env(env), 0, 6000)
+    assert code == 0 and tension > 0.0
+    at_waypoint_ends = errors[998::1000]  # each waypoint's last period (t = 19.98 s after its jump)
+    assert at_waypoint_ends.max() < 0.03, at_waypoint_ends
+    env = make_team_env(k, 4000, task="hover")
+    controller = TeamController.from_env(env, load_mass=0.7 * m)
+    errors, tension, code, xi = run_env(env, controller, 1, 4000)  # 80 s
+    assert code == 0 and tension > 0.0
+    assert errors[-1] < 2e-3, errors[-1]

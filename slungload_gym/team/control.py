@@ -73,6 +73,7 @@ import numpy as np
 from .._ops import namespace_of
 from ..control import PaperGains
 from ..dynamics import saturation
+from .model import formation_directions
 
 __all__ = ["symmetric_formation", "formation_tensions", "TeamController"]
 
@@ -80,19 +81,16 @@ __all__ = ["symmetric_formation", "formation_tensions", "TeamController"]
 _SPAN_TOLERANCE = 1e-9
 
 
-def symmetric_formation(num_quads: int, tilt: float = math.radians(30.0), azimuth: float = 0.0) -> np.ndarray:
-    """(n, 3) unit directions of a symmetric cone: quad i at azimuth ``azimuth + 2πi/n``, tilted
-    ``tilt`` [rad] from the vertical; n = 1 gives e3 (the paper's hanging cable) whatever the tilt."""
+def symmetric_formation(num_quads: int, tilt: float = math.radians(30.0)) -> np.ndarray:
+    """(n, 3) unit directions of the team env's symmetric cone
+    (:func:`slungload_gym.team.model.formation_directions`): quadrotor i at azimuth 2πi/n, tilted
+    ``tilt`` [rad] from the vertical; n = 1 hangs vertically (e3), the paper's cable."""
     if isinstance(num_quads, bool) or not isinstance(num_quads, (int, np.integer)) or num_quads < 1:
         raise ValueError(f"num_quads must be an integer >= 1, got {num_quads!r}")
     tilt = float(tilt)
     if not 0.0 <= tilt < math.pi / 2:
         raise ValueError(f"tilt must lie in [0, π/2) rad, got {tilt!r}")
-    if num_quads == 1:
-        return np.array([[0.0, 0.0, 1.0]])
-    angles = float(azimuth) + 2.0 * math.pi * np.arange(num_quads) / num_quads
-    s, c = math.sin(tilt), math.cos(tilt)
-    return np.stack([s * np.cos(angles), s * np.sin(angles), np.full(num_quads, c)], axis=1)
+    return np.array(formation_directions(int(num_quads), tilt), dtype=np.float64)
 
 
 def formation_tensions(directions: Any, load_mass: float = 1.0) -> np.ndarray:
@@ -159,6 +157,15 @@ class TeamController:
             raise ValueError(f"gravity must be finite and > 0, got {gravity!r}")
         self.shares = formation_tensions(self.formation, 1.0)  # τ = N⁺ e3 of the allocation
 
+    @classmethod
+    def from_env(cls, env: Any, gains: PaperGains = PaperGains(), *, load_mass: float | None = None) -> "TeamController":
+        """The controller for a team env (single or vector): its masses, lengths, gravity and
+        formation, and its ``nominal_load_mass`` (what the force boxes assume) unless ``load_mass``
+        is given; never the episode's sampled true load mass."""
+        config = getattr(env, "unwrapped", env).config
+        return cls(gains, config.quad_masses, config.cable_lengths,
+                   config.nominal_load_mass if load_mass is None else load_mass, config.gravity, config.formation)
+
     @property
     def total_mass(self) -> float:
         """Σ M̂_i + m̂ [kg]."""
@@ -219,6 +226,18 @@ class TeamController:
         """ξ̇ = −e_zᵀ(p − p_ref) (E6); shape (...)."""
         xp, (e_p,) = _arrays(load_position_error)
         return -e_p[..., 2]
+
+    def force_from_observation(self, observation: Any, integral: Any = 0.0) -> Any:
+        """The forces (..., n, 3) [N] from the team env's observation (..., 6 + 6n | 6 + 9n):
+        e_p, e_v, then per quadrotor n_i, w_i (and r_i with the attitude loop, unused here)."""
+        k = self.num_quads
+        observation = observation if hasattr(observation, "shape") else np.asarray(observation, dtype=np.float64)
+        size = observation.shape[-1]
+        if size not in (6 + 6 * k, 6 + 9 * k):
+            raise ValueError(f"observation must have {6 + 6 * k} or {6 + 9 * k} entries for {k} quadrotors, got {size}")
+        per_quad = observation[..., 6:].reshape(observation.shape[:-1] + (k, (size - 6) // k))
+        return self.force(observation[..., 0:3], observation[..., 3:6], per_quad[..., 0:3], per_quad[..., 3:6],
+                          integral)
 
     def force_from_state(self, x: Any, target_position: Any = (0.0, 0.0, 0.0),
                          target_velocity: Any = (0.0, 0.0, 0.0), integral: Any = 0.0) -> np.ndarray:
