@@ -26,18 +26,23 @@ from typing import Callable
 __all__ = ["main", "build_parser", "HelpFormatter", "positive_int", "non_negative_int", "positive_float",
            "non_negative_float", "existing_file", "yaml_file", "output_dir", "output_file", "make_output_dir",
            "OutputError", "registered_env_id", "slungload_env_id", "argument_error", "missing_dependency_message",
-           "SUBCOMMANDS", "OPTIONAL_DEPENDENCIES"]
+           "SUBCOMMANDS", "TEAM_SUBCOMMANDS", "OPTIONAL_DEPENDENCIES"]
 
 # name -> (module, one-line help)
 SUBCOMMANDS = {
-    "demo": ("slungload_baselines.demo", "fly the paper's controller on the default task, print metrics, write a plot"),
-    "analyze": ("slungload_baselines.analysis_report", "eigenvalues, Routh tables, critical attitude gain, root-locus figures"),
+    "demo": ("slungload_baselines.demo", "fly the paper's controller on the default task, print metrics, write a plot "
+                                         "(--team N: the reference team controller, n quadrotors)"),
+    "analyze": ("slungload_baselines.analysis_report", "eigenvalues, Routh tables, critical attitude gain, root-locus figures "
+                                                       "(--team N: the team's hover equilibrium and eigenvalues)"),
     "reproduce": ("slungload_baselines.reproduce", "reproduce a Section VII study (fig5, fig6, fig7, circle, unknown-mass, all)"),
     "evaluate": ("slungload_baselines.evaluate", "evaluate a policy (reference, lqr, mpc or an SB3 .zip) on the benchmark suite"),
     "bench": ("slungload_benchmarks.bench", "measure steps/s against Gymnasium peers, write JSON and a markdown table"),
     "train": ("slungload_train.train", "train an SB3 agent (ppo|sac|td3, optionally residual) on a suite scenario"),
     "sweep": ("slungload_train.sweep", "tune hyperparameters with Optuna (TPE, median pruning; SQLite or shared PostgreSQL study)"),
 }
+
+# `slungload demo --team N` and `slungload analyze --team N` (issue 22) run the team's own modules
+TEAM_SUBCOMMANDS = {"demo": "slungload_baselines.team_demo", "analyze": "slungload_baselines.team_analysis"}
 
 # optional import name -> the pyproject extra that installs it
 OPTIONAL_DEPENDENCIES = {
@@ -304,7 +309,8 @@ def _dispatch(argv: list[str]) -> int:
     if name not in SUBCOMMANDS:
         parser.error(f"unknown command {name!r}; choose from {', '.join(SUBCOMMANDS)}")
     try:  # the subcommands import their optional dependencies lazily: at import time or at run time
-        module = importlib.import_module(SUBCOMMANDS[name][0])
+        team = name in TEAM_SUBCOMMANDS and any(a == "--team" or a.startswith("--team=") for a in rest)
+        module = importlib.import_module(TEAM_SUBCOMMANDS[name] if team else SUBCOMMANDS[name][0])
         result = module.main(rest, prog=f"slungload {name}") if _takes_prog(module.main) else module.main(rest)
     except ModuleNotFoundError as error:
         message = missing_dependency_message(name, error)

@@ -410,3 +410,45 @@ def test_env_square_and_unknown_mass(k):
     errors, tension, code, xi = run_env(env, controller, 1, 4000)  # 80 s
     assert code == 0 and tension > 0.0
     assert errors[-1] < 2e-3, errors[-1]
+
+
+# --- the commands ------------------------------------------------------------------------------------
+
+
+def test_analyze_team_command_prints_the_package_eigenvalues(tmp_path, capsys):
+    import json
+
+    from slungload_gym.cli import main
+
+    masses, lengths, m = TEAMS[3]
+    argv = ["analyze", "--team", "3", "--quad-masses", ",".join(map(str, masses)), "--cable-lengths",
+            ",".join(map(str, lengths)), "--load-mass", str(m), "--nominal-load-mass", str(0.8 * m), "--out", str(tmp_path)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    report = json.loads((tmp_path / "team_analysis.json").read_text())
+    assert "max Re" in printed and report["num_quads"] == 3 and len(report["eigenvalues"]) == 19
+    directions = np.array([q["direction"] for q in report["quads"]])
+    tensions = np.array([q["tension"] for q in report["quads"]])
+    np.testing.assert_allclose(tensions @ directions, m * G * E3, atol=1e-12)  # the load in balance
+    # The closed loop under the mass error (ξ* ≠ 0) is Hurwitz, continuous and sampled.
+    assert report["equilibrium_integral"] > 0.0
+    assert max(re for re, _ in report["eigenvalues"]) < -0.2
+    assert max(re for re, _ in report["sampled_eigenvalues"]) < -0.2 and report["spectral_radius"] < 1.0
+    assert main(["analyze", "--team", "2", "--quad-masses", "1,2,3", "--out", str(tmp_path)]) == 2
+    assert "quad_masses" in capsys.readouterr().err
+
+
+def test_demo_team_command_writes_the_plot_and_metrics(tmp_path, capsys):
+    import json
+
+    from slungload_gym.cli import main
+
+    assert main(["demo", "--team", "2", "--task", "hover", "--seed", "1", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    metrics = json.loads((tmp_path / "team_metrics.json").read_text())
+    assert "final_position_error_m" in printed and metrics["ended_by"] == "time_limit"
+    assert metrics["simulated_s"] == pytest.approx(10.0)
+    assert metrics["final_position_error_m"] < 0.05 < metrics["initial_position_error_m"]
+    assert metrics["min_tension_N"] > 0.0
+    png = (tmp_path / "team_demo.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000

@@ -25,10 +25,13 @@ from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
 
+from ..bodies import Physics
+from . import model
 from .control import TeamController, formation_tensions, symmetric_formation
 
 __all__ = ["HoverEquilibrium", "hover_equilibrium", "constraint_jacobian", "tangent_basis",
-           "closed_loop_field", "sampled_closed_loop", "closed_loop_jacobian", "continuous_eigenvalues"]
+           "closed_loop_field", "sampled_closed_loop", "closed_loop_jacobian", "continuous_eigenvalues",
+           "package_closed_loop"]
 
 # Central-difference step along the unit tangent directions [m, m/s, m·s]: truncation ≈ h²·|F'''|
 # ≈ 1e-10·10², round-off ≈ ε·|F|/h ≈ 2e-16·20/1e-5 ≈ 4e-10; far below what an eigenvalue test needs.
@@ -139,3 +142,39 @@ def continuous_eigenvalues(jacobian: np.ndarray, dt: float | None = None) -> np.
     mu = np.linalg.eigvals(jacobian)
     s = mu if dt is None else np.log(mu.astype(complex)) / dt
     return s[np.lexsort((s.imag, s.real))]
+
+
+def package_closed_loop(controller: TeamController, load_mass: float | None = None, dt: float | None = None,
+                        substeps: int = 10) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]:
+    """(closed-loop map, its equilibrium z*) of the package's own team model
+    (:mod:`slungload_gym.team.model`) under ``controller``, for the true ``load_mass`` (default the
+    controller's m̂): its vector field ``model.field`` (dt None), or one control period of
+    ``model.advance`` (RK4 with ``substeps``, then the projection), forces held over the period.
+
+    With m ≠ m̂ the equilibrium's integral is ξ* with σ(k_i,z ξ*) = ĝ(m − m̂)/(Σ M̂_i + m̂) (E8 for
+    the team); a ValueError says when that is beyond the integral's authority."""
+    true_mass = controller.load_mass if load_mass is None else float(load_mass)
+    physics = Physics(true_mass, tuple(controller.quad_masses), tuple(controller.cable_lengths), controller.gravity,
+                      None, None, None)
+    constants = model.constants(physics)
+    equilibrium = hover_equilibrium(controller.quad_masses, controller.cable_lengths, true_mass, controller.gravity,
+                                    controller.formation)
+    z_star = np.append(equilibrium.state, _equilibrium_integral(controller, true_mass))
+
+    def forces(u: np.ndarray) -> list:
+        return [tuple(row) for row in u]
+
+    if dt is None:
+        return closed_loop_field(lambda x, u: np.array(model.field(tuple(x), forces(u), constants)), controller), z_star
+    return sampled_closed_loop(lambda x, u: np.array(model.advance(tuple(x), forces(u), constants, dt, substeps)),
+                               controller, dt), z_star
+
+
+def _equilibrium_integral(controller: TeamController, true_mass: float) -> float:
+    gains = controller.gains
+    needed = controller.gravity * (true_mass - controller.load_mass) / controller.total_mass
+    if abs(needed) >= gains.sigma_i_z:
+        raise ValueError(f"no equilibrium with the load at the target: the integral must supply {needed:+.4f} m/s², "
+                         f"beyond its authority σ_i,z = {gains.sigma_i_z} m/s² (E8)")
+    bound = gains.sigma_i_z
+    return float(bound * needed / np.sqrt(bound * bound - needed * needed) / gains.ki_z)  # σ⁻¹, as E8

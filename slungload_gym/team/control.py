@@ -159,10 +159,11 @@ class TeamController:
 
     @classmethod
     def from_env(cls, env: Any, gains: PaperGains = PaperGains(), *, load_mass: float | None = None) -> "TeamController":
-        """The controller for a team env (single or vector): its masses, lengths, gravity and
-        formation, and its ``nominal_load_mass`` (what the force boxes assume) unless ``load_mass``
-        is given; never the episode's sampled true load mass."""
-        config = getattr(env, "unwrapped", env).config
+        """The controller for a team env (single or vector, or its :class:`~slungload_gym.team.config.TeamConfig`):
+        its masses, lengths, gravity and formation, and its ``nominal_load_mass`` (what the force
+        boxes assume) unless ``load_mass`` is given; never the episode's sampled true load mass."""
+        base = getattr(env, "unwrapped", env)
+        config = getattr(base, "config", base)
         return cls(gains, config.quad_masses, config.cable_lengths,
                    config.nominal_load_mass if load_mass is None else load_mass, config.gravity, config.formation)
 
