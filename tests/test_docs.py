@@ -301,6 +301,8 @@ COVERED = {
     "python -m slungload_train.ship --reevaluate --tables": "tests/test_suite_evaluate.py (ship --tables on copies)",
     "python -m slungload_train.ship --tables": "tests/test_suite_evaluate.py::test_ship_tables_regenerates_docs_blocks",
     "slungload analyze --out ": "tests/test_analysis.py and tests/test_cli.py",
+    "slungload analyze --team ": "tests/test_team_control.py::test_analyze_team_command_prints_the_package_eigenvalues",
+    "slungload demo --team ": "tests/test_team_control.py::test_demo_team_command_writes_the_plot_and_metrics",
     "slungload evaluate --policy baselines/checkpoints/": "tests/test_train_smoke.py (re-evaluates every shipped checkpoint)",
     "python -m pytest tests/": "CI itself",
     ".venv/bin/pip install -q -c constraints.txt torch==2.13.0": "scripts/test.sh (the same two installs)",

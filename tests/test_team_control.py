@@ -178,6 +178,28 @@ def test_bad_controller_arguments_name_the_parameter():
         symmetric_formation(0)
 
 
+def test_torch_tensors_give_the_numpy_force_and_its_gradient():
+    torch = pytest.importorskip("torch")
+    controller = controller_for(3)
+    rng = np.random.default_rng(5)
+    e_p, e_v = 0.4 * rng.normal(size=(2, 4, 3))
+    n = controller.formation + 0.1 * rng.normal(size=(4, 3, 3))
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    w, xi = 0.3 * rng.normal(size=(4, 3, 3)), rng.normal(size=4)
+    expected = controller.force(e_p, e_v, n, w, xi)
+    tensors = [torch.tensor(a, dtype=torch.float64, requires_grad=True) for a in (e_p, e_v, n, w, xi)]
+    got = controller.force(*tensors)
+    np.testing.assert_allclose(got.detach().numpy(), expected, rtol=1e-14, atol=1e-13)
+    got[:, :, 2].sum().backward()  # d(Σ vertical forces)/d e_p against central differences of the numpy law
+    h, fd = 1e-6, np.zeros((4, 3))
+    for axis in range(3):
+        step = np.zeros(3)
+        step[axis] = h
+        fd[:, axis] = (controller.force(e_p + step, e_v, n, w, xi)[:, :, 2].sum(axis=1)
+                       - controller.force(e_p - step, e_v, n, w, xi)[:, :, 2].sum(axis=1)) / (2 * h)
+    np.testing.assert_allclose(tensors[0].grad.numpy(), fd, rtol=1e-6, atol=1e-8)
+
+
 # --- static equilibrium ----------------------------------------------------------------------------
 
 
@@ -251,9 +273,9 @@ def test_hover_from_random_offsets(k):
         assert tensions.min() > 0.0
         np.testing.assert_allclose(cable_lengths_of(states, k), np.broadcast_to(lengths, (t.size, k)), rtol=1e-7)
         error = np.linalg.norm(states[:, 0:3], axis=1)
-        assert error[-1] < 0.01, error[-1]
-        settled = t[np.nonzero(error > 0.05)[0].max() + 1]
-        assert settled < 30.0
+        assert error[-1] < 1e-4, error[-1]
+        settled = t[np.nonzero(error > 0.05)[0].max() + 1]  # the last time beyond 5 cm
+        assert settled < 12.0, settled
 
 
 @pytest.mark.parametrize("k", sorted(TEAMS))
@@ -267,7 +289,7 @@ def test_square_task(k):
     error = np.linalg.norm(states[:, 0:3] - targets, axis=1)
     ends = np.append(np.nonzero(np.any(np.diff(targets, axis=0) != 0.0, axis=1))[0], t.size - 1)
     assert ends.size == len(segments)
-    assert error[ends].max() < 0.03, error[ends]  # at each waypoint's end (20 s after its jump)
+    assert error[ends].max() < 1e-3, error[ends]  # at each waypoint's end (20 s after its jump)
 
 
 @pytest.mark.parametrize("k", sorted(TEAMS))
@@ -280,7 +302,7 @@ def test_unknown_load_mass_within_the_integral_authority(k):
     t, states, tensions, _ = simulate(controller, masses, lengths, m, offset_start(k, rng), [(80.0, (0.0, 0.0, 0.0))])
     assert tensions.min() > 0.0
     error = np.linalg.norm(states[:, 0:3], axis=1)
-    assert error[-1] < 1e-3, error[-1]
+    assert error[-1] < 1e-4, error[-1]
     # The integral settles at the value that makes up the missing weight (E8's equation for the team),
     # and every body is at its slot: the tensions are the true load's hover tensions m g τ.
     needed = G * (m - nominal) / controller.total_mass
@@ -394,7 +416,8 @@ def test_env_hover_from_its_random_starts(k):
         errors, tension, code, _ = run_env(env, controller, seed, 2000)  # 40 s
         assert code == 0 and errors.size == 2000  # no termination in 40 s
         assert tension > 0.0
-        assert errors[-1] < 0.01, errors[-1]
+        assert errors[-1] < 1e-4, errors[-1]
+        assert 0.02 * (np.nonzero(errors > 0.05)[0].max() + 2) < 12.0  # settled within 5 cm
 
 
 @pytest.mark.parametrize("k", sorted(TEAMS))
@@ -404,12 +427,12 @@ def test_env_square_and_unknown_mass(k):
     errors, tension, code, _ = run_env(env, TeamController.from_env(env), 0, 6000)
     assert code == 0 and tension > 0.0
     at_waypoint_ends = errors[998::1000]  # each waypoint's last period (t = 19.98 s after its jump)
-    assert at_waypoint_ends.max() < 0.03, at_waypoint_ends
+    assert at_waypoint_ends.max() < 1e-3, at_waypoint_ends
     env = make_team_env(k, 4000, task="hover")
     controller = TeamController.from_env(env, load_mass=0.7 * m)
     errors, tension, code, xi = run_env(env, controller, 1, 4000)  # 80 s
     assert code == 0 and tension > 0.0
-    assert errors[-1] < 2e-3, errors[-1]
+    assert errors[-1] < 1e-4, errors[-1]
 
 
 # --- the commands ------------------------------------------------------------------------------------
