@@ -412,7 +412,10 @@ def test_one_quadrotor_env_observation_gives_the_paper_force():
 def test_env_hover_from_its_random_starts(k):
     env = make_team_env(k, 2000, task="hover")
     controller = TeamController.from_env(env)
-    for seed in range(2):
+    # Seeds 0, 1 with the force acting at once; seed 2 through the attitude loop (21), k̄ = 10 1/s
+    # (the observation then carries r_i, which the law reads past).
+    runs = [(env, 0), (env, 1), (make_team_env(k, 2000, task="hover", attitude_gain=10.0), 2)]
+    for env, seed in runs:
         errors, tension, code, _ = run_env(env, controller, seed, 2000)  # 40 s
         assert code == 0 and errors.size == 2000  # no termination in 40 s
         assert tension > 0.0
