@@ -26,7 +26,8 @@ __all__ = ["analyze_team", "main"]
 
 def analyze_team(config: TeamConfig, nominal_load_mass: float | None = None, dt: float | None = 0.02,
                  substeps: int = DEFAULT_SUBSTEPS) -> dict[str, Any]:
-    """Everything ``slungload analyze --team N`` prints, as a JSON-ready dict."""
+    """Everything ``slungload analyze --team N`` prints, as a JSON-ready dict (with the config's
+    ``attitude_gain``, a number, the closed loop includes the attitude loop (21) per quadrotor)."""
     true_mass = config.load_mass_spec if isinstance(config.load_mass_spec, float) else config.nominal_load_mass
     controller = TeamController.from_env(config, load_mass=true_mass if nominal_load_mass is None else nominal_load_mass)
     eq = hover_equilibrium(config.quad_masses, config.cable_lengths, true_mass, config.gravity, config.formation)
@@ -38,11 +39,16 @@ def analyze_team(config: TeamConfig, nominal_load_mass: float | None = None, dt:
                    "direction": eq.directions[i].tolist(), "tension": float(eq.tensions[i]),
                    "force": eq.forces[i].tolist()} for i in range(n)],
     }
-    field, z_star = package_closed_loop(controller, true_mass)
+    gain = config.attitude_gain_spec
+    if gain is not None and not isinstance(gain, float):
+        raise ValueError(f"attitude_gain must be one number for the analysis, got {gain!r}")
+    gains = None if gain is None else (gain,) * n
+    report["attitude_gain"] = gain
+    field, z_star = package_closed_loop(controller, true_mass, attitude_gains=gains)
     report["equilibrium_integral"] = float(z_star[-1])
     report["eigenvalues"] = _complex_list(continuous_eigenvalues(closed_loop_jacobian(field, z_star, n)))
     if dt is not None:
-        period, _ = package_closed_loop(controller, true_mass, dt=dt, substeps=substeps)
+        period, _ = package_closed_loop(controller, true_mass, dt=dt, substeps=substeps, attitude_gains=gains)
         jacobian = closed_loop_jacobian(period, z_star, n)
         report.update(dt=dt, substeps=substeps, spectral_radius=float(np.abs(np.linalg.eigvals(jacobian)).max()),
                       sampled_eigenvalues=_complex_list(continuous_eigenvalues(jacobian, dt)))
@@ -54,8 +60,9 @@ def _complex_list(values: np.ndarray) -> list[list[float]]:
 
 
 def _print_report(report: dict[str, Any]) -> None:
+    loop = "off" if report["attitude_gain"] is None else f"k̄ = {report['attitude_gain']:g} 1/s"
     print(f"slungload analyze --team {report['num_quads']} — m = {report['load_mass']:g} kg "
-          f"(controller m̂ = {report['nominal_load_mass']:g} kg), g = {report['gravity']:g} m/s²")
+          f"(controller m̂ = {report['nominal_load_mass']:g} kg), g = {report['gravity']:g} m/s², attitude loop (21) {loop}")
     print("hover equilibrium (ref [20]): Σ T_i n_i = m g e3, u_i = T_i n_i + M_i g e3")
     for i, quad in enumerate(report["quads"], 1):
         n_i, u_i = np.round(quad["direction"], 4), np.round(quad["force"], 4)

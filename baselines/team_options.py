@@ -33,6 +33,8 @@ def add_team_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the true load mass m [kg] (default: the team env's, the paper's 0.145)")
     parser.add_argument("--nominal-load-mass", type=float, default=None,
                         help="the load mass m̂ the controller assumes [kg] (default: the true one; 0 = unknown)")
+    parser.add_argument("--attitude-gain", type=positive_float, default=None,
+                        help="turn on the attitude loop (21) of every quadrotor with this gain k̄ [1/s] (default: off)")
     parser.add_argument("--formation-angle", type=float, default=None,
                         help="the formation's cable angle from the vertical [deg] (default: the env's 30°, 0 for n = 1)")
 
@@ -46,6 +48,8 @@ def team_options(args: argparse.Namespace) -> dict[str, Any]:
             options[key] = values * args.team if len(values) == 1 else values
     if args.load_mass is not None:
         options["load_mass"] = args.load_mass
+    if args.attitude_gain is not None:
+        options["attitude_gain"] = args.attitude_gain
     if args.formation_angle is not None:
         options["formation_angle"] = math.radians(args.formation_angle)
     return options

@@ -375,6 +375,24 @@ def zero_order_hold_jacobian(k, controller, z_eq, dt, h=1e-6):
     return basis.T @ phi @ basis
 
 
+def test_attitude_loop_jacobian_one_quadrotor_is_section_vi_and_teams_are_hurwitz():
+    from slungload_gym.team.analysis import package_closed_loop
+
+    # n = 1 with (21): the package team model's 13 eigenvalues are slungload_gym.analysis's Section VI ones.
+    field, z_star = package_closed_loop(TeamController(), attitude_gains=(10.0,))
+    team = continuous_eigenvalues(closed_loop_jacobian(field, z_star, 1))
+    single = single_eigenvalues(SlungLoadParams(), PaperGains(), 10.0)
+    distance = np.abs(team[:, None] - single[None, :])
+    assert team.shape == single.shape == (13,)
+    assert distance.min(axis=1).max() < 1e-6 and distance.min(axis=0).max() < 1e-6, (team, single)
+    for k in sorted(TEAMS):
+        controller = controller_for(k)
+        field, z_star = package_closed_loop(controller, attitude_gains=(10.0,) * k)
+        assert np.abs(field(z_star)).max() < 1e-12  # r_i* along u_i*: an equilibrium of (21) too
+        eigenvalues = continuous_eigenvalues(closed_loop_jacobian(field, z_star, k))
+        assert eigenvalues.shape == (7 + 6 * k,) and eigenvalues.real.max() < -0.2, eigenvalues
+
+
 def run_env(env, controller, seed, steps):
     """The controller on the env through its observations (ξ by Euler at the period); the load's
     error norms, the smallest tension and the termination code."""

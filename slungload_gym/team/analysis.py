@@ -70,14 +70,18 @@ def hover_equilibrium(quad_masses: Sequence[float], cable_lengths: Sequence[floa
 
 
 def constraint_jacobian(state: Any, num_quads: int) -> np.ndarray:
-    """∂c/∂x (2n, 6 + 6n) of the cable constraints c_i = |d_i|² − L_i², c_{n+i} = d_iᵀ w_i."""
+    """∂c/∂x (2n, 6 + 6n) of the cable constraints c_i = |d_i|² − L_i², c_{n+i} = d_iᵀ w_i; with
+    the attitude loop's r_i in the state (6 + 9n), also (3n rows, 6 + 9n) c_{2n+i} = |r_i|² − 1."""
     x = np.asarray(state, dtype=np.float64)
     k = num_quads
+    lagged = x.size == 6 + 9 * k
     p, v = x[0:3], x[3:6]
     d = x[6:6 + 3 * k].reshape(k, 3) - p
     w = x[6 + 3 * k:6 + 6 * k].reshape(k, 3) - v
-    jac = np.zeros((2 * k, 6 + 6 * k))
+    jac = np.zeros(((3 if lagged else 2) * k, x.size))
     for i in range(k):
+        if lagged:
+            jac[2 * k + i, 6 + 6 * k + 3 * i:9 + 6 * k + 3 * i] = 2.0 * x[6 + 6 * k + 3 * i:9 + 6 * k + 3 * i]
         quad, quad_vel = slice(6 + 3 * i, 9 + 3 * i), slice(6 + 3 * k + 3 * i, 9 + 3 * k + 3 * i)
         jac[i, quad], jac[i, 0:3] = 2.0 * d[i], -2.0 * d[i]
         jac[k + i, quad], jac[k + i, 0:3] = w[i], -w[i]
@@ -87,7 +91,8 @@ def constraint_jacobian(state: Any, num_quads: int) -> np.ndarray:
 
 def tangent_basis(state: Any, num_quads: int, extra: int = 1) -> np.ndarray:
     """Orthonormal basis (6 + 6n + extra, 4 + 4n + extra) of the manifold's tangent space at
-    ``state``, with ``extra`` free coordinates (the integral ξ) appended."""
+    ``state`` (with the attitude loop: (6 + 9n + extra, 4 + 6n + extra)), with ``extra`` free
+    coordinates (the integral ξ) appended."""
     jac = constraint_jacobian(state, num_quads)
     _, singular, vt = np.linalg.svd(jac)
     rank = int(np.sum(singular > 1e-10 * singular[0]))
@@ -129,9 +134,10 @@ def sampled_closed_loop(step: Callable[[np.ndarray, np.ndarray], np.ndarray], co
 
 def closed_loop_jacobian(closed_loop: Callable[[np.ndarray], np.ndarray], equilibrium: Any, num_quads: int,
                          step: float = _FD_STEP) -> np.ndarray:
-    """Bᵀ ∂F/∂z B at ``equilibrium`` (z = (x, ξ)), (7 + 4n, 7 + 4n), by central differences."""
+    """Bᵀ ∂F/∂z B at ``equilibrium`` (z = (x, ξ)), (7 + 4n, 7 + 4n) (with the attitude loop's r_i
+    in x, 7 + 6n), by central differences."""
     z = np.asarray(equilibrium, dtype=np.float64)
-    basis = tangent_basis(z[:-1], num_quads, extra=z.size - 6 - 6 * num_quads)
+    basis = tangent_basis(z[:-1], num_quads, extra=1)
     columns = [(closed_loop(z + step * b) - closed_loop(z - step * b)) / (2.0 * step) for b in basis.T]
     return basis.T @ np.stack(columns, axis=1)
 
@@ -145,21 +151,27 @@ def continuous_eigenvalues(jacobian: np.ndarray, dt: float | None = None) -> np.
 
 
 def package_closed_loop(controller: TeamController, load_mass: float | None = None, dt: float | None = None,
-                        substeps: int = 10) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]:
+                        substeps: int = 10, attitude_gains: Sequence[float] | None = None
+                        ) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]:
     """(closed-loop map, its equilibrium z*) of the package's own team model
     (:mod:`slungload_gym.team.model`) under ``controller``, for the true ``load_mass`` (default the
     controller's m̂): its vector field ``model.field`` (dt None), or one control period of
     ``model.advance`` (RK4 with ``substeps``, then the projection), forces held over the period.
+    With ``attitude_gains`` (k̄_i of (21)) the state carries the thrust directions r_i, at the
+    equilibrium along u_i*.
 
     With m ≠ m̂ the equilibrium's integral is ξ* with σ(k_i,z ξ*) = ĝ(m − m̂)/(Σ M̂_i + m̂) (E8 for
     the team); a ValueError says when that is beyond the integral's authority."""
     true_mass = controller.load_mass if load_mass is None else float(load_mass)
+    gains = None if attitude_gains is None else tuple(float(k) for k in attitude_gains)
     physics = Physics(true_mass, tuple(controller.quad_masses), tuple(controller.cable_lengths), controller.gravity,
-                      None, None, None)
+                      gains, None, None)
     constants = model.constants(physics)
     equilibrium = hover_equilibrium(controller.quad_masses, controller.cable_lengths, true_mass, controller.gravity,
                                     controller.formation)
-    z_star = np.append(equilibrium.state, _equilibrium_integral(controller, true_mass))
+    thrust_directions = equilibrium.forces / np.linalg.norm(equilibrium.forces, axis=1, keepdims=True)
+    state = equilibrium.state if gains is None else np.concatenate([equilibrium.state, thrust_directions.ravel()])
+    z_star = np.append(state, _equilibrium_integral(controller, true_mass))
 
     def forces(u: np.ndarray) -> list:
         return [tuple(row) for row in u]
