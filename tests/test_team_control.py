@@ -393,6 +393,23 @@ def test_attitude_loop_jacobian_one_quadrotor_is_section_vi_and_teams_are_hurwit
         assert eigenvalues.shape == (7 + 6 * k,) and eigenvalues.real.max() < -0.2, eigenvalues
 
 
+def test_fully_unknown_paper_load_is_within_a_paper_team_s_integral_authority():
+    from slungload_gym.team.analysis import package_closed_loop
+
+    # E8: one quadrotor cannot absorb m̂ = 0 (g m/(M) = 0.99 m/s² > σ_i,z); three paper quadrotors can,
+    # g m/(3M) = 0.33 m/s², and the closed loop at ξ* is an equilibrium of the package's model and Hurwitz.
+    params = SlungLoadParams()
+    single = TeamController(load_mass=0.0)
+    assert single.integral_authority(params.load_mass) > 1.0
+    with pytest.raises(ValueError, match="authority"):
+        package_closed_loop(single, load_mass=params.load_mass)
+    team = TeamController(PaperGains(), (params.quad_mass,) * 3, (params.cable_length,) * 3, 0.0)
+    assert team.integral_authority(params.load_mass) < 1.0
+    field, z_star = package_closed_loop(team, load_mass=params.load_mass)
+    assert np.abs(field(z_star)).max() < 1e-12 and z_star[-1] > 0.0
+    assert continuous_eigenvalues(closed_loop_jacobian(field, z_star, 3)).real.max() < -0.1
+
+
 def run_env(env, controller, seed, steps):
     """The controller on the env through its observations (ξ by Euler at the period); the load's
     error norms, the smallest tension and the termination code."""
