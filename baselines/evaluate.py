@@ -38,7 +38,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from slungload_baselines.metrics import METRIC_NAMES, EpisodeMetrics, EpisodeRecorder, episode_metrics, summarize
-from slungload_baselines.suite import SUITE, Scenario, get_scenario
+from slungload_baselines.suite import SUITE, TEAM_SUITE, Scenario, get_scenario
 from slungload_gym import termination_name
 from slungload_gym.cli import HelpFormatter, argument_error, make_output_dir, output_dir, positive_int
 from slungload_gym.wrappers import AUGMENTED_FEATURES, ResidualPaperControlWrapper
@@ -206,17 +206,20 @@ def _is_apg_zip(path: Path) -> bool:
 
 
 def _episode_seeds(scenario: Scenario, episodes: int | None) -> list[tuple[int, bool]]:
-    """(seed, seeded-reset?) per episode."""
-    if episodes is not None:
-        if episodes < 1:
-            raise ValueError(f"--episodes must be ≥ 1, got {episodes}")
-        return [(scenario.seeds[0] + i, True) for i in range(episodes)]
-    return [(seed, j == 0) for seed in scenario.seeds for j in range(scenario.episodes)]
+    """(seed, seeded-reset?) per episode (:meth:`Scenario.episode_plan`)."""
+    if episodes is not None and episodes < 1:
+        raise ValueError(f"--episodes must be ≥ 1, got {episodes}")
+    return scenario.episode_plan(episodes)
 
 
 def evaluate_scenario(policy: LoadedPolicy, scenario: Scenario, episodes: int | None = None
                       ) -> list[tuple[int, EpisodeMetrics]]:
-    """Run the scenario's fixed episodes; returns [(seed, metrics)]."""
+    """Run the scenario's fixed episodes; returns [(seed, metrics)]. A team scenario runs in
+    :func:`baselines.team_suite.evaluate_team_scenario`."""
+    if scenario.is_team:
+        from slungload_baselines.team_suite import evaluate_team_scenario
+
+        return evaluate_team_scenario(policy, scenario, episodes)
     env, predictor = policy.prepare(scenario.make_env())
     base = env.unwrapped
     results = []
@@ -288,6 +291,10 @@ def evaluate_scenario_batched(policy: LoadedPolicy, scenario: Scenario, episodes
 
     if batch_size < 1:
         raise ValueError(f"batch_size must be ≥ 1, got {batch_size}")
+    if scenario.is_team:  # the team runs one episode at a time (baselines/team_suite.py)
+        from slungload_baselines.team_suite import evaluate_team_scenario
+
+        return evaluate_team_scenario(policy, scenario, episodes, seeds)
     if policy.kind not in ("reference", "sb3", "apg", *MODEL_BASED) or scenario.make_kwargs().get("random_impulse_rate", 0.0):
         if seeds is not None:
             return [r for seed in seeds for r in evaluate_scenario(policy, _single_seed(scenario, seed))]
@@ -452,7 +459,8 @@ TABLE_METRICS = (("success", "succ", 2), ("rmse", "RMSE m", 3), ("final_error", 
 def format_table(entries: Sequence[dict], name_key: str) -> str:
     header = f"| scenario | {name_key} | " + " | ".join(t for _, t, _ in TABLE_METRICS) + " |"
     lines = [header, "|" + "---|" * (2 + len(TABLE_METRICS))]
-    for e in sorted(entries, key=lambda e: (list(SUITE).index(e["scenario"]) if e["scenario"] in SUITE else 99,
+    order = [*SUITE, *TEAM_SUITE]
+    for e in sorted(entries, key=lambda e: (order.index(e["scenario"]) if e["scenario"] in order else 99,
                                             e[name_key])):
         cells = []
         for key, _, digits in TABLE_METRICS:
@@ -568,12 +576,13 @@ def policy_specs(text: str) -> list[str]:
 
 
 def scenario_names(text: str) -> list[str]:
-    """argparse ``type=`` of ``--suite``: comma-separated names of :data:`baselines.suite.SUITE`."""
+    """argparse ``type=`` of ``--suite``: comma-separated names of :data:`baselines.suite.SUITE`
+    or :data:`baselines.suite.TEAM_SUITE`."""
     names = [name.strip() for name in text.split(",") if name.strip()]
-    unknown = [name for name in names if name not in SUITE]
+    unknown = [name for name in names if name not in SUITE and name not in TEAM_SUITE]
     if unknown or not names:
         raise argparse.ArgumentTypeError(f"unknown scenario {', '.join(map(repr, unknown)) or repr(text)}; "
-                                         f"choose from {', '.join(SUITE)}")
+                                         f"choose from {', '.join([*SUITE, *TEAM_SUITE])}")
     return names
 
 
@@ -582,7 +591,8 @@ def build_parser(prog: str = "slungload evaluate") -> argparse.ArgumentParser:
     parser.add_argument("--policy", action="append", type=policy_specs, default=None,
                         help="'reference', 'lqr', 'mpc' or PATH.zip; repeatable or comma-separated (default: reference)")
     parser.add_argument("--suite", type=scenario_names, default=",".join(SUITE),
-                        help="comma-separated scenario names")
+                        help="comma-separated scenario names (default: every single-quadrotor one; the team "
+                             f"scenarios: {','.join(TEAM_SUITE)})")
     parser.add_argument("--episodes", type=positive_int, default=None,
                         help="episodes per scenario (seeds[0], seeds[0]+1, …) (default: the scenario's fixed set)")
     parser.add_argument("--out", type=output_dir, default="outputs/evaluate", help="output directory for CSV/JSON")

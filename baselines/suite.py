@@ -20,6 +20,19 @@ episodes are identical for a deterministic policy.
 ``unknown-mass`` samples the true load mass in (0.05, 0.40) kg while the controller (and the
 action box) assume m̂ = 0.145 kg. By E8 the integral can only absorb g|m − m̂|/(M + m̂) < σ_i,z,
 i.e. |m − m̂| ≲ 0.08 kg; for heavier loads the reference settles low and ξ winds up.
+
+Team scenarios (issue 22, :data:`TEAM_SUITE`): ``SlungLoadTeam-v0`` with its default team, n = 3
+paper quadrotors (1.442 kg, 0.9 m cables) in the symmetric 30° formation around the paper's
+0.145 kg load. They continue the seed rule: scenario k = 7, 8, 9 (team-hover, team-square,
+team-unknown-mass) resets seeds (k + 1)·100 000 + 0 … 99, one seeded episode each.
+``team-unknown-mass`` draws the true load mass from the single scenario's range (0.05, 0.40) kg
+while the controller and the force boxes assume m̂ = 0.145 kg; three quadrotors give the
+integral three times the authority, g|m − m̂|/(Σ M_i + m̂) < σ_i,z, i.e. |m − m̂| ≲ 0.23 kg
+(:meth:`slungload_gym.team.control.TeamController.integral_authority`), so loads above ≈ 0.37 kg
+are beyond it. The team scenarios live in their own mapping: their observations and actions
+have another shape than the single quadrotor's, so no single-quadrotor checkpoint runs on them
+and ``SUITE`` (what the shipped checkpoints' tables iterate) stays as it was; :func:`get_scenario`
+and ``slungload evaluate --suite`` know both.
 """
 
 from __future__ import annotations
@@ -33,10 +46,12 @@ from slungload_gym.control import PaperGains
 from slungload_gym.dynamics import SlungLoadParams
 
 __all__ = ["Scenario", "SUITE", "get_scenario", "hover_lag_attitude_gain", "HOVER_LAG_FACTOR",
-           "scenario_names", "EPISODES", "HELD_OUT_SEED_MIN", "TRAINING_SEED_RANGE", "VALIDATION_SEED_RANGE"]
+           "scenario_names", "TEAM_SUITE", "TEAM_UNKNOWN_MASS_RANGE", "EPISODES", "HELD_OUT_SEED_MIN",
+           "TRAINING_SEED_RANGE", "VALIDATION_SEED_RANGE"]
 
 HOVER_LAG_FACTOR = 1.15
 UNKNOWN_MASS_RANGE = (0.05, 0.40)
+TEAM_UNKNOWN_MASS_RANGE = UNKNOWN_MASS_RANGE
 
 
 @functools.lru_cache(maxsize=None)
@@ -104,6 +119,21 @@ class Scenario:
     def num_episodes(self) -> int:
         return len(self.seeds) * self.episodes
 
+    @property
+    def is_team(self) -> bool:
+        """True for a team scenario (``SlungLoadTeam-v0``: (n, 3) actions, the team observation)."""
+        return self.env_id == TEAM
+
+    def episode_plan(self, episodes: int | None = None) -> list[tuple[int, bool]]:
+        """(seed, seeded reset?) per evaluation episode: the scenario's seeds, each reset with
+        ``reset(seed=s)`` then ``episodes − 1`` unseeded resets; ``episodes=N`` instead gives N
+        seeded episodes ``seeds[0], seeds[0] + 1, …``."""
+        if episodes is not None:
+            if episodes < 1:
+                raise ValueError(f"episodes must be ≥ 1, got {episodes}")
+            return [(self.seeds[0] + i, True) for i in range(episodes)]
+        return [(seed, j == 0) for seed in self.seeds for j in range(self.episodes)]
+
 
 #: Held-out evaluation episodes per scenario (one seeded reset each).
 EPISODES = 100
@@ -123,6 +153,7 @@ def _seeds(base: int, count: int) -> tuple[int, ...]:
 HOVER = "slungload_gym/SlungLoad-v1"
 SQUARE = "slungload_gym/SlungLoadSquare-v1"
 CIRCLE = "slungload_gym/SlungLoadCircle-v1"
+TEAM = "slungload_gym/SlungLoadTeam-v0"
 
 SUITE: dict[str, Scenario] = {
     s.name: s for s in (
@@ -156,12 +187,28 @@ SUITE: dict[str, Scenario] = {
 }
 
 
+#: The team scenarios (module docstring): n = 3, the team env's defaults otherwise.
+TEAM_SUITE: dict[str, Scenario] = {
+    s.name: s for s in (
+        Scenario("team-hover", TEAM, {}, _seeds(800_000, EPISODES), 1,
+                 "3 quadrotors hover the load at (0,0,0.5) from a random 0.5 m offset and 0.3 rad swings"),
+        Scenario("team-square", TEAM, {"task": "square", "max_episode_steps": 3000}, _seeds(900_000, EPISODES), 1,
+                 "3 quadrotors carry the load around the Fig. 6 square, 10 s per waypoint (60 s)"),
+        Scenario("team-unknown-mass", TEAM,
+                 {"load_mass": TEAM_UNKNOWN_MASS_RANGE, "nominal_load_mass": SlungLoadParams().load_mass},
+                 _seeds(1_000_000, EPISODES), 1,
+                 "3 quadrotors hover a load of true mass ~ U(0.05, 0.40) kg, controller assumes 0.145 kg"),
+    )
+}
+
+
 def scenario_names() -> list[str]:
     return list(SUITE)
 
 
 def get_scenario(name: str) -> Scenario:
+    """A scenario of :data:`SUITE` or :data:`TEAM_SUITE` by name."""
     try:
-        return SUITE[name]
+        return SUITE[name] if name in SUITE else TEAM_SUITE[name]
     except KeyError:
-        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SUITE)}") from None
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join([*SUITE, *TEAM_SUITE])}") from None
