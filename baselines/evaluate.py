@@ -65,7 +65,7 @@ def model_based_policy(kind: str, env, weights=None):
 
 def sidecar_path(model_path: str | os.PathLike) -> Path:
     path = Path(model_path)
-    return path.with_suffix(".json") if path.suffix == ".zip" else Path(str(path) + ".json")
+    return path.with_suffix(".json") if path.suffix in (".zip", ".pt") else Path(str(path) + ".json")
 
 
 def algo_class(algo: str):
@@ -183,6 +183,11 @@ def load_policy(spec: str) -> LoadedPolicy:
     side = sidecar_path(path)
     if side.exists():
         meta = json.loads(side.read_text())
+    if meta.get("algo") == "team-apg" or path.suffix == ".pt":  # a team policy (train/team_apg.py)
+        from slungload_train.team_apg import load_team_apg_policy
+
+        return LoadedPolicy(label=meta.get("label") or path.stem, kind="apg", path=str(path),
+                            model=load_team_apg_policy(path), meta=meta)
     if meta.get("algo") == "apg" or (not meta.get("algo") and _is_apg_zip(path)):
         from slungload_train.apg import load_apg_policy
 
@@ -566,6 +571,8 @@ def policy_specs(text: str) -> list[str]:
         path = Path(spec)
         if path.suffix != ".zip" and not path.exists() and path.with_suffix(".zip").is_file():
             path = path.with_suffix(".zip")
+        if path.suffix == ".pt" and path.is_file():  # a team APG policy (train/team_apg.py)
+            continue
         if path.suffix != ".zip":
             raise argparse.ArgumentTypeError(f"{spec!r} is neither 'reference', 'lqr', 'mpc' nor an SB3 model PATH.zip")
         if not path.is_file():

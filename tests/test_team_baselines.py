@@ -33,6 +33,15 @@ def test_team_seeds_follow_the_suite_rule_and_are_held_out():
         assert env.unwrapped.num_quads == 3 and env.action_space.shape == (3, 3)
         env.close()
     assert not any(s.is_team for s in SUITE.values())
+    from pathlib import Path
+
+    from slungload_train.ship import check_seed_ranges, seed_ranges
+
+    team_seeds = {s for sc in TEAM_SUITE.values() for s in sc.seeds}
+    for side in sorted((Path(__file__).resolve().parents[1] / "baselines" / "checkpoints").glob("team-*.json")):
+        meta = json.loads(side.read_text())
+        check_seed_ranges(meta)
+        assert all(not team_seeds & set(range(lo, hi + 1)) for lo, hi in seed_ranges(meta).values()), side.name
 
 
 def test_team_unknown_mass_controller_assumes_the_nominal_mass():
@@ -129,17 +138,42 @@ def test_documented_team_rows_are_the_shipped_results():
     team-square's 3000-step episode is left to the regeneration command, for the test's time)."""
     pytest.importorskip("rliable")
     from slungload_train.ship import END, generated_block
-    from slungload_train.team_baselines import RESULTS_PAGE, TEAM_BEGIN, TEAM_RESULTS, team_table
+    from slungload_train.team_baselines import RESULTS_PAGE, TEAM_BEGIN, TEAM_RESULTS, team_policies, team_table
 
     stored = json.loads(TEAM_RESULTS.read_text())
     block = generated_block(RESULTS_PAGE.read_text(), "team", TEAM_BEGIN, END)
     assert block.strip() == team_table(stored).strip()
+    policies = [load_policy(spec) for spec in team_policies()]
     assert {(s["policy"], s["scenario"], s["episodes"]) for s in stored["summaries"]} == \
-        {("reference", name, EPISODES) for name in TEAM_SUITE}
-    episodes = stored["episode_metrics"]["reference"]
-    for name, picks in (("team-hover", (0, 57)), ("team-unknown-mass", (94,))):
-        scenario = TEAM_SUITE[name]
-        seeds = [scenario.seeds[k] for k in picks]
-        for k, (seed, m) in zip(picks, evaluate_team_scenario(load_policy("reference"), scenario, seeds=seeds)):
+        {(p.label, name, EPISODES) for p in policies for name in TEAM_SUITE}
+    checks = [(policies[0], "team-hover", (0, 57)), (policies[0], "team-unknown-mass", (94,))]
+    checks += [(p, "team-hover", (3,)) for p in policies[1:2]]
+    for policy, name, picks in checks:
+        scenario, episodes = TEAM_SUITE[name], stored["episode_metrics"][policy.label][name]
+        for k, (seed, m) in zip(picks, evaluate_team_scenario(policy, scenario, seeds=[scenario.seeds[k] for k in picks])):
             for key in ("rmse", "final_error", "effort", "episode_return", "success"):
-                assert getattr(m, key) == pytest.approx(episodes[name][key][k], rel=1e-9, abs=1e-12), (name, seed, key)
+                assert getattr(m, key) == pytest.approx(episodes[key][k], rel=1e-9, abs=1e-12), (policy.label, seed, key)
+
+
+def test_untrained_team_apg_policy_is_the_reference_and_one_window_trains():
+    """The residual's last layer starts at zero: the policy's actions are the reference's (the same
+    law on torch tensors); one window of the differentiable engine gives a finite loss and moves it."""
+    torch = pytest.importorskip("torch")
+    from slungload_baselines.team_suite import TeamReferencePolicy
+    from slungload_train.team_apg import TeamAPGPolicy, train_team_apg
+
+    torch.set_num_threads(1)
+    env = TEAM_SUITE["team-hover"].make_env()
+    obs = np.stack([env.reset(seed=s)[0] for s in (800_000, 800_001, 800_002)])
+    xi = np.array([0.0, 0.3, -0.2])
+    reference = TeamReferencePolicy.from_env(env)
+    want, want_xi = reference.predict(obs, state=xi)
+    got, got_xi = TeamAPGPolicy("team-hover").predict(obs, state=xi)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)  # float32 actions of one float64 law
+    np.testing.assert_allclose(got_xi, want_xi, rtol=1e-15, atol=0)
+    policy, record = train_team_apg("team-hover", 0, iterations=2, n_envs=4, horizon=4, learning_rate=1e-2,
+                                    log=lambda *_: None)
+    assert np.all(np.isfinite(record["window_rewards"])) and record["timesteps"] == 32
+    moved, _ = policy.predict(obs, state=xi)
+    assert np.max(np.abs(moved - want)) > 1e-4
+    env.close()
