@@ -2,24 +2,25 @@
 
 Phases (``cable_model="hybrid"``):
 
-* **taut**: (5)–(6) with the E1 tension, T = μ·c, c = qᵀn + |w|²/L (the cable law of
+* **taut**: (5)–(6) with the E1 tension, T = μ·k, the tension factor k = aᵀn + |w|²/L
+  (a the relative acceleration the forces give d = P − p; the cable law of
   :func:`slungload_gym._kernel.cable_law`);
 * **slack**: the cable carries nothing. The load is ballistic (gravity plus the wind on the
   load), the quad moves under its thrust (and the attitude loop (21) when it is on), so the
-  cable vector obeys d̈ = q.
+  cable vector obeys d̈ = a.
 
 Events, located inside each RK4 substep:
 
-* **taut → slack** when c (so T) falls to 0;
+* **taut → slack** when k (so T) falls to 0;
 * **the jerk** when |d| = |P − p| reaches L while separating (w_r = nᵀ(V − v) > 0): an impulse
   J = (1 + e)·μ·w_r along n, v += (J/m)·n and V −= (J/M)·n. It keeps the total momentum,
   leaves the radial velocity −e·w_r and loses ½μ(1 − e²)w_r². Afterwards the cable is taut if
-  the radial velocity is 0 and c > 0, else slack.
+  the radial velocity is 0 and k > 0, else slack.
 
-**Location.** Per substep of length h the event function G (c when taut, 1 − |d|²/L² when
+**Location.** Per substep of length h the event function G (k when taut, 1 − |d|²/L² when
 slack) is known with its time derivative at both ends. An event is a crossing G ≤ 0 at the end
 or an interior minimum of the cubic Hermite interpolant of G that falls below 0 (for the slack
-phase without the attitude loop, below the interpolant's exact error bound |q|²h⁴/(64 L²),
+phase without the attitude loop, below the interpolant's exact error bound |a|²h⁴/(64 L²),
 since G is then a quartic); a dip is confirmed on the integrator itself. The root is then found
 by Illinois iterations on the length σ of one RK4 step from the substep's start, to
 ``TIME_TOLERANCE``; without the attitude loop the slack step is exact (constant d̈), so this is
@@ -38,13 +39,14 @@ when it goes slack); a slack state keeps |P − p| ≤ L to rounding.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
-from ._kernel import (cable_inputs, cable_rk4_step, com_advance, from_cable_coordinates, fxbar_components,
-                      project_components, rk4_step, sqrt, to_cable_coordinates)
+from ._kernel import (advance_centre_of_mass, cable_coordinates, cable_inputs, cable_rk4_step, from_cable_coordinates,
+                      fxbar_components, project, rk4_step, sqrt)
+from .bodies import CablePhase, Physics, PhysicalState, flatten, unflatten
 
-__all__ = ["HybridPeriod", "advance_hybrid", "relative_kick", "STICK_SPEED", "TIME_TOLERANCE",
-           "MAX_EVENTS_PER_SUBSTEP", "MIN_LENGTH_RATIO"]
+__all__ = ["advance_hybrid", "relative_kick", "STICK_SPEED", "TIME_TOLERANCE", "MAX_EVENTS_PER_SUBSTEP",
+           "MIN_LENGTH_RATIO"]
 
 STICK_SPEED = 1e-3  # [m/s] a rebound e·w_r below this is absorbed (perfectly inelastic jerk)
 TIME_TOLERANCE = 1e-12  # [s] width of the final root bracket of an event time
@@ -56,16 +58,7 @@ MIN_LENGTH_RATIO = 0.05  # |P − p| < 0.05·L: the load reaches the quad (outsi
 # finder never mistakes the starting point for the next jerk.
 SLACK_INSET = 1e-13
 _HERMITE_BOUND = 4.0 / 27.0  # max |h10|, |h11| of the cubic Hermite basis on [0, 1]
-
-
-class HybridPeriod(NamedTuple):
-    """One control period of the hybrid cable."""
-
-    x: tuple  # the state components at the period's end
-    taut: Any  # bool (or (N,) bools): the cable is taut at the end
-    slack_events: Any  # number of taut → slack transitions in the period
-    jerks: Any  # number of jerks in the period
-    energy_loss: Any  # energy lost in the jerks [J]
+_TAUT_PERIOD = CablePhase(True, 0, 0, 0.0)  # a period of a taut cable without events (floats)
 
 
 def _dot(a, b):
@@ -82,17 +75,25 @@ def _select(ops, condition, a, b):
     return tuple(ops.where(condition, x, y) for x, y in zip(a, b))
 
 
+def _select_state(ops, condition, a: PhysicalState, b: PhysicalState) -> PhysicalState:
+    """a where `condition`, else b, body by body."""
+    if isinstance(condition, bool):
+        return a if condition else b
+    return unflatten(_select(ops, condition, flatten(a), flatten(b)), len(a.quads), a.thrust_directions is not None)
+
+
 class _CableModel:
-    """Without the attitude loop: z = (d, w), the cable vector and its rate; q is constant over
-    the period (the centre of mass is advanced in closed form outside)."""
+    """Without the attitude loop: z = (d, w), the cable vector and its rate; the relative
+    acceleration a of the cable law is constant over the period (the centre of mass is advanced
+    in closed form outside)."""
 
-    exact_slack = True  # d̈ = q is constant when slack: RK4 is exact and G a quartic
+    exact_slack = True  # d̈ = a is constant when slack: RK4 is exact and G a quartic
 
-    def __init__(self, q, L):
-        self.q, self.L, self.inv_L = q, L, 1.0 / L
+    def __init__(self, cable_acceleration, L):
+        self.acceleration, self.L, self.inv_L = cable_acceleration, L, 1.0 / L
 
     def step(self, z, h, on):
-        return cable_rk4_step(self.q, z, h, self.inv_L, on)
+        return cable_rk4_step(self.acceleration, z, h, self.inv_L, on)
 
     def parts(self, z):
         """(d, w): the cable vector P − p and its rate V − v."""
@@ -102,63 +103,68 @@ class _CableModel:
         return (d[0], d[1], d[2], w[0], w[1], w[2])
 
     def taut_values(self, z):
-        """(c, ċ) on the taut cable: c = qᵀn + |w|²/L (T = μc); with ẇ = q − c·d/L,
-        ċ = (3qᵀw − 2c·dᵀw/L)/L."""
-        qx, qy, qz = self.q
+        """(k, k̇) on the taut cable: the tension factor k = aᵀn + |w|²/L (T = μk); with
+        ẇ = a − k·d/L, k̇ = (3aᵀw − 2k·dᵀw/L)/L."""
+        ax, ay, az = self.acceleration
         dx, dy, dz, wx, wy, wz = z
         inv_L = self.inv_L
-        c = (qx * dx + qy * dy + qz * dz + wx * wx + wy * wy + wz * wz) * inv_L
-        return c, (3.0 * (qx * wx + qy * wy + qz * wz) - 2.0 * c * (dx * wx + dy * wy + dz * wz) * inv_L) * inv_L
+        k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L
+        return k, (3.0 * (ax * wx + ay * wy + az * wz) - 2.0 * k * (dx * wx + dy * wy + dz * wz) * inv_L) * inv_L
 
 
 class _StateModel:
-    """The whole 12/15-component state (p, v, P, V[, r]); with a force and a gain it steps (21),
-    where q = ((uᵀr)r + f_quad)/M − f_load/m changes with r."""
+    """The whole state as the generic RK4's flat components z = (p, v, P, V[, r]) of
+    :func:`~slungload_gym.bodies.flatten`; with a force it steps (21), where the relative
+    acceleration a = ((uᵀr)r + f_quad)/M − f_load/m changes with r."""
 
     exact_slack = False
 
-    def __init__(self, M, m, L, lagged, u=None, f_load=None, f_quad=None, g=None, gain=None):
-        self.M, self.m, self.L, self.lagged = M, m, L, lagged
-        self.u, self.f_load, self.f_quad, self.g, self.gain = u, f_load, f_quad, g, gain
+    def __init__(self, physics: Physics, lagged: bool, force=None):
+        self.physics, self.lagged, self.force = physics, lagged, force
+        self.L = physics.cable_lengths[0]
 
     def step(self, z, h, on):
-        return rk4_step(z, h, fxbar_components, (self.u, self.f_load, self.M, self.m, self.L, self.g, self.gain,
-                                                 self.f_quad, on))
+        return rk4_step(z, h, fxbar_components, (self.force, self.physics, on))
 
     def parts(self, z):
-        return (z[6] - z[0], z[7] - z[1], z[8] - z[2]), (z[9] - z[3], z[10] - z[4], z[11] - z[5])
+        px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz = z[0:12]
+        return (Px - px, Py - py, Pz - pz), (Vx - vx, Vy - vy, Vz - vz)
 
     def with_parts(self, z, d, w):
-        c, cv, _, _ = to_cable_coordinates(z, self.M, self.m)
-        r = (z[12], z[13], z[14]) if self.lagged else None
-        return from_cable_coordinates(c, cv, d, w, r, self.M, self.m, self.L, False)
+        state = unflatten(z, 1, self.lagged)
+        centre_of_mass, centre_velocity, _, _ = cable_coordinates(state, self.physics)
+        r = state.thrust_directions[0] if self.lagged else None
+        return flatten(from_cable_coordinates(centre_of_mass, centre_velocity, d, w, r, self.physics, False))
 
     def taut_values(self, z):
-        """(c, ċ) on the taut cable, as :meth:`_CableModel.taut_values` plus q̇ᵀd/L: the thrust
+        """(k, k̇) on the taut cable, as :meth:`_CableModel.taut_values` plus ȧᵀd/L: the thrust
         (uᵀr)r turns with ṙ of (21)."""
-        ux, uy, uz = self.u
-        M, m, inv_L = self.M, self.m, 1.0 / self.L
-        dx, dy, dz = z[6] - z[0], z[7] - z[1], z[8] - z[2]
-        wx, wy, wz = z[9] - z[3], z[10] - z[4], z[11] - z[5]
-        rx, ry, rz = z[12], z[13], z[14]
+        ux, uy, uz = self.force
+        physics = self.physics
+        M, m, inv_L = physics.quad_masses[0], physics.load_mass, 1.0 / self.L
+        f_load = physics.load_force
+        f_quad = None if physics.quad_forces is None else physics.quad_forces[0]
+        px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz, rx, ry, rz = z
+        dx, dy, dz = Px - px, Py - py, Pz - pz
+        wx, wy, wz = Vx - vx, Vy - vy, Vz - vz
         along = ux * rx + uy * ry + uz * rz
-        qx, qy, qz = along * rx / M, along * ry / M, along * rz / M
-        if self.f_quad is not None:
-            qx, qy, qz = qx + self.f_quad[0] / M, qy + self.f_quad[1] / M, qz + self.f_quad[2] / M
-        if self.f_load is not None:
-            qx, qy, qz = qx - self.f_load[0] / m, qy - self.f_load[1] / m, qz - self.f_load[2] / m
-        scale = self.gain / sqrt(ux * ux + uy * uy + uz * uz)
+        ax, ay, az = along * rx / M, along * ry / M, along * rz / M
+        if f_quad is not None:
+            ax, ay, az = ax + f_quad[0] / M, ay + f_quad[1] / M, az + f_quad[2] / M
+        if f_load is not None:
+            ax, ay, az = ax - f_load[0] / m, ay - f_load[1] / m, az - f_load[2] / m
+        scale = physics.attitude_gains[0] / sqrt(ux * ux + uy * uy + uz * uz)
         rdx, rdy, rdz = scale * (ux - along * rx), scale * (uy - along * ry), scale * (uz - along * rz)
         along_dot = ux * rdx + uy * rdy + uz * rdz
-        q_dot_d = ((along_dot * rx + along * rdx) * dx + (along_dot * ry + along * rdy) * dy
+        a_dot_d = ((along_dot * rx + along * rdx) * dx + (along_dot * ry + along * rdy) * dy
                    + (along_dot * rz + along * rdz) * dz) / M
-        c = (qx * dx + qy * dy + qz * dz + wx * wx + wy * wy + wz * wz) * inv_L
-        return c, (3.0 * (qx * wx + qy * wy + qz * wz) - 2.0 * c * (dx * wx + dy * wy + dz * wz) * inv_L
-                   + q_dot_d) * inv_L
+        k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L
+        return k, (3.0 * (ax * wx + ay * wy + az * wz) - 2.0 * k * (dx * wx + dy * wy + dz * wz) * inv_L
+                   + a_dot_d) * inv_L
 
 
 def _event_values(model, z, taut, inv_L, ops):
-    """(G, Ġ): the taut phase's c (T = μc, :meth:`taut_values`) and the slack phase's 1 − |d|²/L²."""
+    """(G, Ġ): the taut phase's tension factor k (T = μk, :meth:`taut_values`) and the slack phase's 1 − |d|²/L²."""
     if taut is True:
         return model.taut_values(z)
     d, w = model.parts(z)
@@ -236,7 +242,7 @@ class _Tally:
 
 
 def _catch(model, z, e, mu, inv_L, ops):
-    """A jerk whose cable ends taut where there is no rebound and c > 0: (z, taut, loss); a
+    """A jerk whose cable ends taut where there is no rebound and k > 0: (z, taut, loss); a
     cable left slack starts SLACK_INSET inside."""
     z, rebounds, loss = _jerk(model, z, e, mu, ops)
     G, _ = _event_values(model, z, True, inv_L, ops)
@@ -313,7 +319,7 @@ def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
         crossed = active & (G1 <= 0.0)
         margin = 0.0
         if model.exact_slack and taut is not True:
-            margin = ops.where(taut, 0.0, _dot(model.q, model.q) * (remaining * remaining) ** 2
+            margin = ops.where(taut, 0.0, _dot(model.acceleration, model.acceleration) * (remaining * remaining) ** 2
                                * (inv_L * inv_L) / 64.0)
         maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
                                           + margin)
@@ -346,7 +352,7 @@ def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
 
 def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
     """Instant events at the period's start: a slack cable at full length that separates jerks;
-    a taut cable whose c ≤ 0 under the new force goes slack."""
+    a taut cable whose k ≤ 0 under the new force goes slack."""
     if taut is not True:
         d, w = model.parts(z)
         at_length = _not(taut) & (1.0 - _dot(d, d) * inv_L * inv_L <= 0.0) & (_dot(d, w) > 0.0)
@@ -389,34 +395,71 @@ def _taut_floats(model, z, step, substeps, h):
     return z
 
 
-def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad, taut, restitution, ops,
-                   log=None):
-    """One control period of the hybrid cable under the held force u: the taut model's substep
-    grid and RK4, with events located inside the substeps (see the module docstring).
+def _lagged_end(physics, z, taut, log):
+    """The state at the period's end with the attitude loop (z the flat components): projected
+    where taut, r renormalised where slack; and the event log with named states."""
+    state = unflatten(z, 1, True)
+    projected = project(state, physics) if taut is not False else None
+    free = None
+    if taut is not True:
+        r = state.thrust_directions[0]
+        r_norm = sqrt(_dot(r, r))
+        free = state._replace(thrust_directions=(tuple(r[i] / r_norm for i in range(3)),))
+    events = [dict(event, **{key: unflatten(event[key], 1, True) for key in ("before", "after")}) for event in log or []]
+    return projected, free, events
 
-    ``taut`` is the cable's phase at the start (a bool or (N,) bools). ``log`` (Python floats
-    only): a list that receives one dict per event: ``time`` within the period, ``kind``
-    ("slack" or "jerk"), full states ``before`` and ``after``, ``energy_loss`` [J].
+
+def _cable_end(physics, z, taut, start, centre_acceleration, dt, log):
+    """The state at the period's end without the attitude loop: the centre of mass in closed form
+    from `start` (its position and velocity), the cable vector z = (d, w); and the event log with
+    named states (the centre of mass is closed-form at each event, too)."""
+    centre_of_mass, centre_velocity = advance_centre_of_mass(start[0], start[1], centre_acceleration, dt)
+    d, w = z[0:3], z[3:6]
+    projected = from_cable_coordinates(centre_of_mass, centre_velocity, d, w, None, physics, True) \
+        if taut is not False else None
+    free = from_cable_coordinates(centre_of_mass, centre_velocity, d, w, None, physics, False) \
+        if taut is not True else None
+    events = []
+    for event in log or []:
+        at = advance_centre_of_mass(start[0], start[1], centre_acceleration, event["time"])
+        events.append(dict(event, **{key: from_cable_coordinates(at[0], at[1], event[key][0:3], event[key][3:6], None,
+                                                                 physics, False) for key in ("before", "after")}))
+    return projected, free, events
+
+
+def advance_hybrid(state: PhysicalState, force, physics: Physics, dt, substeps, taut, restitution, ops,
+                   log=None) -> tuple[PhysicalState, CablePhase]:
+    """One control period of the hybrid cable under the held force: the taut model's substep
+    grid and RK4, with events located inside the substeps (see the module docstring). Returns the
+    state at the period's end and the period's :class:`~slungload_gym.bodies.CablePhase`.
+
+    ``taut`` is the cable's phase at the start (a bool or (N,) bools); ``restitution`` is e.
+    ``log`` (Python floats only): a list that receives one dict per event: ``time`` within the
+    period, ``kind`` ("slack" or "jerk"), the states ``before`` and ``after`` (PhysicalState),
+    ``energy_loss`` [J].
     """
+    L = physics.cable_lengths[0]
     inv_L = 1.0 / L
     h = dt / substeps
-    lagged = attitude_gain is not None
+    lagged = physics.attitude_gains is not None
     if lagged:
-        model = _StateModel(M, m, L, True, u, f_load, f_quad, g, attitude_gain)
-        z = tuple(s)
+        model = _StateModel(physics, True, force)
+        z = flatten(state)
     else:
-        q, acc = cable_inputs(u, f_load, M, m, g, f_quad)
-        c0, cv0, d, w = to_cable_coordinates(s, M, m)
-        model = _CableModel(q, L)
+        cable_acceleration, centre_acceleration = cable_inputs(force, physics)
+        centre_of_mass, centre_velocity, d, w = cable_coordinates(state, physics)
+        model = _CableModel(cable_acceleration, L)
         z = d + w
-    if taut is True and log is None and isinstance(s[0], float):
+    if taut is True and log is None and isinstance(z[0], float):
         end = _taut_floats(model, z, model.step, substeps, h)
         if end is not None:
             if lagged:
-                return HybridPeriod(project_components(end, M, m, L), True, 0, 0, 0.0)
-            c, cv = com_advance(c0, cv0, acc, dt)
-            return HybridPeriod(from_cable_coordinates(c, cv, end[0:3], end[3:6], None, M, m, L, True), True, 0, 0,
-                                0.0)
+                return project(unflatten(end, 1, True), physics), _TAUT_PERIOD
+            centre_of_mass, centre_velocity = advance_centre_of_mass(centre_of_mass, centre_velocity,
+                                                                     centre_acceleration, dt)
+            return from_cable_coordinates(centre_of_mass, centre_velocity, end[0:3], end[3:6], None, physics,
+                                          True), _TAUT_PERIOD
+    M, m = physics.quad_masses[0], physics.load_mass
     mu = M * m / (M + m)
     if not isinstance(taut, bool):  # one phase for every row: the cheaper Python-level branches
         taut = True if ops.every(taut) else False if not ops.any(taut) else taut
@@ -436,41 +479,34 @@ def advance_hybrid(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad
     for i in range(first, substeps):
         z, taut, cached = _substep(model, z, taut, h, restitution, mu, inv_L, tally, ops, i * h, cached)
     if lagged:
-        projected = project_components(z, M, m, L) if taut is not False else None
-        free = None
-        if taut is not True:
-            r_norm = sqrt(_dot(z[12:15], z[12:15]))
-            free = tuple(z[0:12]) + tuple(z[12 + i] / r_norm for i in range(3))
-        events = tally.log or []
+        projected, free, events = _lagged_end(physics, z, taut, tally.log)
     else:
-        c, cv = com_advance(c0, cv0, acc, dt)
-        projected = from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, True) if taut is not False else None
-        free = from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, False) if taut is not True else None
-        events = []
-        for event in tally.log or []:  # full states at each event; the centre of mass is closed-form there
-            ce, cve = com_advance(c0, cv0, acc, event["time"])
-            events.append(dict(event, **{key: from_cable_coordinates(ce, cve, event[key][0:3], event[key][3:6], None,
-                                                                     M, m, L, False) for key in ("before", "after")}))
+        projected, free, events = _cable_end(physics, z, taut, (centre_of_mass, centre_velocity), centre_acceleration,
+                                             dt, tally.log)
     if log is not None:
         log.extend(events)
-    x = _select(ops, taut, projected, free)
-    return HybridPeriod(x, taut, tally.slack_events, tally.jerks, tally.energy_loss)
+    return (_select_state(ops, taut, projected, free),
+            CablePhase(taut, tally.slack_events, tally.jerks, tally.energy_loss))
 
 
-def relative_kick(s, taut, M, m, L, restitution, ops):
+def relative_kick(state: PhysicalState, taut, physics: Physics, restitution, ops) -> tuple[PhysicalState, CablePhase]:
     """After velocity kicks (Fig. 5) on a hybrid cable: where the cable is taut, a kick that
     separates the bodies jerks (restitution e: the cable stays taut unless it rebounds) and one
     that brings them together slackens it; a slack cable is left free (it jerks when |d| reaches
-    L). Returns (x, taut, jerks, slack transitions, energy loss)."""
+    L). Returns the state and the CablePhase of the kick (taut after it, slack transitions, jerks,
+    energy loss)."""
+    M, m, L = physics.quad_masses[0], physics.load_mass, physics.cable_lengths[0]
     mu = M * m / (M + m)
-    model = _StateModel(M, m, L, len(s) > 12)
+    lagged = state.thrust_directions is not None
+    model = _StateModel(physics, lagged)
+    s = flatten(state)
     d, w = model.parts(s)
     w_r = _dot(d, w) / L
     separating = taut & (w_r > 0.0)
     approaching = taut & (w_r < 0.0)
-    z_jerk, rebounds, loss = _jerk(model, tuple(s), restitution, mu, ops)
-    x = _select(ops, separating, z_jerk, tuple(s))
+    z_jerk, rebounds, loss = _jerk(model, s, restitution, mu, ops)
+    x = _select(ops, separating, z_jerk, s)
     released = approaching | (separating & rebounds)
     x = _select(ops, released, _inset(model, x), x)
-    return (x, taut & _not(released), ops.where(separating, 1, 0), ops.where(released, 1, 0),
-            ops.where(separating, loss, 0.0))
+    return unflatten(x, 1, lagged), CablePhase(taut & _not(released), ops.where(released, 1, 0),
+                                               ops.where(separating, 1, 0), ops.where(separating, loss, 0.0))

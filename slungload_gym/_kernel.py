@@ -1,10 +1,15 @@
 """The component kernel, written once: the package's internal module for the physics that
 every engine shares.
 
-A state is a tuple of 12 (or 15) components, each a Python float, an ``(N,)`` numpy array or an
-``(N,)`` torch tensor; forces are 3-tuples. Everything here is plain arithmetic (``+ - * /`` and
-``sqrt``), so the same code runs on each. :mod:`slungload_gym.dynamics` is the public, batched
-API over it; :mod:`slungload_gym.functional` steps it.
+States come in and go out as :class:`~slungload_gym.bodies.PhysicalState` (named bodies: the
+load, the quadrotor and its thrust direction) with a :class:`~slungload_gym.bodies.Physics`
+bundle (masses, cable length, gravity, attitude gain, external forces). Each component is a
+Python float, an ``(N,)`` numpy array or an ``(N,)`` torch tensor; forces are 3-tuples.
+Everything here is plain arithmetic (``+ - * /`` and ``sqrt``), so the same code runs on each.
+Inside, the integrators work on local scalars (the cable split: centre of mass and cable
+vector) or on the flat components of :func:`~slungload_gym.bodies.flatten` (the generic RK4 of
+(5)/(21)). :mod:`slungload_gym.dynamics` is the public, batched API over it;
+:mod:`slungload_gym.functional` steps it.
 
 Errata applied (``docs/ERRATA.md``): the tension (6) is ``T = m/(M+m)·(uᵀn + (M/L)·|V − v|²)``
 (E1), here through the cable law of :func:`cable_law`.
@@ -18,6 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ._ops import namespace_of
+from .bodies import Body, Physics, PhysicalState, flatten, state_size, unflatten
 
 
 def sqrt(v):
@@ -26,81 +32,110 @@ def sqrt(v):
     the numpy engine agree bitwise; ``v ** 0.5`` elsewhere (torch)."""
     return math.sqrt(v) if type(v) is float else v ** 0.5
 
-__all__ = ["sqrt", "cable_law", "tension_components", "fx_components", "fxbar_components", "rk4_step", "rk4_components",
-           "cable_inputs", "com_advance", "cable_rk4_step",
-           "from_cable_coordinates", "to_cable_coordinates", "project_components", "advance_components",
+__all__ = ["sqrt", "cable_law", "relative_acceleration", "tension", "cable_angles", "fx_components",
+           "fxbar_components", "rk4_step", "rk4_components", "cable_inputs", "advance_centre_of_mass", "cable_rk4_step",
+           "from_cable_coordinates", "cable_coordinates", "cable_vector", "project", "project_components", "advance",
            "split", "join"]
 
 
 # ---------------------------------------------------------------------------------------------
-# Component kernel. `s` is a tuple of 12 (or 15) components; `u` and `f_load` tuples of 3.
-# Everything is plain arithmetic so that floats and arrays both work.
+# Named states in and out (bodies.PhysicalState, bodies.Physics; n = 1 quadrotor here). The
+# integrators inside work on local scalars (the cable split) or on flat component tuples (the
+# generic RK4 of (5)/(21), converted at its boundary). Everything is plain arithmetic so that
+# floats and arrays both work.
 # ---------------------------------------------------------------------------------------------
 
 
-def cable_law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L, on=None):
-    """The cable law of (5)–(6) (E1), written once: with n = d/L for the cable vector d = P − p,
-    its rate w = ḋ and q = u/M − f_load/m, the constraint |d| = L forces
+def cable_law(ax, ay, az, dx, dy, dz, wx, wy, wz, inv_L, on=None):
+    """The cable law of (5)–(6) (E1), written once, on scalar components (the RK4 hot loop): with
+    n = d/L for the cable vector d = P − p, its rate w = ḋ and the relative acceleration
+    a = u/M − f_load/m that the forces alone give d, the constraint |d| = L forces
 
-        d̈ = q − c·n,   c = qᵀn + |w|²/L,   and the tension is T = μ·c, μ = M m/(M + m).
+        d̈ = a − k·n,   k = aᵀn + |w|²/L,   and the tension is T = μ·k, μ = M m/(M + m).
 
-    ``on`` (hybrid cable): a multiplier of c, 1.0 where the cable is taut and 0.0 where it is
-    slack (then d̈ = q, free flight); None is taut everywhere. Returns (d̈, n, c) as
-    (ax, ay, az, nx, ny, nz, c), c already multiplied.
+    ``on`` (hybrid cable): a multiplier of the tension factor k, 1.0 where the cable is taut and
+    0.0 where it is slack (then d̈ = a, free flight); None is taut everywhere. Returns (d̈, n, k)
+    as (ax, ay, az, nx, ny, nz, k), k already multiplied.
     """
     nx, ny, nz = dx * inv_L, dy * inv_L, dz * inv_L
-    c = qx * nx + qy * ny + qz * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+    tension_factor = ax * nx + ay * ny + az * nz + (wx * wx + wy * wy + wz * wz) * inv_L
     if on is not None:
-        c = c * on
-    return qx - c * nx, qy - c * ny, qz - c * nz, nx, ny, nz, c
+        tension_factor = tension_factor * on
+    return (ax - tension_factor * nx, ay - tension_factor * ny, az - tension_factor * nz, nx, ny, nz,
+            tension_factor)
 
 
-def tension_components(s: Sequence[Any], u: Sequence[Any], f_load: Sequence[Any] | None,
-                        M: Any, m: Any, L: Any, on: Any = None) -> tuple[Any, Any, Any, Any]:
-    """Cable direction n (7) and tension T (6, corrected by E1), from :func:`cable_law`.
+def relative_acceleration(force: Sequence[Any], load_force: Sequence[Any] | None, M: Any, m: Any) -> tuple:
+    """a = u/M − f_load/m: what the force u on the quad and f_load on the load alone give d̈."""
+    if load_force is None:
+        return force[0] / M, force[1] / M, force[2] / M
+    return force[0] / M - load_force[0] / m, force[1] / M - load_force[1] / m, force[2] / M - load_force[2] / m
+
+
+def tension(d: Sequence[Any], w: Sequence[Any], force: Sequence[Any], physics: Physics,
+            on: Any = None) -> tuple[Any, Any, Any, Any]:
+    """Cable direction n (7) and tension T (6, corrected by E1) of the cable vector d = P − p and
+    its rate w = V − v under the force u on the quad, from :func:`cable_law`.
 
     With an external force ``f_load`` on the load this is ``T = [m·uᵀn − M·f_loadᵀn +
     (M m / L)|V − v|²] / (M + m)``.
     """
-    if f_load is None:
-        qx, qy, qz = u[0] / M, u[1] / M, u[2] / M
-    else:
-        qx, qy, qz = u[0] / M - f_load[0] / m, u[1] / M - f_load[1] / m, u[2] / M - f_load[2] / m
-    _, _, _, nx, ny, nz, c = cable_law(qx, qy, qz, s[6] - s[0], s[7] - s[1], s[8] - s[2], s[9] - s[3], s[10] - s[4],
-                                       s[11] - s[5], 1.0 / L, on)
-    return nx, ny, nz, (M * m / (M + m)) * c
+    M, m = physics.quad_masses[0], physics.load_mass
+    ax, ay, az = relative_acceleration(force, physics.load_force, M, m)
+    _, _, _, nx, ny, nz, tension_factor = cable_law(ax, ay, az, d[0], d[1], d[2], w[0], w[1], w[2],
+                                                    1.0 / physics.cable_lengths[0], on)
+    return nx, ny, nz, (M * m / (M + m)) * tension_factor
 
 
-def fx_components(s, u, f_load, M, m, L, g, on=None):
-    """The vector field (5): returns the 12 derivatives as a tuple (``on``: see :func:`cable_law`;
-    0.0 gives the slack cable's free flight)."""
-    nx, ny, nz, T = tension_components(s, u, f_load, M, m, L, on)
+def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
+    """(φ, θ) = (−arcsin n_y, atan2(n_x, n_z)), the chart (8) as corrected by E2 (``ops.asin``
+    clips to [−1, 1])."""
+    return -ops.asin(ny), ops.atan2(nx, nz)
+
+
+def _field(s, quad_force, physics, on):
+    """(5) on the flat components s = (p, v, P, V[, r]) under the total force on the quad: the 12
+    derivatives."""
+    px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz = s[0:12]
+    nx, ny, nz, T = tension((Px - px, Py - py, Pz - pz), (Vx - vx, Vy - vy, Vz - vz), quad_force, physics, on)
+    M, m, g, load_force = physics.quad_masses[0], physics.load_mass, physics.gravity, physics.load_force
     load_acc = T / m
     quad_acc = T / M
-    if f_load is None:
+    if load_force is None:
         lax, lay, laz = load_acc * nx, load_acc * ny, load_acc * nz - g
     else:
-        lax = load_acc * nx + f_load[0] / m
-        lay = load_acc * ny + f_load[1] / m
-        laz = load_acc * nz + f_load[2] / m - g
+        lax = load_acc * nx + load_force[0] / m
+        lay = load_acc * ny + load_force[1] / m
+        laz = load_acc * nz + load_force[2] / m - g
     return (
-        s[3], s[4], s[5],
+        vx, vy, vz,
         lax, lay, laz,
-        s[9], s[10], s[11],
-        u[0] / M - quad_acc * nx, u[1] / M - quad_acc * ny, u[2] / M - quad_acc * nz - g,
+        Vx, Vy, Vz,
+        quad_force[0] / M - quad_acc * nx, quad_force[1] / M - quad_acc * ny, quad_force[2] / M - quad_acc * nz - g,
     )
 
 
-def fxbar_components(s, u, f_load, M, m, L, g, attitude_gain, f_quad=None, on=None):
-    """The augmented vector field (21): thrust (uᵀr)r (plus an external force f_quad on the
-    quad, e.g. wind) and ṙ = k̄·Π(r)·u/|u|."""
+def fx_components(s, u, physics, on=None):
+    """The vector field (5) on flat components (the generic RK4's right-hand side): the 12
+    derivatives (``on``: see :func:`cable_law`; 0.0 gives the slack cable's free flight); the
+    force on the quad is u plus its external force."""
+    if physics.quad_forces is not None:
+        f_quad = physics.quad_forces[0]
+        u = (u[0] + f_quad[0], u[1] + f_quad[1], u[2] + f_quad[2])
+    return _field(s, u, physics, on)
+
+
+def fxbar_components(s, u, physics, on=None):
+    """The augmented vector field (21) on flat components: thrust (uᵀr)r (plus the external force
+    on the quad, e.g. wind) and ṙ = k̄·Π(r)·u/|u|."""
     rx, ry, rz = s[12], s[13], s[14]
     along = u[0] * rx + u[1] * ry + u[2] * rz
     thrust = (along * rx, along * ry, along * rz)
-    if f_quad is not None:
+    if physics.quad_forces is not None:
+        f_quad = physics.quad_forces[0]
         thrust = (thrust[0] + f_quad[0], thrust[1] + f_quad[1], thrust[2] + f_quad[2])
-    derivs = fx_components(s, thrust, f_load, M, m, L, g, on)
-    gain_over_norm = attitude_gain / sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    derivs = _field(s, thrust, physics, on)
+    gain_over_norm = physics.attitude_gains[0] / sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
     # Π(r)u = u − (rᵀu) r
     return derivs + (
         gain_over_norm * (u[0] - along * rx),
@@ -110,7 +145,8 @@ def fxbar_components(s, u, f_load, M, m, L, g, attitude_gain, f_quad=None, on=No
 
 
 def rk4_step(s, h, rhs, args):
-    """One classical RK4 step of length h (a float or per-row array) of ṡ = rhs(s, *args).
+    """One classical RK4 step of length h (a float or per-row array) of ṡ = rhs(s, *args), on flat
+    components.
 
     List comprehensions, no closures: this loop is the single env's hot path on Python floats.
     """
@@ -123,31 +159,31 @@ def rk4_step(s, h, rhs, args):
     return tuple([a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)])
 
 
-def rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad=None):
-    """Fixed-step RK4 with zero-order-hold inputs, over `substeps` steps of dt/substeps: the
-    package's one generic RK4 (:func:`rk4_step`) on (5), or on (21) with the attitude loop."""
+def rk4_components(s, u, physics, dt, substeps):
+    """Fixed-step RK4 with zero-order-hold inputs on flat components, over `substeps` steps of
+    dt/substeps: the package's one generic RK4 (:func:`rk4_step`) on (5), or on (21) with the
+    attitude loop (``physics.attitude_gains`` set)."""
     h = dt / substeps
-    if attitude_gain is None:
-        rhs, args = fx_components, (u, f_load, M, m, L, g)
-    else:
-        rhs, args = fxbar_components, (u, f_load, M, m, L, g, attitude_gain, f_quad)
+    rhs = fx_components if physics.attitude_gains is None else fxbar_components
+    args = (u, physics)
     for _ in range(substeps):
         s = rk4_step(s, h, rhs, args)
     return s
 
 
-def from_cable_coordinates(c, cv, d, w, r, M, m, L, project):
-    """Rebuild (p, v, P, V[, r]) from the centre of mass c, its velocity cv, the cable vector
-    d = P − p and its rate w = V − v (3-tuples of components; r a 3-tuple or None).
+def from_cable_coordinates(centre_of_mass, centre_velocity, d, w, thrust_direction, physics, projected):
+    """The state rebuilt from the centre of mass, its velocity, the cable vector d = P − p and its
+    rate w = V − v (3-tuples of components; ``thrust_direction`` r a 3-tuple or None).
 
-    With ``project``, this is the closest return to Ω_x that keeps the centre of mass's position
-    and momentum: d is rescaled to length L, the radial part of w removed, and r renormalised.
+    ``projected``: the closest return to Ω_x that keeps the centre of mass's position and
+    momentum: d is rescaled to length L, the radial part of w removed, and r renormalised.
     """
+    M, m = physics.quad_masses[0], physics.load_mass
     total = M + m
     quad_share, load_share = m / total, M / total  # the quad sits m/(M+m)·L above the centre of mass
     dx, dy, dz = d
     wx, wy, wz = w
-    if project:
+    if projected:
         # + 0·|d|²: a blown-up step whose |d|² overflows would otherwise rescale d to exactly 0,
         # a finite state off Ω_x (P = p); the NaN makes the finite guard end it as non_finite.
         squared_length = dx * dx + dy * dy + dz * dz
@@ -155,87 +191,108 @@ def from_cable_coordinates(c, cv, d, w, r, M, m, L, project):
         nx, ny, nz = dx * inv_length, dy * inv_length, dz * inv_length
         radial = wx * nx + wy * ny + wz * nz
         wx, wy, wz = wx - radial * nx, wy - radial * ny, wz - radial * nz
+        L = physics.cable_lengths[0]
         dx, dy, dz = L * nx, L * ny, L * nz
-    cx, cy, cz = c
-    mx, my, mz = cv
-    out = (
-        cx - load_share * dx, cy - load_share * dy, cz - load_share * dz,
-        mx - load_share * wx, my - load_share * wy, mz - load_share * wz,
-        cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz,
-        mx + quad_share * wx, my + quad_share * wy, mz + quad_share * wz,
-    )
-    if r is not None:
-        rx, ry, rz = r
-        if project:
+    cx, cy, cz = centre_of_mass
+    mx, my, mz = centre_velocity
+    load = Body((cx - load_share * dx, cy - load_share * dy, cz - load_share * dz),
+                (mx - load_share * wx, my - load_share * wy, mz - load_share * wz))
+    quad = Body((cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz),
+                (mx + quad_share * wx, my + quad_share * wy, mz + quad_share * wz))
+    directions = None
+    if thrust_direction is not None:
+        rx, ry, rz = thrust_direction
+        if projected:
             squared_norm = rx * rx + ry * ry + rz * rz
             inv_norm = 1.0 / sqrt(squared_norm) + 0.0 * squared_norm  # NaN on overflow, as above
             rx, ry, rz = rx * inv_norm, ry * inv_norm, rz * inv_norm
-        out = out + (rx, ry, rz)
-    return out
+        directions = ((rx, ry, rz),)
+    return PhysicalState(load, (quad,), directions)
 
 
-def to_cable_coordinates(s, M, m):
-    """(c, cv, d, w) of a state: centre of mass, its velocity, cable vector P − p and its rate."""
+def cable_coordinates(state: PhysicalState, physics: Physics) -> tuple[tuple, tuple, tuple, tuple]:
+    """(centre of mass, its velocity, cable vector d = P − p, its rate w = V − v) of a state."""
+    M, m = physics.quad_masses[0], physics.load_mass
     total = M + m
     quad_share, load_share = m / total, M / total
-    c = (load_share * s[6] + quad_share * s[0], load_share * s[7] + quad_share * s[1],
-         load_share * s[8] + quad_share * s[2])
-    cv = (load_share * s[9] + quad_share * s[3], load_share * s[10] + quad_share * s[4],
-          load_share * s[11] + quad_share * s[5])
-    d = (s[6] - s[0], s[7] - s[1], s[8] - s[2])
-    w = (s[9] - s[3], s[10] - s[4], s[11] - s[5])
-    return c, cv, d, w
+    (px, py, pz), (vx, vy, vz) = state.load
+    (Px, Py, Pz), (Vx, Vy, Vz) = state.quads[0]
+    centre_of_mass = (load_share * Px + quad_share * px, load_share * Py + quad_share * py,
+                      load_share * Pz + quad_share * pz)
+    centre_velocity = (load_share * Vx + quad_share * vx, load_share * Vy + quad_share * vy,
+                       load_share * Vz + quad_share * vz)
+    return centre_of_mass, centre_velocity, (Px - px, Py - py, Pz - pz), (Vx - vx, Vy - vy, Vz - vz)
 
 
-def project_components(s, M, m, L):
+def cable_vector(state: PhysicalState) -> tuple[tuple, tuple]:
+    """(d, w): the cable vector P − p and its rate V − v."""
+    (px, py, pz), (vx, vy, vz) = state.load
+    (Px, Py, Pz), (Vx, Vy, Vz) = state.quads[0]
+    return (Px - px, Py - py, Pz - pz), (Vx - vx, Vy - vy, Vz - vz)
+
+
+def project(state: PhysicalState, physics: Physics) -> PhysicalState:
     """Closest return to Ω_x that keeps the centre of mass's position and momentum.
 
     The cable vector is rescaled to length L about the centre of mass, and the radial part of
     the relative velocity is removed while the total momentum is kept. In the augmented model r
     is renormalised.
     """
-    c, cv, d, w = to_cable_coordinates(s, M, m)
-    return from_cable_coordinates(c, cv, d, w, tuple(s[12:15]) if len(s) > 12 else None, M, m, L, True)
+    centre_of_mass, centre_velocity, d, w = cable_coordinates(state, physics)
+    directions = state.thrust_directions
+    return from_cable_coordinates(centre_of_mass, centre_velocity, d, w, None if directions is None else directions[0],
+                                  physics, True)
 
 
-def cable_inputs(u, f_load, M, m, g, f_quad=None):
-    """The no-lag split's constant inputs: q = (u + f_quad)/M − f_load/m of the cable law and the
-    centre of mass's acceleration (u + f_quad + f_load)/(M + m) − g e3."""
-    if f_quad is not None:
-        u = (u[0] + f_quad[0], u[1] + f_quad[1], u[2] + f_quad[2])
+def project_components(s, M, m, L):
+    """:func:`project` on flat components (p, v, P, V[, r]) with masses M, m and length L (the
+    shells' flat tables and the public batched API)."""
+    lagged = len(s) == state_size(1, True)
+    return flatten(project(unflatten(s, 1, lagged), Physics(m, (M,), (L,), None, None, None, None)))
+
+
+def cable_inputs(force, physics):
+    """The no-lag split's constant inputs: the relative acceleration a = (u + f_quad)/M − f_load/m
+    of the cable law and the centre of mass's acceleration (u + f_quad + f_load)/(M + m) − g e3."""
+    if physics.quad_forces is not None:
+        f_quad = physics.quad_forces[0]
+        force = (force[0] + f_quad[0], force[1] + f_quad[1], force[2] + f_quad[2])
+    M, m, g, load_force = physics.quad_masses[0], physics.load_mass, physics.gravity, physics.load_force
     total = M + m
-    ux, uy, uz = u[0], u[1], u[2]
-    if f_load is None:
-        return (ux / M, uy / M, uz / M), (ux / total, uy / total, uz / total - g)
-    return ((ux / M - f_load[0] / m, uy / M - f_load[1] / m, uz / M - f_load[2] / m),
-            ((ux + f_load[0]) / total, (uy + f_load[1]) / total, (uz + f_load[2]) / total - g))
+    ux, uy, uz = force[0], force[1], force[2]
+    cable = relative_acceleration(force, load_force, M, m)
+    if load_force is None:
+        return cable, (ux / total, uy / total, uz / total - g)
+    return cable, ((ux + load_force[0]) / total, (uy + load_force[1]) / total, (uz + load_force[2]) / total - g)
 
 
-def com_advance(c, cv, a, t):
-    """The centre of mass after time t under the constant acceleration a (exact)."""
+def advance_centre_of_mass(centre, velocity, acceleration, t):
+    """The centre of mass and its velocity after time t under the constant acceleration (exact)."""
+    a = acceleration
     half_t2 = 0.5 * t * t
-    return ((c[0] + cv[0] * t + a[0] * half_t2, c[1] + cv[1] * t + a[1] * half_t2, c[2] + cv[2] * t + a[2] * half_t2),
-            (cv[0] + a[0] * t, cv[1] + a[1] * t, cv[2] + a[2] * t))
+    return ((centre[0] + velocity[0] * t + a[0] * half_t2, centre[1] + velocity[1] * t + a[1] * half_t2,
+             centre[2] + velocity[2] * t + a[2] * half_t2),
+            (velocity[0] + a[0] * t, velocity[1] + a[1] * t, velocity[2] + a[2] * t))
 
 
-def cable_rk4_step(q, z, h, inv_L, on=None, steps=1):
-    """`steps` RK4 steps of length h of the cable vector z = (d, w) under d̈ = q − c·n (the cable
-    law; ``on`` as in :func:`cable_law`). The same RK4 as :func:`rk4_step` on (5), written out
-    for the single env's speed."""
-    qx, qy, qz = q
+def cable_rk4_step(cable_acceleration, z, h, inv_L, on=None, steps=1):
+    """`steps` RK4 steps of length h of the cable vector z = (d, w) under d̈ = a − k·n (the cable
+    law, a = ``cable_acceleration`` the relative acceleration; ``on`` as in :func:`cable_law`). The
+    same RK4 as :func:`rk4_step` on (5), written out on local scalars for the single env's speed."""
+    ax, ay, az = cable_acceleration
     dx, dy, dz, wx, wy, wz = z
     half, sixth = 0.5 * h, h / 6.0
     law = cable_law
     for _ in range(steps):
-        a1x, a1y, a1z, _, _, _, _ = law(qx, qy, qz, dx, dy, dz, wx, wy, wz, inv_L, on)
+        a1x, a1y, a1z, _, _, _, _ = law(ax, ay, az, dx, dy, dz, wx, wy, wz, inv_L, on)
         w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
-        a2x, a2y, a2z, _, _, _, _ = law(qx, qy, qz, dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
+        a2x, a2y, a2z, _, _, _, _ = law(ax, ay, az, dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
                                        inv_L, on)
         w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
-        a3x, a3y, a3z, _, _, _, _ = law(qx, qy, qz, dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y,
+        a3x, a3y, a3z, _, _, _, _ = law(ax, ay, az, dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y,
                                        w3z, inv_L, on)
         w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
-        a4x, a4y, a4z, _, _, _, _ = law(qx, qy, qz, dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z, inv_L,
+        a4x, a4y, a4z, _, _, _, _ = law(ax, ay, az, dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z, inv_L,
                                        on)
         dx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x)
         dy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y)
@@ -246,31 +303,33 @@ def cable_rk4_step(q, z, h, inv_L, on=None, steps=1):
     return dx, dy, dz, wx, wy, wz
 
 
-def advance_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, project=True, f_quad=None):
+def advance(state: PhysicalState, force: Sequence[Any], physics: Physics, dt: Any, substeps: int,
+            projected: bool = True) -> PhysicalState:
     """One control period under the held force: `substeps` RK4 steps, then the projection.
 
     Without the attitude loop the state is split, by a linear change of variables, into the
-    centre of mass c and the cable vector d = P − p. RK4 commutes with linear changes of
-    variables and integrates c̈ = (u + f_load)/(M + m) − g e3 (constant) exactly, so this is the
-    same RK4 as on (5) up to rounding, at half the cost. From (5)–(6) (E1) the cable obeys
+    centre of mass and the cable vector d = P − p. RK4 commutes with linear changes of variables
+    and integrates the centre of mass's (u + f_load)/(M + m) − g e3 (constant) exactly, so this is
+    the same RK4 as on (5) up to rounding, at half the cost. From (5)–(6) (E1) the cable obeys
 
-        d̈ = q − (qᵀn + |ḋ|²/L)·n,   q = u/M − f_load/m,   n = d/L.
+        d̈ = a − (aᵀn + |ḋ|²/L)·n,   a = u/M − f_load/m,   n = d/L.
 
     With the attitude loop (21) the thrust (uᵀr)r varies with r: the generic RK4 of
-    :func:`rk4_components` on (21) runs, then the projection. The split is this module's one
-    fast path (about 3× cheaper than the generic RK4 on floats).
+    :func:`rk4_components` on (21) runs on the flat components, then the projection. The split
+    is this module's one fast path (about 3× cheaper than the generic RK4 on floats).
 
-    ``f_quad`` is an external force on the quad (wind), added to the thrust; ``f_load`` acts on
-    the load.
+    The external force on the quad (wind) is added to the thrust; the load's acts on the load.
     """
-    if attitude_gain is not None:
-        s = rk4_components(s, u, f_load, M, m, L, g, attitude_gain, dt, substeps, f_quad)
-        return project_components(s, M, m, L) if project else s
-    q, a = cable_inputs(u, f_load, M, m, g, f_quad)
-    c, cv, d, w = to_cable_coordinates(s, M, m)
-    c, cv = com_advance(c, cv, a, dt)  # exact under constant acceleration
-    z = cable_rk4_step(q, d + w, dt / substeps, 1.0 / L, None, substeps)
-    return from_cable_coordinates(c, cv, z[0:3], z[3:6], None, M, m, L, project)
+    if physics.attitude_gains is not None:
+        flat = rk4_components(flatten(state), force, physics, dt, substeps)
+        state = unflatten(flat, 1, True)
+        return project(state, physics) if projected else state
+    cable_acceleration, centre_acceleration = cable_inputs(force, physics)
+    centre_of_mass, centre_velocity, d, w = cable_coordinates(state, physics)
+    centre_of_mass, centre_velocity = advance_centre_of_mass(centre_of_mass, centre_velocity, centre_acceleration,
+                                                             dt)  # exact under constant acceleration
+    z = cable_rk4_step(cable_acceleration, d + w, dt / substeps, 1.0 / physics.cable_lengths[0], None, substeps)
+    return from_cable_coordinates(centre_of_mass, centre_velocity, z[0:3], z[3:6], None, physics, projected)
 
 
 def split(a: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -24,7 +24,7 @@ from .disturbances import Disturbances
 from ._kernel import join, project_components
 from ._validate import number as _number
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
-from .functional import MANIFOLD_TOLERANCE, TERMINATION_REASONS
+from .functional import MANIFOLD_TOLERANCE, TERMINATION_REASONS, command
 from ._hybrid import MIN_LENGTH_RATIO
 from ._ops import ARRAY_OPS
 from .tasks import Task, make_task
@@ -410,7 +410,7 @@ class EnvConfig:
         a = np.asarray(action, dtype=np.float64)
         if a.ndim == 0 or a.shape[-1] != 3:
             raise ValueError(f"action must have a last axis of size 3, got shape {a.shape}")
-        return np.asarray(self.force_box.offset) + np.asarray(self.force_box.scale) * np.clip(a, -1.0, 1.0)
+        return np.stack(command(self, tuple(np.moveaxis(a, -1, 0)), ARRAY_OPS), axis=-1)  # functional's one map
 
     def action_from_force(self, force: Any) -> np.ndarray:
         """The inverse map a = (u − offset)/scale (float64, not clipped: forces outside the box give

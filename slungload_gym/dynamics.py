@@ -29,15 +29,18 @@ from typing import Any
 import numpy as np
 
 from . import _validate
-from ._ops import namespace_of
-from ._kernel import advance_components as _advance_components
+from ._ops import ARRAY_OPS, ArrayOps, namespace_of
+from ._kernel import advance as _advance
+from ._kernel import cable_angles as _cable_angles
+from ._kernel import cable_vector as _cable_vector
 from ._kernel import fx_components as _fx_components
 from ._kernel import fxbar_components as _fxbar_components
 from ._kernel import join as _join
 from ._kernel import project_components as _project_components
 from ._kernel import rk4_components as _rk4_components  # noqa: F401  (tests compare the split to it)
 from ._kernel import split as _split
-from ._kernel import tension_components as _tension_components
+from ._kernel import tension as _tension
+from .bodies import Physics, flatten, unflatten
 
 __all__ = [
     "SlungLoadParams",
@@ -159,6 +162,14 @@ def _masses(params: SlungLoadParams, load_mass: Any = None) -> tuple[Any, Any, A
     return params.quad_mass, m, params.cable_length, params.gravity
 
 
+def _physics(params: SlungLoadParams, load_mass: Any = None, attitude_gain: Any = None, load_force: Any = None,
+             quad_force: Any = None) -> Physics:
+    """The kernel's Physics bundle (one quadrotor) of `params` with the given mass, gain and forces."""
+    M, m, L, g = _masses(params, load_mass)
+    return Physics(m, (M,), (L,), g, None if attitude_gain is None else (attitude_gain,), load_force,
+                   None if quad_force is None else (quad_force,))
+
+
 def cable_direction(x: Any, params: SlungLoadParams | None = None) -> np.ndarray:
     """n = (P − p)/|P − p| (7), shape (..., 3). Equal to (P − p)/L on Ω_x."""
     x = _as_state(x)
@@ -178,9 +189,9 @@ def tension(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams(), *, load
     x = _as_state(x)
     u = _as_vec3(u, "force")
     shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-    M, m, L, _ = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
-    T = _tension_components(_split(x), _split(u), f_load, M, m, L)[3]
+    d, w = _cable_vector(unflatten(_split(x)))
+    T = _tension(d, w, _split(u), _physics(params, load_mass, load_force=f_load))[3]
     return np.broadcast_to(T, shape).copy()
 
 
@@ -190,9 +201,8 @@ def f_x(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams(), *, load_for
     x = _as_state(x, (STATE_DIM,))
     u = _as_vec3(u, "force")
     shape = np.broadcast_shapes(tuple(x.shape[:-1]), tuple(u.shape[:-1]))
-    M, m, L, g = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
-    return _join(_fx_components(_split(x), _split(u), f_load, M, m, L, g), shape)
+    return _join(_fx_components(_split(x), _split(u), _physics(params, load_mass, load_force=f_load)), shape)
 
 
 def f_xbar(xbar: Any, u: Any, attitude_gain: Any, params: SlungLoadParams = SlungLoadParams(), *,
@@ -202,14 +212,14 @@ def f_xbar(xbar: Any, u: Any, attitude_gain: Any, params: SlungLoadParams = Slun
     xbar = _as_state(xbar, (AUGMENTED_STATE_DIM,))
     u = _as_vec3(u, "force")
     shape = np.broadcast_shapes(tuple(xbar.shape[:-1]), tuple(u.shape[:-1]))
-    M, m, L, g = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
     if isinstance(attitude_gain, (int, float, np.generic)):
         gain = float(attitude_gain)
     else:
         gain = np.asarray(attitude_gain, dtype=np.float64) if namespace_of(attitude_gain) is np else attitude_gain
     f_quad = None if quad_force is None else _split(_as_vec3(quad_force, "quad_force"))
-    return _join(_fxbar_components(_split(xbar), _split(u), f_load, M, m, L, g, gain, f_quad), shape)
+    physics = _physics(params, load_mass, gain, f_load, f_quad)
+    return _join(_fxbar_components(_split(xbar), _split(u), physics), shape)
 
 
 def cable_angles(n: Any) -> np.ndarray:
@@ -219,8 +229,7 @@ def cable_angles(n: Any) -> np.ndarray:
     """
     n = _as_vec3(n, "direction")
     xp = namespace_of(n)
-    phi = -xp.asin(xp.clip(n[..., 1], -1.0, 1.0))
-    theta = xp.atan2(n[..., 0], n[..., 2])
+    phi, theta = _cable_angles(n[..., 0], n[..., 1], n[..., 2], ARRAY_OPS if xp is np else ArrayOps(xp))
     return xp.stack([phi, theta], axis=-1)
 
 
@@ -335,13 +344,12 @@ def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadPara
     if int(substeps) < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
     shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-    M, m, L, g = _masses(params, load_mass)
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
     gain = None if attitude_gain is None else np.asarray(attitude_gain, dtype=np.float64)
     f_quad = None if quad_force is None else _split(_as_vec3(quad_force, "quad_force"))
-    s = _advance_components(_split(x), _split(u), f_load, M, m, L, g, gain, float(dt), int(substeps), project,
-                            f_quad)
-    return _join(s, shape)
+    physics = _physics(params, load_mass, gain, f_load, f_quad)
+    state = _advance(unflatten(_split(x)), _split(u), physics, float(dt), int(substeps), project)
+    return _join(flatten(state), shape)
 
 
 @dataclass(frozen=True)
@@ -376,18 +384,20 @@ def integrate_hybrid(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungL
         raise ValueError(f"integrate_hybrid takes one state, got shape {x.shape}")
     u = [float(c) for c in _as_vec3(u, "force")]
     restitution = _number(restitution, "restitution", nonneg=True, maximum=1.0)
-    M, m, L, g = (float(v) for v in (params.quad_mass, params.load_mass, params.cable_length, params.gravity))
+    L = float(params.cable_length)
     if taut is None:
         taut = bool(np.linalg.norm(x[6:9] - x[0:3]) >= L - 1e-9)
     f_load = None if load_force is None else [float(c) for c in _as_vec3(load_force, "load_force")]
     f_quad = None if quad_force is None else [float(c) for c in _as_vec3(quad_force, "quad_force")]
     gain = None if attitude_gain is None else _number(attitude_gain, "attitude_gain", positive=True)
+    physics = Physics(float(params.load_mass), (float(params.quad_mass),), (L,), float(params.gravity),
+                      None if gain is None else (gain,), f_load, None if f_quad is None else (f_quad,))
     log: list = []
-    period = advance_hybrid(tuple(x.tolist()), u, f_load, M, m, L, g, gain, float(dt), int(substeps), f_quad,
-                            bool(taut), restitution, FLOAT_OPS, log)
-    events = [CableEvent(float(e["time"]), e["kind"], np.array(e["before"]), np.array(e["after"]),
+    state, phase = advance_hybrid(unflatten(tuple(x.tolist())), u, physics, float(dt), int(substeps), bool(taut),
+                                  restitution, FLOAT_OPS, log)
+    events = [CableEvent(float(e["time"]), e["kind"], np.array(flatten(e["before"])), np.array(flatten(e["after"])),
                          float(e["energy_loss"])) for e in log]
-    return np.array(period.x), bool(period.taut), events
+    return np.array(flatten(state)), bool(phase.taut), events
 
 
 def energy(x: Any, u: Any, params: SlungLoadParams = SlungLoadParams()) -> np.ndarray:

@@ -22,6 +22,7 @@ from .core import (
 from . import _validate
 from ._validate import HOST_FLOAT_DTYPES, real_array
 from .dynamics import SlungLoadParams
+from .bodies import flatten, unflatten
 from .functional import EpisodeParams, EpisodeState, StepResult
 from . import functional
 from ._ops import FLOAT_OPS
@@ -277,7 +278,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
     def state(self) -> np.ndarray:
         """The physical state (p, v, P, V[, r]), a float64 copy."""
         self._require_reset()
-        return np.array(self._state.x, dtype=np.float64)
+        return np.array(flatten(self._state.x), dtype=np.float64)
 
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         """(p_ref, v_ref) at the current time."""
@@ -297,7 +298,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._params = EpisodeParams(p.quad_mass, float(episode["load_mass"][0]), p.cable_length,
                                      None if gain is None else float(gain[0]),
                                      tuple(float(c) for c in episode["task_params"][0]))
-        x = tuple(episode["state"][0].tolist())
+        x = unflatten(episode["state"][0].tolist())
         if cfg.hybrid:
             x, pointer, taut = functional.reset_kicks(cfg, self._params, x, FLOAT_OPS,
                                                       bool(cfg.cable_taut(episode["state"])[0]))
@@ -311,7 +312,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         parameters are kept. Returns the new observation."""
         self._require_reset()
         checked = self._cfg.validate_state(state, 1)
-        x, taut = tuple(checked[0].tolist()), None
+        x, taut = unflatten(checked[0].tolist()), None
         if self._cfg.hybrid:
             x, taut = functional.release_boundary(self._cfg, self._params, x, bool(self._cfg.cable_taut(checked)[0]),
                                                   FLOAT_OPS)
@@ -328,7 +329,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._trail.clear()
         self._drawn_force = None
         if self.render_mode is not None:
-            self._trail.append(self._state.x[0:3])
+            self._trail.append(self._state.x.load.position)
         info = self._info(result)
         if self.render_mode == "human":
             self.render()
@@ -362,7 +363,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
             obs = self._last_obs.copy()
         info = self._info(result)
         if self.render_mode is not None:
-            self._trail.append(self._state.x[0:3])
+            self._trail.append(self._state.x.load.position)
             self._drawn_force = result.force
             if self.render_mode == "human":
                 self.render()
@@ -383,7 +384,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._require_reset()
         self._open_renderer()
         p_ref, _ = self.reference()
-        x = self._state.x
+        x = flatten(self._state.x)
         if self._cfg.lagged:
             r = x[12:15]
         elif self._drawn_force is not None:  # without the lag the quad points along the force

@@ -8,11 +8,15 @@ The envs are I/O shells over :func:`step` (conversion, info, autoreset, renderin
   Array API namespace through ``array_api_compat``), eager or under ``torch.compile``, and
   differentiable.
 
-A state is a tuple of 12 (15 with the attitude lag) components, each a float or an ``(N,)``
-array; actions and forces are 3-tuples of components. ``config`` is an
-:class:`~slungload_gym.core.EnvConfig` (every option, validated once). The physics is
-:mod:`slungload_gym.dynamics`' component kernel: RK4 of (5) or (21) over a control period, then
-the projection onto Ω_x.
+The physical state is a :class:`~slungload_gym.bodies.PhysicalState` of named bodies (the
+load, the quadrotor, the thrust direction with the attitude lag), each component a float or an
+``(N,)`` array; actions and forces are 3-tuples of components. The shells hold it flat and
+convert with :func:`~slungload_gym.bodies.flatten` / :func:`~slungload_gym.bodies.unflatten`.
+``config`` is an :class:`~slungload_gym.core.EnvConfig` (every option, validated once); the
+episode's :class:`~slungload_gym.bodies.Physics` bundle (:func:`physics`) is built from it and
+the :class:`EpisodeParams` once per call. The physics is :mod:`slungload_gym._kernel`: RK4 of
+(5) or (21) over a control period, then the projection onto Ω_x (with the hybrid cable,
+:mod:`slungload_gym._hybrid`'s event-driven period and its :class:`~slungload_gym.bodies.CablePhase`).
 
 Randomness never happens inside :func:`step`: random kicks are drawn by the shell (from the
 env's ``np_random``) and passed in, so the step is a pure function of its arguments.
@@ -24,11 +28,13 @@ from typing import Any, NamedTuple, Sequence
 
 from ._ops import FLOAT_OPS
 from ._hybrid import MIN_LENGTH_RATIO, advance_hybrid, relative_kick
-from ._kernel import advance_components, project_components, sqrt, tension_components
+from ._kernel import advance as advance_taut
+from ._kernel import cable_angles, project, sqrt, tension
+from .bodies import Body, CablePhase, Physics, PhysicalState, flatten, unflatten
 
 __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "Transition", "step", "transition", "observe", "command",
-           "advance", "kick", "scheduled_kicks", "evaluate", "cable_angles", "info_spec", "info_values", "INFO_SPEC",
-           "TERMINATION_REASONS"]
+           "physics", "advance", "kick", "scheduled_kicks", "evaluate", "cable_angles", "info_spec", "info_values",
+           "INFO_SPEC", "TERMINATION_REASONS"]
 
 # Termination codes: index into TERMINATION_REASONS (0 = not terminated). When several hold, the
 # first in the order non_finite, load_contact, out_of_chart, slack_cable, cable_angle,
@@ -45,7 +51,7 @@ SLACK_RATIO_MAX = 1.0 - 2.0 ** -24  # the observed |P − p|/L of a slack cable 
 class EpisodeState(NamedTuple):
     """What changes within an episode (immutable)."""
 
-    x: tuple  # physical state components (p, v, P, V[, r]): floats or (N,) arrays
+    x: PhysicalState  # the bodies (p, v; P, V; r with the lag): components floats or (N,) arrays
     step: Any  # control periods since reset, k (int or (N,) integer array)
     impulse_pointer: Any  # index of the next unapplied scheduled impulse (int or (N,) integers)
     cable_taut: Any = None  # hybrid cable: the phase (bool or (N,) bools); None for the taut model
@@ -58,7 +64,7 @@ class EpisodeParams(NamedTuple):
     load_mass: Any  # true m [kg] (hidden from the agent)
     cable_length: Any  # L [m]
     attitude_gain: Any  # k̄ of (21) [1/s], None without the attitude loop
-    task_params: tuple  # q, the task's per-episode parameters (components)
+    task_params: tuple  # the task's per-episode parameters (components)
 
 
 class StepResult(NamedTuple):
@@ -77,50 +83,87 @@ class StepResult(NamedTuple):
     thrust_efficiency: Any  # η(t_{k+1}), which scales the next action's force
     force: tuple  # the commanded (clipped) force u_k [N]
     # Hybrid cable only (None for the taut model): the phase at t_{k+1}, and this period's
-    # taut → slack transitions, jerks and the energy the jerks lost [J].
-    cable_taut: Any = None
-    slack_events: Any = None
-    jerks: Any = None
-    jerk_energy_loss: Any = None
+    # taut → slack transitions, jerks and the energy the jerks lost [J], kicks included.
+    cable: CablePhase | None = None
+
+    # The cable phase's entries under their info names (read by info_values).
+    cable_taut = property(lambda self: self.cable.taut)
+    slack_events = property(lambda self: self.cable.slack_events)
+    jerks = property(lambda self: self.cable.jerks)
+    jerk_energy_loss = property(lambda self: self.cable.energy_loss)
 
 
 def command(config: Any, action: Sequence[Any], ops: Any) -> tuple[Any, Any, Any]:
-    """Commanded force components from action components (clipped to [−1, 1])."""
+    """Commanded force components u = offset + scale·clip(a, −1, 1) [N] from action components;
+    the package's one action map (``EnvConfig.force_from_action`` batches it)."""
     off, sc = config.force_box.offset, config.force_box.scale
     return (off[0] + sc[0] * ops.clip(action[0], -1.0, 1.0),
             off[1] + sc[1] * ops.clip(action[1], -1.0, 1.0),
             off[2] + sc[2] * ops.clip(action[2], -1.0, 1.0))
 
 
-def advance(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any, taut: Any = None,
+_LAST_PHYSICS: list = [None, None, None]  # (config, params, bundle) of the single env's last call
+
+
+def physics(config: Any, params: EpisodeParams) -> Physics:
+    """The :class:`~slungload_gym.bodies.Physics` bundle of the episode(s): `params`' masses,
+    length and attitude gain (with the lag), the configuration's gravity and wind.
+
+    On Python floats (the single env) the last bundle is kept and returned again for the same
+    (immutable) config and params, so the hot path builds it once per episode, not per step."""
+    floats = type(params.load_mass) is float  # arrays and tensors (compiled graphs) never touch the memo
+    last = _LAST_PHYSICS
+    if floats and params is last[1] and config is last[0]:
+        return last[2]
+    quad_force = config.quad_force
+    bundle = Physics(params.load_mass, (params.quad_mass,), (params.cable_length,), config.params.gravity,
+                     (params.attitude_gain,) if config.lagged else None, config.load_force,
+                     None if quad_force is None else (quad_force,))
+    if floats:
+        last[:] = config, params, bundle
+    return bundle
+
+
+def advance(config: Any, bundle: Physics, x: PhysicalState, u: Sequence[Any], eta: Any, taut: Any = None,
             ops: Any = FLOAT_OPS) -> Any:
     """One control period: RK4 of (5) (or (21) with the lag) under the held force η·u, then the
-    projection onto Ω_x. With the hybrid cable (``taut`` its phase) it returns the
-    :class:`~slungload_gym._hybrid.HybridPeriod` of the event-driven integration instead."""
+    projection onto Ω_x. With the hybrid cable (``taut`` its phase) it returns (the state, the
+    period's :class:`~slungload_gym.bodies.CablePhase`) of the event-driven integration."""
     if config.disturbances.battery_drain_rate != 0.0:
         u = (eta * u[0], eta * u[1], eta * u[2])
     if config.hybrid:
-        return advance_hybrid(x, u, config.load_force, params.quad_mass, params.load_mass, params.cable_length,
-                              config.params.gravity, params.attitude_gain if config.lagged else None, config.dt,
-                              config.substeps, config.quad_force, taut, config.restitution, ops)
-    return advance_components(x, u, config.load_force, params.quad_mass, params.load_mass, params.cable_length,
-                               config.params.gravity, params.attitude_gain if config.lagged else None, config.dt,
-                               config.substeps, True, config.quad_force)
+        return advance_hybrid(x, u, bundle, config.dt, config.substeps, taut, config.restitution, ops)
+    return advance_taut(x, u, bundle, config.dt, config.substeps)
 
 
-def _add_velocity(x: tuple, load_dv: Sequence[Any], quad_dv: Sequence[Any]) -> tuple:
+def _add_velocity(x: PhysicalState, load_dv: Sequence[Any], quad_dv: Sequence[Any]) -> PhysicalState:
     """x with the velocity kicks Δv added to the load's and the quad's velocity."""
-    x = list(x)
-    for i in range(3):
-        x[3 + i] = x[3 + i] + load_dv[i]
-        x[9 + i] = x[9 + i] + quad_dv[i]
-    return tuple(x)
+    load, quad = x.load, x.quads[0]
+    v, V = load.velocity, quad.velocity
+    return PhysicalState(Body(load.position, (v[0] + load_dv[0], v[1] + load_dv[1], v[2] + load_dv[2])),
+                         (Body(quad.position, (V[0] + quad_dv[0], V[1] + quad_dv[1], V[2] + quad_dv[2])),),
+                         x.thrust_directions)
 
 
-def kick(params: EpisodeParams, x: tuple, load_dv: Sequence[Any], quad_dv: Sequence[Any]) -> tuple:
+def _restore(keep: Any, new: PhysicalState, old: PhysicalState, ops: Any) -> PhysicalState:
+    """`new` where `keep`, else `old` (floats: one decision; arrays: component by component)."""
+    if ops is FLOAT_OPS:
+        return new if keep else old
+    return unflatten(ops.restore(keep, flatten(new), flatten(old)), len(new.quads), new.thrust_directions is not None)
+
+
+def _all_finite(x: PhysicalState, ops: Any) -> Any:
+    """Whether every component of x is finite (floats: one sum first, the hot path)."""
+    if ops is FLOAT_OPS:
+        load, quad = x.load, x.quads[0]
+        components = load.position + load.velocity + quad.position + quad.velocity
+        return ops.all_finite(components if x.thrust_directions is None else components + x.thrust_directions[0])
+    return ops.all_finite(flatten(x))
+
+
+def kick(bundle: Physics, x: PhysicalState, load_dv: Sequence[Any], quad_dv: Sequence[Any]) -> PhysicalState:
     """Velocity kicks, then the momentum-preserving projection onto Ω_x (see disturbances)."""
-    return project_components(_add_velocity(x, load_dv, quad_dv), params.quad_mass, params.load_mass,
-                              params.cable_length)
+    return project(_add_velocity(x, load_dv, quad_dv), bundle)
 
 
 def scheduled_kicks(config: Any, pointer: Any, t: Any, ops: Any) -> tuple[list, list, Any, Any]:
@@ -145,10 +188,10 @@ def scheduled_kicks(config: Any, pointer: Any, t: Any, ops: Any) -> tuple[list, 
     return load, quad, any_due, pointer
 
 
-def _apply_kicks(config: Any, params: EpisodeParams, x: tuple, t: Any, pointer: Any, random_kicks: Any,
-                 ops: Any, taut: Any = None) -> tuple[tuple, Any, Any, Any, Any, Any]:
-    """Kicks due at t: (x, pointer, taut, jerks, slack transitions, energy loss). The taut model projects onto Ω_x;
-    the hybrid cable jerks or slackens (:func:`~slungload_gym._hybrid.relative_kick`)."""
+def _apply_kicks(config: Any, bundle: Physics, x: PhysicalState, t: Any, pointer: Any, random_kicks: Any,
+                 ops: Any, taut: Any = None) -> tuple[PhysicalState, Any, CablePhase | None]:
+    """Kicks due at t: (x, pointer, the kicks' CablePhase or None). The taut model projects onto
+    Ω_x; the hybrid cable jerks or slackens (:func:`~slungload_gym._hybrid.relative_kick`)."""
     load_dv: list = [0.0, 0.0, 0.0]
     quad_dv: list = [0.0, 0.0, 0.0]
     due: Any = False
@@ -161,34 +204,28 @@ def _apply_kicks(config: Any, params: EpisodeParams, x: tuple, t: Any, pointer: 
         quad_dv = [quad_dv[i] + quad_random[i] for i in range(3)]
     if taut is None:
         if ops is FLOAT_OPS:
-            return (kick(params, x, load_dv, quad_dv) if due else x), pointer, None, 0, 0, 0.0
-        return ops.restore(due, kick(params, x, load_dv, quad_dv), x), pointer, None, 0, 0, 0.0
+            return (kick(bundle, x, load_dv, quad_dv) if due else x), pointer, None
+        return _restore(due, kick(bundle, x, load_dv, quad_dv), x, ops), pointer, None
     if ops is FLOAT_OPS and not due:
-        return x, pointer, taut, 0, 0, 0.0
-    kicked, kicked_taut, jerks, released, loss = relative_kick(
-        _add_velocity(x, load_dv, quad_dv), taut, params.quad_mass, params.load_mass, params.cable_length,
-        config.restitution, ops)
+        return x, pointer, CablePhase(taut, 0, 0, 0.0)
+    kicked_x, phase = relative_kick(_add_velocity(x, load_dv, quad_dv), taut, bundle, config.restitution, ops)
     if ops is FLOAT_OPS:
-        return kicked, pointer, kicked_taut, jerks, released, loss
-    return (ops.restore(due, kicked, x), pointer, ops.where(due, kicked_taut, taut), ops.where(due, jerks, 0),
-            ops.where(due, released, 0), ops.where(due, loss, 0.0))
+        return kicked_x, pointer, phase
+    return (_restore(due, kicked_x, x, ops), pointer,
+            CablePhase(ops.where(due, phase.taut, taut), ops.where(due, phase.slack_events, 0),
+                       ops.where(due, phase.jerks, 0), ops.where(due, phase.energy_loss, 0.0)))
 
 
-def cable_angles(nx: Any, ny: Any, nz: Any, ops: Any) -> tuple[Any, Any]:
-    """(φ, θ) = (−arcsin n_y, atan2(n_x, n_z)), the chart (8) as corrected by E2."""
-    return -ops.asin(ny), ops.atan2(nx, nz)
-
-
-def _cable_direction(x: tuple, L: Any, hybrid: Any, ops: Any) -> tuple[Any, Any, Any, Any, Any]:
-    """The observed cable direction n = (P − p)/L (taut) or (P − p)/|P − p| (hybrid cable, slack),
-    then (hybrid cable; None for the taut model) the length |P − p| and the observed ratio
-    |P − p|/L: (n_x, n_y, n_z, length, ratio)."""
-    dx, dy, dz = x[6] - x[0], x[7] - x[1], x[8] - x[2]
-    if hybrid is None:
+def _cable_direction(d: Sequence[Any], L: Any, cable: CablePhase | None, ops: Any) -> tuple[Any, Any, Any, Any, Any]:
+    """The observed cable direction n = d/L (taut) or d/|d| (hybrid cable, slack) of the cable
+    vector d = P − p, then (hybrid cable; None for the taut model) the length |d| and the
+    observed ratio |d|/L: (n_x, n_y, n_z, length, ratio)."""
+    dx, dy, dz = d
+    if cable is None:
         return dx / L, dy / L, dz / L, None, None
-    if hybrid[0] is True:  # floats, taut: as the taut model (|d| = L to rounding)
+    if cable.taut is True:  # floats, taut: as the taut model (|d| = L to rounding)
         return dx / L, dy / L, dz / L, L, 1.0
-    taut = hybrid[0]
+    taut = cable.taut
     length = sqrt(dx * dx + dy * dy + dz * dz)
     # n = (P − p)/|P − p|; on the taut cable d/L as in the taut model (|d| = L to rounding).
     scale = ops.where(taut, L, ops.maximum(length, 1e-300))
@@ -198,11 +235,11 @@ def _cable_direction(x: tuple, L: Any, hybrid: Any, ops: Any) -> tuple[Any, Any,
             ops.where(taut, 1.0, ops.clip(length / L, 0.0, SLACK_RATIO_MAX)))
 
 
-def _delivered_force(config: Any, x: tuple, u: Sequence[Any], eta: Any) -> Sequence[Any]:
+def _delivered_force(config: Any, x: PhysicalState, u: Sequence[Any], eta: Any) -> Sequence[Any]:
     """The force the quad delivers under the held command u: η·u, along r as (uᵀr)r of (21)
     with the attitude lag, plus the wind on the quad."""
     if config.lagged:
-        rx, ry, rz = x[12], x[13], x[14]
+        rx, ry, rz = x.thrust_directions[0]
         along = eta * (u[0] * rx + u[1] * ry + u[2] * rz)
         delivered = (along * rx, along * ry, along * rz)  # (uᵀr)r of (21)
     elif config.disturbances.battery_drain_rate != 0.0:
@@ -228,16 +265,16 @@ def _reward(config: Any, ep2: Any, ev2: Any, nz: Any, u: Sequence[Any], ops: Any
     return weights.alive_bonus * ops.exp(position + velocity + swing + effort), (position, velocity, swing, effort)
 
 
-def _termination_code(config: Any, finite: Any, nz: Any, tension: Any, ep2: Any, length: Any, L: Any, hybrid: Any,
-                      ops: Any) -> Any:
+def _termination_code(config: Any, finite: Any, nz: Any, tension: Any, ep2: Any, length: Any, L: Any,
+                      cable: CablePhase | None, ops: Any) -> Any:
     """The code into TERMINATION_REASONS (0 = running); the first that holds wins."""
     limits = config.termination
-    if hybrid is None:
+    if cable is None:
         return ops.select(
             [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
              ep2 > limits.max_position_error_sq],
             [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
-    went_slack = (hybrid[1] > 0) | (hybrid[0] == False)  # noqa: E712
+    went_slack = (cable.slack_events > 0) | (cable.taut == False)  # noqa: E712
     slack = went_slack if config.terminate_on_slack else went_slack & False
     return ops.select(
         [finite == False, length < MIN_LENGTH_RATIO * L, nz <= 0.0, slack,  # noqa: E712
@@ -245,48 +282,48 @@ def _termination_code(config: Any, finite: Any, nz: Any, tension: Any, ep2: Any,
         [NON_FINITE, LOAD_CONTACT, OUT_OF_CHART, SLACK, ANGLE, POSITION])
 
 
-def evaluate(config: Any, params: EpisodeParams, x: tuple, u: Sequence[Any], eta: Any, t: Any, finite: Any,
-             ops: Any, eta_next: Any = None, hybrid: Any = None) -> StepResult:
+def evaluate(config: Any, params: EpisodeParams, bundle: Physics, x: PhysicalState, u: Sequence[Any], eta: Any,
+             t: Any, finite: Any, ops: Any, eta_next: Any = None, cable: CablePhase | None = None) -> StepResult:
     """Observation, reward and termination at state x after the held command u, delivered as η·u
     (StepResult with ``time`` = t and ``thrust_efficiency`` = eta_next, default η).
 
-    ``hybrid`` (hybrid cable): (taut, slack_events, jerks, energy_loss) of the period.
+    ``cable`` (hybrid cable): the period's CablePhase.
     """
     L = params.cable_length
     p_ref, v_ref = config.task.reference(t, params.task_params, ops)
-    epx, epy, epz = x[0] - p_ref[0], x[1] - p_ref[1], x[2] - p_ref[2]
-    evx, evy, evz = x[3] - v_ref[0], x[4] - v_ref[1], x[5] - v_ref[2]
-    wx, wy, wz = x[9] - x[3], x[10] - x[4], x[11] - x[5]
-    nx, ny, nz, length, ratio = _cable_direction(x, L, hybrid, ops)
+    (px, py, pz), (vx, vy, vz) = x.load
+    (Px, Py, Pz), (Vx, Vy, Vz) = x.quads[0]
+    epx, epy, epz = px - p_ref[0], py - p_ref[1], pz - p_ref[2]
+    evx, evy, evz = vx - v_ref[0], vy - v_ref[1], vz - v_ref[2]
+    d, w = (Px - px, Py - py, Pz - pz), (Vx - vx, Vy - vy, Vz - vz)
+    nx, ny, nz, length, ratio = _cable_direction(d, L, cable, ops)
+    wx, wy, wz = w
     obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
     if config.lagged:
-        obs = obs + (x[12], x[13], x[14])
-    if hybrid is not None:
+        obs = obs + x.thrust_directions[0]
+    if cable is not None:
         obs = obs + (ratio,)
-    tension = tension_components(x, _delivered_force(config, x, u, eta), config.load_force, params.quad_mass,
-                                 params.load_mass, L)[3]  # (6), E1
-    if hybrid is not None:  # a cable cannot push; a slack one carries nothing
-        tension = ops.where(hybrid[0], ops.maximum(tension, 0.0), 0.0)
+    cable_tension = tension(d, w, _delivered_force(config, x, u, eta), bundle)[3]  # (6), E1
+    if cable is not None:  # a cable cannot push; a slack one carries nothing
+        cable_tension = ops.where(cable.taut, ops.maximum(cable_tension, 0.0), 0.0)
 
     ep2 = epx * epx + epy * epy + epz * epz
     ev2 = evx * evx + evy * evy + evz * evz
     w2 = wx * wx + wy * wy + wz * wz
     inside = (ep2 <= config.inside_position_sq) & (ev2 <= config.inside_velocity_sq) & (w2 <= config.inside_velocity_sq)
     reward, terms = _reward(config, ep2, ev2, nz, u, ops)
-    code = _termination_code(config, finite, nz, tension, ep2, length, L, hybrid, ops)
+    code = _termination_code(config, finite, nz, cable_tension, ep2, length, L, cable, ops)
     reward = ops.where(finite, reward, 0.0)
     # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and reward
     # free of inf/NaN (NaN -> 0, ±inf -> ±max float). Floats test first; arrays always clamp (no
     # host sync).
     if ops is not FLOAT_OPS or not (inside and finite):
         clamp = ops.clamp_finite
-        reward, tension = clamp(reward), clamp(tension)
+        reward, cable_tension = clamp(reward), clamp(cable_tension)
         terms = tuple(clamp(term) for term in terms)
     eta_next = eta if eta_next is None else eta_next
-    if hybrid is None:
-        return StepResult(obs, reward, terms, tension, code, p_ref, v_ref, inside, finite, t, eta_next, tuple(u))
-    return StepResult(obs, reward, terms, tension, code, p_ref, v_ref, inside, finite, t, eta_next, tuple(u),
-                      hybrid[0], hybrid[1], hybrid[2], hybrid[3])
+    return StepResult(obs, reward, terms, cable_tension, code, p_ref, v_ref, inside, finite, t, eta_next, tuple(u),
+                      cable)
 
 
 class Transition(NamedTuple):
@@ -298,7 +335,7 @@ class Transition(NamedTuple):
     time: Any  # t at the new state
     finite: Any
     eta_next: Any  # η at the new time
-    hybrid: Any  # hybrid cable: (taut, slack_events, jerks, energy_loss); None for the taut model
+    cable: CablePhase | None  # hybrid cable: the period's phase, kicks included; None for the taut model
 
 
 def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequence[Any], ops: Any,
@@ -318,12 +355,13 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
     Returns the new state (the old physical state where the integration was not finite) and the
     :class:`StepResult`. ``result.thrust_efficiency`` is η at the new time.
     """
-    moved = transition(config, state, params, action, ops, random_kicks)
+    bundle = physics(config, params)
+    moved = transition(config, state, params, action, ops, random_kicks, bundle)
     if fresh is not None:
         rest = _at_rest(config, state, ops)
         moved = Transition(*(_pick(fresh, a, b, ops) for a, b in zip(rest, moved)))
-    return moved.state, evaluate(config, params, moved.state.x, moved.force, moved.eta, moved.time, moved.finite,
-                                 ops, moved.eta_next, moved.hybrid)
+    return moved.state, evaluate(config, params, bundle, moved.state.x, moved.force, moved.eta, moved.time,
+                                 moved.finite, ops, moved.eta_next, moved.cable)
 
 
 def _thrust_efficiency(config: Any, t: Any, ops: Any) -> Any:
@@ -342,34 +380,37 @@ def _pick(rows: Any, a: Any, b: Any, ops: Any) -> Any:
 
 
 def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequence[Any], ops: Any,
-               random_kicks: Any = None) -> Transition:
-    """The state part of :func:`step`: force map, integration, kicks and the finite guard."""
+               random_kicks: Any = None, bundle: Physics | None = None) -> Transition:
+    """The state part of :func:`step`: force map, integration, kicks and the finite guard
+    (``bundle``: the episode's :func:`physics`, built here when not given)."""
+    bundle = physics(config, params) if bundle is None else bundle
     dt = config.dt
     u = command(config, action, ops)
     eta = _thrust_efficiency(config, state.step * dt, ops)
     taut = state.cable_taut
     if config.hybrid:
-        period = advance(config, params, state.x, u, eta, taut, ops)
-        x, taut = period.x, period.taut
+        x, period = advance(config, bundle, state.x, u, eta, taut, ops)
+        taut = period.taut
     else:
-        x = advance(config, params, state.x, u, eta)
+        x = advance(config, bundle, state.x, u, eta)
     k = state.step + 1
     t = k * dt
     pointer = state.impulse_pointer
+    kicks = None
     if config.disturbances.impulses or random_kicks is not None:
-        x, pointer, taut, kick_jerks, kick_slack, kick_loss = _apply_kicks(config, params, x, t, pointer,
-                                                                          random_kicks, ops, taut)
-    finite = ops.all_finite(x)
-    x = ops.restore(finite, x, state.x)
+        x, pointer, kicks = _apply_kicks(config, bundle, x, t, pointer, random_kicks, ops, taut)
+    finite = _all_finite(x, ops)
+    x = _restore(finite, x, state.x, ops)
     eta_next = _thrust_efficiency(config, t, ops)
-    hybrid = None
+    cable = None
     if config.hybrid:
-        taut = ops.where(finite, taut, state.cable_taut)
         slack_events, jerks, loss = period.slack_events, period.jerks, period.energy_loss
-        if config.disturbances.impulses or random_kicks is not None:
-            slack_events, jerks, loss = slack_events + kick_slack, jerks + kick_jerks, loss + kick_loss
-        hybrid = (taut, slack_events, jerks, loss)
-    return Transition(EpisodeState(x, k, pointer, taut), tuple(u), eta, t, finite, eta_next, hybrid)
+        if kicks is not None:
+            taut = kicks.taut
+            slack_events, jerks, loss = slack_events + kicks.slack_events, jerks + kicks.jerks, loss + kicks.energy_loss
+        taut = ops.where(finite, taut, state.cable_taut)
+        cable = CablePhase(taut, slack_events, jerks, loss)
+    return Transition(EpisodeState(x, k, pointer, taut), tuple(u), eta, t, finite, eta_next, cable)
 
 
 def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
@@ -379,16 +420,16 @@ def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
         else (0.0, 0.0, config.nominal_hover_force)
     eta = _thrust_efficiency(config, t, ops)
     finite = True if ops is FLOAT_OPS else ops.xp.ones_like(t, dtype=ops.xp.bool)
-    hybrid = None if not config.hybrid else (state.cable_taut, 0 * state.step, 0 * state.step, 0.0 * t)
-    return Transition(state, u, eta, t, finite, eta, hybrid)
+    cable = None if not config.hybrid else CablePhase(state.cable_taut, 0 * state.step, 0 * state.step, 0.0 * t)
+    return Transition(state, u, eta, t, finite, eta, cable)
 
 
 def observe(config: Any, state: EpisodeState, params: EpisodeParams, ops: Any) -> StepResult:
     """The observation and info at the current state with the nominal hover force as the held
     command (the reset-time convention); ``finite`` is taken as true."""
     at_rest = _at_rest(config, state, ops)
-    return evaluate(config, params, state.x, at_rest.force, at_rest.eta, at_rest.time, at_rest.finite, ops,
-                    at_rest.eta_next, at_rest.hybrid)
+    return evaluate(config, params, physics(config, params), state.x, at_rest.force, at_rest.eta, at_rest.time,
+                    at_rest.finite, ops, at_rest.eta_next, at_rest.cable)
 
 
 def manifold_tolerance(dtype: Any = None) -> float:
@@ -407,34 +448,35 @@ def manifold_tolerance(dtype: Any = None) -> float:
     return max(MANIFOLD_TOLERANCE, 1024.0 * eps)
 
 
-def release_boundary(config: Any, params: EpisodeParams, x: tuple, taut: Any, ops: Any) -> tuple:
+def release_boundary(config: Any, params: EpisodeParams, x: PhysicalState, taut: Any, ops: Any) -> tuple:
     """A hybrid cable at full length whose bodies separate (d·w beyond the tolerance; a valid
     reset state) jerks at once, as after a kick: (x, taut). One that the bodies close is slack
     already (:meth:`~slungload_gym.core.EnvConfig.cable_taut`); states on Ω_x are left as they are."""
-    d = (x[6] - x[0], x[7] - x[1], x[8] - x[2])
-    w = (x[9] - x[3], x[10] - x[4], x[11] - x[5])
-    dtype = float if ops is FLOAT_OPS else x[0].dtype
-    separating = taut & (d[0] * w[0] + d[1] * w[1] + d[2] * w[2] > manifold_tolerance(dtype))
+    (px, py, pz), (vx, vy, vz) = x.load
+    (Px, Py, Pz), (Vx, Vy, Vz) = x.quads[0]
+    d_dot_w = (Px - px) * (Vx - vx) + (Py - py) * (Vy - vy) + (Pz - pz) * (Vz - vz)
+    dtype = float if ops is FLOAT_OPS else px.dtype
+    separating = taut & (d_dot_w > manifold_tolerance(dtype))
     if ops is FLOAT_OPS and not separating:
         return x, taut
-    jerked, jerked_taut, _, _, _ = relative_kick(x, separating, params.quad_mass, params.load_mass,
-                                                 params.cable_length, config.restitution, ops)
+    jerked, phase = relative_kick(x, separating, physics(config, params), config.restitution, ops)
     if ops is FLOAT_OPS:
-        return jerked, jerked_taut
-    return ops.restore(separating, jerked, x), ops.where(separating, jerked_taut, taut)
+        return jerked, phase.taut
+    return _restore(separating, jerked, x, ops), ops.where(separating, phase.taut, taut)
 
 
-def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: Any = None) -> tuple:
+def reset_kicks(config: Any, params: EpisodeParams, x: PhysicalState, ops: Any, taut: Any = None) -> tuple:
     """Scheduled impulses with time ≤ 0, applied at reset: (state, impulse pointer), plus the
     cable phase with the hybrid cable (``taut``, the phase of x; a separating full-length cable
     jerks first, :func:`release_boundary`)."""
-    zero = 0 if ops is FLOAT_OPS else ops.xp.zeros_like(x[0], dtype=ops.xp.int64)
+    zero = 0 if ops is FLOAT_OPS else ops.xp.zeros_like(x.load.position[0], dtype=ops.xp.int64)
     if taut is not None:
         x, taut = release_boundary(config, params, x, taut, ops)
     if not config.disturbances.impulses:
         return (x, zero) if taut is None else (x, zero, taut)
-    x, pointer, taut_after, _, _, _ = _apply_kicks(config, params, x, 0.0 * x[0], zero, None, ops, taut)
-    return (x, pointer) if taut is None else (x, pointer, taut_after)
+    x, pointer, kicks = _apply_kicks(config, physics(config, params), x, 0.0 * x.load.position[0], zero, None, ops,
+                                     taut)
+    return (x, pointer) if taut is None else (x, pointer, kicks.taut)
 
 
 # The info keys for every shell: (name, kind), kind "f" a float scalar, "i" an integer scalar,

@@ -27,6 +27,7 @@ from ._kernel import project_components
 from ._ops import torch_ops
 from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices, parse_autoreset_mode
 from .dynamics import SlungLoadParams
+from .bodies import flatten, unflatten
 from .functional import EpisodeParams, EpisodeState, StepResult
 
 _PARAMETER_KEYS = ("load_mass", "attitude_gain")  # info keys that are EpisodeParams fields
@@ -342,7 +343,7 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
 
     def _rows_state(self) -> EpisodeState:
         x = self._leaves if self._leaves is not None else tuple(self._table.unbind(0))
-        return self._state._replace(x=x)
+        return self._state._replace(x=unflatten(x))
 
     @property
     def observation(self) -> torch.Tensor:
@@ -502,8 +503,8 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             taut = taut.clone()
             taut[idx] = torch.as_tensor(cfg.cable_taut(host_states, self._tolerance), device=self.device)
         if cfg.disturbances.impulses or cfg.hybrid:  # the hybrid cable: a separating full-length cable jerks
-            kicked = functional.reset_kicks(cfg, self._params, tuple(table.unbind(0)), self.ops, taut)
-            table = torch.where(keep[None, :], torch.stack(kicked[0]), table)
+            kicked = functional.reset_kicks(cfg, self._params, unflatten(table.unbind(0)), self.ops, taut)
+            table = torch.where(keep[None, :], torch.stack(flatten(kicked[0])), table)
             pointer = torch.where(keep, kicked[1], pointer)
             if cfg.hybrid:
                 taut = torch.where(keep, kicked[2], taut)
@@ -533,9 +534,9 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             table = x.t().contiguous()  # a copy (differentiable): the caller's tensor is never written
             if taut is not None:
                 taut = torch.as_tensor(taut, device=self.device)
-                released, taut = functional.release_boundary(self._cfg, self._params, tuple(table.unbind(0)), taut,
+                released, taut = functional.release_boundary(self._cfg, self._params, unflatten(table.unbind(0)), taut,
                                                              self.ops)
-                table = torch.stack(released)
+                table = torch.stack(flatten(released))
             self._set_table(table, cable_taut=taut)
             result = functional.observe(self._cfg, self._rows_state(), self._params, self.ops)
             self._obs = self._assemble(result.observation)
@@ -567,7 +568,7 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         inductor's CPU code loads, stores and combines bool tensors element by element (on AVX2
         a bool output of N = 65536 took 0.9 ms, a float one 0.08 ms)."""
         n = self.num_envs
-        state = state._replace(x=tuple(state.x.unbind(0)))
+        state = state._replace(x=unflatten(state.x.unbind(0)))
         fresh = None if rows is None else rows != 0.0
         new_state, result = functional.step(self._cfg, state, params, tuple(action.unbind(0)), self.ops, random_kicks,
                                             fresh=fresh)
@@ -580,7 +581,7 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if fresh is not None:
             reward, terminated, truncated = (torch.where(fresh, zero, v) for v in (reward, terminated, truncated))
         flags = torch.stack([terminated, truncated, torch.maximum(terminated, truncated)])
-        return new_state._replace(x=torch.stack(new_state.x)), obs, reward, flags, self._info_values(result, params)
+        return new_state._replace(x=torch.stack(flatten(new_state.x))), obs, reward, flags, self._info_values(result, params)
 
     def _step_reset_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
                            old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor) -> tuple:
@@ -591,7 +592,7 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
                         info: dict) -> tuple:
         """Observation and info of the fresh episodes in `rows` (0/1, `state` packed), merged into
         obs and info (pure; compiled with ``compile=True``)."""
-        fresh = functional.observe(self._cfg, state._replace(x=tuple(state.x.unbind(0))), params, self.ops)
+        fresh = functional.observe(self._cfg, state._replace(x=unflatten(state.x.unbind(0))), params, self.ops)
         obs = torch.where(rows[:, None] != 0.0, self._assemble(fresh.observation), obs)
         fresh_info = self._info_values(fresh, params)
         merged = {}

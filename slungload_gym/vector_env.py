@@ -15,6 +15,7 @@ from . import _validate, functional
 from .core import ConfigAccessors, EnvConfig, SubEnvAttributes, observation_slices, parse_autoreset_mode
 from ._kernel import join
 from .dynamics import SlungLoadParams
+from .bodies import flatten, unflatten
 from .functional import EpisodeParams, EpisodeState, StepResult
 from ._ops import ARRAY_OPS
 
@@ -128,7 +129,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def state(self) -> np.ndarray:
         """Physical states (N, 12 or 15), a copy."""
         self._require_reset()
-        return np.stack(self._state.x, axis=1)
+        return np.stack(flatten(self._state.x), axis=1)
 
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         """(p_ref, v_ref), each (N, 3), at the sub-envs' current times."""
@@ -159,7 +160,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def _allocate(self) -> None:
         n, cfg = self.num_envs, self._cfg
         p = cfg.params
-        self._state = EpisodeState(tuple(np.zeros(n) for _ in range(cfg.state_dim)), np.zeros(n, dtype=np.int64),
+        self._state = EpisodeState(unflatten(tuple(np.zeros(n) for _ in range(cfg.state_dim))), np.zeros(n, dtype=np.int64),
                                    np.zeros(n, dtype=np.int64), np.ones(n, dtype=bool) if cfg.hybrid else None)
         self._params = EpisodeParams(p.quad_mass, np.full(n, p.load_mass), p.cable_length,
                                      np.ones(n) if cfg.lagged else None,
@@ -170,7 +171,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         state, params = self._state, self._params
         gain = params.attitude_gain
         taut = state.cable_taut
-        return (EpisodeState(tuple(c[idx] for c in state.x), state.step[idx], state.impulse_pointer[idx],
+        return (EpisodeState(unflatten(tuple(c[idx] for c in flatten(state.x))), state.step[idx], state.impulse_pointer[idx],
                              None if taut is None else taut[idx]),
                 params._replace(load_mass=params.load_mass[idx], attitude_gain=None if gain is None else gain[idx],
                                 task_params=tuple(c[idx] for c in params.task_params)))
@@ -184,14 +185,14 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         p = cfg.params
         params = EpisodeParams(p.quad_mass, episode["load_mass"], p.cable_length, episode["attitude_gain"],
                                tuple(np.ascontiguousarray(c) for c in episode["task_params"].T))
-        x = tuple(np.ascontiguousarray(c) for c in episode["state"].T)
+        x = unflatten(tuple(np.ascontiguousarray(c) for c in episode["state"].T))
         if cfg.hybrid:
             x, pointer, taut = functional.reset_kicks(cfg, params, x, ARRAY_OPS, cfg.cable_taut(episode["state"]))
             self._state.cable_taut[idx] = taut
         else:
             x, pointer = functional.reset_kicks(cfg, params, x, ARRAY_OPS)
         # The shell owns these rows: fill them in place.
-        for row, value in zip(self._state.x, x):
+        for row, value in zip(flatten(self._state.x), flatten(x)):
             row[idx] = value
         self._state.step[idx] = 0
         self._state.impulse_pointer[idx] = pointer
@@ -244,7 +245,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._require_reset()
         x = self._cfg.validate_state(state, self.num_envs)
         taut = self._cfg.cable_taut(x)
-        x = tuple(np.ascontiguousarray(c) for c in x.T)
+        x = unflatten(tuple(np.ascontiguousarray(c) for c in x.T))
         if taut is not None:
             x, taut = functional.release_boundary(self._cfg, self._params, x, taut, ARRAY_OPS)
         self._state = self._state._replace(x=x, cable_taut=taut)
@@ -291,7 +292,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         info = self._info(result, self._params, n)
         reward = np.broadcast_to(result.reward, (n,)).astype(np.float64)
         if self.render_mode is not None:
-            x = self._state.x
+            x = flatten(self._state.x)
             self._trail.append(np.array([x[0][0], x[1][0], x[2][0]]))
         done = terminated | truncated
         for key in list(info):

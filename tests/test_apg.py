@@ -16,6 +16,7 @@ pytest.importorskip("yaml")
 from slungload_baselines.evaluate import evaluate_scenario, evaluate_scenario_batched, load_policy  # noqa: E402
 from slungload_baselines.reference import ReferencePolicy  # noqa: E402
 from slungload_baselines.suite import get_scenario  # noqa: E402
+from slungload_gym.bodies import flatten  # noqa: E402
 from slungload_gym.control import PaperController, PaperGains  # noqa: E402
 from slungload_gym.wrappers import ResidualPaperControlWrapper  # noqa: E402
 from slungload_train.apg import (APGConfig, APGPolicy, APGTrainer, TorchReference, evaluate_policy_vector,  # noqa: E402
@@ -117,7 +118,7 @@ def test_detach_cuts_the_graph_between_windows():
     assert trainer.env.state.requires_grad
     loss.backward()
     trainer.detach()
-    for tensor in (*trainer.env.episode_state.x, trainer.obs, trainer.xi):  # fresh leaves: no history
+    for tensor in (*flatten(trainer.env.episode_state.x), trainer.obs, trainer.xi):  # fresh leaves: no history
         assert tensor.grad_fn is None
     loss, _ = trainer.rollout_loss()  # the next window backpropagates on its own graph
     loss.backward()

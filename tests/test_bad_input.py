@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 import slungload_gym
 from slungload_gym import SlungLoadEnv, SlungLoadParams, SlungLoadVectorEnv, dynamics
+from slungload_gym.bodies import flatten
 
 HOVER_ID = next(iter(slungload_gym.ENV_IDS))
 
@@ -138,11 +139,11 @@ def test_longdouble_and_integer_actions_become_float64():
         np.testing.assert_array_equal(got[0], expected[0])
         assert got[1] == expected[1]
         # the state stays Python floats (a longdouble state would run 3x slower and leak its dtype)
-        assert all(type(c) is float for c in env.unwrapped.episode_state.x)
+        assert all(type(c) is float for c in flatten(env.unwrapped.episode_state.x))
     venv = SlungLoadVectorEnv(2)
     venv.reset(seed=0)
     venv.step(np.zeros((2, 3), dtype=np.longdouble))
-    assert all(c.dtype == np.float64 for c in venv.episode_state.x)
+    assert all(c.dtype == np.float64 for c in flatten(venv.episode_state.x))
 
 
 def test_masked_array_without_masked_entries_is_its_data():

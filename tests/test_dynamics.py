@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 from slungload_gym import _kernel as K
 from slungload_gym import dynamics as D
 from slungload_gym.dynamics import SlungLoadParams
+from slungload_gym.bodies import Physics
 
 PARAMS = SlungLoadParams()
 E3 = np.array([0.0, 0.0, 1.0])
@@ -406,12 +407,13 @@ def test_centre_of_mass_split_is_the_same_rk4_as_on_the_full_field():
     M, m, L, g = PARAMS.M, PARAMS.m, PARAMS.L, PARAMS.g
     for substeps in (1, 3):
         split = D.integrate(xs, us, 0.02, PARAMS, substeps=substeps, load_force=wind, project=False)
-        full = K.rk4_components(K.split(xs), K.split(us), K.split(wind), M, m, L, g, None, 0.02, substeps)
+        physics = Physics(m, (M,), (L,), g, None, K.split(wind), None)
+        full = K.rk4_components(K.split(xs), K.split(us), physics, 0.02, substeps)
         np.testing.assert_allclose(split, K.join(full, (8,)), atol=1e-13)
     r = D.direction_from_angles(rng.uniform(-0.6, 0.6, (8, 2)))
     xbar = np.concatenate([xs, r], axis=1)
     split = D.integrate(xbar, us, 0.02, PARAMS, attitude_gain=2.5, load_force=wind, project=False)
-    full = K.rk4_components(K.split(xbar), K.split(us), K.split(wind), M, m, L, g, 2.5, 0.02, 3)
+    full = K.rk4_components(K.split(xbar), K.split(us), Physics(m, (M,), (L,), g, (2.5,), K.split(wind), None), 0.02, 3)
     np.testing.assert_allclose(split, K.join(full, (8,)), atol=1e-13)
 
 

@@ -20,6 +20,7 @@ torch = pytest.importorskip("torch")
 
 import slungload_gym  # noqa: E402
 from slungload_gym import SlungLoadVectorEnv, dynamics  # noqa: E402
+from slungload_gym.bodies import flatten  # noqa: E402
 from slungload_gym.torch_env import TorchSlungLoadVectorEnv  # noqa: E402
 
 HOVER_ID = next(iter(slungload_gym.ENV_IDS))
@@ -395,14 +396,14 @@ def test_detach_cuts_the_graph_in_place_and_leaves_make_fresh_grad_leaves():
     before = env.state.detach().clone()
     out = env.detach()
     assert out is env.observation and out.grad_fn is None and not out.requires_grad
-    assert all(c.grad_fn is None for c in env.episode_state.x)
+    assert all(c.grad_fn is None for c in flatten(env.episode_state.x))
     torch.testing.assert_close(env.state, before, rtol=0, atol=0)  # nothing moved
     env.step(actions)
     out = env.detach(leaves=True)
     assert out.is_leaf and out.requires_grad
-    assert all(c.is_leaf and c.requires_grad for c in env.episode_state.x)
+    assert all(c.is_leaf and c.requires_grad for c in flatten(env.episode_state.x))
     # A window from the leaves: the gradient reaches the window's initial state.
-    x0 = env.episode_state.x
+    x0 = flatten(env.episode_state.x)
     obs, reward, *_ = env.step(torch.zeros(4, 3))
     reward.sum().backward()
     assert x0[0].grad is not None and torch.isfinite(x0[0].grad).all()
