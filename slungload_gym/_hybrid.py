@@ -427,8 +427,8 @@ def _cable_end(physics, z, taut, start, centre_acceleration, dt, log):
     return projected, free, events
 
 
-def advance_hybrid(state: PhysicalState, force, physics: Physics, dt, substeps, taut, restitution, ops,
-                   log=None) -> tuple[PhysicalState, CablePhase]:
+def advance_hybrid(state: PhysicalState, force: Any, physics: Physics, dt: Any, substeps: int, taut: Any,
+                   restitution: float, ops: Any, log: list | None = None) -> tuple:
     """One control period of the hybrid cable under the held force: the taut model's substep
     grid and RK4, with events located inside the substeps (see the module docstring). Returns the
     state at the period's end and the period's :class:`~slungload_gym.bodies.CablePhase`.

@@ -32,9 +32,9 @@ def sqrt(v):
     the numpy engine agree bitwise; ``v ** 0.5`` elsewhere (torch)."""
     return math.sqrt(v) if type(v) is float else v ** 0.5
 
-__all__ = ["sqrt", "cable_law", "relative_acceleration", "tension", "cable_angles", "fx_components",
+__all__ = ["sqrt", "cable_law", "tension", "cable_angles", "fx_components",
            "fxbar_components", "rk4_step", "rk4_components", "cable_inputs", "advance_centre_of_mass", "cable_rk4_step",
-           "from_cable_coordinates", "cable_coordinates", "cable_vector", "project", "project_components", "advance",
+           "from_cable_coordinates", "cable_coordinates", "cable_vector", "project", "project_components", "advance_taut",
            "split", "join"]
 
 
@@ -65,11 +65,9 @@ def cable_law(ax, ay, az, dx, dy, dz, wx, wy, wz, inv_L, on=None):
             tension_factor)
 
 
-def relative_acceleration(force: Sequence[Any], load_force: Sequence[Any] | None, M: Any, m: Any) -> tuple:
-    """a = u/M − f_load/m: what the force u on the quad and f_load on the load alone give d̈."""
-    if load_force is None:
-        return force[0] / M, force[1] / M, force[2] / M
-    return force[0] / M - load_force[0] / m, force[1] / M - load_force[1] / m, force[2] / M - load_force[2] / m
+# NamedTuple construction without its Python-level __new__ (one C call): the single env's hot
+# path builds a state per period, and Body(...) costs a Python call each.
+_new = tuple.__new__
 
 
 def tension(d: Sequence[Any], w: Sequence[Any], force: Sequence[Any], physics: Physics,
@@ -80,8 +78,11 @@ def tension(d: Sequence[Any], w: Sequence[Any], force: Sequence[Any], physics: P
     With an external force ``f_load`` on the load this is ``T = [m·uᵀn − M·f_loadᵀn +
     (M m / L)|V − v|²] / (M + m)``.
     """
-    M, m = physics.quad_masses[0], physics.load_mass
-    ax, ay, az = relative_acceleration(force, physics.load_force, M, m)
+    M, m, load_force = physics.quad_masses[0], physics.load_mass, physics.load_force
+    if load_force is None:  # the relative acceleration a = u/M − f_load/m
+        ax, ay, az = force[0] / M, force[1] / M, force[2] / M
+    else:
+        ax, ay, az = force[0] / M - load_force[0] / m, force[1] / M - load_force[1] / m, force[2] / M - load_force[2] / m
     _, _, _, nx, ny, nz, tension_factor = cable_law(ax, ay, az, d[0], d[1], d[2], w[0], w[1], w[2],
                                                     1.0 / physics.cable_lengths[0], on)
     return nx, ny, nz, (M * m / (M + m)) * tension_factor
@@ -195,10 +196,10 @@ def from_cable_coordinates(centre_of_mass, centre_velocity, d, w, thrust_directi
         dx, dy, dz = L * nx, L * ny, L * nz
     cx, cy, cz = centre_of_mass
     mx, my, mz = centre_velocity
-    load = Body((cx - load_share * dx, cy - load_share * dy, cz - load_share * dz),
-                (mx - load_share * wx, my - load_share * wy, mz - load_share * wz))
-    quad = Body((cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz),
-                (mx + quad_share * wx, my + quad_share * wy, mz + quad_share * wz))
+    load = _new(Body, ((cx - load_share * dx, cy - load_share * dy, cz - load_share * dz),
+                       (mx - load_share * wx, my - load_share * wy, mz - load_share * wz)))
+    quad = _new(Body, ((cx + quad_share * dx, cy + quad_share * dy, cz + quad_share * dz),
+                       (mx + quad_share * wx, my + quad_share * wy, mz + quad_share * wz)))
     directions = None
     if thrust_direction is not None:
         rx, ry, rz = thrust_direction
@@ -207,7 +208,7 @@ def from_cable_coordinates(centre_of_mass, centre_velocity, d, w, thrust_directi
             inv_norm = 1.0 / sqrt(squared_norm) + 0.0 * squared_norm  # NaN on overflow, as above
             rx, ry, rz = rx * inv_norm, ry * inv_norm, rz * inv_norm
         directions = ((rx, ry, rz),)
-    return PhysicalState(load, (quad,), directions)
+    return _new(PhysicalState, (load, (quad,), directions))
 
 
 def cable_coordinates(state: PhysicalState, physics: Physics) -> tuple[tuple, tuple, tuple, tuple]:
@@ -260,10 +261,10 @@ def cable_inputs(force, physics):
     M, m, g, load_force = physics.quad_masses[0], physics.load_mass, physics.gravity, physics.load_force
     total = M + m
     ux, uy, uz = force[0], force[1], force[2]
-    cable = relative_acceleration(force, load_force, M, m)
     if load_force is None:
-        return cable, (ux / total, uy / total, uz / total - g)
-    return cable, ((ux + load_force[0]) / total, (uy + load_force[1]) / total, (uz + load_force[2]) / total - g)
+        return (ux / M, uy / M, uz / M), (ux / total, uy / total, uz / total - g)
+    return ((ux / M - load_force[0] / m, uy / M - load_force[1] / m, uz / M - load_force[2] / m),
+            ((ux + load_force[0]) / total, (uy + load_force[1]) / total, (uz + load_force[2]) / total - g))
 
 
 def advance_centre_of_mass(centre, velocity, acceleration, t):
@@ -303,9 +304,10 @@ def cable_rk4_step(cable_acceleration, z, h, inv_L, on=None, steps=1):
     return dx, dy, dz, wx, wy, wz
 
 
-def advance(state: PhysicalState, force: Sequence[Any], physics: Physics, dt: Any, substeps: int,
-            projected: bool = True) -> PhysicalState:
-    """One control period under the held force: `substeps` RK4 steps, then the projection.
+def advance_taut(state: PhysicalState, force: Sequence[Any], physics: Physics, dt: Any, substeps: int,
+                 projected: bool = True) -> PhysicalState:
+    """One control period of the taut cable under the held force: `substeps` RK4 steps, then the
+    projection.
 
     Without the attitude loop the state is split, by a linear change of variables, into the
     centre of mass and the cable vector d = P − p. RK4 commutes with linear changes of variables

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import _validate
 from ._ops import ARRAY_OPS, ArrayOps, namespace_of
-from ._kernel import advance as _advance
+from ._kernel import advance_taut as _advance_taut
 from ._kernel import cable_angles as _cable_angles
 from ._kernel import cable_vector as _cable_vector
 from ._kernel import fx_components as _fx_components
@@ -348,7 +348,7 @@ def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadPara
     gain = None if attitude_gain is None else np.asarray(attitude_gain, dtype=np.float64)
     f_quad = None if quad_force is None else _split(_as_vec3(quad_force, "quad_force"))
     physics = _physics(params, load_mass, gain, f_load, f_quad)
-    state = _advance(unflatten(_split(x)), _split(u), physics, float(dt), int(substeps), project)
+    state = _advance_taut(unflatten(_split(x)), _split(u), physics, float(dt), int(substeps), project)
     return _join(flatten(state), shape)
 
 

@@ -24,12 +24,12 @@ env's ``np_random``) and passed in, so the step is a pure function of its argume
 
 from __future__ import annotations
 
+from operator import attrgetter
 from typing import Any, NamedTuple, Sequence
 
 from ._ops import FLOAT_OPS
 from ._hybrid import MIN_LENGTH_RATIO, advance_hybrid, relative_kick
-from ._kernel import advance as advance_taut
-from ._kernel import cable_angles, project, sqrt, tension
+from ._kernel import advance_taut, cable_angles, project, sqrt, tension
 from .bodies import Body, CablePhase, Physics, PhysicalState, flatten, unflatten
 
 __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "Transition", "step", "transition", "observe", "command",
@@ -86,11 +86,11 @@ class StepResult(NamedTuple):
     # taut → slack transitions, jerks and the energy the jerks lost [J], kicks included.
     cable: CablePhase | None = None
 
-    # The cable phase's entries under their info names (read by info_values).
-    cable_taut = property(lambda self: self.cable.taut)
-    slack_events = property(lambda self: self.cable.slack_events)
-    jerks = property(lambda self: self.cable.jerks)
-    jerk_energy_loss = property(lambda self: self.cable.energy_loss)
+    # The cable phase's entries under their info names (read by info_values; C getters, no frame).
+    cable_taut = property(attrgetter("cable.taut"))
+    slack_events = property(attrgetter("cable.slack_events"))
+    jerks = property(attrgetter("cable.jerks"))
+    jerk_energy_loss = property(attrgetter("cable.energy_loss"))
 
 
 def command(config: Any, action: Sequence[Any], ops: Any) -> tuple[Any, Any, Any]:
@@ -409,7 +409,7 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
             taut = kicks.taut
             slack_events, jerks, loss = slack_events + kicks.slack_events, jerks + kicks.jerks, loss + kicks.energy_loss
         taut = ops.where(finite, taut, state.cable_taut)
-        cable = CablePhase(taut, slack_events, jerks, loss)
+        cable = tuple.__new__(CablePhase, (taut, slack_events, jerks, loss))  # no Python-level __new__ (hot path)
     return Transition(EpisodeState(x, k, pointer, taut), tuple(u), eta, t, finite, eta_next, cable)
 
 
