@@ -174,8 +174,8 @@ def _event_values(model, z, taut, inv_L, ops):
     slack_g_dot = -2.0 * (dx * w[0] + dy * w[1] + dz * w[2]) * inv_L2
     if taut is False:
         return slack_g, slack_g_dot
-    c, c_dot = model.taut_values(z)
-    return ops.where(taut, c, slack_g), ops.where(taut, c_dot, slack_g_dot)
+    tension_factor, rate = model.taut_values(z)
+    return ops.where(taut, tension_factor, slack_g), ops.where(taut, rate, slack_g_dot)
 
 
 def _hermite_dip(G0, dG0, G1, dG1, h, margin, ops):

@@ -9,11 +9,13 @@ State layouts (the paper's order):
   attitude inner loop (20)–(21).
 * ``z = (p, v, φ, θ, ω_φ, ω_θ)``, shape ``(..., 10)``: the minimal coordinates (11).
 
-Every function here is pure. Internally the vector field is a *component kernel*: it takes a
-tuple of state components and does arithmetic only (``+ - * /`` and ``** 0.5``), so the same
-code runs on Python floats (fast for one environment) and on ``(N,)`` numpy arrays (fast for
-``N`` environments). Masses, gains and forces broadcast, so each sub-environment may carry its
-own load mass or attitude gain.
+Every function here is pure. Internally the physics is the *component kernel*
+(:mod:`slungload_gym._kernel`): it takes the state as named bodies
+(:func:`~slungload_gym.bodies.unflatten` of the last axis's components) with a
+:class:`~slungload_gym.bodies.Physics` bundle, and does arithmetic only (``+ - * /`` and
+``** 0.5``), so the same code runs on Python floats (fast for one environment) and on ``(N,)``
+numpy arrays (fast for ``N`` environments). Masses, gains and forces broadcast, so each
+sub-environment may carry its own load mass or attitude gain.
 
 Errata applied (see ``docs/ERRATA.md``): the tension (6) is
 ``T = m/(M+m)·(uᵀn + (M/L)·|V − v|²)`` (E1); the angle chart (8) is
