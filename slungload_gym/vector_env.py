@@ -203,7 +203,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             row[idx] = value
         if self.render_mode is not None and idx[0] == 0:
             self._trail.clear()
-            self._trail.append(np.array([x[0][0], x[1][0], x[2][0]]))
+            self._trail.append(np.array([c[0] for c in x.load.position]))
 
     def _observe_rows(self, idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Observation and info of the sub-envs `idx` at their current state, with the nominal
