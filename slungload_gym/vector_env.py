@@ -17,6 +17,7 @@ from .core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
 from .observation import observation_bounds, observation_slices
 from ._kernel import join
 from .dynamics import SlungLoadParams
+from .bodies import flatten, unflatten
 from .functional import EpisodeParams, EpisodeState, StepResult
 from ._ops import ARRAY_OPS
 
@@ -130,7 +131,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def state(self) -> np.ndarray:
         """Physical states (N, 12 or 15), a copy."""
         self._require_reset()
-        return np.stack(self._state.x, axis=1)
+        return np.stack(flatten(self._state.x), axis=1)
 
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         """(p_ref, v_ref), each (N, 3), at the sub-envs' current times."""
@@ -161,7 +162,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def _allocate(self) -> None:
         n, cfg = self.num_envs, self._cfg
         p = cfg.params
-        self._state = EpisodeState(tuple(np.zeros(n) for _ in range(cfg.state_dim)), np.zeros(n, dtype=np.int64),
+        self._state = EpisodeState(unflatten(tuple(np.zeros(n) for _ in range(cfg.state_dim))), np.zeros(n, dtype=np.int64),
                                    np.zeros(n, dtype=np.int64), np.ones(n, dtype=bool) if cfg.hybrid else None)
         self._params = EpisodeParams(p.quad_mass, np.full(n, p.load_mass), p.cable_length,
                                      np.ones(n) if cfg.lagged else None,
@@ -172,7 +173,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         state, params = self._state, self._params
         gain = params.attitude_gain
         taut = state.cable_taut
-        return (EpisodeState(tuple(c[idx] for c in state.x), state.step[idx], state.impulse_pointer[idx],
+        return (EpisodeState(unflatten(tuple(c[idx] for c in flatten(state.x))), state.step[idx], state.impulse_pointer[idx],
                              None if taut is None else taut[idx]),
                 params._replace(load_mass=params.load_mass[idx], attitude_gain=None if gain is None else gain[idx],
                                 task_params=tuple(c[idx] for c in params.task_params)))
@@ -186,7 +187,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         p = cfg.params
         params = EpisodeParams(p.quad_mass, episode["load_mass"], p.cable_length, episode["attitude_gain"],
                                tuple(np.ascontiguousarray(c) for c in episode["task_params"].T))
-        x = tuple(np.ascontiguousarray(c) for c in episode["state"].T)
+        x = unflatten(tuple(np.ascontiguousarray(c) for c in episode["state"].T))
         if cfg.hybrid:
             taut = episode_start.cable_taut(cfg, episode["state"])
             x, pointer, taut = functional.reset_kicks(cfg, params, x, ARRAY_OPS, taut)
@@ -194,7 +195,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         else:
             x, pointer = functional.reset_kicks(cfg, params, x, ARRAY_OPS)
         # The shell owns these rows: fill them in place.
-        for row, value in zip(self._state.x, x):
+        for row, value in zip(flatten(self._state.x), flatten(x)):
             row[idx] = value
         self._state.step[idx] = 0
         self._state.impulse_pointer[idx] = pointer
@@ -205,7 +206,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             row[idx] = value
         if self.render_mode is not None and idx[0] == 0:
             self._trail.clear()
-            self._trail.append(np.array([x[0][0], x[1][0], x[2][0]]))
+            self._trail.append(np.array([c[0] for c in x.load.position]))
 
     def _observe_rows(self, idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Observation and info of the sub-envs `idx` at their current state, with the nominal
@@ -247,7 +248,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._require_reset()
         x = episode_start.validate_state(self._cfg, state, self.num_envs)
         taut = episode_start.cable_taut(self._cfg, x)
-        x = tuple(np.ascontiguousarray(c) for c in x.T)
+        x = unflatten(tuple(np.ascontiguousarray(c) for c in x.T))
         if taut is not None:
             x, taut = functional.release_boundary(self._cfg, self._params, x, taut, ARRAY_OPS)
         self._state = self._state._replace(x=x, cable_taut=taut)
@@ -294,7 +295,7 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         info = self._info(result, self._params, n)
         reward = np.broadcast_to(result.reward, (n,)).astype(np.float64)
         if self.render_mode is not None:
-            x = self._state.x
+            x = flatten(self._state.x)
             self._trail.append(np.array([x[0][0], x[1][0], x[2][0]]))
         done = terminated | truncated
         for key in list(info):

@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from slungload_gym import _kernel as K
-from slungload_gym.bodies import Physics
+from slungload_gym.bodies import Physics, flatten, unflatten
 from slungload_gym.team import model
 
 G = 9.81
@@ -186,19 +186,20 @@ def test_one_quadrotor_is_the_single_env_kernel():
     c = model.constants(Physics(m, (M,), (L,), G, None, wind, (quad_wind,)))
     x = start_state(rng, 1)
     u = tuple(hover_forces(rng, 1, 1)[0, 0].tolist())
-    T_single = K.tension_components(tuple(x), (u[0] + quad_wind[0], u[1] + quad_wind[1], u[2] + quad_wind[2]),
-                                    wind, M, m, L)[3]
+    single_physics = Physics(m, (M,), (L,), G, None, wind, (quad_wind,))
+    T_single = K.tension(tuple(x[6:9] - x[0:3]), tuple(x[9:12] - x[3:6]),
+                         (u[0] + quad_wind[0], u[1] + quad_wind[1], u[2] + quad_wind[2]), single_physics)[3]
     assert abs(model.tensions(tuple(x), (u,), c)[0] - T_single) <= 1e-12 * abs(T_single)
     single, team = tuple(x.tolist()), tuple(x.tolist())
     for _ in range(200):
-        single = K.advance_components(single, u, wind, M, m, L, G, None, 0.02, 3, True, quad_wind)
+        single = flatten(K.advance_taut(unflatten(single), u, single_physics, 0.02, 3))
         team = model.advance(team, (u,), c, 0.02, 3)
     assert np.max(np.abs(np.array(single) - np.array(team))) <= 1e-12
     c_lag = model.constants(Physics(m, (M,), (L,), G, (5.0,), wind, (quad_wind,)))
     x = start_state(rng, 1, lagged=True)
     single, team = tuple(x.tolist()), tuple(x.tolist())
     for _ in range(200):
-        single = K.advance_components(single, u, wind, M, m, L, G, 5.0, 0.02, 3, True, quad_wind)
+        single = flatten(K.advance_taut(unflatten(single), u, single_physics._replace(attitude_gains=(5.0,)), 0.02, 3))
         team = model.advance(team, (u,), c_lag, 0.02, 3)
     assert np.max(np.abs(np.array(single) - np.array(team))) <= 1e-12
 

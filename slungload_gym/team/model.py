@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple, Sequence
 
-from .._kernel import com_advance, rk4_step, sqrt
+from .._kernel import advance_centre_of_mass, rk4_step, sqrt
 from ..bodies import Physics, state_size
 from .linalg import solve_spd
 
@@ -331,7 +331,7 @@ def advance(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, dt: float, s
     inv_total = 1.0 / c.total_mass
     com_acc = (total_force[0] * inv_total, total_force[1] * inv_total, total_force[2] * inv_total - c.gravity)
     com, com_v, d, w = to_relative(x, c)
-    com, com_v = com_advance(com, com_v, com_acc, dt)  # exact under constant acceleration
+    com, com_v = advance_centre_of_mass(com, com_v, com_acc, dt)  # exact under constant acceleration
     z = tuple(a for di in d for a in di) + tuple(a for wi in w for a in wi)
     for _ in range(substeps):
         z = rk4_step(z, h, _relative_field, (q, c))
