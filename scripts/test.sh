@@ -42,4 +42,7 @@ if ! command -v chromium >/dev/null 2>&1; then
 fi
 # tests/test_docs.py builds the docs strictly (sphinx-build -W --keep-going, tutorials executed) into a
 # temporary folder and saves the browser's screenshots under outputs/docs-screenshots/.
-MPLBACKEND=Agg "$VENV/bin/python" -m pytest -q "$@"
+# The suite runs on every core (pytest-xdist, at most 4 workers): --dist loadfile runs each test file
+# whole on one worker, so a file's module and session fixtures (the docs build) are made once;
+# tests/conftest.py hands out the longest files first. Arguments are passed on (`-n 0`: one process).
+MPLBACKEND=Agg "$VENV/bin/python" -m pytest -q -n auto --maxprocesses 4 --dist loadfile "$@"
