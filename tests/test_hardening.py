@@ -226,7 +226,7 @@ def test_hybrid_inward_boundary_start_is_free_flight():
     np.testing.assert_allclose(x[6:9], state[6:9] + state[9:12] * dt + 0.5 * quad_acc * dt**2, rtol=0, atol=1e-12)
 
 
-# -- 3. The hybrid engines agree over 1000 steps at e ∈ {0, 0.3, 1} -----------------------------------
+# -- 3. The hybrid engines agree over up to 1000 steps at e ∈ {0, 0.3, 1} ----------------------------
 def _hybrid_engines(restitution, n, torch_too=True, **extra):
     torch = pytest.importorskip("torch") if torch_too else None
     kwargs = dict(cable_model="hybrid", restitution=restitution, **extra)
@@ -267,9 +267,12 @@ def test_hybrid_single_env_equals_every_vector_row_bitwise(restitution):
     assert jerks > 5
 
 
-@pytest.mark.parametrize("restitution", [0.0, 0.3, 1.0])
-def test_hybrid_torch_engine_equals_numpy_over_1000_steps_under_control(restitution):
-    # The paper's controller with random kicks: jerks throughout (159-1018 in 8 rows), 1000 steps.
+@pytest.mark.parametrize("restitution, steps", [(0.0, 1000), (0.3, 300), (1.0, 300)])
+def test_hybrid_torch_engine_equals_numpy_bitwise_through_jerks_under_control(restitution, steps):
+    # The paper's controller with random kicks: jerks throughout, in 8 rows. e = 0 has the fewest
+    # (measured 43 by step 300, 159 by 1000) and runs 1000 steps; e = 0.3 and 1 pass the same
+    # bound of 100 jerks well within 300 steps (measured 209 and 712; 774 and 1018 by step 1000),
+    # and the engines are bitwise equal, so the first jerk they handled differently would show.
     from slungload_gym import split_observation
     from slungload_gym.control import PaperController, PaperGains
 
@@ -279,7 +282,7 @@ def test_hybrid_torch_engine_equals_numpy_over_1000_steps_under_control(restitut
     tenv.reset(seed=0)
     controller = PaperController(PaperGains(), venv.nominal_params)
     worst, jerks = 0.0, 0
-    for _ in range(1000):
+    for _ in range(steps):
         parts = split_observation(np.asarray(obs, dtype=np.float64))
         actions = venv.action_from_force(controller.force(parts["position_error"], parts["velocity_error"],
                                                           parts["cable_direction"], parts["relative_velocity"]))

@@ -40,7 +40,10 @@ def test_tables_report_one_deterministic_episode_not_100():
     assert all(r[2].endswith("seeds × 1 episode") for r in square if r[1] not in single_runs)
     hover = [r for r in rows if r[0] == "| hover"]
     assert any(r[1] == "reference" and r[2] == "100 episodes" for r in hover)
-    docs = results_tables(suite_result, aggregates, checkpoints, [], CHECKPOINTS.parents[1] / "docs")
+    # 50 bootstrap resamples (as tests/test_suite_evaluate.py's ship --tables run) for the model-based
+    # comparisons the docs block recomputes: the stored aggregates' reps took ~25 s, and the episode
+    # counts checked here do not depend on the resamples.
+    docs = results_tables(suite_result, dict(aggregates, reps=50), checkpoints, [], CHECKPOINTS.parents[1] / "docs")
     assert "**square** (1 deterministic episode: no random start" in docs
     assert "#### circle — " in docs and "(1 deterministic episode: no random start, so its 100 seeds" in docs
     assert "**hover** (100 episodes, seeds 100000–100099)" in docs
