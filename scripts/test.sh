@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${VENV:-.venv}"
 echo "scripts/test.sh: setting up $VENV (CPU torch, SB3, every extra) and running the whole test suite:" \
-     "about 10 minutes on a 2-core machine" >&2
+     "about 10 minutes or less on a 2-core machine (installs, then the tests on two workers: about 7.5 CPU minutes each)" >&2
 python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip install -q -c constraints.txt torch==2.13.0
@@ -42,4 +42,7 @@ if ! command -v chromium >/dev/null 2>&1; then
 fi
 # tests/test_docs.py builds the docs strictly (sphinx-build -W --keep-going, tutorials executed) into a
 # temporary folder and saves the browser's screenshots under outputs/docs-screenshots/.
-MPLBACKEND=Agg "$VENV/bin/python" -m pytest -q "$@"
+# The suite runs on every core (pytest-xdist, at most 4 workers): --dist loadfile runs each test file
+# whole on one worker, so a file's module and session fixtures (the docs build) are made once;
+# tests/conftest.py hands out the longest files first. Arguments are passed on (`-n 0`: one process).
+MPLBACKEND=Agg "$VENV/bin/python" -m pytest -q -n auto --maxprocesses 4 --dist loadfile "$@"
