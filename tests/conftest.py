@@ -16,6 +16,7 @@ from pathlib import Path
 # The longest files, longest first (measured: pytest --durations on a 2-core machine; a file
 # missing from this list just runs after these, in alphabetical order).
 LONGEST_FIRST = (
+    "test_team_torch.py",  # a cold torch.compile of the team step (estimated, not yet measured in CI)
     "test_train_smoke.py",
     "test_torch_engine.py",
     "test_docs.py",
@@ -31,6 +32,9 @@ LONGEST_FIRST = (
     "test_cli_hardening.py",
     "test_apg.py",
     "test_packaging.py",
+    "test_team_control.py",
+    "test_counter_rng.py",
+    "test_team_baselines.py",
 )
 
 
