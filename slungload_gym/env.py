@@ -12,10 +12,10 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import EnvConfig
-from .core import ConfigAccessors
 from .observation import (OBSERVATION_SLICES, OBSERVATION_SLICES_LAG, observation_bounds, observation_slices,
                           split_observation)
 from . import _validate, episode_start
+from ._shell import TRAIL_LENGTH, ConfigAccessors
 from ._validate import HOST_FLOAT_DTYPES, real_array
 from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
@@ -25,7 +25,8 @@ from ._ops import FLOAT_OPS
 __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
            "observation_slices"]
 
-_TRAIL_LENGTH = 250
+# Each kind of info value (functional.INFO_SPEC) as a numpy scalar or array.
+_INFO_TYPES = {"f": np.float64, "v": np.array, "i": np.int64}
 
 
 class SlungLoadEnv(ConfigAccessors, gym.Env):
@@ -229,13 +230,12 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
         # float64 observations can exceed |n_i| <= 1 by rounding; float32 casting cannot.
         self._clip_always = cfg.observation_dtype == np.float64
-        self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
-        self._drains = cfg.disturbances.battery_drain_rate > 0.0
+        self._info_types = tuple((key, _INFO_TYPES[kind]) for key, kind in functional.info_spec(cfg))
         self._state: EpisodeState | None = None
         self._params: EpisodeParams | None = None
         self._renderer = None
-        self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
+        self._trail: deque = deque(maxlen=TRAIL_LENGTH)
         self._drawn_force: tuple[float, float, float] | None = None  # last commanded force, for render
 
     # ------------------------------------------------------------------------------------------
@@ -331,7 +331,9 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         return obs, info
 
     def _info(self, result: StepResult) -> dict[str, Any]:
-        return functional.info_values(self._cfg, self._params, result, FLOAT_OPS, np.float64, np.array, np.int64)
+        """The info values of `result` as numpy scalars and arrays, by their kind."""
+        values = functional.info_values(self._cfg, self._params, result, FLOAT_OPS)
+        return {key: as_type(values[key]) for key, as_type in self._info_types}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
@@ -391,14 +393,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderer"] = None  # pygame surfaces are neither needed nor picklable
-        return state
+        self._close_renderer()
 
 
 SlungLoadEnv.__init__.__signature__ = EnvConfig.signature(  # type: ignore[attr-defined]

@@ -439,7 +439,7 @@ def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: An
 
 # The info keys for every shell: (name, kind), kind "f" a float scalar, "i" an integer scalar,
 # "v" a float vector (a tuple of components). Hybrid-cable keys come last. info_values builds
-# the entries in this order (a dict display: the single env's hot path); a test checks both agree.
+# the entries in this order; each shell converts them by kind; a test checks both agree.
 INFO_SPEC = (("tension", "f"), ("cable_angles", "v"), ("load_mass", "f"), ("attitude_gain", "f"),
              ("thrust_efficiency", "f"), ("time", "f"), ("reference_position", "v"), ("reference_velocity", "v"),
              ("reward_alive", "f"), ("reward_position", "f"), ("reward_velocity", "f"), ("reward_swing", "f"),
@@ -452,29 +452,22 @@ def info_spec(config: Any) -> tuple[tuple[str, str], ...]:
     return INFO_SPEC + HYBRID_INFO_SPEC if config.hybrid else INFO_SPEC
 
 
-def _as_is(value: Any) -> Any:
-    return value
-
-
-def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any, scalar: Any = _as_is,
-                vector: Any = _as_is, integer: Any = _as_is) -> dict[str, Any]:
-    """The info entries, name -> value, with :func:`info_spec`'s names in its order (floats or
-    (N,) arrays; vectors as tuples of components). ``scalar``, ``vector`` and ``integer``
-    convert each value of kind "f", "v" and "i" as it is made (the single env passes numpy's
-    constructors, the numpy vector env its (N,) rows); by default the values come as they are
-    (the torch engine converts them by key)."""
+def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any) -> dict[str, Any]:
+    """The info entries, name -> raw value, with :func:`info_spec`'s names in its order: numbers
+    or the engine's (N,) rows (a value constant for the configuration, such as the alive bonus,
+    stays a Python number), a vector as a tuple of components. Each shell converts them once, by
+    their kind (numpy scalars, (N,) numpy rows, tensors)."""
     obs_c, terms = result.observation, result.reward_terms
     gain = params.attitude_gain
-    info = {"tension": scalar(result.tension), "cable_angles": vector(cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)),
-            "load_mass": scalar(params.load_mass), "attitude_gain": scalar(0.0 if gain is None else gain),
-            "thrust_efficiency": scalar(result.thrust_efficiency), "time": scalar(result.time),
-            "reference_position": vector(result.reference_position),
-            "reference_velocity": vector(result.reference_velocity), "reward_alive": scalar(config.alive_bonus),
-            "reward_position": scalar(terms[0]), "reward_velocity": scalar(terms[1]), "reward_swing": scalar(terms[2]),
-            "reward_effort": scalar(terms[3]), "termination": integer(result.termination)}
+    info = {"tension": result.tension, "cable_angles": cable_angles(obs_c[6], obs_c[7], obs_c[8], ops),
+            "load_mass": params.load_mass, "attitude_gain": 0.0 if gain is None else gain,
+            "thrust_efficiency": result.thrust_efficiency, "time": result.time,
+            "reference_position": result.reference_position, "reference_velocity": result.reference_velocity,
+            "reward_alive": config.alive_bonus, "reward_position": terms[0], "reward_velocity": terms[1],
+            "reward_swing": terms[2], "reward_effort": terms[3], "termination": result.termination}
     if config.hybrid:
-        info["cable_taut"] = integer(ops.where(result.cable_taut, 1, 0))
-        info["slack_events"] = integer(result.slack_events)
-        info["jerks"] = integer(result.jerks)
-        info["jerk_energy_loss"] = scalar(ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss))
+        info["cable_taut"] = ops.where(result.cable_taut, 1, 0)
+        info["slack_events"] = result.slack_events
+        info["jerks"] = result.jerks
+        info["jerk_energy_loss"] = ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss)
     return info

@@ -19,20 +19,18 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
-from gymnasium.vector.utils import batch_space
 
 from . import _validate, episode_start, functional
+from ._batched import BatchedEngine
 from ._hybrid import MIN_LENGTH_RATIO
 from ._kernel import project_components
 from ._ops import torch_ops
 from .config import EnvConfig
-from .core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
-from .observation import observation_bounds, observation_slices
-from .dynamics import SlungLoadParams
 from .functional import EpisodeParams, EpisodeState, StepResult
+from .observation import observation_bounds
 
 _PARAMETER_KEYS = ("load_mass", "attitude_gain")  # info keys that are EpisodeParams fields
-_EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _info_values)
+_EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _TensorInfo.convert)
 
 __all__ = ["TorchSlungLoadVectorEnv", "NumpyView"]
 
@@ -78,7 +76,7 @@ def _detached(value: Any) -> Any:
     return value
 
 
-class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
+class TorchSlungLoadVectorEnv(BatchedEngine):
     """N sub-environments as ``(N,)`` torch tensors, stepped by the package's one pure step.
 
     Args:
@@ -112,16 +110,10 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     engines produce the same rollouts (to rounding), autoresets included.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50,
-                "autoreset_mode": AutoresetMode.NEXT_STEP}
-
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
                  render_fps: float | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  device: Any = "cpu", dtype: Any = torch.float64, compile: bool = False,
                  differentiable: bool = False, **env_kwargs: Any) -> None:
-        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1, maximum=_validate.MAX_NUM_ENVS)
-        self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
-        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         try:
             self.device = torch.device(device)
         except (RuntimeError, TypeError):
@@ -131,47 +123,31 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         for name, flag in (("compile", compile), ("differentiable", differentiable)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ValueError(f"{name} must be a bool, got {flag!r}")
-        compile, differentiable = bool(compile), bool(differentiable)
-        self.differentiable = differentiable
-        self._cfg = cfg = EnvConfig.from_options(env_kwargs)
-        if cfg.hybrid and self.dtype != torch.float64:
-            raise ValueError("dtype must be torch.float64 with cable_model='hybrid' (its events are located to "
-                             f"1e-12 s, below float32's resolution), got {dtype!r}")
-        if max_episode_steps is None:
-            max_episode_steps = cfg.task.max_episode_steps
-        self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)
-        low, high = observation_bounds(cfg)
-        self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.differentiable = bool(differentiable)
+        self.ops = torch_ops(self.device, self.dtype)
+        self._tolerance = functional.manifold_tolerance(self.dtype)  # a given state's residual on Ω_x
+        super().__init__(num_envs, max_episode_steps, render_mode, render_fps, autoreset_mode, env_kwargs)
+        cfg = self._cfg
         # The rewards' space (not a Gymnasium attribute; TorchRL's GymWrapper reads it): (N,) of
         # the engine's dtype, so its reward spec matches the tensors returned. Unbounded, so that
         # sums of rewards (TorchRL's RewardSum) inherit a spec they satisfy; each is in [0, alive_bonus].
         self.reward_space = spaces.Box(-np.inf, np.inf, shape=(self.num_envs,),
                                        dtype=np.float64 if self.dtype == torch.float64 else np.float32)
         self.obs_dtype = _torch_dtype(cfg.observation_dtype.type)
+        low, high = observation_bounds(cfg)
         self._obs_bounds = (low.astype(np.float64).tolist(), high.astype(np.float64).tolist())
-        self._set_render_mode(render_mode, render_fps)
-        self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
-        self.ops = torch_ops(self.device, self.dtype)
-        self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
-        self._tolerance = functional.manifold_tolerance(self.dtype)  # a given state's residual on Ω_x
         # The physical state lives in one (D, N) table, held packed as self._state.x (a reset
         # writes its rows in one scatter, a compiled step takes one tensor); episode_state and
         # the functional calls here see it as a tuple of rows.
-        self._state: EpisodeState | None = None
         self._leaves: tuple | None = None  # detach(leaves=True)'s components
-        self._params: EpisodeParams | None = None
         self._param_table: tuple | None = None  # (P, N) table of the episode parameters, and its rows
-        self._obs: torch.Tensor | None = None
-        self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
-        self._renderer = None
-        self._info_kinds = dict(functional.info_spec(cfg))
-        self._mask_keys = tuple(f"_{key}" for key in self._info_kinds)
-        self._constant_rows: dict[tuple, torch.Tensor] = {}
-        self._all_rows = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
-        self._bind_kernels(compile)
+        self._infos = _TensorInfo(cfg, self.num_envs, self.dtype, self.device)
+        self._bind_kernels(bool(compile))
+
+    def _check_config(self, cfg: EnvConfig) -> None:
+        if cfg.hybrid and self.dtype != torch.float64:
+            raise ValueError("dtype must be torch.float64 with cable_model='hybrid' (its events are located to "
+                             f"1e-12 s, below float32's resolution), got {self.dtype!r}")
 
     def _bind_kernels(self, compile: bool) -> None:
         """The step, refresh and reset-step kernels: this class's methods, or compiled (once)."""
@@ -218,14 +194,30 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def _tensor(self, value: Any, dtype: Any = None) -> torch.Tensor:
         return torch.as_tensor(value, dtype=self.dtype if dtype is None else dtype, device=self.device)
 
-    def _grad_context(self):
+    def _step_context(self) -> Any:
         return torch.enable_grad() if self.differentiable else torch.no_grad()
 
-    # -- accessors --------------------------------------------------------------------------------
-    @property
-    def params(self) -> SlungLoadParams:
-        return self._cfg.params
+    def _engine_mask(self, mask: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(mask, dtype=torch.bool, device=self.device)
 
+    def _engine_rows(self, rows: np.ndarray) -> torch.Tensor:
+        return self._tensor(rows)
+
+    @staticmethod
+    def _host(value: torch.Tensor) -> np.ndarray:
+        return (value.detach() if value.requires_grad else value).cpu().numpy()  # no copy on CPU
+
+    @staticmethod
+    def _public(rows: torch.Tensor) -> torch.Tensor:
+        return rows
+
+    def _observation(self) -> torch.Tensor:
+        return self._obs
+
+    def _trail_point(self) -> np.ndarray:
+        return self._table[0:3, 0].detach().cpu().numpy().astype(np.float64)
+
+    # -- accessors --------------------------------------------------------------------------------
     def set_episode_params(self, *, quad_mass: Any = None, load_mass: Any = None, cable_length: Any = None,
                            attitude_gain: Any = None) -> None:
         """Replace physical parameters of the current episodes by tensors (scalars or (N,)),
@@ -248,61 +240,16 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
                 continue
             if name == "attitude_gain" and not self._cfg.lagged:
                 raise ValueError("attitude_gain needs an environment built with attitude_gain")
-            tensor = self._episode_parameter(value, name, *limits[name])
+            tensor = _parameter_tensor(value, name, *limits[name], self.num_envs, self.device, self.dtype)
             if name in ("load_mass", "attitude_gain"):
                 tensor = torch.broadcast_to(tensor, (self.num_envs,))
             updates[name] = tensor
         new_params = params._replace(**updates)
         if "cable_length" in updates:
-            self._move_onto_cable_length(new_params, params.cable_length)
+            with self._step_context():
+                self._set_table(_onto_cable_length(self._table, new_params, params.cable_length,
+                                                   self._state.cable_taut))
         self._params = new_params
-
-    def _episode_parameter(self, value: Any, name: str, low: float, high: float) -> torch.Tensor:
-        """`value` (a number, array or tensor of shape (), (1,) or (N,)) as a tensor of the
-        engine's dtype on its device, within [low, high] (low excluded when 0), or a ValueError
-        naming `name`."""
-        if isinstance(value, torch.Tensor):
-            if value.dtype == torch.bool or value.is_complex():
-                raise ValueError(f"{name} must be real numbers (not {value.dtype}), got {value!r}")
-            tensor = value.to(device=self.device, dtype=self.dtype)
-        else:
-            tensor = self._tensor(_validate.real_array(value, name))
-        if tuple(tensor.shape) not in ((), (1,), (self.num_envs,)):
-            raise ValueError(f"{name} must be a scalar or have shape ({self.num_envs},), "
-                             f"got shape {tuple(tensor.shape)}")
-        checked = tensor.detach()
-        inside = (checked > low) if low == 0.0 else (checked >= low)
-        if not bool(torch.all(torch.isfinite(checked) & inside & (checked <= high))):
-            bound = f"(0, {high:g}]" if low == 0.0 else f"[{low:g}, {high:g}]"
-            raise ValueError(f"{name} must be finite and lie in {bound}, got {value!r}")
-        return tensor
-
-    def _move_onto_cable_length(self, params: EpisodeParams, old_length: Any) -> None:
-        """Project the state onto Ω_x of ``params.cable_length`` (taut rows only with the
-        hybrid cable, where a slack row must satisfy 0.05·L <= |P − p| <= L).
-
-        The move is x + (Π_L(x) − Π_L₀(x)), L₀ the length the state lies on (Π the package's
-        projection): the same as Π_L(x) to rounding, with its gradient in L, and exactly x when
-        L = L₀, so a parameter that only becomes a tensor (to take gradients) changes nothing."""
-        n, cfg = self.num_envs, self._cfg
-        with self._grad_context():
-            x = tuple(self._table.unbind(0))
-            M, m = params.quad_mass, params.load_mass
-            moved = project_components(x, M, m, params.cable_length)
-            unmoved = project_components(x, M, m, old_length)
-            projected = tuple(torch.broadcast_to(c + (a - b), (n,)) for c, a, b in zip(x, moved, unmoved))
-            if cfg.hybrid:
-                taut = self._state.cable_taut
-                length = torch.linalg.vector_norm(torch.stack(x[6:9]) - torch.stack(x[0:3]), dim=0).detach()
-                L = torch.broadcast_to(params.cable_length.detach() if isinstance(params.cable_length, torch.Tensor)
-                                       else self._tensor(params.cable_length), (n,))
-                bad = ~taut & ((length > L) | (length < MIN_LENGTH_RATIO * L))
-                if bool(bad.any()):
-                    raise ValueError(f"cable_length must lie in [|P - p|, |P - p|/{MIN_LENGTH_RATIO}] for the slack "
-                                     f"rows {torch.nonzero(bad).flatten().tolist()} (their span |P - p| is "
-                                     f"{length[bad].tolist()} m)")
-                projected = tuple(torch.where(taut, c, old) for c, old in zip(projected, x))
-            self._set_table(torch.stack(projected))
 
     def detach(self, leaves: bool = False) -> torch.Tensor:
         """Cut the autograd graph of the current state, observation and episode parameters in
@@ -314,16 +261,8 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         then needs one graph, not a second one for each window's first step).
         """
         self._require_reset()
-
-        def cut(value: Any) -> Any:
-            if isinstance(value, torch.Tensor):
-                return value.detach()
-            if isinstance(value, tuple):
-                return type(value)(*map(cut, value)) if hasattr(value, "_fields") else tuple(map(cut, value))
-            return value
-
-        state, obs = cut(self._state), self._obs.detach()
-        self._state, self._params = state, cut(self._params)
+        obs = self._obs.detach()
+        self._state, self._params = _detached(self._state), _detached(self._params)
         if leaves:
             # Each component a leaf (as episode_state.x shows them); the table is their stack.
             leaves_x = tuple(c.clone().requires_grad_() for c in self._table.detach().unbind(0))
@@ -358,16 +297,6 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return self._state.step.to(torch.int64)
 
     @property
-    def load_mass(self) -> torch.Tensor:
-        self._require_reset()
-        return self._params.load_mass
-
-    @property
-    def attitude_gain(self) -> torch.Tensor | None:
-        self._require_reset()
-        return self._params.attitude_gain
-
-    @property
     def state(self) -> torch.Tensor:
         """Physical states (N, 12 or 15) as a tensor (part of the graph in differentiable mode)."""
         self._require_reset()
@@ -385,37 +314,19 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return (torch.stack([torch.broadcast_to(self._tensor(c), (n,)) for c in p], dim=1),
                 torch.stack([torch.broadcast_to(self._tensor(c), (n,)) for c in v], dim=1))
 
-    # -- reset --------------------------------------------------------------------------------------
-    def reset(self, *, seed: int | list[int] | None = None, options: Mapping[str, Any] | None = None
-              ) -> tuple[torch.Tensor, dict[str, Any]]:
-        if isinstance(seed, (list, tuple)):
-            raise ValueError("TorchSlungLoadVectorEnv.reset seeds one generator for the batch: pass an int seed")
-        super().reset(seed=_validate.seed(seed))
+    # -- reset ------------------------------------------------------------------------------------
+    def _observe_reset(self, mask: np.ndarray, keep: torch.Tensor, given_state: Any) -> tuple[torch.Tensor, dict]:
+        """Every row observed; the reset rows' observations replace the old ones. A ``state``
+        option given as a tensor is kept (with its graph) in differentiable mode."""
         cfg, n = self._cfg, self.num_envs
-        options = _validate.mapping(options, "reset options")
-        mask = self._pop_reset_mask(options)
-        state_tensor = options.get("state")
-        if isinstance(state_tensor, torch.Tensor):
-            options["state"] = _validate.host_array(state_tensor, "state")  # validated on the host
-        overrides = episode_start.parse_options(cfg, options, n, tolerance=self._tolerance)
-        with self._grad_context():
-            if self._state is None:
-                self._allocate()
-            self._reset_rows(mask, {key: value[mask] for key, value in overrides.items()})
-            if isinstance(state_tensor, torch.Tensor) and self.differentiable:
-                # Keep the caller's tensor (and its graph) as the initial state.
-                x = torch.broadcast_to(state_tensor.to(self.device, self.dtype), (n, cfg.state_dim)) \
-                    if state_tensor.shape[-1] == cfg.state_dim else None
-                if x is not None:
-                    keep = self._tensor(mask, torch.bool)
-                    self._set_table(torch.where(keep[None, :], x.t(), self._table))
-            keep = self._tensor(mask, torch.bool)
-            result = functional.observe(cfg, self._rows_state(), self._params, self.ops)
-            obs = self._assemble(result.observation)
-            self._obs = obs if self._obs is None else torch.where(keep[:, None], obs, self._obs)
-            info = self._with_masks(self._materialize(self._info_values(result, self._params)), keep)
-        self._needs_reset = self._needs_reset & ~keep
-        return self._obs, info
+        if isinstance(given_state, torch.Tensor) and self.differentiable and given_state.shape[-1] == cfg.state_dim:
+            x = torch.broadcast_to(given_state.to(self.device, self.dtype), (n, cfg.state_dim))
+            self._set_table(torch.where(keep[None, :], x.t(), self._table))
+        result = functional.observe(cfg, self._rows_state(), self._params, self.ops)
+        obs = self._assemble(result.observation)
+        self._obs = obs if self._obs is None else torch.where(keep[:, None], obs, self._obs)
+        info = self._infos.publish(self._infos.convert(result, self._params, self.ops), self._params)
+        return self._obs, self._with_masks(info, keep)
 
     def _allocate(self) -> None:
         n, cfg = self.num_envs, self._cfg
@@ -438,18 +349,13 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._leaves = self._leaves if table is self._state.x else None
         self._state = self._state._replace(x=table, **fields)
 
-    def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: torch.Tensor | None = None
-                    ) -> None:
-        """New episodes for the rows in `mask` (`keep`: the same mask on the device, if at hand),
-        drawn on the host (numpy, ``np_random``) exactly as the numpy engine draws them, then
-        moved to the device; other rows are kept. Gradients stop at the reset rows."""
+    def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: torch.Tensor) -> None:
+        """New episodes for the rows in `mask` (`keep`: the same mask on the device), drawn on the
+        host (numpy, ``np_random``) exactly as the numpy engine draws them, then moved to the
+        device; other rows are kept. Gradients stop at the reset rows."""
         rows = np.flatnonzero(mask)
-        count = rows.size
-        if count == 0:
-            return
-        episode = episode_start.sample_episodes(self._cfg, self.np_random, count, overrides)
+        episode = episode_start.sample_episodes(self._cfg, self.np_random, rows.size, overrides)
         idx = torch.from_numpy(rows).to(self.device)
-        keep = self._tensor(mask, torch.bool) if keep is None else keep
         # One host table (count, P + D) of the new parameters and states, moved to the device at once.
         host = [episode["load_mass"][:, None]] \
             + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][:, None]]) \
@@ -520,28 +426,22 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             step = torch.where(keep, torch.zeros_like(state.step), state.step)
         self._set_table(table, step=step, impulse_pointer=pointer, cable_taut=taut)
 
-    def set_state(self, state: Any) -> torch.Tensor:
-        """Replace the physical states ((N, dim) or (dim,)); validated on the host, then the given
-        tensor itself is used (its graph kept in differentiable mode). Returns the observations."""
-        self._require_reset()
-        host = _validate.host_array(state, "state")
-        checked = episode_start.validate_state(self._cfg, host, self.num_envs, self._tolerance)
-        with self._grad_context():
-            if isinstance(state, torch.Tensor) and state.shape[-1] == self._cfg.state_dim:
-                x = torch.broadcast_to(state.to(self.device, self.dtype), (self.num_envs, self._cfg.state_dim))
-            else:
-                x = self._tensor(checked)
-            taut = episode_start.cable_taut(self._cfg, checked, self._tolerance)
-            table = x.t().contiguous()  # a copy (differentiable): the caller's tensor is never written
-            if taut is not None:
-                taut = torch.as_tensor(taut, device=self.device)
-                released, taut = functional.release_boundary(self._cfg, self._params, tuple(table.unbind(0)), taut,
-                                                             self.ops)
-                table = torch.stack(released)
-            self._set_table(table, cable_taut=taut)
-            result = functional.observe(self._cfg, self._rows_state(), self._params, self.ops)
-            self._obs = self._assemble(result.observation)
-        return self._obs
+    def _set_state(self, given: Any, checked: np.ndarray, taut: np.ndarray | None) -> None:
+        """The given tensor itself becomes the state (its graph kept in differentiable mode; it is
+        never written), else the validated host copy."""
+        n, dim = self.num_envs, self._cfg.state_dim
+        if isinstance(given, torch.Tensor) and given.shape[-1] == dim:
+            x = torch.broadcast_to(given.to(self.device, self.dtype), (n, dim))
+        else:
+            x = self._tensor(checked)
+        table = x.t().contiguous()
+        if taut is not None:
+            released, taut = functional.release_boundary(self._cfg, self._params, tuple(table.unbind(0)),
+                                                         torch.as_tensor(taut, device=self.device), self.ops)
+            table = torch.stack(released)
+        self._set_table(table, cable_taut=taut)
+        result = functional.observe(self._cfg, self._rows_state(), self._params, self.ops)
+        self._obs = self._assemble(result.observation)
 
     # -- step -----------------------------------------------------------------------------------------
     def _assemble(self, components: tuple, finite: torch.Tensor | None = None, old_obs: torch.Tensor | None = None
@@ -582,7 +482,8 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if fresh is not None:
             reward, terminated, truncated = (torch.where(fresh, zero, v) for v in (reward, terminated, truncated))
         flags = torch.stack([terminated, truncated, torch.maximum(terminated, truncated)])
-        return new_state._replace(x=torch.stack(new_state.x)), obs, reward, flags, self._info_values(result, params)
+        info = self._infos.convert(result, params, self.ops)
+        return new_state._replace(x=torch.stack(new_state.x)), obs, reward, flags, info
 
     def _step_reset_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
                            old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor) -> tuple:
@@ -595,152 +496,171 @@ class TorchSlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         obs and info (pure; compiled with ``compile=True``)."""
         fresh = functional.observe(self._cfg, state._replace(x=tuple(state.x.unbind(0))), params, self.ops)
         obs = torch.where(rows[:, None] != 0.0, self._assemble(fresh.observation), obs)
-        fresh_info = self._info_values(fresh, params)
-        merged = {}
-        for key, value in info.items():
-            new = fresh_info[key]
-            if not isinstance(value, torch.Tensor) and not isinstance(new, torch.Tensor) and new == value:
-                merged[key] = value
-                continue
-            value, new = (v if isinstance(v, torch.Tensor) else self._constant_row(key, v) for v in (value, new))
-            merged[key] = torch.where(_row_mask(rows, value) != 0.0, new, value)
-        return obs, merged
+        return obs, self._infos.merge(rows, info, self._infos.convert(fresh, params, self.ops))
 
-    def _with_masks(self, info: dict, mask: torch.Tensor) -> dict:
-        return {**info, **dict.fromkeys(self._mask_keys, mask)}
+    def _transition(self, actions: torch.Tensor, kicks: tuple | None, fresh: torch.Tensor | None) -> tuple:
+        if fresh is not None:
+            packed, obs, reward, flags, info = self._reset_step(self._state, self._params, actions, self._obs, kicks,
+                                                                fresh.to(self.dtype))
+        else:
+            packed, obs, reward, flags, info = self._kernel(self._state, self._params, actions, self._obs, kicks)
+        self._state, self._leaves = packed, None
+        terminated, truncated, done = (flags != 0.0).unbind(0)
+        return obs, reward, terminated, truncated, done, info
 
-    def step(self, actions: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
-        if self._state is None:
-            raise RuntimeError("call reset() before step()")
-        cfg, n = self._cfg, self.num_envs
-        a = self._action_rows(actions)
-        mode = self.autoreset_mode
-        pending = self._needs_reset
-        pending_host = pending.cpu().numpy()  # no copy on CPU
-        any_pending = bool(pending_host.any())
-        if mode == AutoresetMode.DISABLED and any_pending:
-            raise RuntimeError(f"sub-env(s) {torch.nonzero(pending).flatten().tolist()} ended and autoreset is "
-                               "DISABLED: call reset(options={'reset_mask': mask}) before stepping them again")
-        resetting = mode == AutoresetMode.NEXT_STEP and any_pending
-        with self._grad_context():
-            if resetting:
-                # The sub-envs that ended at the previous step start their next episode now, drawn
-                # before this period's kicks (the single env's order; the numpy engine's too).
-                self._reset_rows(pending_host, {}, pending)
-            random_kicks = None
-            if self._has_random_kicks:
-                kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(
-                    self.np_random, n, cfg.dt, ~pending_host if resetting else None)
-                random_kicks = (self._tensor(kicked, torch.bool), tuple(self._tensor(c) for c in load_dv.T),
-                                tuple(self._tensor(c) for c in quad_dv.T))
-            if resetting:
-                packed, obs, reward, flags, info = self._reset_step(
-                    self._state, self._params, a, self._obs, random_kicks, pending.to(self.dtype))
-            else:
-                packed, obs, reward, flags, info = self._kernel(self._state, self._params, a, self._obs, random_kicks)
-            self._state, self._leaves = packed, None
-            terminated, truncated, done = (flags != 0.0).unbind(0)
-            final = None
-            if mode != AutoresetMode.SAME_STEP:
-                self._needs_reset = done
-            elif bool(done.any()):
-                final = (obs, self._with_masks(self._materialize(info), done), done)
-                self._reset_rows(done.cpu().numpy(), {}, done)
-                obs, info = self._refresh(self._state, self._params, flags[2], obs, info)
-        info = self._with_masks(self._materialize(info), self._all_rows)
-        if final is not None:
-            info.update(final_obs=final[0], _final_obs=final[2], final_info=final[1], _final_info=final[2])
-        self._obs = obs
-        return obs, reward, terminated, truncated, info
+    def _observe_fresh_rows(self, rows: torch.Tensor, obs: torch.Tensor, info: dict) -> tuple:
+        return self._refresh(self._state, self._params, rows.to(self.dtype), obs, info)
+
+    def _publish_info(self, info: dict[str, Any], final: bool = False) -> dict[str, torch.Tensor]:
+        return self._infos.publish(info, self._params)
+
+    @staticmethod
+    def _final_observations(obs: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        return obs  # dense (N, D): rows valid where info["_final_obs"]
 
     def _action_rows(self, actions: Any) -> torch.Tensor:
-        """Actions (N, 3) as validated (3, N) rows on the device: each component contiguous, so
-        that inductor vectorises the step."""
-        n = self.num_envs
-        host = None
-        if type(actions) is np.ndarray and actions.dtype in _validate.HOST_FLOAT_DTYPES:
-            host = actions  # checked below (shape, finite)
-        elif not isinstance(actions, torch.Tensor):
-            host = _validate.real_array(actions, "actions")  # float64, finite
-        elif actions.dtype == torch.bool or actions.is_complex():
-            raise ValueError(f"actions must be real numbers (not {actions.dtype})")
-        elif actions.device.type == "cpu" and not actions.requires_grad and actions.dtype != torch.bfloat16:
-            host = actions.numpy()  # (bfloat16 has no numpy dtype: it takes the tensor path)
-        if host is not None:  # numpy transposes 4x faster than torch
-            if host.shape != (n, 3):
-                raise ValueError(f"actions must have shape ({n}, 3), got shape {host.shape}")
-            host = np.ascontiguousarray(host.T, dtype=np.float64 if self.dtype == torch.float64 else np.float32)
-            if not np.isfinite(host).all():
-                raise ValueError("actions must be finite (NaN or inf)")
-            return torch.from_numpy(host).to(self.device)
-        a = actions.to(device=self.device, dtype=self.dtype)
-        if tuple(a.shape) != (n, 3):
-            raise ValueError(f"actions must have shape ({n}, 3), got shape {tuple(a.shape)}")
-        if not bool((a.detach() * 0.0).sum() == 0.0):  # 0·a is NaN where a is not finite (one reduction)
+        return _action_table(actions, self.num_envs, self.dtype, self.device)
+
+
+
+def _parameter_tensor(value: Any, name: str, low: float, high: float, n: int, device: torch.device,
+                      dtype: torch.dtype) -> torch.Tensor:
+    """`value` (a number, array or tensor of shape (), (1,) or (n,)) as a tensor of `dtype` on
+    `device`, within [low, high] (low excluded when 0), or a ValueError naming `name`."""
+    if isinstance(value, torch.Tensor):
+        if value.dtype == torch.bool or value.is_complex():
+            raise ValueError(f"{name} must be real numbers (not {value.dtype}), got {value!r}")
+        tensor = value.to(device=device, dtype=dtype)
+    else:
+        tensor = torch.as_tensor(_validate.real_array(value, name), dtype=dtype, device=device)
+    if tuple(tensor.shape) not in ((), (1,), (n,)):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got shape {tuple(tensor.shape)}")
+    checked = tensor.detach()
+    inside = (checked > low) if low == 0.0 else (checked >= low)
+    if not bool(torch.all(torch.isfinite(checked) & inside & (checked <= high))):
+        bound = f"(0, {high:g}]" if low == 0.0 else f"[{low:g}, {high:g}]"
+        raise ValueError(f"{name} must be finite and lie in {bound}, got {value!r}")
+    return tensor
+
+
+def _onto_cable_length(table: torch.Tensor, params: EpisodeParams, old_length: Any, taut: torch.Tensor | None
+                       ) -> torch.Tensor:
+    """The state table (D, N) projected onto Ω_x of ``params.cable_length`` (only the `taut`
+    rows with the hybrid cable, where a slack row must satisfy 0.05·L <= |P − p| <= L).
+
+    The move is x + (Π_L(x) − Π_L₀(x)), L₀ the length the state lies on (Π the package's
+    projection): the same as Π_L(x) to rounding, with its gradient in L, and exactly x when
+    L = L₀, so a parameter that only becomes a tensor (to take gradients) changes nothing."""
+    n = table.shape[1]
+    x = tuple(table.unbind(0))
+    M, m = params.quad_mass, params.load_mass
+    moved = project_components(x, M, m, params.cable_length)
+    unmoved = project_components(x, M, m, old_length)
+    projected = tuple(torch.broadcast_to(c + (a - b), (n,)) for c, a, b in zip(x, moved, unmoved))
+    if taut is not None:
+        length = torch.linalg.vector_norm(torch.stack(x[6:9]) - torch.stack(x[0:3]), dim=0).detach()
+        L = torch.broadcast_to(torch.as_tensor(params.cable_length, dtype=table.dtype, device=table.device).detach(),
+                               (n,))
+        bad = ~taut & ((length > L) | (length < MIN_LENGTH_RATIO * L))
+        if bool(bad.any()):
+            raise ValueError(f"cable_length must lie in [|P - p|, |P - p|/{MIN_LENGTH_RATIO}] for the slack "
+                             f"rows {torch.nonzero(bad).flatten().tolist()} (their span |P - p| is "
+                             f"{length[bad].tolist()} m)")
+        projected = tuple(torch.where(taut, c, old) for c, old in zip(projected, x))
+    return torch.stack(projected)
+
+
+def _action_table(actions: Any, n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """Actions (n, 3) as validated (3, n) rows of `dtype` on `device`: each component
+    contiguous, so that inductor vectorises the step."""
+    host = None
+    if type(actions) is np.ndarray and actions.dtype in _validate.HOST_FLOAT_DTYPES:
+        host = actions  # checked below (shape, finite)
+    elif not isinstance(actions, torch.Tensor):
+        host = _validate.real_array(actions, "actions")  # float64, finite
+    elif actions.dtype == torch.bool or actions.is_complex():
+        raise ValueError(f"actions must be real numbers (not {actions.dtype})")
+    elif actions.device.type == "cpu" and not actions.requires_grad and actions.dtype != torch.bfloat16:
+        host = actions.numpy()  # (bfloat16 has no numpy dtype: it takes the tensor path)
+    if host is not None:  # numpy transposes 4x faster than torch
+        if host.shape != (n, 3):
+            raise ValueError(f"actions must have shape ({n}, 3), got shape {host.shape}")
+        host = np.ascontiguousarray(host.T, dtype=np.float64 if dtype == torch.float64 else np.float32)
+        if not np.isfinite(host).all():
             raise ValueError("actions must be finite (NaN or inf)")
-        return torch.stack(a.unbind(1))
+        return torch.from_numpy(host).to(device)
+    a = actions.to(device=device, dtype=dtype)
+    if tuple(a.shape) != (n, 3):
+        raise ValueError(f"actions must have shape ({n}, 3), got shape {tuple(a.shape)}")
+    if not bool((a.detach() * 0.0).sum() == 0.0):  # 0·a is NaN where a is not finite (one reduction)
+        raise ValueError("actions must be finite (NaN or inf)")
+    return torch.stack(a.unbind(1))
 
-    def _info_values(self, result: StepResult, params: EpisodeParams) -> dict[str, Any]:
-        """Info values as (N,) or (N, k) tensors; values that are Python numbers for this config
-        (constants such as the alive bonus) stay numbers, so that a compiled step does not write
-        them out every step: :meth:`_materialize` turns them into cached read-only rows. Values
-        that are episode parameters themselves (the load mass, the attitude gain) are
-        ``_EPISODE_PARAMETER``, filled in by :meth:`_materialize` (a compiled step that returned
-        its own input would rebuild it as a view on every call)."""
-        n = self.num_envs
 
-        def row(value: Any, dtype: Any) -> torch.Tensor:
-            return torch.broadcast_to(self._tensor(value, dtype) if not isinstance(value, torch.Tensor)
-                                      else value.to(dtype), (n,))
+class _TensorInfo:
+    """The torch engine's info values, converted once by their ``INFO_SPEC`` kind: (N,) or
+    (N, k) tensors of the engine's dtype (int64 for kind "i").
 
+    Inside a kernel (:meth:`convert`), values that are Python numbers for the configuration
+    (constants such as the alive bonus) stay numbers, so that a compiled step does not write
+    them out every step, and values that are the episode parameters themselves (the load mass,
+    the attitude gain) are ``_EPISODE_PARAMETER`` (a compiled step that returned its own input
+    would rebuild it as a view on every call); :meth:`publish` turns both into tensors."""
+
+    def __init__(self, cfg: EnvConfig, n: int, dtype: torch.dtype, device: torch.device) -> None:
+        self.cfg, self.n, self.dtype, self.device = cfg, n, dtype, device
+        self.kinds = dict(functional.info_spec(cfg))
+        self._constant_rows: dict[tuple, torch.Tensor] = {}
+
+    def _row(self, value: Any, dtype: torch.dtype) -> torch.Tensor:
+        tensor = value.to(dtype) if isinstance(value, torch.Tensor) else torch.as_tensor(value, dtype=dtype,
+                                                                                           device=self.device)
+        return torch.broadcast_to(tensor, (self.n,))
+
+    def convert(self, result: StepResult, params: EpisodeParams, ops: Any) -> dict[str, Any]:
+        """The info values of `result` (:func:`functional.info_values`) as the kernel's info (pure)."""
         info: dict[str, Any] = {}
-        kinds = self._info_kinds
-        for key, value in functional.info_values(self._cfg, params, result, self.ops).items():
-            kind = kinds[key]
+        for key, value in functional.info_values(self.cfg, params, result, ops).items():
+            kind = self.kinds[key]
             dtype = torch.int64 if kind == "i" else self.dtype
             parts = value if kind == "v" else (value,)
             if key in _PARAMETER_KEYS and value is getattr(params, key) and value.dtype == dtype \
-                    and value.shape == (n,):
+                    and value.shape == (self.n,):
                 info[key] = _EPISODE_PARAMETER
             elif not any(isinstance(c, torch.Tensor) for c in parts):
                 info[key] = tuple(int(c) if kind == "i" else float(c) for c in parts) if kind == "v" \
                     else (int(value) if kind == "i" else float(value))
             else:
-                info[key] = torch.stack([row(c, dtype) for c in value], dim=1) if kind == "v" else row(value, dtype)
+                info[key] = torch.stack([self._row(c, dtype) for c in value], dim=1) if kind == "v" \
+                    else self._row(value, dtype)
         return info
 
-    def _materialize(self, info: dict[str, Any]) -> dict[str, torch.Tensor]:
+    def publish(self, info: dict[str, Any], params: EpisodeParams) -> dict[str, torch.Tensor]:
         """`info` with its constant entries as cached expanded (stride-0, read-only) rows, and
-        the current episode parameters in place of ``_EPISODE_PARAMETER``."""
-        return {key: value if isinstance(value, torch.Tensor) else getattr(self._params, key)
-                if value is _EPISODE_PARAMETER else self._constant_row(key, value) for key, value in info.items()}
+        the episode parameters `params` in place of ``_EPISODE_PARAMETER``."""
+        return {key: value if isinstance(value, torch.Tensor) else getattr(params, key)
+                if value is _EPISODE_PARAMETER else self.constant_row(key, value) for key, value in info.items()}
 
-    def _constant_row(self, key: str, value: Any) -> torch.Tensor:
+    def constant_row(self, key: str, value: Any) -> torch.Tensor:
         cache_key = (key, value)
         if cache_key not in self._constant_rows:
-            kind = self._info_kinds[key]
-            base = self._tensor(value if kind == "v" else (value,), torch.int64 if kind == "i" else self.dtype)
-            self._constant_rows[cache_key] = base.expand(self.num_envs, len(base)) if kind == "v" \
-                else base.expand(self.num_envs)
+            kind = self.kinds[key]
+            base = torch.as_tensor(value if kind == "v" else (value,), dtype=torch.int64 if kind == "i" else self.dtype,
+                                   device=self.device)
+            self._constant_rows[cache_key] = base.expand(self.n, len(base)) if kind == "v" else base.expand(self.n)
         return self._constant_rows[cache_key]
 
-    # -- rendering ------------------------------------------------------------------------------------
-    def render(self) -> np.ndarray | None:
-        """Draw sub-env 0 (see :mod:`slungload_gym.render`)."""
-        if self.render_mode is None:
-            return None
-        self._require_reset()
-        self._open_renderer()
-        x = self.state[0].detach().cpu().numpy().astype(np.float64)
-        p_ref = self.reference()[0][0].detach().cpu().numpy()
-        r = x[12:15] if self._cfg.lagged else None
-        frame = self._renderer.draw(x[0:3], x[6:9], r, p_ref, x[None, 0:3], float(self.time[0]))
-        return frame if self.render_mode == "rgb_array" else None
-
-    def close_extras(self, **kwargs: Any) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+    def merge(self, rows: torch.Tensor, info: dict[str, Any], fresh: dict[str, Any]) -> dict[str, Any]:
+        """The kernel info `info` with the rows `rows` (0/1) taken from `fresh` (pure)."""
+        merged = {}
+        for key, value in info.items():
+            new = fresh[key]
+            if not isinstance(value, torch.Tensor) and not isinstance(new, torch.Tensor) and new == value:
+                merged[key] = value
+                continue
+            value, new = (v if isinstance(v, torch.Tensor) else self.constant_row(key, v) for v in (value, new))
+            merged[key] = torch.where(_row_mask(rows, value) != 0.0, new, value)
+        return merged
 
 
 def _own_code(method: Any) -> Any:

@@ -3,27 +3,24 @@ rows of (N,) arrays through the same component code as the single environment.""
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any, Mapping
 
 import numpy as np
-from gymnasium import spaces
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
+from gymnasium.vector import AutoresetMode
 
 from . import _validate, episode_start, functional
-from .config import EnvConfig
-from .core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
-from .observation import observation_bounds, observation_slices
-from ._kernel import join
-from .dynamics import SlungLoadParams
+from ._batched import BatchedEngine
 from .functional import EpisodeParams, EpisodeState, StepResult
+from .observation import observation_bounds
 from ._ops import ARRAY_OPS
 
 __all__ = ["SlungLoadVectorEnv"]
 
-_TRAIL_LENGTH = 250
-class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
+# Each kind of info value (functional.INFO_SPEC) as (N,) or (N, k) rows of its dtype.
+_INFO_DTYPES = {"f": np.float64, "v": np.float64, "i": np.int64}
+
+
+class SlungLoadVectorEnv(BatchedEngine):
     """N independent :class:`~slungload_gym.env.SlungLoadEnv` sub-environments, batched natively.
 
     Args:
@@ -70,57 +67,19 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     ``reset_mask`` ((N,) bool: reset only those sub-envs; infos' masks mark them).
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50,
-                "autoreset_mode": AutoresetMode.NEXT_STEP}
-
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
                  render_fps: float | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **env_kwargs: Any) -> None:
-        self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1, maximum=_validate.MAX_NUM_ENVS)
-        self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
-        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
-        self._cfg = cfg = EnvConfig.from_options(env_kwargs)
-        if max_episode_steps is None:
-            max_episode_steps = cfg.task.max_episode_steps
-        self.max_episode_steps = _validate.integer(max_episode_steps, "max_episode_steps", minimum=1)
-        low, high = observation_bounds(cfg)
-        self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        super().__init__(num_envs, max_episode_steps, render_mode, render_fps, autoreset_mode, env_kwargs)
+        low, high = observation_bounds(self._cfg)
         self._obs_low = low.astype(np.float64)
         self._obs_high = high.astype(np.float64)
-        self._set_render_mode(render_mode, render_fps)
-        self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
-        self._has_impulses = bool(cfg.disturbances.impulses)
-        self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
-        self._state: EpisodeState | None = None
-        self._params: EpisodeParams | None = None
-        self._needs_reset = np.zeros(self.num_envs, dtype=bool)  # ended, not yet reset (NEXT_STEP, DISABLED)
-        self._renderer = None
-        self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
 
     # ------------------------------------------------------------------------------------------
-    @property
-    def params(self) -> SlungLoadParams:
-        """The true parameters (the per-sub-env load masses are ``load_mass``)."""
-        return self._cfg.params
-
     @property
     def elapsed_steps(self) -> np.ndarray:
         self._require_reset()
         return self._state.step.copy()
-
-    @property
-    def load_mass(self) -> np.ndarray:
-        self._require_reset()
-        return self._params.load_mass.copy()
-
-    @property
-    def attitude_gain(self) -> np.ndarray | None:
-        self._require_reset()
-        gain = self._params.attitude_gain
-        return None if gain is None else gain.copy()
 
     @property
     def thrust_efficiency(self) -> np.ndarray:
@@ -138,26 +97,40 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return self._cfg.task.reference_array(self.time, np.stack(self._params.task_params, axis=1)
                                               if self._params.task_params else None)
 
-    # ------------------------------------------------------------------------------------------
-    def reset(self, *, seed: int | list[int] | None = None, options: Mapping[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        if isinstance(seed, (list, tuple)):
-            raise ValueError("SlungLoadVectorEnv.reset seeds one generator for the batch: pass an int seed")
-        super().reset(seed=_validate.seed(seed))
-        cfg, n = self._cfg, self.num_envs
-        options = _validate.mapping(options, "reset options")
-        mask = self._pop_reset_mask(options)
-        overrides = episode_start.parse_options(cfg, options, n)
-        if self._state is None:
-            self._allocate()
-        idx = np.flatnonzero(mask)
-        self._needs_reset[idx] = False
-        self._reset_rows(idx, {key: value[idx] for key, value in overrides.items()})
-        obs, info = self._observe_rows(idx)
-        self._obs[idx] = obs
-        full = self._reset_info_template(idx, info, mask)
-        return self._obs.copy(), full
+    # -- the base's hooks: numpy rows -----------------------------------------------------------
+    @staticmethod
+    def _engine_mask(mask: np.ndarray) -> np.ndarray:
+        return mask
 
+    @staticmethod
+    def _engine_rows(rows: np.ndarray) -> np.ndarray:
+        return rows
+
+    @staticmethod
+    def _host(value: np.ndarray) -> np.ndarray:
+        return np.asarray(value)
+
+    @staticmethod
+    def _public(rows: np.ndarray) -> np.ndarray:
+        return rows.copy()
+
+    @staticmethod
+    def _step_context() -> Any:
+        # A sub-env that diverges (a "non_finite" termination) overflows like Python floats do in
+        # the single env, silently; its row is then restored.
+        return np.errstate(over="ignore", invalid="ignore")
+
+    def _observation(self) -> np.ndarray:
+        return self._obs.copy()
+
+    def _trail_point(self) -> np.ndarray:
+        x = self._state.x
+        return np.array([x[0][0], x[1][0], x[2][0]])
+
+    def _masks(self, mask: np.ndarray, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+        return {key: mask.copy() for key in keys}  # one array each, as Gymnasium's vector envs give
+
+    # ------------------------------------------------------------------------------------------
     def _allocate(self) -> None:
         n, cfg = self.num_envs, self._cfg
         p = cfg.params
@@ -177,10 +150,9 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
                 params._replace(load_mass=params.load_mass[idx], attitude_gain=None if gain is None else gain[idx],
                                 task_params=tuple(c[idx] for c in params.task_params)))
 
-    def _reset_rows(self, idx: np.ndarray, overrides: Mapping[str, np.ndarray]) -> None:
-        """Draw new episodes for the sub-envs `idx` (the single env's reset, batched)."""
-        if idx.size == 0:
-            return
+    def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: np.ndarray) -> None:
+        """Draw new episodes for the sub-envs of `mask` (the single env's reset, batched)."""
+        idx = np.flatnonzero(mask)
         cfg = self._cfg
         episode = episode_start.sample_episodes(cfg, self.np_random, idx.size, overrides)
         p = cfg.params
@@ -203,17 +175,24 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             self._params.attitude_gain[idx] = params.attitude_gain
         for row, value in zip(self._params.task_params, params.task_params):
             row[idx] = value
-        if self.render_mode is not None and idx[0] == 0:
-            self._trail.clear()
-            self._trail.append(np.array([x[0][0], x[1][0], x[2][0]]))
 
     def _observe_rows(self, idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Observation and info of the sub-envs `idx` at their current state, with the nominal
         hover force as the held command (the reset-time convention of the single env)."""
         state, params = self._rows(idx)
-        with np.errstate(over="ignore", invalid="ignore"):
-            result = functional.observe(self._cfg, state, params, ARRAY_OPS)
+        result = functional.observe(self._cfg, state, params, ARRAY_OPS)
         return self._assemble(result.observation, idx.size), self._info(result, params, idx.size)
+
+    def _observe_reset(self, mask: np.ndarray, keep: np.ndarray, given_state: Any) -> tuple[np.ndarray, dict]:
+        """The reset rows' observations and info; the other rows' info values are 0 (masked)."""
+        idx = np.flatnonzero(mask)
+        obs, info = self._observe_rows(idx)
+        self._obs[idx] = obs
+        full = {}
+        for key, value in info.items():
+            full[key] = np.zeros((self.num_envs,) + value.shape[1:], dtype=value.dtype)
+            full[key][idx] = value
+        return self._obs.copy(), self._with_masks(full, mask)
 
     def _assemble(self, obs_c: tuple, n: int) -> np.ndarray:
         obs = np.empty((n, len(obs_c)))
@@ -223,95 +202,23 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return obs.astype(self._cfg.observation_dtype, copy=False)
 
     def _info(self, result: StepResult, params: EpisodeParams, n: int) -> dict[str, np.ndarray]:
-        def scalar(value: Any) -> np.ndarray:  # a float or an (N,) row -> (N,) float64
-            return join([value], (n,))[:, 0]
+        """The info values of `result` as rows by their kind: (n,) float64 or int64, (n, k) float64."""
+        info = {}
+        for key, value in functional.info_values(self._cfg, params, result, ARRAY_OPS).items():
+            kind = self._info_kinds[key]
+            parts = value if kind == "v" else (value,)
+            rows = np.empty((n, len(parts)), dtype=_INFO_DTYPES[kind])
+            for i, c in enumerate(parts):
+                rows[:, i] = c
+            info[key] = rows if kind == "v" else rows[:, 0]
+        return info
 
-        return functional.info_values(self._cfg, params, result, ARRAY_OPS, scalar, lambda value: join(value, (n,)),
-                                      lambda value: scalar(value).astype(np.int64))
-
-    def _reset_info_template(self, idx: np.ndarray, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
-        """Full-size info with the rows `idx` filled and Gymnasium's `_key` masks."""
-        n = self.num_envs
-        out: dict[str, Any] = {}
-        for key, value in info.items():
-            full = np.zeros((n,) + value.shape[1:], dtype=value.dtype)
-            full[idx] = value
-            out[key] = full
-            out[f"_{key}"] = mask.copy()
-        return out
-
-    # ------------------------------------------------------------------------------------------
-    def set_state(self, state: Any) -> np.ndarray:
-        """Replace the physical states ((N, dim) or one (dim,) for all, validated like the reset
-        option); times and episode parameters are kept. Returns the observations."""
-        self._require_reset()
-        x = episode_start.validate_state(self._cfg, state, self.num_envs)
-        taut = episode_start.cable_taut(self._cfg, x)
-        x = tuple(np.ascontiguousarray(c) for c in x.T)
+    def _set_state(self, given: Any, checked: np.ndarray, taut: np.ndarray | None) -> None:
+        x = tuple(np.ascontiguousarray(c) for c in checked.T)
         if taut is not None:
             x, taut = functional.release_boundary(self._cfg, self._params, x, taut, ARRAY_OPS)
         self._state = self._state._replace(x=x, cable_taut=taut)
-        idx = np.arange(self.num_envs)
-        self._obs[:] = self._observe_rows(idx)[0]
-        return self._obs.copy()
-
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        # A sub-env that diverges (a "non_finite" termination) overflows like Python floats do in
-        # the single env, silently; its row is then restored.
-        with np.errstate(over="ignore", invalid="ignore"):
-            return self._step(actions)
-
-    def _step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if self._state is None:
-            raise RuntimeError("call reset() before step()")
-        cfg, n = self._cfg, self.num_envs
-        a = self._action_rows(actions)
-        mode = self.autoreset_mode
-        pending = self._needs_reset.copy()
-        if mode == AutoresetMode.DISABLED and pending.any():
-            raise RuntimeError(f"sub-env(s) {np.flatnonzero(pending).tolist()} ended and autoreset is DISABLED: "
-                               "call reset(options={'reset_mask': mask}) before stepping them again")
-        fresh = None
-        if mode == AutoresetMode.NEXT_STEP and pending.any():
-            # The sub-envs that ended at the previous step start their next episode now, drawn
-            # before this period's kicks (the single env's order: reset(), then step()); they keep
-            # their fresh state in the step and report its first observation.
-            self._reset_rows(np.flatnonzero(pending), {})
-            fresh = pending
-        random_kicks = None
-        if self._has_random_kicks:
-            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(
-                self.np_random, n, cfg.dt, None if fresh is None else ~fresh)
-            random_kicks = (kicked, tuple(load_dv.T), tuple(quad_dv.T))
-        old_obs = self._obs
-        self._state, result = functional.step(cfg, self._state, self._params, a, ARRAY_OPS, random_kicks, fresh)
-        finite = result.finite
-        obs = self._assemble(result.observation, n)
-        if not finite.all():
-            obs[~finite] = old_obs[~finite]
-        terminated = result.termination != 0
-        truncated = self._state.step >= self.max_episode_steps
-        info = self._info(result, self._params, n)
-        reward = np.broadcast_to(result.reward, (n,)).astype(np.float64)
-        if self.render_mode is not None:
-            x = self._state.x
-            self._trail.append(np.array([x[0][0], x[1][0], x[2][0]]))
-        done = terminated | truncated
-        for key in list(info):
-            info[f"_{key}"] = np.ones(n, dtype=bool)
-        if fresh is not None:
-            reward[fresh] = 0.0
-            terminated[fresh] = False
-            truncated[fresh] = False
-            done[fresh] = False
-        if mode != AutoresetMode.SAME_STEP:
-            self._needs_reset = done.copy()
-        elif done.any():
-            self._reset_same_step(done, obs, info)
-        self._obs = obs
-        if self.render_mode == "human":
-            self.render()
-        return obs.copy(), reward, terminated, truncated, info
+        self._obs[:] = self._observe_rows(np.arange(self.num_envs))[0]
 
     def _action_rows(self, actions: Any) -> np.ndarray:
         """The actions (N, 3) as three contiguous float64 (N,) rows, checked (shape, finite)."""
@@ -328,50 +235,37 @@ class SlungLoadVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             raise ValueError(f"actions must be finite (NaN or inf in sub-env(s) {bad.tolist()})")
         return a
 
-    def _reset_same_step(self, done: np.ndarray, obs: np.ndarray, info: dict[str, Any]) -> None:
-        """SAME_STEP autoreset of the ended sub-envs `done`, in place: their final observation
-        and info go to ``info["final_obs"]`` and ``info["final_info"]`` (with ``_key`` masks),
-        then their rows of `obs` and `info` take the next episode's first observation and
-        reset info."""
-        idx = np.flatnonzero(done)
-        final_obs = np.full(self.num_envs, None, dtype=object)
-        for i in idx:
-            final_obs[i] = obs[i].copy()
-        final_info: dict[str, Any] = {}
-        for key in list(info):
-            if key.startswith("_"):
-                continue
-            final_info[key] = info[key].copy()
-            final_info[f"_{key}"] = done.copy()
-        self._reset_rows(idx, {})
+    def _transition(self, actions: np.ndarray, kicks: tuple | None, fresh: np.ndarray | None) -> tuple:
+        cfg, n = self._cfg, self.num_envs
+        old_obs = self._obs
+        self._state, result = functional.step(cfg, self._state, self._params, actions, ARRAY_OPS, kicks, fresh)
+        finite = result.finite
+        obs = self._assemble(result.observation, n)
+        if not finite.all():
+            obs[~finite] = old_obs[~finite]
+        terminated = result.termination != 0
+        truncated = self._state.step >= self.max_episode_steps
+        reward = np.broadcast_to(result.reward, (n,)).astype(np.float64)
+        if fresh is not None:
+            reward[fresh] = 0.0
+            terminated[fresh] = False
+            truncated[fresh] = False
+        return obs, reward, terminated, truncated, terminated | truncated, self._info(result, self._params, n)
+
+    def _observe_fresh_rows(self, rows: np.ndarray, obs: np.ndarray, info: dict[str, np.ndarray]) -> tuple:
+        idx = np.flatnonzero(rows)
         reset_obs, reset_info = self._observe_rows(idx)
         obs[idx] = reset_obs
         for key, value in reset_info.items():
             info[key][idx] = value
-        info["final_obs"] = final_obs
-        info["_final_obs"] = done.copy()
-        info["final_info"] = final_info
-        info["_final_info"] = done.copy()
+        return obs, info
 
-    # ------------------------------------------------------------------------------------------
-    def render(self) -> np.ndarray | None:
-        """Draw sub-env 0 (see :mod:`slungload_gym.render`)."""
-        if self.render_mode is None:
-            return None
-        self._require_reset()
-        self._open_renderer()
-        p_ref = self.reference()[0][0]
-        x = self.state[0]
-        r = x[12:15] if self._cfg.lagged else None
-        frame = self._renderer.draw(x[0:3], x[6:9], r, p_ref, np.array(self._trail), float(self.time[0]))
-        return frame if self.render_mode == "rgb_array" else None
+    def _publish_info(self, info: dict[str, np.ndarray], final: bool = False) -> dict[str, np.ndarray]:
+        return {key: value.copy() for key, value in info.items()} if final else info
 
-    def close_extras(self, **kwargs: Any) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
+    def _final_observations(self, obs: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Gymnasium's object array: row i the final observation where sub-env i ended, else None."""
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in np.flatnonzero(done):
+            final_obs[i] = obs[i].copy()
+        return final_obs
