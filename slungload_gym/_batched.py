@@ -97,8 +97,8 @@ class SubEnvAttributes:
 class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N sub-environments of one configuration stepped as rows by :func:`functional.step`.
 
-    Subclasses set ``ops`` (the array namespace of :mod:`slungload_gym._ops`) and implement the
-    row hooks named in the module docstring. Host masks are (N,) numpy bools; an engine's masks
+    Subclasses implement the row hooks named in the module docstring (the methods below that
+    raise NotImplementedError). Host masks are (N,) numpy bools; an engine's masks
     (``_needs_reset``, ``done``) are its own arrays, converted by :meth:`_engine_mask` and
     :meth:`_host`.
     """

@@ -6,6 +6,13 @@ Build it with ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_po
 backend="torch", device="cpu"|"cuda", dtype=torch.float64|torch.float32, compile=False|True,
 differentiable=False|True)``. Importing this module imports torch; ``import slungload_gym``
 does not.
+
+What both batched engines share (options, seeding, reset masks, random kicks, rendering, the
+autoreset algorithm) is :class:`~slungload_gym._batched.BatchedEngine`; this engine adds its
+tensors: the device and dtype, the (D, N) state table, the step, reset-step and refresh kernels
+(compiled with ``compile=True``), autograd (:meth:`~TorchSlungLoadVectorEnv.set_episode_params`,
+:meth:`~TorchSlungLoadVectorEnv.detach`), pickling, and ``_TensorInfo``, its one conversion of
+the info values. :class:`NumpyView` shows it to numpy clients.
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ from .observation import observation_bounds
 
 _PARAMETER_KEYS = ("load_mass", "attitude_gain")  # info keys that are EpisodeParams fields
 _EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _TensorInfo.convert)
+_PARAMETER_LIMITS = {"quad_mass": _validate.MASS_RANGE, "load_mass": _validate.MASS_RANGE,  # set_episode_params
+                     "cable_length": _validate.CABLE_LENGTH_RANGE, "attitude_gain": (0.0, _validate.MAX_RATE)}
 
 __all__ = ["TorchSlungLoadVectorEnv", "NumpyView"]
 
@@ -232,15 +241,13 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         self._require_reset()
         params = self._params
         updates = {}
-        limits = {"quad_mass": _validate.MASS_RANGE, "load_mass": _validate.MASS_RANGE,
-                  "cable_length": _validate.CABLE_LENGTH_RANGE, "attitude_gain": (0.0, _validate.MAX_RATE)}
         for name, value in (("quad_mass", quad_mass), ("load_mass", load_mass), ("cable_length", cable_length),
                             ("attitude_gain", attitude_gain)):
             if value is None:
                 continue
             if name == "attitude_gain" and not self._cfg.lagged:
                 raise ValueError("attitude_gain needs an environment built with attitude_gain")
-            tensor = _parameter_tensor(value, name, *limits[name], self.num_envs, self.device, self.dtype)
+            tensor = _parameter_tensor(value, name, *_PARAMETER_LIMITS[name], self.num_envs, self.device, self.dtype)
             if name in ("load_mass", "attitude_gain"):
                 tensor = torch.broadcast_to(tensor, (self.num_envs,))
             updates[name] = tensor

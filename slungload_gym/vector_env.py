@@ -1,5 +1,10 @@
 """The native vector environment :class:`SlungLoadVectorEnv`: N sub-environments stepped as
-rows of (N,) arrays through the same component code as the single environment."""
+rows of (N,) arrays through the same component code as the single environment.
+
+What it shares with the torch engine (options, seeding, reset masks, random kicks, rendering,
+the autoreset algorithm) is :class:`~slungload_gym._batched.BatchedEngine`; this module holds
+its numpy rows: allocation, the reset of rows in place, the step's transition and the info
+values as (N,) rows by their kind."""
 
 from __future__ import annotations
 
