@@ -234,7 +234,7 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
                 # before this period's kicks (the single env's order: reset(), then step()); they
                 # keep their fresh state in the step and report its first observation.
                 self._reset(pending_host, {}, pending)
-            kicks = self._random_kicks(None if fresh is None else ~pending_host)
+            kicks = self._random_kicks(None if fresh is None else ~pending_host) if self._has_random_kicks else None
             obs, reward, terminated, truncated, done, info = self._transition(a, kicks, fresh)
             if self.render_mode is not None:
                 self._trail.append(self._trail_point())
@@ -252,11 +252,9 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
             self.render()
         return self._observation(), reward, terminated, truncated, info
 
-    def _random_kicks(self, stepping: np.ndarray | None) -> tuple | None:
+    def _random_kicks(self, stepping: np.ndarray | None) -> tuple:
         """This period's random kicks (kicked mask, load Δv rows, quad Δv rows) in the engine's
         arrays, drawn on the host for the rows `stepping` (None: all)."""
-        if not self._has_random_kicks:
-            return None
         cfg = self._cfg
         kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, self.num_envs, cfg.dt,
                                                                         stepping)
@@ -276,7 +274,8 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return dict.fromkeys(keys, mask)
 
     def _with_masks(self, info: dict[str, Any], mask: Any) -> dict[str, Any]:
-        return {**info, **self._masks(mask, self._mask_keys)}
+        """`info` with a ``_key`` mask for each of its keys."""
+        return {**info, **dict.fromkeys(self._mask_keys, mask)}
 
     # -- rendering and closing ---------------------------------------------------------------------
     def render(self) -> np.ndarray | None:

@@ -25,8 +25,14 @@ from ._ops import FLOAT_OPS
 __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
            "observation_slices"]
 
-# Each kind of info value (functional.INFO_SPEC) as a numpy scalar or array.
-_INFO_TYPES = {"f": np.float64, "v": np.array, "i": np.int64}
+
+def _info_converter(spec: tuple[tuple[str, str], ...]) -> Any:
+    """The single env's info from :func:`functional.info_values`' raw values: each named by
+    `spec` and converted by its kind (f: np.float64, v: np.array, i: np.int64), written as one
+    dict display generated from `spec` (a loop over the entries cost 5 % more instructions per
+    step under callgrind; this display about 1 %)."""
+    entries = ", ".join(f"{key!r}: {kind}(raw[{i}])" for i, (key, kind) in enumerate(spec))
+    return eval(f"lambda raw: {{{entries}}}", {"f": np.float64, "v": np.array, "i": np.int64})  # noqa: S307
 
 
 class SlungLoadEnv(ConfigAccessors, gym.Env):
@@ -231,7 +237,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         # float64 observations can exceed |n_i| <= 1 by rounding; float32 casting cannot.
         self._clip_always = cfg.observation_dtype == np.float64
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
-        self._info_types = tuple((key, _INFO_TYPES[kind]) for key, kind in functional.info_spec(cfg))
+        self._info_of = _info_converter(functional.info_spec(cfg))
         self._state: EpisodeState | None = None
         self._params: EpisodeParams | None = None
         self._renderer = None
@@ -332,8 +338,7 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
     def _info(self, result: StepResult) -> dict[str, Any]:
         """The info values of `result` as numpy scalars and arrays, by their kind."""
-        values = functional.info_values(self._cfg, self._params, result, FLOAT_OPS)
-        return {key: as_type(values[key]) for key, as_type in self._info_types}
+        return self._info_of(functional.info_values(self._cfg, self._params, result, FLOAT_OPS))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
@@ -394,6 +399,15 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
     def close(self) -> None:
         self._close_renderer()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        del state["_info_of"]  # generated code: rebuilt on load
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._info_of = _info_converter(functional.info_spec(self._cfg))
 
 
 SlungLoadEnv.__init__.__signature__ = EnvConfig.signature(  # type: ignore[attr-defined]

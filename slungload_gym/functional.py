@@ -438,8 +438,8 @@ def reset_kicks(config: Any, params: EpisodeParams, x: tuple, ops: Any, taut: An
 
 
 # The info keys for every shell: (name, kind), kind "f" a float scalar, "i" an integer scalar,
-# "v" a float vector (a tuple of components). Hybrid-cable keys come last. info_values builds
-# the entries in this order; each shell converts them by kind; a test checks both agree.
+# "v" a float vector (a tuple of components). Hybrid-cable keys come last. info_values gives
+# the values in this order; each shell names them and converts them by kind.
 INFO_SPEC = (("tension", "f"), ("cable_angles", "v"), ("load_mass", "f"), ("attitude_gain", "f"),
              ("thrust_efficiency", "f"), ("time", "f"), ("reference_position", "v"), ("reference_velocity", "v"),
              ("reward_alive", "f"), ("reward_position", "f"), ("reward_velocity", "f"), ("reward_swing", "f"),
@@ -452,22 +452,17 @@ def info_spec(config: Any) -> tuple[tuple[str, str], ...]:
     return INFO_SPEC + HYBRID_INFO_SPEC if config.hybrid else INFO_SPEC
 
 
-def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any) -> dict[str, Any]:
-    """The info entries, name -> raw value, with :func:`info_spec`'s names in its order: numbers
-    or the engine's (N,) rows (a value constant for the configuration, such as the alive bonus,
-    stays a Python number), a vector as a tuple of components. Each shell converts them once, by
-    their kind (numpy scalars, (N,) numpy rows, tensors)."""
+def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any) -> tuple:
+    """The raw info values, in :func:`info_spec`'s order (a tuple, the single env's hot path):
+    numbers or the engine's (N,) rows (a value constant for the configuration, such as the alive
+    bonus, stays a Python number), a vector as a tuple of components. Each shell converts them
+    once, by their kind (numpy scalars, (N,) numpy rows, tensors)."""
     obs_c, terms = result.observation, result.reward_terms
     gain = params.attitude_gain
-    info = {"tension": result.tension, "cable_angles": cable_angles(obs_c[6], obs_c[7], obs_c[8], ops),
-            "load_mass": params.load_mass, "attitude_gain": 0.0 if gain is None else gain,
-            "thrust_efficiency": result.thrust_efficiency, "time": result.time,
-            "reference_position": result.reference_position, "reference_velocity": result.reference_velocity,
-            "reward_alive": config.alive_bonus, "reward_position": terms[0], "reward_velocity": terms[1],
-            "reward_swing": terms[2], "reward_effort": terms[3], "termination": result.termination}
-    if config.hybrid:
-        info["cable_taut"] = ops.where(result.cable_taut, 1, 0)
-        info["slack_events"] = result.slack_events
-        info["jerks"] = result.jerks
-        info["jerk_energy_loss"] = ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss)
-    return info
+    values = (result.tension, cable_angles(obs_c[6], obs_c[7], obs_c[8], ops), params.load_mass,
+              0.0 if gain is None else gain, result.thrust_efficiency, result.time, result.reference_position,
+              result.reference_velocity, config.alive_bonus, terms[0], terms[1], terms[2], terms[3], result.termination)
+    if not config.hybrid:
+        return values
+    return values + (ops.where(result.cable_taut, 1, 0), result.slack_events, result.jerks,
+                     ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss))

@@ -627,8 +627,7 @@ class _TensorInfo:
     def convert(self, result: StepResult, params: EpisodeParams, ops: Any) -> dict[str, Any]:
         """The info values of `result` (:func:`functional.info_values`) as the kernel's info (pure)."""
         info: dict[str, Any] = {}
-        for key, value in functional.info_values(self.cfg, params, result, ops).items():
-            kind = self.kinds[key]
+        for (key, kind), value in zip(self.kinds.items(), functional.info_values(self.cfg, params, result, ops)):
             dtype = torch.int64 if kind == "i" else self.dtype
             parts = value if kind == "v" else (value,)
             if key in _PARAMETER_KEYS and value is getattr(params, key) and value.dtype == dtype \

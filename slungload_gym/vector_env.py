@@ -135,6 +135,9 @@ class SlungLoadVectorEnv(BatchedEngine):
     def _masks(self, mask: np.ndarray, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
         return {key: mask.copy() for key in keys}  # one array each, as Gymnasium's vector envs give
 
+    def _with_masks(self, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+        return {**info, **self._masks(mask, self._mask_keys)}
+
     # ------------------------------------------------------------------------------------------
     def _allocate(self) -> None:
         n, cfg = self.num_envs, self._cfg
@@ -209,8 +212,8 @@ class SlungLoadVectorEnv(BatchedEngine):
     def _info(self, result: StepResult, params: EpisodeParams, n: int) -> dict[str, np.ndarray]:
         """The info values of `result` as rows by their kind: (n,) float64 or int64, (n, k) float64."""
         info = {}
-        for key, value in functional.info_values(self._cfg, params, result, ARRAY_OPS).items():
-            kind = self._info_kinds[key]
+        for (key, kind), value in zip(self._info_kinds.items(), functional.info_values(self._cfg, params, result,
+                                                                                         ARRAY_OPS)):
             parts = value if kind == "v" else (value,)
             rows = np.empty((n, len(parts)), dtype=_INFO_DTYPES[kind])
             for i, c in enumerate(parts):
