@@ -12,10 +12,10 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import EnvConfig
-from .core import ConfigAccessors
 from .observation import (OBSERVATION_SLICES, OBSERVATION_SLICES_LAG, observation_bounds, observation_slices,
                           split_observation)
 from . import _validate, episode_start
+from ._shell import TRAIL_LENGTH, ConfigAccessors
 from ._validate import HOST_FLOAT_DTYPES, real_array
 from .dynamics import SlungLoadParams
 from .bodies import flatten, unflatten
@@ -26,7 +26,14 @@ from ._ops import FLOAT_OPS
 __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
            "observation_slices"]
 
-_TRAIL_LENGTH = 250
+
+def _info_converter(spec: tuple[tuple[str, str], ...]) -> Any:
+    """The single env's info from :func:`functional.info_values`' raw values: each named by
+    `spec` and converted by its kind (f: np.float64, v: np.array, i: np.int64), written as one
+    dict display generated from `spec` (a loop over the entries cost 5 % more instructions per
+    step under callgrind; this display about 1 %)."""
+    entries = ", ".join(f"{key!r}: {kind}(raw[{i}])" for i, (key, kind) in enumerate(spec))
+    return eval(f"lambda raw: {{{entries}}}", {"f": np.float64, "v": np.array, "i": np.int64})  # noqa: S307
 
 
 class SlungLoadEnv(ConfigAccessors, gym.Env):
@@ -230,13 +237,12 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
 
         # float64 observations can exceed |n_i| <= 1 by rounding; float32 casting cannot.
         self._clip_always = cfg.observation_dtype == np.float64
-        self._has_impulses = bool(cfg.disturbances.impulses)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
-        self._drains = cfg.disturbances.battery_drain_rate > 0.0
+        self._info_of = _info_converter(functional.info_spec(cfg))
         self._state: EpisodeState | None = None
         self._params: EpisodeParams | None = None
         self._renderer = None
-        self._trail: deque = deque(maxlen=_TRAIL_LENGTH)
+        self._trail: deque = deque(maxlen=TRAIL_LENGTH)
         self._drawn_force: tuple[float, float, float] | None = None  # last commanded force, for render
 
     # ------------------------------------------------------------------------------------------
@@ -332,7 +338,8 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         return obs, info
 
     def _info(self, result: StepResult) -> dict[str, Any]:
-        return functional.info_values(self._cfg, self._params, result, FLOAT_OPS, np.float64, np.array, np.int64)
+        """The info values of `result` as numpy scalars and arrays, by their kind."""
+        return self._info_of(functional.info_values(self._cfg, self._params, result, FLOAT_OPS))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
@@ -392,14 +399,16 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._close_renderer()
 
     def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderer"] = None  # pygame surfaces are neither needed nor picklable
+        state = super().__getstate__()
+        del state["_info_of"]  # generated code: rebuilt on load
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._info_of = _info_converter(functional.info_spec(self._cfg))
 
 
 SlungLoadEnv.__init__.__signature__ = EnvConfig.signature(  # type: ignore[attr-defined]

@@ -12,7 +12,7 @@ The physical state is a :class:`~slungload_gym.bodies.PhysicalState` of named bo
 load, the quadrotor, the thrust direction with the attitude lag), each component a float or an
 ``(N,)`` array; actions and forces are 3-tuples of components. The shells hold it flat and
 convert with :func:`~slungload_gym.bodies.flatten` / :func:`~slungload_gym.bodies.unflatten`.
-``config`` is an :class:`~slungload_gym.core.EnvConfig` (every option, validated once); the
+``config`` is an :class:`~slungload_gym.config.EnvConfig` (every option, validated once); the
 episode's :class:`~slungload_gym.bodies.Physics` bundle (:func:`physics`) is built from it and
 the :class:`EpisodeParams` once per call. The physics is :mod:`slungload_gym._kernel`: RK4 of
 (5) or (21) over a control period, then the projection onto Ω_x (with the hybrid cable,
@@ -451,7 +451,7 @@ def manifold_tolerance(dtype: Any = None) -> float:
 def release_boundary(config: Any, params: EpisodeParams, x: PhysicalState, taut: Any, ops: Any) -> tuple:
     """A hybrid cable at full length whose bodies separate (d·w beyond the tolerance; a valid
     reset state) jerks at once, as after a kick: (x, taut). One that the bodies close is slack
-    already (:meth:`~slungload_gym.core.EnvConfig.cable_taut`); states on Ω_x are left as they are."""
+    already (:func:`~slungload_gym.episode_start.cable_taut`); states on Ω_x are left as they are."""
     (px, py, pz), (vx, vy, vz) = x.load
     (Px, Py, Pz), (Vx, Vy, Vz) = x.quads[0]
     d_dot_w = (Px - px) * (Vx - vx) + (Py - py) * (Vy - vy) + (Pz - pz) * (Vz - vz)
@@ -480,8 +480,8 @@ def reset_kicks(config: Any, params: EpisodeParams, x: PhysicalState, ops: Any, 
 
 
 # The info keys for every shell: (name, kind), kind "f" a float scalar, "i" an integer scalar,
-# "v" a float vector (a tuple of components). Hybrid-cable keys come last. info_values builds
-# the entries in this order (a dict display: the single env's hot path); a test checks both agree.
+# "v" a float vector (a tuple of components). Hybrid-cable keys come last. info_values gives
+# the values in this order; each shell names them and converts them by kind.
 INFO_SPEC = (("tension", "f"), ("cable_angles", "v"), ("load_mass", "f"), ("attitude_gain", "f"),
              ("thrust_efficiency", "f"), ("time", "f"), ("reference_position", "v"), ("reference_velocity", "v"),
              ("reward_alive", "f"), ("reward_position", "f"), ("reward_velocity", "f"), ("reward_swing", "f"),
@@ -494,29 +494,17 @@ def info_spec(config: Any) -> tuple[tuple[str, str], ...]:
     return INFO_SPEC + HYBRID_INFO_SPEC if config.hybrid else INFO_SPEC
 
 
-def _as_is(value: Any) -> Any:
-    return value
-
-
-def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any, scalar: Any = _as_is,
-                vector: Any = _as_is, integer: Any = _as_is) -> dict[str, Any]:
-    """The info entries, name -> value, with :func:`info_spec`'s names in its order (floats or
-    (N,) arrays; vectors as tuples of components). ``scalar``, ``vector`` and ``integer``
-    convert each value of kind "f", "v" and "i" as it is made (the single env passes numpy's
-    constructors, the numpy vector env its (N,) rows); by default the values come as they are
-    (the torch engine converts them by key)."""
+def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any) -> tuple:
+    """The raw info values, in :func:`info_spec`'s order (a tuple, the single env's hot path):
+    numbers or the engine's (N,) rows (a value constant for the configuration, such as the alive
+    bonus, stays a Python number), a vector as a tuple of components. Each shell converts them
+    once, by their kind (numpy scalars, (N,) numpy rows, tensors)."""
     obs_c, terms = result.observation, result.reward_terms
     gain = params.attitude_gain
-    info = {"tension": scalar(result.tension), "cable_angles": vector(cable_angles(obs_c[6], obs_c[7], obs_c[8], ops)),
-            "load_mass": scalar(params.load_mass), "attitude_gain": scalar(0.0 if gain is None else gain),
-            "thrust_efficiency": scalar(result.thrust_efficiency), "time": scalar(result.time),
-            "reference_position": vector(result.reference_position),
-            "reference_velocity": vector(result.reference_velocity), "reward_alive": scalar(config.alive_bonus),
-            "reward_position": scalar(terms[0]), "reward_velocity": scalar(terms[1]), "reward_swing": scalar(terms[2]),
-            "reward_effort": scalar(terms[3]), "termination": integer(result.termination)}
-    if config.hybrid:
-        info["cable_taut"] = integer(ops.where(result.cable_taut, 1, 0))
-        info["slack_events"] = integer(result.slack_events)
-        info["jerks"] = integer(result.jerks)
-        info["jerk_energy_loss"] = scalar(ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss))
-    return info
+    values = (result.tension, cable_angles(obs_c[6], obs_c[7], obs_c[8], ops), params.load_mass,
+              0.0 if gain is None else gain, result.thrust_efficiency, result.time, result.reference_position,
+              result.reference_velocity, config.alive_bonus, terms[0], terms[1], terms[2], terms[3], result.termination)
+    if not config.hybrid:
+        return values
+    return values + (ops.where(result.cable_taut, 1, 0), result.slack_events, result.jerks,
+                     ops.clamp_finite(0.0 * result.time + result.jerk_energy_loss))

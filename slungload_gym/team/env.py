@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from .. import _validate
 from .._ops import FLOAT_OPS
-from ..core import ConfigAccessors
+from .._shell import ConfigAccessors
 from ..functional import EpisodeState
 from . import model, step as team_step
 from .config import TeamConfig

@@ -15,7 +15,8 @@ from gymnasium.vector.utils import batch_space
 from .. import _validate
 from .._ops import torch_ops
 from ..bodies import Physics
-from ..core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
+from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
+from .._shell import ConfigAccessors
 from ..functional import EpisodeState, manifold_tolerance
 from . import model, step as team_step
 from .config import TeamConfig
@@ -100,7 +101,7 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         super().reset(seed=_validate.seed(seed))
         N = self.num_envs
         options = _validate.mapping(options, "reset options")
-        mask = self._pop_reset_mask(options)
+        mask = pop_reset_mask(options, self.num_envs, self._state is not None)
         overrides = self._cfg.parse_options(options, N, manifold_tolerance(self.dtype))
         self._reset_rows(mask, {key: value[mask] for key, value in overrides.items()})
         self._needs_reset = self._needs_reset & ~torch.as_tensor(mask, device=self.device)

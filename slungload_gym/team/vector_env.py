@@ -14,7 +14,8 @@ from gymnasium.vector.utils import batch_space
 from .. import _validate
 from .._kernel import join
 from .._ops import ARRAY_OPS
-from ..core import ConfigAccessors, SubEnvAttributes, parse_autoreset_mode
+from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
+from .._shell import ConfigAccessors
 from ..functional import EpisodeState
 from . import step as team_step
 from .config import TeamConfig
@@ -100,7 +101,7 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         super().reset(seed=_validate.seed(seed))
         cfg, N = self._cfg, self.num_envs
         options = _validate.mapping(options, "reset options")
-        mask = self._pop_reset_mask(options)
+        mask = pop_reset_mask(options, self.num_envs, self._state is not None)
         overrides = cfg.parse_options(options, N)
         if self._state is None:
             self._allocate()
