@@ -14,24 +14,26 @@ def solve_spd(A: Sequence[Sequence[Any]], b: Sequence[Any]) -> tuple:
     n = len(b)
     if n == 1:
         return (b[0] / A[0][0],)
+    # column j: scaled[i][j] = l_ij·D_j = A_ij − Σ_k<j l_ik·scaled[j][k], l_ij = scaled[i][j]/D_j
     lower = [[None] * n for _ in range(n)]
-    diag: list = [None] * n
+    scaled = [[None] * n for _ in range(n)]
+    inv_diag: list = [None] * n
     for j in range(n):
         s = A[j][j]
         for k in range(j):
-            s = s - lower[j][k] * lower[j][k] * diag[k]
-        diag[j] = s
-        inv = 1.0 / s
+            s = s - lower[j][k] * scaled[j][k]
+        inv_diag[j] = inv = 1.0 / s
         for i in range(j + 1, n):
             s = A[i][j]
             for k in range(j):
-                s = s - lower[i][k] * lower[j][k] * diag[k]
+                s = s - lower[i][k] * scaled[j][k]
+            scaled[i][j] = s
             lower[i][j] = s * inv
     y = list(b)
     for i in range(n):
         for k in range(i):
             y[i] = y[i] - lower[i][k] * y[k]
-    x = [y[i] / diag[i] for i in range(n)]
+    x = [y[i] * inv_diag[i] for i in range(n)]
     for i in reversed(range(n)):
         for k in range(i + 1, n):
             x[i] = x[i] - lower[k][i] * x[k]

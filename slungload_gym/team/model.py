@@ -57,7 +57,10 @@ class TeamConstants(NamedTuple):
     inv_lengths: tuple  # 1/L_i
     total_mass: Any  # m + ΣM_i
     quad_shares: tuple  # M_i/(m + ΣM_i): where the centre of mass sits along the cables
-    scaled_diagonal: tuple  # L_i²(1/M_i + 1/m), the diagonal of the tension system in τ = T/L
+    mass_ratios: tuple  # m/M_i
+    unit_diagonal: tuple  # m/M_i + 1, the diagonal of m·A on Ω (the projection's system)
+    scaled_diagonal: tuple  # L_i²(m/M_i + 1), the diagonal of the tension system in σ = T/(m L)
+    tension_scales: tuple  # m L_i: T_i = m L_i σ_i
     gravity: float
     attitude_gains: tuple | None  # k̄_i of (21), None without the lag
     load_force: tuple | None  # f_load, None for none
@@ -75,52 +78,50 @@ def constants(physics: Physics) -> TeamConstants:
     total = m + sum(masses)
     gains = None if physics.attitude_gains is None else tuple(physics.attitude_gains)
     inv_m = 1.0 / m
+    ratios = tuple(m / M for M in masses)
     return TeamConstants(len(masses), masses, m, lengths, tuple(1.0 / M for M in masses), inv_m,
-                         tuple(1.0 / L for L in lengths), total, tuple(M / total for M in masses),
-                         tuple(L * L * (1.0 / M + inv_m) for M, L in zip(masses, lengths)),
+                         tuple(1.0 / L for L in lengths), total, tuple(M / total for M in masses), ratios,
+                         tuple(r + 1.0 for r in ratios), tuple(L * L * (r + 1.0) for r, L in zip(ratios, lengths)),
+                         tuple(m * L for L in lengths),
                          physics.gravity, gains, physics.load_force,
                          None if physics.quad_forces is None else tuple(physics.quad_forces))
 
 
 def _coupling_matrix(directions: Sequence[tuple], c: TeamConstants) -> list:
-    """A_ij = δ_ij/M_i + n_iᵀn_j/m (lower triangle; the diagonal as on Ω: 1/M_i + 1/m)."""
-    inv_m = c.inv_load_mass
+    """m·A, A_ij = δ_ij/M_i + n_iᵀn_j/m: n_iᵀn_j (lower triangle; the diagonal as on Ω: m/M_i + 1)."""
     rows = []
     for i, ni in enumerate(directions):
-        row = []
-        for j in range(i):
-            nj = directions[j]
-            row.append((ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2]) * inv_m)
-        row.append(c.inv_quad_masses[i] + inv_m)
-        rows.append(row)
+        rows.append([ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2] for nj in directions[:i]] + [c.unit_diagonal[i]])
     return rows
 
 
 def _accelerations(q: Sequence[tuple], d: Sequence[tuple], w: Sequence[tuple], c: TeamConstants
                    ) -> tuple[list, tuple, tuple]:
-    """(ẇ_i, T, F): the cable vectors' accelerations ẇ_i = q_i − T_i n_i/M_i − F/m, the
-    tensions and the cables' pull on the load F = Σ T_j n_j.
+    """(ẇ_i, σ, F/m): the cable vectors' accelerations ẇ_i = q_i − T_i n_i/M_i − F/m, the
+    scaled tensions σ_i = T_i/(m L_i) (T_i = ``c.tension_scales[i]``·σ_i) and the cables' pull
+    on the load over its mass F/m = Σ_j σ_j d_j.
 
-    Solved for τ_i = T_i/L_i (so that d_i serves for n_i·L_i, fewer operations): the system
-    A T = b multiplied by L_i on both sides reads Σ_j (δ_ij L_i²/M_i + d_iᵀd_j/m) τ_j =
-    d_iᵀq_i + |w_i|² (its diagonal as on Ω: L_i²(1/M_i + 1/m))."""
-    inv_m = c.inv_load_mass
+    Solved for σ (so that d_i serves for n_i·L_i and no 1/m enters the matrix: fewer
+    operations): the system A T = b multiplied by m L_i on both sides reads Σ_j (δ_ij L_i² m/M_i
+    + d_iᵀd_j) σ_j = d_iᵀq_i + |w_i|² (its diagonal as on Ω: L_i²(m/M_i + 1))."""
     b = [qi[0] * di[0] + qi[1] * di[1] + qi[2] * di[2] + (wi[0] * wi[0] + wi[1] * wi[1] + wi[2] * wi[2])
          for qi, di, wi in zip(q, d, w)]
     rows = []
     for i, di in enumerate(d):
-        rows.append([(di[0] * dj[0] + di[1] * dj[1] + di[2] * dj[2]) * inv_m for dj in d[:i]]
-                    + [c.scaled_diagonal[i]])
-    tau = solve_spd(rows, b)
-    F = [tau[0] * d[0][0], tau[0] * d[0][1], tau[0] * d[0][2]]
-    for ti, di in zip(tau[1:], d[1:]):
-        F = [F[0] + ti * di[0], F[1] + ti * di[1], F[2] + ti * di[2]]
-    Fm = (F[0] * inv_m, F[1] * inv_m, F[2] * inv_m)
+        rows.append([di[0] * dj[0] + di[1] * dj[1] + di[2] * dj[2] for dj in d[:i]] + [c.scaled_diagonal[i]])
+    sigma = solve_spd(rows, b)
+    Fm = [sigma[0] * d[0][0], sigma[0] * d[0][1], sigma[0] * d[0][2]]
+    for si, di in zip(sigma[1:], d[1:]):
+        Fm = [Fm[0] + si * di[0], Fm[1] + si * di[1], Fm[2] + si * di[2]]
     acc = []
-    for qi, di, ti, inv_M in zip(q, d, tau, c.inv_quad_masses):
-        s = ti * inv_M
+    for qi, di, si, ratio in zip(q, d, sigma, c.mass_ratios):
+        s = si * ratio  # T_i/(M_i L_i)
         acc.append((qi[0] - s * di[0] - Fm[0], qi[1] - s * di[1] - Fm[1], qi[2] - s * di[2] - Fm[2]))
-    return acc, tuple(ti * L for ti, L in zip(tau, c.cable_lengths)), tuple(F)
+    return acc, sigma, tuple(Fm)
+
+
+def _tensions_of(sigma: Sequence[Any], c: TeamConstants) -> tuple:
+    return tuple(si * scale for si, scale in zip(sigma, c.tension_scales))
 
 
 def _cable_inputs(thrusts: Sequence[tuple], c: TeamConstants) -> list:
@@ -145,14 +146,14 @@ def tensions(x: Sequence[Any], thrusts: Sequence[tuple], c: TeamConstants) -> tu
     """The cable tensions T_i (A T = b above) at state x under the delivered thrusts u_i (the
     wind of ``c`` added) [N]."""
     d, w = _cable_vectors(x, c.num_quads)
-    return _accelerations(_cable_inputs(thrusts, c), d, w, c)[1]
+    return _tensions_of(_accelerations(_cable_inputs(thrusts, c), d, w, c)[1], c)
 
 
 def cable_accelerations(x: Sequence[Any], thrusts: Sequence[tuple], c: TeamConstants) -> tuple[list, tuple]:
     """(ẇ_i, T): the relative accelerations V̇_i − v̇ and the tensions at x."""
     d, w = _cable_vectors(x, c.num_quads)
-    acc, T, _ = _accelerations(_cable_inputs(thrusts, c), d, w, c)
-    return acc, T
+    acc, sigma, _ = _accelerations(_cable_inputs(thrusts, c), d, w, c)
+    return acc, _tensions_of(sigma, c)
 
 
 def _is_one(eta: Any) -> bool:
@@ -190,11 +191,10 @@ def field(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants) -> tuple:
     n, g = c.num_quads, c.gravity
     thrusts = delivered_thrusts(x, u, c)
     d, w = _cable_vectors(x, n)
-    acc, _, F = _accelerations(_cable_inputs(thrusts, c), d, w, c)
-    inv_m = c.inv_load_mass
-    load_acc = [F[k] * inv_m for k in range(3)]
+    acc, _, load_acc = _accelerations(_cable_inputs(thrusts, c), d, w, c)
+    load_acc = list(load_acc)
     if c.load_force is not None:
-        load_acc = [load_acc[k] + c.load_force[k] * inv_m for k in range(3)]
+        load_acc = [load_acc[k] + c.load_force[k] * c.inv_load_mass for k in range(3)]
     load_acc[2] = load_acc[2] - g
     out = tuple(x[3:6]) + tuple(load_acc) + tuple(x[6 + 3 * n:6 + 6 * n])
     out = out + tuple(load_acc[k] + ai[k] for ai in acc for k in range(3))  # V̇_i = v̇ + ẇ_i
@@ -237,14 +237,16 @@ def from_relative(com: Sequence[Any], com_v: Sequence[Any], d: Sequence[tuple], 
 def _mass_weighted_move(directions: Sequence[tuple], residuals: Sequence[Any], c: TeamConstants) -> list:
     """The change of the cable vectors δd_i = λ_i n_i/M_i + Σ_j λ_j n_j/m with A λ = residuals:
     the mass-weighted (M⁻¹Jᵀλ) move that makes n_iᵀδd_i = residual_i and keeps the momentum
-    (Σ M_i δP_i + m δp = 0)."""
-    lam = solve_spd(_coupling_matrix(directions, c), residuals)
-    pull = [0.0, 0.0, 0.0]
-    for li, ni in zip(lam, directions):
-        pull = [pull[0] + li * ni[0], pull[1] + li * ni[1], pull[2] + li * ni[2]]
-    pull = [pk * c.inv_load_mass for pk in pull]
-    return [tuple(li * inv_M * ni[k] + pull[k] for k in range(3))
-            for li, ni, inv_M in zip(lam, directions, c.inv_quad_masses)]
+    (Σ M_i δP_i + m δp = 0). Solved for μ = λ/m (m·A μ = residuals): δd_i = μ_i (m/M_i) n_i + Σ_j μ_j n_j."""
+    mu = solve_spd(_coupling_matrix(directions, c), residuals)
+    pull = [mu[0] * directions[0][0], mu[0] * directions[0][1], mu[0] * directions[0][2]]
+    for mi, ni in zip(mu[1:], directions[1:]):
+        pull = [pull[0] + mi * ni[0], pull[1] + mi * ni[1], pull[2] + mi * ni[2]]
+    out = []
+    for mi, ni, ratio in zip(mu, directions, c.mass_ratios):
+        s = mi * ratio
+        out.append((s * ni[0] + pull[0], s * ni[1] + pull[1], s * ni[2] + pull[2]))
+    return out
 
 
 def _unit(v: Sequence[Any]) -> tuple:
