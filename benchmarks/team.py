@@ -2,7 +2,9 @@
 single-quadrotor numpy vector env, and the compiled torch team engine against the numpy team
 engine, at N = 4096 (float64, 0.02 s, 3 substeps, zero actions, NEXT_STEP autoreset).
 
-Blocks of 10 steps are interleaved, the best block counts. Writes benchmarks/team.json.
+Blocks of 10 steps are interleaved, the best block counts; a block is timed in this process's
+CPU time (time.process_time: on a shared machine the time other processes take is not counted;
+with one thread it is the step's cost). Writes benchmarks/team.json.
 
     python benchmarks/team.py [--num-envs 4096] [--threads 1] [--blocks 7]
 """
@@ -47,10 +49,10 @@ def main() -> None:
     best = {name: float("inf") for name in engines}
     for _ in range(args.blocks):
         for name, (env, action) in engines.items():
-            t = time.perf_counter()
+            t = time.process_time()
             for _ in range(10):
                 env.step(action)
-            best[name] = min(best[name], (time.perf_counter() - t) / 10)
+            best[name] = min(best[name], (time.process_time() - t) / 10)
     rates = {name: N / seconds for name, seconds in best.items()}
     result = {
         "num_envs": N, "num_quads": 3, "threads": args.threads, "torch": torch.__version__, "numpy": np.__version__,
@@ -58,7 +60,7 @@ def main() -> None:
         "env_steps_per_s": {k: round(v) for k, v in rates.items()},
         "team_over_single_numpy": rates["team_numpy"] / rates["single_numpy"],
         "compiled_over_numpy_team": rates["team_torch_compiled"] / rates["team_numpy"],
-        "first_steps_with_compile_s": compile_seconds,
+        "first_steps_with_compile_s": compile_seconds, "clock": "process_time",
     }
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     print(json.dumps(result, indent=2))
