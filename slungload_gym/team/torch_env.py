@@ -193,17 +193,22 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
                                      lambda value: torch.zeros(N, dtype=torch.int64, device=self.device) + value)
 
     # ------------------------------------------------------------------------------------------
-    def _step_kernel(self, x: tuple, step_count: torch.Tensor, mass: torch.Tensor, gains: Any,
-                     task_params: torch.Tensor, actions: torch.Tensor, fresh: torch.Tensor) -> tuple:
-        """The pure step of every row (compiled with ``compile=True``): new state, observation,
-        reward, termination code and info."""
+    def _step_kernel(self, x: tuple, step_count: torch.Tensor, mass: torch.Tensor, gain_rows: Any,
+                     task_rows: torch.Tensor, action_rows: torch.Tensor, fresh: torch.Tensor) -> tuple:
+        """The pure step of every row (compiled with ``compile=True``): new state, observation
+        (transposed, (obs_dim, N)), reward, termination code and info. Every input is a
+        contiguous row per component (gains (n, N), task parameters (P, N), actions (n, 3, N)):
+        strided loads keep the compiled loops from vectorising."""
         cfg = self._cfg
-        params = _team_params(cfg, mass, gains, task_params)
-        a = tuple(tuple(actions[:, i, k] for k in range(3)) for i in range(cfg.num_quads))
+        params = _params_of_rows(cfg, mass, None if gain_rows is None else tuple(gain_rows),
+                                 tuple(task_rows))
+        a = tuple(tuple(action_rows[i, k] for k in range(3)) for i in range(cfg.num_quads))
         state, result = team_step.step(cfg, EpisodeState(x, step_count, 0, None), params, a, self.ops, fresh)
         x_new = tuple(torch.broadcast_to(c, fresh.shape) for c in state.x)
-        return (x_new, state.step, self._assemble(result.observation), result.reward + 0.0 * mass,
-                result.termination, result.finite, self._info(result, params))
+        obs_rows = torch.stack(torch.broadcast_tensors(*result.observation), dim=0)
+        obs_rows = torch.clamp(obs_rows, self._obs_low[:, None], self._obs_high[:, None]).to(self._obs_dtype)
+        return (x_new, state.step, obs_rows, result.reward + 0.0 * mass, result.termination, result.finite,
+                self._info(result, params))
 
     def step(self, actions: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
         self._require_reset()
@@ -220,9 +225,10 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if bool(pending.any()):
             self._reset_rows(pending.cpu().numpy(), {})
         with self._grad_context():
-            x, step_count, obs, reward, code, finite, info = self._kernel(
-                self._x, self._step_count, self._mass, self._gains, self._task_params, a, pending)
-        obs = torch.where(finite[:, None], obs, self._obs)
+            x, step_count, obs_rows, reward, code, finite, info = self._kernel(
+                self._x, self._step_count, self._mass, None if self._gains is None else self._gains.T.contiguous(),
+                self._task_params.T.contiguous(), a.permute(1, 2, 0).contiguous(), pending)
+        obs = torch.where(finite[:, None], obs_rows.T, self._obs).contiguous()
         self._x, self._step_count, self._obs = x, step_count, obs
         terminated = (code != 0) & ~pending
         truncated = (step_count >= self.max_episode_steps) & ~pending
@@ -235,7 +241,11 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
 
 def _team_params(cfg: TeamConfig, mass: torch.Tensor, gains: Any, task_params: torch.Tensor) -> team_step.TeamParams:
     gain_rows = None if gains is None else tuple(gains[:, i] for i in range(cfg.num_quads))
-    rows = tuple(task_params[:, k] for k in range(cfg.task.num_params))
+    return _params_of_rows(cfg, mass, gain_rows, tuple(task_params[:, k] for k in range(cfg.task.num_params)))
+
+
+def _params_of_rows(cfg: TeamConfig, mass: torch.Tensor, gain_rows: tuple | None, task_rows: tuple
+                    ) -> team_step.TeamParams:
     physics = Physics(mass, cfg.quad_masses, cfg.cable_lengths, cfg.gravity, gain_rows, cfg.load_force,
                       cfg.quad_forces)
-    return team_step.TeamParams(mass, gain_rows, rows, model.constants(physics))
+    return team_step.TeamParams(mass, gain_rows, task_rows, model.constants(physics))
