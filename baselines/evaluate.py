@@ -598,8 +598,8 @@ def build_parser(prog: str = "slungload evaluate") -> argparse.ArgumentParser:
     parser.add_argument("--policy", action="append", type=policy_specs, default=None,
                         help="'reference', 'lqr', 'mpc' or PATH.zip; repeatable or comma-separated (default: reference)")
     parser.add_argument("--suite", type=scenario_names, default=",".join(SUITE),
-                        help="comma-separated scenario names (default: every single-quadrotor one; the team "
-                             f"scenarios: {','.join(TEAM_SUITE)})")
+                        help=f"comma-separated scenario names, of the single-quadrotor suite or the team scenarios "
+                             f"{','.join(TEAM_SUITE)}")
     parser.add_argument("--episodes", type=positive_int, default=None,
                         help="episodes per scenario (seeds[0], seeds[0]+1, …) (default: the scenario's fixed set)")
     parser.add_argument("--out", type=output_dir, default="outputs/evaluate", help="output directory for CSV/JSON")

@@ -33,7 +33,7 @@ from ._kernel import advance_taut, cable_angles, project, sqrt, tension
 from .bodies import Body, CablePhase, Physics, PhysicalState, flatten, unflatten
 
 __all__ = ["EpisodeState", "EpisodeParams", "StepResult", "Transition", "step", "transition", "observe", "command",
-           "physics", "advance", "kick", "scheduled_kicks", "evaluate", "cable_angles", "info_spec", "info_values",
+           "physics", "advance", "kick", "scheduled_kicks", "evaluate", "info_spec", "info_values",
            "INFO_SPEC", "TERMINATION_REASONS"]
 
 # Termination codes: index into TERMINATION_REASONS (0 = not terminated). When several hold, the
