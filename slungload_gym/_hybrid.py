@@ -41,7 +41,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from ._kernel import (advance_centre_of_mass, cable_coordinates, cable_inputs, cable_rk4_step, from_cable_coordinates,
+from ._kernel import (advance_centre_of_mass, bodies_from_cable, cable_coordinates, cable_inputs, cable_inputs_of,
+                      cable_of_bodies, cable_rk4_step, from_cable_coordinates,
                       fxbar_components, project, rk4_step, sqrt)
 from .bodies import CablePhase, Physics, PhysicalState, flatten, unflatten
 
@@ -442,12 +443,14 @@ def advance_hybrid(state: PhysicalState, force: Any, physics: Physics, dt: Any, 
     inv_L = 1.0 / L
     h = dt / substeps
     lagged = physics.attitude_gains is not None
+    M, m = physics.quad_masses[0], physics.load_mass
+    total = M + m
     if lagged:
         model = _StateModel(physics, True, force)
         z = flatten(state)
     else:
-        cable_acceleration, centre_acceleration = cable_inputs(force, physics)
-        centre_of_mass, centre_velocity, d, w = cable_coordinates(state, physics)
+        cable_acceleration, centre_acceleration = cable_inputs_of(force, M, m, total, physics)
+        centre_of_mass, centre_velocity, d, w = cable_of_bodies(state.load, state.quads[0], m / total, M / total)
         model = _CableModel(cable_acceleration, L)
         z = d + w
     if taut is True and log is None and isinstance(z[0], float):
@@ -457,10 +460,9 @@ def advance_hybrid(state: PhysicalState, force: Any, physics: Physics, dt: Any, 
                 return project(unflatten(end, 1, True), physics), _TAUT_PERIOD
             centre_of_mass, centre_velocity = advance_centre_of_mass(centre_of_mass, centre_velocity,
                                                                      centre_acceleration, dt)
-            return from_cable_coordinates(centre_of_mass, centre_velocity, end[0:3], end[3:6], None, physics,
-                                          True), _TAUT_PERIOD
-    M, m = physics.quad_masses[0], physics.load_mass
-    mu = M * m / (M + m)
+            return bodies_from_cable(centre_of_mass, centre_velocity, end[0:3], end[3:6], None, m / total, M / total,
+                                     L, True), _TAUT_PERIOD
+    mu = M * m / total
     if not isinstance(taut, bool):  # one phase for every row: the cheaper Python-level branches
         taut = True if ops.every(taut) else False if not ops.any(taut) else taut
     tally = _Tally(None if log is None else [])

@@ -34,7 +34,8 @@ def sqrt(v):
 
 __all__ = ["sqrt", "cable_law", "tension", "cable_angles", "fx_components",
            "fxbar_components", "rk4_step", "rk4_components", "cable_inputs", "advance_centre_of_mass", "cable_rk4_step",
-           "from_cable_coordinates", "cable_coordinates", "cable_vector", "project", "project_components", "advance_taut",
+           "from_cable_coordinates", "bodies_from_cable", "cable_coordinates", "cable_of_bodies", "cable_inputs_of",
+           "cable_vector", "project", "project_components", "advance_taut",
            "split", "join"]
 
 
@@ -181,7 +182,13 @@ def from_cable_coordinates(centre_of_mass, centre_velocity, d, w, thrust_directi
     """
     M, m = physics.quad_masses[0], physics.load_mass
     total = M + m
-    quad_share, load_share = m / total, M / total  # the quad sits m/(M+m)·L above the centre of mass
+    return bodies_from_cable(centre_of_mass, centre_velocity, d, w, thrust_direction, m / total, M / total,
+                       physics.cable_lengths[0], projected)
+
+
+def bodies_from_cable(centre_of_mass, centre_velocity, d, w, thrust_direction, quad_share, load_share, L, projected):
+    """:func:`from_cable_coordinates` on the shares m/(M+m), M/(M+m) and the length L (the quad
+    sits m/(M+m)·L above the centre of mass): the hot path reads the bundle once."""
     dx, dy, dz = d
     wx, wy, wz = w
     if projected:
@@ -192,7 +199,6 @@ def from_cable_coordinates(centre_of_mass, centre_velocity, d, w, thrust_directi
         nx, ny, nz = dx * inv_length, dy * inv_length, dz * inv_length
         radial = wx * nx + wy * ny + wz * nz
         wx, wy, wz = wx - radial * nx, wy - radial * ny, wz - radial * nz
-        L = physics.cable_lengths[0]
         dx, dy, dz = L * nx, L * ny, L * nz
     cx, cy, cz = centre_of_mass
     mx, my, mz = centre_velocity
@@ -215,9 +221,13 @@ def cable_coordinates(state: PhysicalState, physics: Physics) -> tuple[tuple, tu
     """(centre of mass, its velocity, cable vector d = P − p, its rate w = V − v) of a state."""
     M, m = physics.quad_masses[0], physics.load_mass
     total = M + m
-    quad_share, load_share = m / total, M / total
-    (px, py, pz), (vx, vy, vz) = state.load
-    (Px, Py, Pz), (Vx, Vy, Vz) = state.quads[0]
+    return cable_of_bodies(state.load, state.quads[0], m / total, M / total)
+
+
+def cable_of_bodies(load: Body, quad: Body, quad_share: Any, load_share: Any) -> tuple[tuple, tuple, tuple, tuple]:
+    """:func:`cable_coordinates` of the two bodies on the shares m/(M+m), M/(M+m)."""
+    (px, py, pz), (vx, vy, vz) = load
+    (Px, Py, Pz), (Vx, Vy, Vz) = quad
     centre_of_mass = (load_share * Px + quad_share * px, load_share * Py + quad_share * py,
                       load_share * Pz + quad_share * pz)
     centre_velocity = (load_share * Vx + quad_share * vx, load_share * Vy + quad_share * vy,
@@ -255,12 +265,17 @@ def project_components(s, M, m, L):
 def cable_inputs(force, physics):
     """The no-lag split's constant inputs: the relative acceleration a = (u + f_quad)/M − f_load/m
     of the cable law and the centre of mass's acceleration (u + f_quad + f_load)/(M + m) − g e3."""
+    M, m = physics.quad_masses[0], physics.load_mass
+    return cable_inputs_of(force, M, m, M + m, physics)
+
+
+def cable_inputs_of(force, M, m, total, physics):
+    """:func:`cable_inputs` with the masses M, m and their sum already read."""
     if physics.quad_forces is not None:
         f_quad = physics.quad_forces[0]
         force = (force[0] + f_quad[0], force[1] + f_quad[1], force[2] + f_quad[2])
-    M, m, g, load_force = physics.quad_masses[0], physics.load_mass, physics.gravity, physics.load_force
-    total = M + m
-    ux, uy, uz = force[0], force[1], force[2]
+    g, load_force = physics.gravity, physics.load_force
+    ux, uy, uz = force
     if load_force is None:
         return (ux / M, uy / M, uz / M), (ux / total, uy / total, uz / total - g)
     return ((ux / M - load_force[0] / m, uy / M - load_force[1] / m, uz / M - load_force[2] / m),
@@ -326,12 +341,16 @@ def advance_taut(state: PhysicalState, force: Sequence[Any], physics: Physics, d
         flat = rk4_components(flatten(state), force, physics, dt, substeps)
         state = unflatten(flat, 1, True)
         return project(state, physics) if projected else state
-    cable_acceleration, centre_acceleration = cable_inputs(force, physics)
-    centre_of_mass, centre_velocity, d, w = cable_coordinates(state, physics)
+    M, m, L = physics.quad_masses[0], physics.load_mass, physics.cable_lengths[0]  # read once
+    total = M + m
+    quad_share, load_share = m / total, M / total
+    cable_acceleration, centre_acceleration = cable_inputs_of(force, M, m, total, physics)
+    centre_of_mass, centre_velocity, d, w = cable_of_bodies(state.load, state.quads[0], quad_share, load_share)
     centre_of_mass, centre_velocity = advance_centre_of_mass(centre_of_mass, centre_velocity, centre_acceleration,
                                                              dt)  # exact under constant acceleration
-    z = cable_rk4_step(cable_acceleration, d + w, dt / substeps, 1.0 / physics.cable_lengths[0], None, substeps)
-    return from_cable_coordinates(centre_of_mass, centre_velocity, z[0:3], z[3:6], None, physics, projected)
+    dx, dy, dz, wx, wy, wz = cable_rk4_step(cable_acceleration, d + w, dt / substeps, 1.0 / L, None, substeps)
+    return bodies_from_cable(centre_of_mass, centre_velocity, (dx, dy, dz), (wx, wy, wz), None, quad_share, load_share, L,
+                       projected)
 
 
 def split(a: np.ndarray) -> tuple[np.ndarray, ...]:

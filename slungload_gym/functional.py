@@ -24,6 +24,7 @@ env's ``np_random``) and passed in, so the step is a pure function of its argume
 
 from __future__ import annotations
 
+import math
 from operator import attrgetter
 from typing import Any, NamedTuple, Sequence
 
@@ -102,6 +103,10 @@ def command(config: Any, action: Sequence[Any], ops: Any) -> tuple[Any, Any, Any
             off[2] + sc[2] * ops.clip(action[2], -1.0, 1.0))
 
 
+# NamedTuple construction without its Python-level __new__ (one C call; every field given): the
+# single env's hot path builds a few per step.
+_new = tuple.__new__
+
 _LAST_PHYSICS: list = [None, None, None]  # (config, params, bundle) of the single env's last call
 
 
@@ -154,10 +159,14 @@ def _restore(keep: Any, new: PhysicalState, old: PhysicalState, ops: Any) -> Phy
 
 def _all_finite(x: PhysicalState, ops: Any) -> Any:
     """Whether every component of x is finite (floats: one sum first, the hot path)."""
-    if ops is FLOAT_OPS:
-        load, quad = x.load, x.quads[0]
-        components = load.position + load.velocity + quad.position + quad.velocity
-        return ops.all_finite(components if x.thrust_directions is None else components + x.thrust_directions[0])
+    if ops is FLOAT_OPS:  # the named components summed directly (no joined tuple); NaN/inf propagate
+        (p, v), (P, V) = x.load, x.quads[0]
+        total = p[0] + p[1] + p[2] + v[0] + v[1] + v[2] + P[0] + P[1] + P[2] + V[0] + V[1] + V[2]
+        if x.thrust_directions is not None:
+            r = x.thrust_directions[0]
+            total = total + r[0] + r[1] + r[2]
+        if math.isfinite(total):
+            return True  # else: non-finite, or a finite sum that overflowed: check each component
     return ops.all_finite(flatten(x))
 
 
@@ -322,8 +331,8 @@ def evaluate(config: Any, params: EpisodeParams, bundle: Physics, x: PhysicalSta
         reward, cable_tension = clamp(reward), clamp(cable_tension)
         terms = tuple(clamp(term) for term in terms)
     eta_next = eta if eta_next is None else eta_next
-    return StepResult(obs, reward, terms, cable_tension, code, p_ref, v_ref, inside, finite, t, eta_next, tuple(u),
-                      cable)
+    return _new(StepResult, (obs, reward, terms, cable_tension, code, p_ref, v_ref, inside, finite, t, eta_next,
+                             tuple(u), cable))
 
 
 class Transition(NamedTuple):
@@ -409,8 +418,8 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
             taut = kicks.taut
             slack_events, jerks, loss = slack_events + kicks.slack_events, jerks + kicks.jerks, loss + kicks.energy_loss
         taut = ops.where(finite, taut, state.cable_taut)
-        cable = tuple.__new__(CablePhase, (taut, slack_events, jerks, loss))  # no Python-level __new__ (hot path)
-    return Transition(EpisodeState(x, k, pointer, taut), tuple(u), eta, t, finite, eta_next, cable)
+        cable = _new(CablePhase, (taut, slack_events, jerks, loss))
+    return _new(Transition, (_new(EpisodeState, (x, k, pointer, taut)), tuple(u), eta, t, finite, eta_next, cable))
 
 
 def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
