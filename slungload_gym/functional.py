@@ -305,7 +305,10 @@ def evaluate(config: Any, params: EpisodeParams, bundle: Physics, x: PhysicalSta
     epx, epy, epz = px - p_ref[0], py - p_ref[1], pz - p_ref[2]
     evx, evy, evz = vx - v_ref[0], vy - v_ref[1], vz - v_ref[2]
     d, w = (Px - px, Py - py, Pz - pz), (Vx - vx, Vy - vy, Vz - vz)
-    nx, ny, nz, length, ratio = _cable_direction(d, L, cable, ops)
+    if cable is None:  # the taut model: n = d/L (7), inline (the hot path)
+        nx, ny, nz, length, ratio = d[0] / L, d[1] / L, d[2] / L, None, None
+    else:
+        nx, ny, nz, length, ratio = _cable_direction(d, L, cable, ops)
     wx, wy, wz = w
     obs = (epx, epy, epz, evx, evy, evz, nx, ny, nz, wx, wy, wz)
     if config.lagged:
@@ -409,7 +412,10 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
     if config.disturbances.impulses or random_kicks is not None:
         x, pointer, kicks = _apply_kicks(config, bundle, x, t, pointer, random_kicks, ops, taut)
     finite = _all_finite(x, ops)
-    x = _restore(finite, x, state.x, ops)
+    if ops is not FLOAT_OPS:
+        x = _restore(finite, x, state.x, ops)
+    elif not finite:  # floats: one decision, no call (the hot path)
+        x = state.x
     eta_next = _thrust_efficiency(config, t, ops)
     cable = None
     if config.hybrid:
