@@ -5,10 +5,13 @@ vector env of one sub-env draws, and with ``num_quads=1`` what ``SlungLoad-v1`` 
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import Any, Mapping
 
 import numpy as np
+from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
 
 from .. import _validate
 from .._kernel import join
@@ -19,16 +22,25 @@ from .._validate import number as _number
 from ..bodies import Physics, state_size
 from ..config import EnvConfig, ForceBox, InitialRanges, RewardWeights, TerminationLimits
 from ..disturbances import Disturbances
-from ..dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
+from ..dynamics import SlungLoadParams
 from ..functional import MANIFOLD_TOLERANCE
-from ..tasks import Task, make_task
+from ..tasks import make_task
 from . import model
 
-__all__ = ["TeamConfig", "RESET_OPTION_KEYS", "MAX_QUADS"]
+__all__ = ["TeamConfig", "RESET_OPTION_KEYS", "MAX_QUADS", "configure_vector_env"]
 
 RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
 MAX_QUADS = 64
 _PAPER = SlungLoadParams()  # Section VII: the defaults of every quadrotor and the load
+
+
+# The single env's options a team env takes too (not its masses, impulses or cable models), with
+# EnvConfig's defaults: declared once there.
+_SINGLE_ONLY = ("params", "load_mass", "nominal_params", "impulses", "random_impulse_rate",
+                "random_impulse_scale", "cable_model", "restitution", "terminate_on_slack")
+_SHARED_PARAMETERS = tuple(p for p in EnvConfig.signature().parameters.values() if p.name not in _SINGLE_ONLY)
+_SHARED_DEFAULTS = {p.name: p.default for p in _SHARED_PARAMETERS}
+_REWARD_OPTIONS = ("position_weight", "velocity_weight", "swing_weight", "effort_weight", "alive_bonus")
 
 
 def _per_quad(value: Any, name: str, n: int, default: float, limits: tuple[float, float]) -> tuple:
@@ -70,54 +82,37 @@ class TeamConfig:
         nominal_load_mass: float | None = None,
         gravity: float = _PAPER.gravity,
         formation_angle: float | None = None,
-        attitude_gain: float | tuple[float, float] | None = None,
-        task: str | Task = "hover",
-        task_kwargs: Mapping[str, Any] | None = None,
-        control_period: float = 0.02,
-        substeps: int = DEFAULT_SUBSTEPS,
-        battery_drain_rate: float = 0.0,
-        min_thrust_efficiency: float = 0.0,
-        wind_force: Any = (0.0, 0.0, 0.0),
-        quad_wind_force: Any = (0.0, 0.0, 0.0),
-        initial_position_range: float | None = None,
-        initial_swing_range: float | None = None,
-        initial_velocity_range: float | None = None,
-        position_weight: float = 1.0,
-        velocity_weight: float = 0.1,
-        swing_weight: float = 1.0,
-        effort_weight: float = 0.1,
-        alive_bonus: float = 1.0,
-        max_cable_angle: float = math.radians(60.0),
-        max_position_error: float = 3.0,
-        horizontal_force_ratio: float = 0.75,
-        vertical_force_ratio: tuple[float, float] = (0.05, 2.0),
-        observation_dtype: Any = np.float32,
-        observation_velocity_bound: float = 50.0,
+        **shared: Any,
     ) -> None:
+        # The options shared with the single env: declared once (EnvConfig), their defaults read there.
+        unknown = sorted(set(shared) - set(_SHARED_DEFAULTS))
+        if unknown:
+            raise TypeError(f"TeamConfig.__init__() got an unexpected keyword argument {unknown[0]!r}")
+        o = {**_SHARED_DEFAULTS, **shared}
         self._build_team(num_quads, quad_masses, cable_lengths, load_mass, nominal_load_mass, gravity)
-        self.attitude_gain_spec = None if attitude_gain is None else _gain_spec(attitude_gain)
+        self.attitude_gain_spec = None if o["attitude_gain"] is None else _gain_spec(o["attitude_gain"])
         self.lagged = self.attitude_gain_spec is not None
         self.state_dim = state_size(self.num_quads, self.lagged)
-        self.task = make_task(task, **_validate.mapping(task_kwargs, "task_kwargs"))
-        self.dt = _number(control_period, "control_period", positive=True, minimum=CONTROL_PERIOD_RANGE[0],
+        self.task = make_task(o["task"], **_validate.mapping(o["task_kwargs"], "task_kwargs"))
+        self.dt = _number(o["control_period"], "control_period", positive=True, minimum=CONTROL_PERIOD_RANGE[0],
                           maximum=CONTROL_PERIOD_RANGE[1])
-        self.substeps = _validate.integer(substeps, "substeps", minimum=1, maximum=MAX_SUBSTEPS)
-        self.disturbances = Disturbances(wind_force, battery_drain_rate, min_thrust_efficiency, None, 0.0, 0.5,
-                                         quad_wind_force)
+        self.substeps = _validate.integer(o["substeps"], "substeps", minimum=1, maximum=MAX_SUBSTEPS)
+        self.disturbances = Disturbances(o["wind_force"], o["battery_drain_rate"], o["min_thrust_efficiency"], None,
+                                         0.0, 0.5, o["quad_wind_force"])
         self.load_force = self.disturbances.load_force
         self.quad_forces = None if self.disturbances.quad_force is None else (self.disturbances.quad_force,) * \
             self.num_quads
-        defaults = self.task.initial_ranges
-        self.initial_ranges = InitialRanges(
-            defaults[0] if initial_position_range is None else initial_position_range,
-            defaults[1] if initial_swing_range is None else initial_swing_range,
-            defaults[2] if initial_velocity_range is None else initial_velocity_range)
-        self.reward = RewardWeights(position_weight, velocity_weight, swing_weight, effort_weight, alive_bonus)
-        self.termination = TerminationLimits(max_cable_angle, max_position_error)
+        self.initial_ranges = InitialRanges(*(
+            default if o[name] is None else o[name] for name, default in
+            zip(("initial_position_range", "initial_swing_range", "initial_velocity_range"),
+                self.task.initial_ranges)))
+        self.reward = RewardWeights(*(o[name] for name in _REWARD_OPTIONS))
+        self.termination = TerminationLimits(o["max_cable_angle"], o["max_position_error"])
         self._build_formation(formation_angle)
         self.force_boxes = tuple(ForceBox((M + self.nominal_load_mass / self.num_quads) * self.gravity,
-                                          horizontal_force_ratio, vertical_force_ratio) for M in self.quad_masses)
-        self._build_observation(observation_dtype, observation_velocity_bound)
+                                          o["horizontal_force_ratio"], o["vertical_force_ratio"])
+                                 for M in self.quad_masses)
+        self._build_observation(o["observation_dtype"], o["observation_velocity_bound"])
 
     def _build_team(self, num_quads: Any, quad_masses: Any, cable_lengths: Any, load_mass: Any,
                     nominal_load_mass: Any, gravity: Any) -> None:
@@ -328,6 +323,28 @@ class TeamConfig:
             components += (0.0, 0.0, 1.0) * n  # r_i start at e3, the hover thrust direction
         c = model.constants(self.physics(mass, None if gains is None else tuple(gains.T)))
         return join(model.project(components, c), (rows,))
+
+
+# The signature help() and option_names() show: the team's own options, then the shared ones.
+TeamConfig.__init__.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
+    [p for p in inspect.signature(TeamConfig.__init__).parameters.values() if p.kind != p.VAR_KEYWORD]
+    + list(_SHARED_PARAMETERS), return_annotation="None")
+
+
+def configure_vector_env(env: Any, env_kwargs: Mapping[str, Any], max_episode_steps: Any
+                         ) -> tuple[TeamConfig, np.ndarray, np.ndarray]:
+    """A team vector env's (numpy or torch) ``_cfg``, ``max_episode_steps`` (default: the task's)
+    and spaces (one sub-env's, batched over ``env.num_envs``); returns the config and the
+    observation bounds (low, high)."""
+    env._cfg = cfg = TeamConfig.from_options(env_kwargs)
+    env.max_episode_steps = _validate.integer(cfg.task.max_episode_steps if max_episode_steps is None
+                                              else max_episode_steps, "max_episode_steps", minimum=1)
+    low, high = cfg.observation_bounds()
+    env.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
+    env.single_action_space = spaces.Box(-1.0, 1.0, shape=(cfg.num_quads, 3), dtype=np.float32)
+    env.observation_space = batch_space(env.single_observation_space, env.num_envs)
+    env.action_space = batch_space(env.single_action_space, env.num_envs)
+    return cfg, low, high
 
 
 def _gain_spec(value: Any) -> float | tuple[float, float]:

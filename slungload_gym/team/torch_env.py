@@ -8,9 +8,7 @@ from typing import Any, Mapping
 
 import numpy as np
 import torch
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
 
 from .. import _validate
 from .._ops import torch_ops
@@ -19,7 +17,7 @@ from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
 from .._shell import ConfigAccessors
 from ..functional import EpisodeState, manifold_tolerance
 from . import model, step as team_step
-from .config import TeamConfig
+from .config import TeamConfig, configure_vector_env
 
 __all__ = ["TorchTeamVectorEnv"]
 
@@ -60,14 +58,7 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ValueError(f"{name} must be a bool, got {flag!r}")
         self.differentiable = bool(differentiable)
-        self._cfg = cfg = TeamConfig.from_options(env_kwargs)
-        self.max_episode_steps = _validate.integer(cfg.task.max_episode_steps if max_episode_steps is None
-                                                   else max_episode_steps, "max_episode_steps", minimum=1)
-        low, high = cfg.observation_bounds()
-        self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(cfg.num_quads, 3), dtype=np.float32)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        cfg, low, high = configure_vector_env(self, env_kwargs, max_episode_steps)
         self.render_mode = None
         self.ops = torch_ops(self.device, self.dtype)
         self._obs_low = torch.as_tensor(low.astype(np.float64), dtype=self.dtype, device=self.device)

@@ -7,9 +7,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
 
 from .. import _validate
 from .._kernel import join
@@ -18,7 +16,7 @@ from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
 from .._shell import ConfigAccessors
 from ..functional import EpisodeState
 from . import step as team_step
-from .config import TeamConfig
+from .config import configure_vector_env
 from .env import make_params
 
 __all__ = ["TeamVectorEnv", "make_team_vector_env", "BACKENDS"]
@@ -63,14 +61,7 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1, maximum=_validate.MAX_NUM_ENVS)
         self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
-        self._cfg = cfg = TeamConfig.from_options(env_kwargs)
-        self.max_episode_steps = _validate.integer(cfg.task.max_episode_steps if max_episode_steps is None
-                                                   else max_episode_steps, "max_episode_steps", minimum=1)
-        low, high = cfg.observation_bounds()
-        self.single_observation_space = spaces.Box(low, high, dtype=cfg.observation_dtype)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(cfg.num_quads, 3), dtype=np.float32)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        cfg, low, high = configure_vector_env(self, env_kwargs, max_episode_steps)
         self._obs_low, self._obs_high = low.astype(np.float64), high.astype(np.float64)
         self.render_mode = None
         self._state: EpisodeState | None = None
