@@ -7,6 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium import logger
 
 from . import _validate
 from .config import EnvConfig
@@ -50,6 +51,24 @@ class ConfigAccessors:
 
             self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
                                                fps=self.metadata["render_fps"])
+
+    def _make_obs(self, obs_c: tuple, inside: bool) -> np.ndarray:
+        """The observation as an array of the observation dtype: as computed inside the box (unless
+        every observation is clipped), else clipped to the space in float64 before any float32
+        cast (which could overflow)."""
+        if inside and not self._clip_always:
+            return np.array(obs_c, dtype=self._cfg.observation_dtype)
+        clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
+        return clipped.astype(self._cfg.observation_dtype)
+
+    def _render_ready(self) -> bool:
+        """render()'s preamble: False (with a warning) without a render_mode, else True once the
+        env has been reset (a RuntimeError before)."""
+        if self.render_mode is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return False
+        self._require_reset()
+        return True
 
     def _require_reset(self) -> None:
         if self._state is None:

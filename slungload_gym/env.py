@@ -372,19 +372,10 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
                 self.render()
         return obs, float(result.reward), result.termination != 0, False, info
 
-    def _make_obs(self, obs_c: tuple[float, ...], inside: bool) -> np.ndarray:
-        if inside and not self._clip_always:
-            return np.array(obs_c, dtype=self._cfg.observation_dtype)
-        # Clip in float64 before any float32 cast (which could overflow).
-        clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
-        return clipped.astype(self._cfg.observation_dtype)
-
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+        if not self._render_ready():
             return None
-        self._require_reset()
         self._open_renderer()
         p_ref, _ = self.reference()
         x = flatten(self._state.x)

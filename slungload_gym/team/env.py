@@ -192,18 +192,10 @@ class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
                 self.render()
         return obs, float(result.reward), result.termination != 0, False, self._info(result)
 
-    def _make_obs(self, obs_c: tuple, inside: bool) -> np.ndarray:
-        if inside and not self._clip_always:
-            return np.array(obs_c, dtype=self._cfg.observation_dtype)
-        clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
-        return clipped.astype(self._cfg.observation_dtype)
-
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+        if not self._render_ready():
             return None
-        self._require_reset()
         if self._renderer is None:
             from ..render import TeamRenderer
 
@@ -223,14 +215,7 @@ class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
+        self._close_renderer()
 
 
 SlungLoadTeamEnv.__init__.__signature__ = TeamConfig.signature(  # type: ignore[attr-defined]
