@@ -20,7 +20,8 @@ from ._ops import ARRAY_OPS
 from ._validate import MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, real_array
 from .functional import MANIFOLD_TOLERANCE
 
-__all__ = ["RESET_OPTION_KEYS", "parse_options", "validate_state", "cable_taut", "sample_episodes"]
+__all__ = ["RESET_OPTION_KEYS", "parse_options", "known_options_and_mass", "option_rows", "validate_state", "cable_taut",
+           "sample_episodes"]
 
 RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
 
@@ -29,23 +30,12 @@ def parse_options(config: Any, options: Mapping[str, Any] | None, n: int, extra_
                   tolerance: float = MANIFOLD_TOLERANCE) -> dict[str, np.ndarray]:
     """Validate reset options for n environments; each value broadcast to n rows (a state on
     Ω_x within `tolerance`, the engine dtype's)."""
-    options = _validate.mapping(options, "reset options")
-    allowed = RESET_OPTION_KEYS + tuple(extra_keys)
-    unknown = [key for key in options if key not in allowed]
-    if unknown:
-        raise ValueError(f"unknown reset option(s) {unknown}; allowed keys are {list(allowed)}")
-    out: dict[str, np.ndarray] = {}
-    if options.get("load_mass") is not None:
-        mass = _rows(options["load_mass"], n, (), "load_mass")
-        if not np.all((mass >= MASS_RANGE[0]) & (mass <= MASS_RANGE[1])):
-            raise ValueError(f"reset option load_mass must lie in [{MASS_RANGE[0]:g}, {MASS_RANGE[1]:g}] kg, "
-                             f"got {options['load_mass']!r}")
-        out["load_mass"] = mass
+    options, out = known_options_and_mass(options, n, RESET_OPTION_KEYS + tuple(extra_keys))
     if options.get("attitude_gain") is not None:
         if not config.lagged:
             raise ValueError("reset option attitude_gain needs an environment built with attitude_gain "
                              "(the observation size is fixed at construction)")
-        gain = _rows(options["attitude_gain"], n, (), "attitude_gain")
+        gain = option_rows(options["attitude_gain"], n, (), "attitude_gain")
         if not np.all((gain > 0.0) & (gain <= MAX_RATE)):
             raise ValueError(f"reset option attitude_gain must lie in (0, {MAX_RATE:g}], "
                              f"got {options['attitude_gain']!r}")
@@ -53,7 +43,7 @@ def parse_options(config: Any, options: Mapping[str, Any] | None, n: int, extra_
     if options.get("target") is not None:
         if not config.task.supports_target:
             raise ValueError(f"reset option 'target' is not supported by the {config.task.name!r} task")
-        out["target"] = _rows(options["target"], n, (3,), "target")
+        out["target"] = option_rows(options["target"], n, (3,), "target")
         if np.any(np.abs(out["target"]) > MAX_POSITION):
             raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m, got {options['target']!r}")
     if options.get("state") is not None:
@@ -61,7 +51,25 @@ def parse_options(config: Any, options: Mapping[str, Any] | None, n: int, extra_
     return out
 
 
-def _rows(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
+def known_options_and_mass(options: Mapping[str, Any] | None, n: int, allowed: Sequence[str]
+                           ) -> tuple[Mapping[str, Any], dict[str, np.ndarray]]:
+    """The reset options checked to be a mapping of `allowed` keys, and the rows parsed so far:
+    ``load_mass`` (n,) within ``MASS_RANGE`` where given (shared by the single and team envs)."""
+    options = _validate.mapping(options, "reset options")
+    unknown = [key for key in options if key not in allowed]
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; allowed keys are {list(allowed)}")
+    out: dict[str, np.ndarray] = {}
+    if options.get("load_mass") is not None:
+        mass = option_rows(options["load_mass"], n, (), "load_mass")
+        if not np.all((mass >= MASS_RANGE[0]) & (mass <= MASS_RANGE[1])):
+            raise ValueError(f"reset option load_mass must lie in [{MASS_RANGE[0]:g}, {MASS_RANGE[1]:g}] kg, "
+                             f"got {options['load_mass']!r}")
+        out["load_mass"] = mass
+    return options, out
+
+
+def option_rows(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
     """The reset option `name`, of one row's `shape` or n rows of it, as a fresh (n, *shape) array."""
     arr = real_array(value, f"reset option {name}")
     if arr.shape == shape:

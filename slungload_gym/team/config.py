@@ -22,6 +22,7 @@ from .._validate import number as _number
 from ..bodies import Physics, state_size
 from ..config import EnvConfig, ForceBox, InitialRanges, RewardWeights, TerminationLimits
 from ..disturbances import Disturbances
+from ..episode_start import RESET_OPTION_KEYS, known_options_and_mass, option_rows  # the single env's keys
 from ..dynamics import SlungLoadParams
 from ..functional import MANIFOLD_TOLERANCE
 from ..tasks import make_task
@@ -29,7 +30,6 @@ from . import model
 
 __all__ = ["TeamConfig", "RESET_OPTION_KEYS", "MAX_QUADS", "configure_vector_env"]
 
-RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
 MAX_QUADS = 64
 _PAPER = SlungLoadParams()  # Section VII: the defaults of every quadrotor and the load
 
@@ -203,22 +203,12 @@ class TeamConfig:
     def parse_options(self, options: Mapping[str, Any] | None, rows: int,
                       tolerance: float = MANIFOLD_TOLERANCE) -> dict[str, np.ndarray]:
         """Validate reset options for N sub-envs, each broadcast to N rows."""
-        options = _validate.mapping(options, "reset options")
-        unknown = [key for key in options if key not in RESET_OPTION_KEYS]
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; allowed keys are {list(RESET_OPTION_KEYS)}")
-        out: dict[str, np.ndarray] = {}
-        if options.get("load_mass") is not None:
-            mass = _batch(options["load_mass"], rows, (), "load_mass")
-            if not np.all((mass >= MASS_RANGE[0]) & (mass <= MASS_RANGE[1])):
-                raise ValueError(f"reset option load_mass must lie in [{MASS_RANGE[0]:g}, {MASS_RANGE[1]:g}] kg, "
-                                 f"got {options['load_mass']!r}")
-            out["load_mass"] = mass
+        options, out = known_options_and_mass(options, rows, RESET_OPTION_KEYS)
         if options.get("attitude_gain") is not None:
             if not self.lagged:
                 raise ValueError("reset option attitude_gain needs an environment built with attitude_gain")
-            gain = np.asarray(_batch(options["attitude_gain"], rows, (), "attitude_gain")) if \
-                np.ndim(options["attitude_gain"]) == 0 else _batch(options["attitude_gain"], rows,
+            gain = np.asarray(option_rows(options["attitude_gain"], rows, (), "attitude_gain")) if \
+                np.ndim(options["attitude_gain"]) == 0 else option_rows(options["attitude_gain"], rows,
                                                                    (self.num_quads,), "attitude_gain")
             if not np.all((gain > 0.0) & (gain <= MAX_RATE)):
                 raise ValueError(f"reset option attitude_gain must lie in (0, {MAX_RATE:g}]")
@@ -226,7 +216,7 @@ class TeamConfig:
         if options.get("target") is not None:
             if not self.task.supports_target:
                 raise ValueError(f"reset option 'target' is not supported by the {self.task.name!r} task")
-            out["target"] = _batch(options["target"], rows, (3,), "target")
+            out["target"] = option_rows(options["target"], rows, (3,), "target")
             if np.any(np.abs(out["target"]) > MAX_POSITION):
                 raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m")
         if options.get("state") is not None:
@@ -358,11 +348,3 @@ def _gain_spec(value: Any) -> float | tuple[float, float]:
         return (low, high)
     return _number(value, "attitude_gain", positive=True, maximum=MAX_RATE)
 
-
-def _batch(value: Any, rows: int, shape: tuple[int, ...], name: str) -> np.ndarray:
-    arr = real_array(value, f"reset option {name}")
-    if arr.shape == shape:
-        arr = np.broadcast_to(arr, (rows,) + shape)
-    elif arr.shape != (rows,) + shape:
-        raise ValueError(f"reset option {name} must have shape {shape} or {(rows,) + shape}, got {arr.shape}")
-    return np.array(arr)
