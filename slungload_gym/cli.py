@@ -86,26 +86,25 @@ def non_negative_int(text: str) -> int:
     return value
 
 
-def positive_float(text: str) -> float:
-    """argparse ``type=``: a finite number > 0."""
+def _finite_float(text: str, allowed: Callable[[float], bool], requirement: str) -> float:
+    """A finite number for which ``allowed(value)`` holds, else the argparse error naming `requirement`."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    if not (math.isfinite(value) and allowed(value)):
+        raise argparse.ArgumentTypeError(f"must be a finite number {requirement}, got {text!r}")
     return value
+
+
+def positive_float(text: str) -> float:
+    """argparse ``type=``: a finite number > 0."""
+    return _finite_float(text, lambda value: value > 0.0, "> 0")
 
 
 def non_negative_float(text: str) -> float:
     """argparse ``type=``: a finite number ≥ 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f"must be a finite number ≥ 0, got {text!r}")
-    return value
+    return _finite_float(text, lambda value: value >= 0.0, "≥ 0")
 
 
 def _integer(text: str) -> int:
