@@ -10,11 +10,12 @@ import numpy as np
 from gymnasium import logger
 
 from . import _validate
+from ._ops import FLOAT_OPS
 from .config import EnvConfig
 from .dynamics import SlungLoadParams
 from .tasks import Task
 
-__all__ = ["ConfigAccessors", "TRAIL_LENGTH"]
+__all__ = ["ConfigAccessors", "SingleReference", "TRAIL_LENGTH"]
 
 TRAIL_LENGTH = 250  # load positions drawn behind sub-env 0 (a deque of this length)
 
@@ -122,3 +123,13 @@ class ConfigAccessors:
         state = self.__dict__.copy()
         state["_renderer"] = None  # pygame surfaces are neither needed nor picklable
         return state
+
+
+class SingleReference:
+    """``reference()`` of the single envs (the single-quadrotor and the team one): Python floats."""
+
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """(p_ref, v_ref) at the current time."""
+        self._require_reset()
+        p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
+        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)

@@ -15,7 +15,7 @@ from .config import EnvConfig
 from .observation import (OBSERVATION_SLICES, OBSERVATION_SLICES_LAG, observation_bounds, observation_slices,
                           split_observation)
 from . import _validate, episode_start
-from ._shell import TRAIL_LENGTH, ConfigAccessors
+from ._shell import TRAIL_LENGTH, ConfigAccessors, SingleReference
 from ._validate import HOST_FLOAT_DTYPES, real_array
 from .dynamics import SlungLoadParams
 from .bodies import flatten, unflatten
@@ -36,7 +36,7 @@ def _info_converter(spec: tuple[tuple[str, str], ...]) -> Any:
     return eval(f"lambda raw: {{{entries}}}", {"f": np.float64, "v": np.array, "i": np.int64})  # noqa: S307
 
 
-class SlungLoadEnv(ConfigAccessors, gym.Env):
+class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
     r"""A quadrotor lifting a point-mass load on a rigid cable (Pereira & Dimarogonas).
 
     ## Description
@@ -281,12 +281,6 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         """The physical state (p, v, P, V[, r]), a float64 copy."""
         self._require_reset()
         return np.array(flatten(self._state.x), dtype=np.float64)
-
-    def reference(self) -> tuple[np.ndarray, np.ndarray]:
-        """(p_ref, v_ref) at the current time."""
-        self._require_reset()
-        p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
-        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None

@@ -21,7 +21,7 @@ from ._validate import MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, real_array
 from .functional import MANIFOLD_TOLERANCE
 
 __all__ = ["RESET_OPTION_KEYS", "parse_options", "known_options_and_mass", "option_rows", "validate_state", "cable_taut",
-           "sample_episodes"]
+           "sample_episodes", "draw_parameters"]
 
 RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
 
@@ -153,17 +153,7 @@ def sample_episodes(config: Any, rng: np.random.Generator, n: int, overrides: Ma
     The draws happen in this order whatever the overrides, so options never shift the random
     stream. Returns numpy arrays with n rows (attitude_gain None without the lag).
     """
-    mass = _draw(rng, config.load_mass_spec, config.params.load_mass, n)
-    if "load_mass" in overrides:
-        mass = overrides["load_mass"].copy()
-    gain = None
-    if config.lagged:
-        gain = _draw(rng, config.attitude_gain_spec, config.attitude_gain_spec, n)
-        if "attitude_gain" in overrides:
-            gain = overrides["attitude_gain"].copy()
-    task_params = config.task.sample_params(rng, n)
-    if "target" in overrides:
-        task_params = config.task.with_target(task_params, overrides["target"])
+    mass, gain, task_params = draw_parameters(config, rng, (n,), config.params.load_mass, overrides)
 
     # Random start about the reference at t = 0.
     ranges = config.initial_ranges
@@ -178,9 +168,30 @@ def sample_episodes(config: Any, rng: np.random.Generator, n: int, overrides: Ma
     return {"load_mass": mass, "attitude_gain": gain, "task_params": task_params, "state": x}
 
 
-def _draw(rng: np.random.Generator, spec: Any, fixed: Any, n: int) -> np.ndarray:
-    """n values: uniform over a (low, high) `spec`, else `fixed` repeated."""
-    return rng.uniform(spec[0], spec[1], size=n) if isinstance(spec, tuple) else np.full(n, fixed)
+def draw_parameters(config: Any, rng: np.random.Generator, gain_shape: tuple[int, ...], fixed_mass: float,
+                    overrides: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """The episodes' load masses (n,), attitude gains (`gain_shape`, whose first axis is n;
+    None without the lag) and task parameters, drawn in this order whatever the overrides (each
+    override replaces its draw), for the single and the team envs alike; `fixed_mass` is the
+    load mass when ``config.load_mass_spec`` is no (low, high) range."""
+    n = gain_shape[0]
+    mass = _draw(rng, config.load_mass_spec, fixed_mass, (n,))
+    if "load_mass" in overrides:
+        mass = overrides["load_mass"].copy()
+    gain = None
+    if config.lagged:
+        gain = _draw(rng, config.attitude_gain_spec, config.attitude_gain_spec, gain_shape)
+        if "attitude_gain" in overrides:
+            gain = overrides["attitude_gain"].copy()
+    task_params = config.task.sample_params(rng, n)
+    if "target" in overrides:
+        task_params = config.task.with_target(task_params, overrides["target"])
+    return mass, gain, task_params
+
+
+def _draw(rng: np.random.Generator, spec: Any, fixed: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """Values of `shape`: uniform over a (low, high) `spec`, else `fixed` repeated."""
+    return rng.uniform(spec[0], spec[1], size=shape) if isinstance(spec, tuple) else np.full(shape, fixed)
 
 
 def _start_state(config: Any, task_params: np.ndarray, mass: np.ndarray, offset: np.ndarray, angles: np.ndarray,

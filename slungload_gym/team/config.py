@@ -22,7 +22,7 @@ from .._validate import number as _number
 from ..bodies import Physics, state_size
 from ..config import EnvConfig, ForceBox, InitialRanges, RewardWeights, TerminationLimits
 from ..disturbances import Disturbances
-from ..episode_start import RESET_OPTION_KEYS, known_options_and_mass, option_rows  # the single env's keys
+from ..episode_start import RESET_OPTION_KEYS, draw_parameters, known_options_and_mass, option_rows
 from ..dynamics import SlungLoadParams
 from ..functional import MANIFOLD_TOLERANCE
 from ..tasks import make_task
@@ -266,19 +266,7 @@ class TeamConfig:
         load offset, swing angles (N, n, 2), load velocity, relative velocities (N, n, 3)), so
         that n = 1 draws what ``SlungLoad-v1`` draws."""
         n = self.num_quads
-        spec = self.load_mass_spec
-        mass = rng.uniform(spec[0], spec[1], size=rows) if isinstance(spec, tuple) else np.full(rows, spec)
-        if "load_mass" in overrides:
-            mass = overrides["load_mass"].copy()
-        gains = None
-        if self.lagged:
-            g = self.attitude_gain_spec
-            gains = rng.uniform(g[0], g[1], size=(rows, n)) if isinstance(g, tuple) else np.full((rows, n), g)
-            if "attitude_gain" in overrides:
-                gains = overrides["attitude_gain"].copy()
-        q = self.task.sample_params(rng, rows)
-        if "target" in overrides:
-            q = self.task.with_target(q, overrides["target"])
+        mass, gains, q = draw_parameters(self, rng, (rows, n), self.load_mass_spec, overrides)
         ranges = self.initial_ranges
         offset = rng.uniform(-1.0, 1.0, size=(rows, 3)) * ranges.position
         angles = rng.uniform(-1.0, 1.0, size=(rows, n, 2)) * ranges.swing

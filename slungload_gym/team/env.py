@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from .. import _validate
 from .._ops import FLOAT_OPS
-from .._shell import ConfigAccessors
+from .._shell import ConfigAccessors, SingleReference
 from ..functional import EpisodeState
 from . import model, step as team_step
 from .config import TeamConfig
@@ -30,7 +30,7 @@ def make_params(cfg: TeamConfig, load_mass: Any, gains: Any, task_params: tuple)
     return team_step.TeamParams(load_mass, gains, task_params, model.constants(cfg.physics(load_mass, gains)))
 
 
-class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
+class SlungLoadTeamEnv(SingleReference, ConfigAccessors, gym.Env):
     r"""n quadrotors carry one point load on taut cables (issue 22), the single env's task.
 
     ## Description
@@ -135,11 +135,6 @@ class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
         """The flat physical state (p, v, P_1…P_n, V_1…V_n[, r_1…r_n]), a float64 copy."""
         self._require_reset()
         return np.array(self._state.x, dtype=np.float64)
-
-    def reference(self) -> tuple[np.ndarray, np.ndarray]:
-        self._require_reset()
-        p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
-        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
