@@ -21,7 +21,7 @@ from ._validate import MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, real_array
 from .functional import MANIFOLD_TOLERANCE
 
 __all__ = ["RESET_OPTION_KEYS", "parse_options", "known_options_and_mass", "option_rows", "validate_state", "cable_taut",
-           "sample_episodes", "draw_parameters"]
+           "sample_episodes", "draw_parameters", "target_rows"]
 
 RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
 
@@ -41,11 +41,7 @@ def parse_options(config: Any, options: Mapping[str, Any] | None, n: int, extra_
                              f"got {options['attitude_gain']!r}")
         out["attitude_gain"] = gain
     if options.get("target") is not None:
-        if not config.task.supports_target:
-            raise ValueError(f"reset option 'target' is not supported by the {config.task.name!r} task")
-        out["target"] = option_rows(options["target"], n, (3,), "target")
-        if np.any(np.abs(out["target"]) > MAX_POSITION):
-            raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m, got {options['target']!r}")
+        out["target"] = target_rows(config.task, options["target"], n)
     if options.get("state") is not None:
         out["state"] = validate_state(config, options["state"], n, tolerance)
     return out
@@ -67,6 +63,16 @@ def known_options_and_mass(options: Mapping[str, Any] | None, n: int, allowed: S
                              f"got {options['load_mass']!r}")
         out["load_mass"] = mass
     return options, out
+
+
+def target_rows(task: Any, target: Any, n: int) -> np.ndarray:
+    """The reset option ``target`` as (n, 3) rows within ±MAX_POSITION, for a task that has one."""
+    if not task.supports_target:
+        raise ValueError(f"reset option 'target' is not supported by the {task.name!r} task")
+    rows = option_rows(target, n, (3,), "target")
+    if np.any(np.abs(rows) > MAX_POSITION):
+        raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m, got {target!r}")
+    return rows
 
 
 def option_rows(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:

@@ -9,10 +9,17 @@ from gymnasium.vector import VectorEnv
 
 from .vector_env import SlungLoadVectorEnv
 
-__all__ = ["make_vector_env", "BACKENDS"]
+__all__ = ["make_vector_env", "BACKENDS", "TORCH_ONLY_OPTIONS", "reject_torch_options"]
 
 BACKENDS = ("numpy", "torch")
-_TORCH_ONLY = ("device", "dtype", "compile", "differentiable")
+TORCH_ONLY_OPTIONS = ("device", "dtype", "compile", "differentiable")
+
+
+def reject_torch_options(kwargs: Any) -> None:
+    """The numpy backend (single or team): a ValueError naming the torch engine's own keywords given."""
+    given = [key for key in TORCH_ONLY_OPTIONS if key in kwargs]
+    if given:
+        raise ValueError(f"{', '.join(given)} need backend='torch' (got backend='numpy')")
 
 
 def make_vector_env(num_envs: int = 1, *, backend: str = "numpy", **kwargs: Any) -> VectorEnv:
@@ -21,9 +28,7 @@ def make_vector_env(num_envs: int = 1, *, backend: str = "numpy", **kwargs: Any)
     :class:`~slungload_gym.torch_env.TorchSlungLoadVectorEnv` (imports torch; keywords
     ``device``, ``dtype``, ``compile``, ``differentiable``). Every other keyword is the envs'."""
     if backend == "numpy":
-        given = [key for key in _TORCH_ONLY if key in kwargs]
-        if given:
-            raise ValueError(f"{', '.join(given)} need backend='torch' (got backend='numpy')")
+        reject_torch_options(kwargs)
         return SlungLoadVectorEnv(num_envs, **kwargs)
     if backend == "torch":
         try:

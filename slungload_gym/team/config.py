@@ -22,7 +22,8 @@ from .._validate import number as _number
 from ..bodies import Physics, state_size
 from ..config import EnvConfig, ForceBox, InitialRanges, RewardWeights, TerminationLimits
 from ..disturbances import Disturbances
-from ..episode_start import RESET_OPTION_KEYS, draw_parameters, known_options_and_mass, option_rows
+from ..episode_start import RESET_OPTION_KEYS, draw_parameters, known_options_and_mass, option_rows, \
+    target_rows
 from ..dynamics import SlungLoadParams
 from ..functional import MANIFOLD_TOLERANCE
 from ..tasks import make_task
@@ -214,11 +215,7 @@ class TeamConfig:
                 raise ValueError(f"reset option attitude_gain must lie in (0, {MAX_RATE:g}]")
             out["attitude_gain"] = np.array(np.broadcast_to(gain.reshape(rows, -1), (rows, self.num_quads)))
         if options.get("target") is not None:
-            if not self.task.supports_target:
-                raise ValueError(f"reset option 'target' is not supported by the {self.task.name!r} task")
-            out["target"] = option_rows(options["target"], rows, (3,), "target")
-            if np.any(np.abs(out["target"]) > MAX_POSITION):
-                raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m")
+            out["target"] = target_rows(self.task, options["target"], rows)
         if options.get("state") is not None:
             out["state"] = self.validate_state(options["state"], rows, out.get("load_mass"), tolerance)
         return out

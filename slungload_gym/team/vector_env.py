@@ -16,13 +16,12 @@ from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
 from .._shell import ConfigAccessors
 from ..functional import EpisodeState
 from . import step as team_step
+from ..vectorize import BACKENDS, reject_torch_options
 from .config import configure_vector_env
 from .env import make_params
 
 __all__ = ["TeamVectorEnv", "make_team_vector_env", "BACKENDS"]
 
-BACKENDS = ("numpy", "torch")
-_TORCH_ONLY = ("device", "dtype", "compile", "differentiable")
 
 
 def make_team_vector_env(num_envs: int = 1, *, backend: str = "numpy", **kwargs: Any) -> VectorEnv:
@@ -31,9 +30,7 @@ def make_team_vector_env(num_envs: int = 1, *, backend: str = "numpy", **kwargs:
     torch one (``backend="torch"``, keywords ``device``, ``dtype``, ``compile``,
     ``differentiable``; imports torch)."""
     if backend == "numpy":
-        given = [key for key in _TORCH_ONLY if key in kwargs]
-        if given:
-            raise ValueError(f"{', '.join(given)} need backend='torch' (got backend='numpy')")
+        reject_torch_options(kwargs)
         return TeamVectorEnv(num_envs, **kwargs)
     if backend == "torch":
         from .torch_env import TorchTeamVectorEnv
