@@ -26,6 +26,7 @@ velocity map (12) is ``V = v + L·ω̂(θ, ω_θ)``, with ω̂ of (9) being dn̂
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -96,22 +97,11 @@ class SlungLoadParams:
                              minimum=low, maximum=high)
             object.__setattr__(self, field.name, number)
 
-    # Short names, as in the paper.
-    @property
-    def M(self) -> float:  # noqa: N802
-        return self.quad_mass
-
-    @property
-    def m(self) -> float:
-        return self.load_mass
-
-    @property
-    def L(self) -> float:  # noqa: N802
-        return self.cable_length
-
-    @property
-    def g(self) -> float:
-        return self.gravity
+    # Short names, as in the paper (read-only aliases of the fields).
+    M = property(attrgetter("quad_mass"), doc="M, the quadrotor mass [kg].")
+    m = property(attrgetter("load_mass"), doc="m, the load mass [kg].")
+    L = property(attrgetter("cable_length"), doc="L, the cable length [m].")
+    g = property(attrgetter("gravity"), doc="g, the gravitational acceleration [m/s²].")
 
     @property
     def total_mass(self) -> float:
