@@ -7,13 +7,15 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium import logger
 
 from . import _validate
+from ._ops import FLOAT_OPS
 from .config import EnvConfig
 from .dynamics import SlungLoadParams
 from .tasks import Task
 
-__all__ = ["ConfigAccessors", "TRAIL_LENGTH"]
+__all__ = ["ConfigAccessors", "SingleReference", "TRAIL_LENGTH"]
 
 TRAIL_LENGTH = 250  # load positions drawn behind sub-env 0 (a deque of this length)
 
@@ -50,6 +52,24 @@ class ConfigAccessors:
 
             self._renderer = SlungLoadRenderer(self._cfg.params.cable_length, human=self.render_mode == "human",
                                                fps=self.metadata["render_fps"])
+
+    def _make_obs(self, obs_c: tuple, inside: bool) -> np.ndarray:
+        """The observation as an array of the observation dtype: as computed inside the box (unless
+        every observation is clipped), else clipped to the space in float64 before any float32
+        cast (which could overflow)."""
+        if inside and not self._clip_always:
+            return np.array(obs_c, dtype=self._cfg.observation_dtype)
+        clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
+        return clipped.astype(self._cfg.observation_dtype)
+
+    def _render_ready(self) -> bool:
+        """render()'s preamble: False (with a warning) without a render_mode, else True once the
+        env has been reset (a RuntimeError before)."""
+        if self.render_mode is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return False
+        self._require_reset()
+        return True
 
     def _require_reset(self) -> None:
         if self._state is None:
@@ -103,3 +123,13 @@ class ConfigAccessors:
         state = self.__dict__.copy()
         state["_renderer"] = None  # pygame surfaces are neither needed nor picklable
         return state
+
+
+class SingleReference:
+    """``reference()`` of the single envs (the single-quadrotor and the team one): Python floats."""
+
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """(p_ref, v_ref) at the current time."""
+        self._require_reset()
+        p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
+        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)

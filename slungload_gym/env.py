@@ -15,7 +15,7 @@ from .config import EnvConfig
 from .observation import (OBSERVATION_SLICES, OBSERVATION_SLICES_LAG, observation_bounds, observation_slices,
                           split_observation)
 from . import _validate, episode_start
-from ._shell import TRAIL_LENGTH, ConfigAccessors
+from ._shell import TRAIL_LENGTH, ConfigAccessors, SingleReference
 from ._validate import HOST_FLOAT_DTYPES, real_array
 from .dynamics import SlungLoadParams
 from .bodies import flatten, unflatten
@@ -36,7 +36,7 @@ def _info_converter(spec: tuple[tuple[str, str], ...]) -> Any:
     return eval(f"lambda raw: {{{entries}}}", {"f": np.float64, "v": np.array, "i": np.int64})  # noqa: S307
 
 
-class SlungLoadEnv(ConfigAccessors, gym.Env):
+class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
     r"""A quadrotor lifting a point-mass load on a rigid cable (Pereira & Dimarogonas).
 
     ## Description
@@ -282,12 +282,6 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
         self._require_reset()
         return np.array(flatten(self._state.x), dtype=np.float64)
 
-    def reference(self) -> tuple[np.ndarray, np.ndarray]:
-        """(p_ref, v_ref) at the current time."""
-        self._require_reset()
-        p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
-        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
-
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -372,19 +366,10 @@ class SlungLoadEnv(ConfigAccessors, gym.Env):
                 self.render()
         return obs, float(result.reward), result.termination != 0, False, info
 
-    def _make_obs(self, obs_c: tuple[float, ...], inside: bool) -> np.ndarray:
-        if inside and not self._clip_always:
-            return np.array(obs_c, dtype=self._cfg.observation_dtype)
-        # Clip in float64 before any float32 cast (which could overflow).
-        clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
-        return clipped.astype(self._cfg.observation_dtype)
-
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+        if not self._render_ready():
             return None
-        self._require_reset()
         self._open_renderer()
         p_ref, _ = self.reference()
         x = flatten(self._state.x)

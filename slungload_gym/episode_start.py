@@ -20,7 +20,8 @@ from ._ops import ARRAY_OPS
 from ._validate import MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, real_array
 from .functional import MANIFOLD_TOLERANCE
 
-__all__ = ["RESET_OPTION_KEYS", "parse_options", "validate_state", "cable_taut", "sample_episodes"]
+__all__ = ["RESET_OPTION_KEYS", "parse_options", "known_options_and_mass", "option_rows", "validate_state", "cable_taut",
+           "sample_episodes", "draw_parameters", "target_rows"]
 
 RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
 
@@ -29,39 +30,52 @@ def parse_options(config: Any, options: Mapping[str, Any] | None, n: int, extra_
                   tolerance: float = MANIFOLD_TOLERANCE) -> dict[str, np.ndarray]:
     """Validate reset options for n environments; each value broadcast to n rows (a state on
     Ω_x within `tolerance`, the engine dtype's)."""
-    options = _validate.mapping(options, "reset options")
-    allowed = RESET_OPTION_KEYS + tuple(extra_keys)
-    unknown = [key for key in options if key not in allowed]
-    if unknown:
-        raise ValueError(f"unknown reset option(s) {unknown}; allowed keys are {list(allowed)}")
-    out: dict[str, np.ndarray] = {}
-    if options.get("load_mass") is not None:
-        mass = _rows(options["load_mass"], n, (), "load_mass")
-        if not np.all((mass >= MASS_RANGE[0]) & (mass <= MASS_RANGE[1])):
-            raise ValueError(f"reset option load_mass must lie in [{MASS_RANGE[0]:g}, {MASS_RANGE[1]:g}] kg, "
-                             f"got {options['load_mass']!r}")
-        out["load_mass"] = mass
+    options, out = known_options_and_mass(options, n, RESET_OPTION_KEYS + tuple(extra_keys))
     if options.get("attitude_gain") is not None:
         if not config.lagged:
             raise ValueError("reset option attitude_gain needs an environment built with attitude_gain "
                              "(the observation size is fixed at construction)")
-        gain = _rows(options["attitude_gain"], n, (), "attitude_gain")
+        gain = option_rows(options["attitude_gain"], n, (), "attitude_gain")
         if not np.all((gain > 0.0) & (gain <= MAX_RATE)):
             raise ValueError(f"reset option attitude_gain must lie in (0, {MAX_RATE:g}], "
                              f"got {options['attitude_gain']!r}")
         out["attitude_gain"] = gain
     if options.get("target") is not None:
-        if not config.task.supports_target:
-            raise ValueError(f"reset option 'target' is not supported by the {config.task.name!r} task")
-        out["target"] = _rows(options["target"], n, (3,), "target")
-        if np.any(np.abs(out["target"]) > MAX_POSITION):
-            raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m, got {options['target']!r}")
+        out["target"] = target_rows(config.task, options["target"], n)
     if options.get("state") is not None:
         out["state"] = validate_state(config, options["state"], n, tolerance)
     return out
 
 
-def _rows(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
+def known_options_and_mass(options: Mapping[str, Any] | None, n: int, allowed: Sequence[str]
+                           ) -> tuple[Mapping[str, Any], dict[str, np.ndarray]]:
+    """The reset options checked to be a mapping of `allowed` keys, and the rows parsed so far:
+    ``load_mass`` (n,) within ``MASS_RANGE`` where given (shared by the single and team envs)."""
+    options = _validate.mapping(options, "reset options")
+    unknown = [key for key in options if key not in allowed]
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; allowed keys are {list(allowed)}")
+    out: dict[str, np.ndarray] = {}
+    if options.get("load_mass") is not None:
+        mass = option_rows(options["load_mass"], n, (), "load_mass")
+        if not np.all((mass >= MASS_RANGE[0]) & (mass <= MASS_RANGE[1])):
+            raise ValueError(f"reset option load_mass must lie in [{MASS_RANGE[0]:g}, {MASS_RANGE[1]:g}] kg, "
+                             f"got {options['load_mass']!r}")
+        out["load_mass"] = mass
+    return options, out
+
+
+def target_rows(task: Any, target: Any, n: int) -> np.ndarray:
+    """The reset option ``target`` as (n, 3) rows within ±MAX_POSITION, for a task that has one."""
+    if not task.supports_target:
+        raise ValueError(f"reset option 'target' is not supported by the {task.name!r} task")
+    rows = option_rows(target, n, (3,), "target")
+    if np.any(np.abs(rows) > MAX_POSITION):
+        raise ValueError(f"reset option target must lie within ±{MAX_POSITION:g} m, got {target!r}")
+    return rows
+
+
+def option_rows(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
     """The reset option `name`, of one row's `shape` or n rows of it, as a fresh (n, *shape) array."""
     arr = real_array(value, f"reset option {name}")
     if arr.shape == shape:
@@ -145,17 +159,7 @@ def sample_episodes(config: Any, rng: np.random.Generator, n: int, overrides: Ma
     The draws happen in this order whatever the overrides, so options never shift the random
     stream. Returns numpy arrays with n rows (attitude_gain None without the lag).
     """
-    mass = _draw(rng, config.load_mass_spec, config.params.load_mass, n)
-    if "load_mass" in overrides:
-        mass = overrides["load_mass"].copy()
-    gain = None
-    if config.lagged:
-        gain = _draw(rng, config.attitude_gain_spec, config.attitude_gain_spec, n)
-        if "attitude_gain" in overrides:
-            gain = overrides["attitude_gain"].copy()
-    task_params = config.task.sample_params(rng, n)
-    if "target" in overrides:
-        task_params = config.task.with_target(task_params, overrides["target"])
+    mass, gain, task_params = draw_parameters(config, rng, (n,), config.params.load_mass, overrides)
 
     # Random start about the reference at t = 0.
     ranges = config.initial_ranges
@@ -170,9 +174,30 @@ def sample_episodes(config: Any, rng: np.random.Generator, n: int, overrides: Ma
     return {"load_mass": mass, "attitude_gain": gain, "task_params": task_params, "state": x}
 
 
-def _draw(rng: np.random.Generator, spec: Any, fixed: Any, n: int) -> np.ndarray:
-    """n values: uniform over a (low, high) `spec`, else `fixed` repeated."""
-    return rng.uniform(spec[0], spec[1], size=n) if isinstance(spec, tuple) else np.full(n, fixed)
+def draw_parameters(config: Any, rng: np.random.Generator, gain_shape: tuple[int, ...], fixed_mass: float,
+                    overrides: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """The episodes' load masses (n,), attitude gains (`gain_shape`, whose first axis is n;
+    None without the lag) and task parameters, drawn in this order whatever the overrides (each
+    override replaces its draw), for the single and the team envs alike; `fixed_mass` is the
+    load mass when ``config.load_mass_spec`` is no (low, high) range."""
+    n = gain_shape[0]
+    mass = _draw(rng, config.load_mass_spec, fixed_mass, (n,))
+    if "load_mass" in overrides:
+        mass = overrides["load_mass"].copy()
+    gain = None
+    if config.lagged:
+        gain = _draw(rng, config.attitude_gain_spec, config.attitude_gain_spec, gain_shape)
+        if "attitude_gain" in overrides:
+            gain = overrides["attitude_gain"].copy()
+    task_params = config.task.sample_params(rng, n)
+    if "target" in overrides:
+        task_params = config.task.with_target(task_params, overrides["target"])
+    return mass, gain, task_params
+
+
+def _draw(rng: np.random.Generator, spec: Any, fixed: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """Values of `shape`: uniform over a (low, high) `spec`, else `fixed` repeated."""
+    return rng.uniform(spec[0], spec[1], size=shape) if isinstance(spec, tuple) else np.full(shape, fixed)
 
 
 def _start_state(config: Any, task_params: np.ndarray, mass: np.ndarray, offset: np.ndarray, angles: np.ndarray,

@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from .. import _validate
 from .._ops import FLOAT_OPS
-from .._shell import ConfigAccessors
+from .._shell import ConfigAccessors, SingleReference
 from ..functional import EpisodeState
 from . import model, step as team_step
 from .config import TeamConfig
@@ -30,7 +30,7 @@ def make_params(cfg: TeamConfig, load_mass: Any, gains: Any, task_params: tuple)
     return team_step.TeamParams(load_mass, gains, task_params, model.constants(cfg.physics(load_mass, gains)))
 
 
-class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
+class SlungLoadTeamEnv(SingleReference, ConfigAccessors, gym.Env):
     r"""n quadrotors carry one point load on taut cables (issue 22), the single env's task.
 
     ## Description
@@ -136,11 +136,6 @@ class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
         self._require_reset()
         return np.array(self._state.x, dtype=np.float64)
 
-    def reference(self) -> tuple[np.ndarray, np.ndarray]:
-        self._require_reset()
-        p, v = self._cfg.task.reference(self.time, self._params.task_params, FLOAT_OPS)
-        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
-
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -192,18 +187,10 @@ class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
                 self.render()
         return obs, float(result.reward), result.termination != 0, False, self._info(result)
 
-    def _make_obs(self, obs_c: tuple, inside: bool) -> np.ndarray:
-        if inside and not self._clip_always:
-            return np.array(obs_c, dtype=self._cfg.observation_dtype)
-        clipped = np.clip(np.array(obs_c), self.observation_space.low, self.observation_space.high)
-        return clipped.astype(self._cfg.observation_dtype)
-
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+        if not self._render_ready():
             return None
-        self._require_reset()
         if self._renderer is None:
             from ..render import TeamRenderer
 
@@ -223,14 +210,7 @@ class SlungLoadTeamEnv(ConfigAccessors, gym.Env):
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
+        self._close_renderer()
 
 
 SlungLoadTeamEnv.__init__.__signature__ = TeamConfig.signature(  # type: ignore[attr-defined]
