@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 # The longest files, longest first (measured: pytest --durations on a 2-core machine; a file
 # missing from this list just runs after these, in alphabetical order).
 LONGEST_FIRST = (
@@ -42,3 +44,16 @@ def pytest_collection_modifyitems(session, config, items):
     rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
     # sorted() is stable: within a file, and among unlisted files, the collection order stays.
     items[:] = sorted(items, key=lambda item: rank.get(Path(str(item.fspath)).name, len(rank)))
+
+
+@pytest.fixture
+def one_torch_thread():
+    """torch on one thread for the test (the project's rule: small tensors run fastest so, and a
+    shared machine does not thrash), restored afterwards. Modules opt in with
+    ``pytestmark = pytest.mark.usefixtures("one_torch_thread")``."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

@@ -27,12 +27,7 @@ CHECKPOINTS = Path(__file__).resolve().parents[1] / "baselines" / "checkpoints"
 APG_RESULTS = CHECKPOINTS / "apg_results.json"
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_apg_smoke_run_improves_the_return(tmp_path):

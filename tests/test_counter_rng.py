@@ -56,13 +56,8 @@ KEY = rng.key_from_seed(2026)
 N_KS = 10 ** 6
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """One thread (the project's rule; on a shared machine two threads ran these draws 7x slower)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+# One thread (the project's rule; on a shared machine two threads ran these draws 7x slower).
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def as_numpy(x):
