@@ -196,7 +196,7 @@ def test_checkers_pass():
     (dict(formation_angle=1.2), "formation_angle"),
     (dict(attitude_gain=-1.0), "attitude_gain"),
     (dict(nominal_load_mass=0.0), "nominal_load_mass"),
-    (dict(impulses=[]), "impulses"),
+    (dict(impulses=[{"time": 1.0, "body": "quad", "delta_velocity": (1.0, 0.0, 0.0)}]), r"impulses\[0\]\[.index.\]"),
 ])
 def test_bad_options_name_themselves(options, message):
     with pytest.raises(ValueError, match=message):

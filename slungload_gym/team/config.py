@@ -16,8 +16,8 @@ from gymnasium.vector.utils import batch_space
 from .. import _validate
 from .._kernel import join
 from .._ops import ARRAY_OPS
-from .._validate import CABLE_LENGTH_RANGE, CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_GRAVITY, MAX_POSITION, \
-    MAX_RATE, MAX_SPEED, MAX_SUBSTEPS, real_array
+from .._validate import CABLE_LENGTH_RANGE, CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_FORCE, MAX_GRAVITY, \
+    MAX_POSITION, MAX_RATE, MAX_SPEED, MAX_SUBSTEPS, real_array, vector3
 from .._validate import number as _number
 from ..bodies import Physics, state_size
 from ..config import EnvConfig, ForceBox, InitialRanges, RewardWeights, TerminationLimits
@@ -27,7 +27,7 @@ from ..episode_start import RESET_OPTION_KEYS, draw_parameters, known_options_an
 from ..dynamics import SlungLoadParams
 from ..functional import MANIFOLD_TOLERANCE
 from ..tasks import make_task
-from . import model
+from . import kicks, model
 
 __all__ = ["TeamConfig", "RESET_OPTION_KEYS", "MAX_QUADS", "configure_vector_env"]
 
@@ -35,10 +35,9 @@ MAX_QUADS = 64
 _PAPER = SlungLoadParams()  # Section VII: the defaults of every quadrotor and the load
 
 
-# The single env's options a team env takes too (not its masses, impulses or cable models), with
+# The single env's options a team env takes too (not its masses or cable models), with
 # EnvConfig's defaults: declared once there.
-_SINGLE_ONLY = ("params", "load_mass", "nominal_params", "impulses", "random_impulse_rate",
-                "random_impulse_scale", "cable_model", "restitution", "terminate_on_slack")
+_SINGLE_ONLY = ("params", "load_mass", "nominal_params", "cable_model", "restitution", "terminate_on_slack")
 _SHARED_PARAMETERS = tuple(p for p in EnvConfig.signature().parameters.values() if p.name not in _SINGLE_ONLY)
 _SHARED_DEFAULTS = {p.name: p.default for p in _SHARED_PARAMETERS}
 _REWARD_OPTIONS = ("position_weight", "velocity_weight", "swing_weight", "effort_weight", "alive_bonus")
@@ -56,6 +55,14 @@ def _per_quad(value: Any, name: str, n: int, default: float, limits: tuple[float
         raise ValueError(f"{name} must have num_quads={n} entries, got {len(value)}: {value!r}")
     return tuple(_number(v, f"{name}[{i}]", positive=True, minimum=limits[0], maximum=limits[1])
                  for i, v in enumerate(value))
+
+
+def _ndim(value: Any) -> int:
+    """np.ndim of an option, 0 where numpy cannot tell (ragged lists: the validator names them)."""
+    try:
+        return np.ndim(value)
+    except ValueError:
+        return 0
 
 
 def _mass_or_range(value: Any, name: str) -> float | tuple[float, float]:
@@ -98,11 +105,7 @@ class TeamConfig:
         self.dt = _number(o["control_period"], "control_period", positive=True, minimum=CONTROL_PERIOD_RANGE[0],
                           maximum=CONTROL_PERIOD_RANGE[1])
         self.substeps = _validate.integer(o["substeps"], "substeps", minimum=1, maximum=MAX_SUBSTEPS)
-        self.disturbances = Disturbances(o["wind_force"], o["battery_drain_rate"], o["min_thrust_efficiency"], None,
-                                         0.0, 0.5, o["quad_wind_force"])
-        self.load_force = self.disturbances.load_force
-        self.quad_forces = None if self.disturbances.quad_force is None else (self.disturbances.quad_force,) * \
-            self.num_quads
+        self._build_disturbances(o)
         self.initial_ranges = InitialRanges(*(
             default if o[name] is None else o[name] for name, default in
             zip(("initial_position_range", "initial_swing_range", "initial_velocity_range"),
@@ -127,6 +130,31 @@ class TeamConfig:
         self.nominal_load_mass = _number(nominal_load_mass, "nominal_load_mass", positive=True,
                                          minimum=MASS_RANGE[0], maximum=MASS_RANGE[1])
         self.gravity = _number(gravity, "gravity", positive=True, maximum=MAX_GRAVITY)
+
+    def _build_disturbances(self, o: Mapping[str, Any]) -> None:
+        """Wind on every body, the battery's drain, scheduled and random kicks
+        (:mod:`slungload_gym.team.kicks`). ``quad_wind_force`` is one (3,) force for every
+        quadrotor or (n, 3), one row each; ``quad_wind_forces`` holds the n rows (the
+        ``Disturbances`` bundle keeps the (3,) one, zero for (n, 3))."""
+        n = self.num_quads
+        per_quad = _ndim(o["quad_wind_force"]) == 2
+        self.disturbances = Disturbances(o["wind_force"], o["battery_drain_rate"], o["min_thrust_efficiency"], None,
+                                         o["random_impulse_rate"], o["random_impulse_scale"],
+                                         (0.0, 0.0, 0.0) if per_quad else o["quad_wind_force"])
+        self.load_force = self.disturbances.load_force
+        if per_quad:
+            rows = real_array(o["quad_wind_force"], "quad_wind_force")
+            if rows.shape != (n, 3):
+                raise ValueError(f"quad_wind_force must have shape (3,) (every quadrotor) or (num_quads={n}, 3), "
+                                 f"got shape {rows.shape}")
+            self.quad_wind_forces = tuple(tuple(float(f) for f in vector3(row, f"quad_wind_force[{i}]", MAX_FORCE))
+                                          for i, row in enumerate(rows))
+        else:
+            self.quad_wind_forces = (self.disturbances.quad_wind_force,) * n
+        windless = all(f == (0.0, 0.0, 0.0) for f in self.quad_wind_forces)
+        self.quad_forces = None if windless else self.quad_wind_forces
+        self.impulses = kicks.parse_team_impulses(o["impulses"], n, self.dt)
+        self.random_kicks = self.disturbances.random_impulse_rate > 0.0
 
     def _build_formation(self, formation_angle: Any) -> None:
         """The formation's cable directions (the reset's swing is about them, the swing reward
@@ -261,7 +289,7 @@ class TeamConfig:
                         ) -> dict[str, Any]:
         """Draw N episodes in the single env's order (load mass, attitude gains, task parameters,
         load offset, swing angles (N, n, 2), load velocity, relative velocities (N, n, 3)), so
-        that n = 1 draws what ``SlungLoad-v1`` draws."""
+        that n = 1 draws what ``SlungLoad-v1`` draws; then the impulses due at reset."""
         n = self.num_quads
         mass, gains, q = draw_parameters(self, rng, (rows, n), self.load_mass_spec, overrides)
         ranges = self.initial_ranges
@@ -273,6 +301,9 @@ class TeamConfig:
             x = overrides["state"].copy()
         else:
             x = self._start_states(q, mass, gains, offset, angles, load_velocity, swing_velocity)
+        if self.impulses:  # the scheduled kicks with time ≤ 0 act at reset, as in the single env
+            c = model.constants(self.physics(mass, None if gains is None else tuple(gains.T)))
+            x = join(kicks.apply_due(self.impulses, c, tuple(x.T), 0, None, ARRAY_OPS), (rows,))
         return {"load_mass": mass, "attitude_gain": gains, "task_params": q, "state": x}
 
     def _start_states(self, q: np.ndarray, mass: np.ndarray, gains: Any, offset: np.ndarray, angles: np.ndarray,

@@ -16,7 +16,7 @@ from .. import _validate
 from .._ops import FLOAT_OPS
 from .._shell import ConfigAccessors, SingleReference
 from ..functional import EpisodeState
-from . import model, step as team_step
+from . import kicks, model, step as team_step
 from .config import TeamConfig
 
 __all__ = ["SlungLoadTeamEnv", "make_params"]
@@ -174,7 +174,11 @@ class SlungLoadTeamEnv(SingleReference, ConfigAccessors, gym.Env):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         a = self._actions(action)
-        self._state, result = team_step.step(self._cfg, self._state, self._params, a, FLOAT_OPS)
+        cfg, params = self._cfg, self._params
+        if cfg.random_kicks:  # this period's draws, before the step (the single env's order)
+            kicked, load_dv, quad_dv = kicks.sample_random_kicks(cfg, self.np_random, 1)
+            params = params._replace(random_kicks=(bool(kicked[0]), load_dv[0].tolist(), quad_dv[0].tolist()))
+        self._state, result = team_step.step(cfg, self._state, params, a, FLOAT_OPS)
         if result.finite:
             self._last_obs = self._make_obs(result.observation, result.inside)
             obs = self._last_obs

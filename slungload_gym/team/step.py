@@ -19,7 +19,7 @@ from typing import Any, NamedTuple, Sequence
 
 from .._ops import FLOAT_OPS
 from ..functional import ANGLE, NON_FINITE, OUT_OF_CHART, POSITION, SLACK, EpisodeState, cable_angles
-from . import model
+from . import kicks, model
 
 __all__ = ["TeamParams", "TeamResult", "command", "step", "observe", "evaluate", "info_values", "INFO_KEYS"]
 
@@ -35,6 +35,7 @@ class TeamParams(NamedTuple):
     attitude_gains: tuple | None  # k̄_i of (21), None without the lag
     task_params: tuple  # the task's per-episode parameters (components)
     constants: model.TeamConstants  # the model's constants for these masses and gains
+    random_kicks: Any = None  # this period's random kicks, drawn by the shell (slungload_gym.team.kicks); None: none
 
 
 class TeamResult(NamedTuple):
@@ -74,6 +75,8 @@ def step(config: Any, state: EpisodeState, params: TeamParams, action: Sequence[
     eta = _efficiency(config, state.step * config.dt, ops)
     x = model.advance(state.x, u, params.constants, config.dt, config.substeps, eta)
     k = state.step + 1
+    if config.impulses or params.random_kicks is not None:  # the kicks due at t_{k+1}, then back onto Ω
+        x = kicks.apply_due(config.impulses, params.constants, x, k, params.random_kicks, ops)
     finite = ops.all_finite(x)
     x = ops.restore(finite, x, state.x)
     if fresh is not None:

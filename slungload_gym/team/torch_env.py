@@ -16,7 +16,7 @@ from ..bodies import Physics
 from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
 from .._shell import ConfigAccessors
 from ..functional import EpisodeState, manifold_tolerance
-from . import model, step as team_step
+from . import kicks, model, step as team_step
 from .config import TeamConfig, configure_vector_env
 
 __all__ = ["TorchTeamVectorEnv"]
@@ -43,9 +43,6 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
                  **env_kwargs: Any) -> None:
         self.num_envs = _validate.integer(num_envs, "num_envs", minimum=1, maximum=_validate.MAX_NUM_ENVS)
         self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
-            raise ValueError("autoreset_mode SAME_STEP is not supported by the torch team engine (use "
-                             "NEXT_STEP or DISABLED, or the numpy engine)")
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         try:
             self.device = torch.device(device)
@@ -212,23 +209,58 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if not bool(torch.isfinite(a).all()):
             raise ValueError("actions must be finite (NaN or inf)")
         pending = self._needs_reset
-        if self.autoreset_mode == AutoresetMode.DISABLED and bool(pending.any()):
+        pending_host = pending.cpu().numpy()
+        if self.autoreset_mode == AutoresetMode.DISABLED and bool(pending_host.any()):
             raise RuntimeError("sub-env(s) ended and autoreset is DISABLED: call reset(options={'reset_mask': mask})")
-        if bool(pending.any()):
-            self._reset_rows(pending.cpu().numpy(), {})
+        if bool(pending_host.any()):
+            self._reset_rows(pending_host, {})
         with self._grad_context():
             x, step_count, obs_rows, reward, code, finite, info = self._kernel(
                 self._x, self._step_count, self._mass, None if self._gains is None else self._gains.T.contiguous(),
-                self._task_params.T.contiguous(), a.permute(1, 2, 0).contiguous(), pending)
+                self._task_rows(pending_host), a.permute(1, 2, 0).contiguous(), pending)
         obs = torch.where(finite[:, None], obs_rows.T, self._obs).contiguous()
         self._x, self._step_count, self._obs = x, step_count, obs
         terminated = (code != 0) & ~pending
         truncated = (step_count >= self.max_episode_steps) & ~pending
         reward = torch.where(pending, 0.0, reward)
-        self._needs_reset = terminated | truncated
+        done = terminated | truncated
         for key in list(info):
             info[f"_{key}"] = torch.ones(N, dtype=torch.bool, device=self.device)
+        if self.autoreset_mode != AutoresetMode.SAME_STEP:
+            self._needs_reset = done
+        elif bool(done.any()):
+            obs, info = self._reset_same_step(done, obs, info)
         return obs, reward, terminated, truncated, info
+
+    def _task_rows(self, pending: np.ndarray) -> torch.Tensor:
+        """The step's (P, N) task rows; with random kicks, this period's draws ride below them
+        (:func:`~slungload_gym.team.kicks.kick_rows`, (P + 4 + 3n, N)), drawn after the NEXT_STEP
+        resets for the rows that step, as in the numpy engine."""
+        rows = self._task_params.T
+        cfg = self._cfg
+        if cfg.random_kicks:
+            drawn = kicks.sample_random_kicks(cfg, self.np_random, self.num_envs, ~pending if pending.any() else None)
+            rows = torch.cat([rows, self._tensor(kicks.kick_rows(drawn))])
+        return rows.contiguous()
+
+    def _reset_same_step(self, done: torch.Tensor, obs: torch.Tensor, info: dict[str, torch.Tensor]) -> tuple:
+        """SAME_STEP: ``final_obs`` (dense (N, D), rows valid where ``_final_obs``, as the single
+        torch engine's) and ``final_info`` (the step's info, ``_key`` masks `done`) of the ended
+        rows, then those rows reset and observed afresh in ``obs`` and ``info``."""
+        final_info = {key: value.clone() for key, value in info.items() if not key.startswith("_")}
+        final_info.update({f"_{key}": done for key in list(final_info)})
+        self._reset_rows(done.cpu().numpy(), {})
+        with self._grad_context():
+            result = team_step.observe(self._cfg, self._episode_state(), self._current_params(), self.ops)
+            fresh_obs = self._assemble(result.observation)
+            fresh_info = self._info(result, self._current_params())
+        rows = done[:, None]
+        new_obs = torch.where(rows, fresh_obs, obs)
+        for key, value in fresh_info.items():
+            info[key] = torch.where(done.reshape((-1,) + (1,) * (value.dim() - 1)), value, info[key])
+        self._obs = new_obs
+        info.update(final_obs=obs, _final_obs=done, final_info=final_info, _final_info=done)
+        return new_obs, info
 
 
 def _team_params(cfg: TeamConfig, mass: torch.Tensor, gains: Any, task_params: torch.Tensor) -> team_step.TeamParams:
@@ -238,6 +270,10 @@ def _team_params(cfg: TeamConfig, mass: torch.Tensor, gains: Any, task_params: t
 
 def _params_of_rows(cfg: TeamConfig, mass: torch.Tensor, gain_rows: tuple | None, task_rows: tuple
                     ) -> team_step.TeamParams:
+    """The step's parameters; task rows beyond the task's P are this period's random kicks
+    (:meth:`TorchTeamVectorEnv._task_rows`)."""
     physics = Physics(mass, cfg.quad_masses, cfg.cable_lengths, cfg.gravity, gain_rows, cfg.load_force,
                       cfg.quad_forces)
-    return team_step.TeamParams(mass, gain_rows, task_rows, model.constants(physics))
+    P = cfg.task.num_params
+    random_kicks = kicks.kicks_of_rows(task_rows[P:], cfg.num_quads) if len(task_rows) > P else None
+    return team_step.TeamParams(mass, gain_rows, tuple(task_rows[:P]), model.constants(physics), random_kicks)

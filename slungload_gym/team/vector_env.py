@@ -15,7 +15,7 @@ from .._ops import ARRAY_OPS
 from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
 from .._shell import ConfigAccessors
 from ..functional import EpisodeState
-from . import step as team_step
+from . import kicks, step as team_step
 from ..vectorize import BACKENDS, reject_torch_options
 from .config import configure_vector_env
 from .env import make_params
@@ -190,7 +190,7 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             self._reset_rows(np.flatnonzero(pending), {})
             fresh = pending
         old_obs = self._obs
-        self._state, result = team_step.step(self._cfg, self._state, self._params, a, ARRAY_OPS, fresh)
+        self._state, result = team_step.step(self._cfg, self._state, self._kicked_params(fresh), a, ARRAY_OPS, fresh)
         self._state = self._state._replace(x=tuple(_own_row(c, N) for c in self._state.x))
         obs = self._assemble(result.observation, N)
         finite = np.broadcast_to(result.finite, (N,))
@@ -211,6 +211,17 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             self._reset_same_step(done, obs, info)
         self._obs = obs
         return obs.copy(), reward, terminated, truncated, info
+
+    def _kicked_params(self, fresh: np.ndarray | None) -> team_step.TeamParams:
+        """The episode parameters with this period's random kicks, drawn after the NEXT_STEP
+        resets for the rows that step (the single env's order: reset(), then step())."""
+        cfg = self._cfg
+        if not cfg.random_kicks:
+            return self._params
+        kicked, load_dv, quad_dv = kicks.sample_random_kicks(cfg, self.np_random, self.num_envs,
+                                                             None if fresh is None else ~fresh)
+        return self._params._replace(random_kicks=(kicked, tuple(load_dv.T), tuple(tuple(q.T) for q in
+                                                                               quad_dv.transpose(1, 0, 2))))
 
     def _reset_same_step(self, done: np.ndarray, obs: np.ndarray, info: dict[str, Any]) -> None:
         """SAME_STEP: the ended rows' final observation/info go to ``final_obs``/``final_info``,
