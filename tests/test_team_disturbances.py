@@ -120,46 +120,7 @@ def test_kicks_at_reset_apply_to_a_given_state_too():
     assert_on_manifold(env.state, LENGTHS[3])
 
 
-# -- a team of one is SlungLoad-v1 ------------------------------------------------------------------
-ONE_QUAD_KICKS = {
-    "impulses": dict(impulses=[{"time": 0.0, "body": "quad", "delta_velocity": (0.3, 0.0, 0.1)},
-                               {"time": 1.0, "body": "load", "delta_velocity": (1.0, 0.0, 0.0)},
-                               {"time": 1.0, "body": "quad", "delta_velocity": (0.0, 0.5, 0.0)},
-                               {"time": 2.01, "body": "quad", "index": 0, "delta_velocity": (0.0, 1.0, 0.5)}]),
-    "random": dict(random_impulse_rate=2.0, random_impulse_scale=0.4),
-    "both_lag": dict(random_impulse_rate=1.0, attitude_gain=5.0,
-                     impulses=[{"time": 0.5, "body": "load", "delta_velocity": (0.0, -0.7, 0.2)}]),
-}
-
-
-@pytest.mark.parametrize("name", sorted(ONE_QUAD_KICKS))
-def test_team_of_one_kicks_as_slungload_v1(name):
-    options = ONE_QUAD_KICKS[name]
-    single_options = {k: v for k, v in options.items() if k != "impulses"}
-    if "impulses" in options:  # the single env's spelling: no "index"
-        single_options["impulses"] = [{k: v for k, v in item.items() if k != "index"} for item in options["impulses"]]
-    single = gym.make("slungload_gym/SlungLoad-v1", **single_options).unwrapped
-    team = gym.make(TEAM, num_quads=1, **options).unwrapped
-    controller = PaperController()
-    steps = 0
-    for seed in (0, 1):
-        o1, _ = single.reset(seed=seed)
-        o2, _ = team.reset(seed=seed)
-        assert np.max(np.abs(single.state - team.state)) <= 1e-12
-        rng = np.random.default_rng(seed)
-        for _ in range(250):
-            u = controller_force(controller, o1.astype(np.float64), 0.0)
-            a = np.clip(single.action_from_force(u) + 0.2 * rng.normal(size=3), -1.0, 1.0)
-            o1, r1, t1, _, i1 = single.step(a)
-            o2, r2, t2, _, i2 = team.step(a[None])
-            steps += 1
-            assert np.max(np.abs(single.state - team.state)) <= 1e-12
-            assert abs(r1 - r2) <= 1e-12 and t1 == t2 and i1["termination"] == i2["termination"]
-            if t1:
-                break
-    assert steps >= 300
-
-
+# -- a team of one is SlungLoad-v1 (with the same kicks: tests/test_team_env.py's SINGLE_CONFIGS) --
 @pytest.mark.parametrize("N", [1, 3])
 def test_team_vector_env_of_one_quadrotor_equals_the_single_vector_env_under_random_kicks(N):
     """Through NEXT_STEP autoresets: the kicks are drawn after the resets, for the rows that step."""
@@ -306,3 +267,100 @@ def test_torch_same_step_final_obs_is_the_next_step_engine_s_last_observation():
     assert torch.equal(info["final_obs"], o_next)
     o_fresh, *_ = nxt.step(a)  # the NEXT_STEP engine's reset step
     assert torch.equal(o_same, o_fresh) and torch.all(info["time"] == 0.0) and torch.all(info["final_info"]["time"] > 0.0)
+
+
+# -- wind on every quadrotor ------------------------------------------------------------------------
+def test_one_row_of_quadrotor_wind_is_slungload_v1_s_quad_wind():
+    wind = dict(wind_force=(0.3, -0.1, 0.05))
+    single = gym.make("slungload_gym/SlungLoad-v1", quad_wind_force=(0.2, 0.1, -0.4), **wind).unwrapped
+    team = gym.make(TEAM, num_quads=1, quad_wind_force=[(0.2, 0.1, -0.4)], **wind).unwrapped
+    o1, _ = single.reset(seed=2)
+    team.reset(seed=2)
+    for _ in range(150):
+        a = single.action_from_force(controller_force(PaperController(), o1.astype(np.float64), 0.0))
+        o1, r1, t1, *_ = single.step(a)
+        _, r2, t2, *_ = team.step(a[None])
+        assert np.max(np.abs(single.state - team.state)) <= 1e-12 and abs(r1 - r2) <= 1e-12 and t1 == t2
+
+
+def test_one_wind_for_all_is_the_same_wind_on_each_row():
+    f = (0.2, -0.3, 0.1)
+    envs = [gym.make(TEAM, **unequal(3, quad_wind_force=wind)).unwrapped for wind in (f, [f, f, f])]
+    rng = np.random.default_rng(1)
+    for env in envs:
+        env.reset(seed=3)
+    for _ in range(40):
+        a = hover_actions(envs[0].config, rng)
+        results = [env.step(a) for env in envs]
+        assert np.array_equal(envs[0].state, envs[1].state) and results[0][1] == results[1][1]
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_per_quadrotor_wind_acts_on_its_quadrotor(n):
+    """Momentum: Δ(m v + Σ M_i V_i) = (Σ(u_i + f_i) + f_load − (m + ΣM_i) g e3)·dt over each
+    period (1e-12); the state is the team model's period under Physics(quad_forces=rows)."""
+    rng = np.random.default_rng(n)
+    rows = rng.normal(size=(n, 3)) * 0.4
+    load_wind = np.array([0.1, -0.2, 0.05])
+    env = gym.make(TEAM, **unequal(n, quad_wind_force=rows, wind_force=load_wind)).unwrapped
+    env.reset(seed=n)
+    cfg = env.config
+    physics = Physics(LOAD, MASSES[n], LENGTHS[n], cfg.gravity, None, tuple(load_wind), tuple(map(tuple, rows)))
+    weight = np.array([0.0, 0.0, -cfg.gravity * (LOAD + sum(MASSES[n]))])
+    for k in range(30):
+        a = hover_actions(cfg, rng)
+        u = cfg.force_from_action(a)
+        x = env.state
+        _, _, terminated, _, _ = env.step(a)
+        expected = momentum(x, MASSES[n], LOAD) + (u.sum(axis=0) + rows.sum(axis=0) + load_wind + weight) * cfg.dt
+        assert np.max(np.abs(momentum(env.state, MASSES[n], LOAD) - expected)) <= 1e-12
+        assert np.max(np.abs(env.state - model.advance_array(x, u, physics, cfg.dt, cfg.substeps))) <= 1e-12
+        if terminated:
+            break
+    assert k >= 10
+    # and the rows are not interchangeable: the same winds on other quadrotors give another flight
+    swapped = gym.make(TEAM, **unequal(n, quad_wind_force=rows[::-1], wind_force=load_wind)).unwrapped
+    swapped.reset(seed=n)
+    x = swapped.state
+    swapped.step(a)
+    assert np.max(np.abs(swapped.state - model.advance_array(x, u, physics, cfg.dt, cfg.substeps))) > 1e-6
+
+
+# -- bad input --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("options, message", [
+    (dict(impulses=[{"time": 1.0, "body": "quad", "delta_velocity": (1, 0, 0)}]), r"impulses\[0\]\['index'\] is required"),
+    (dict(impulses=[{"time": 1.0, "body": "quad", "index": 3, "delta_velocity": (1, 0, 0)}]), r"impulses\[0\]\['index'\]"),
+    (dict(impulses=[{"time": 1.0, "body": "quad", "index": -1, "delta_velocity": (1, 0, 0)}]), r"impulses\[0\]\['index'\]"),
+    (dict(impulses=[{"time": 1.0, "body": "quad", "index": 1.0, "delta_velocity": (1, 0, 0)}]), r"impulses\[0\]\['index'\]"),
+    (dict(impulses=[{"time": 1.0, "body": "quad", "index": True, "delta_velocity": (1, 0, 0)}]), r"impulses\[0\]\['index'\]"),
+    (dict(impulses=[{"time": 1.0, "delta_velocity": (1, 0, 0)},
+                    {"time": 1.0, "body": "load", "index": 0, "delta_velocity": (1, 0, 0)}]), r"impulses\[1\]\['index'\]"),
+    (dict(impulses=[{"time": 1.0, "body": "quad:1", "delta_velocity": (1, 0, 0)}]), r"impulses\[0\]\['body'\]"),
+    (dict(impulses=[{"time": 1.0, "body": "quad", "index": 0, "delta_velocity": (1e300, 0, 0)}]),
+     r"impulses\[0\]\['delta_velocity'\]"),
+    (dict(impulses={"time": 1.0, "delta_velocity": (1, 0, 0)}), "impulses"),
+    (dict(impulses=[{"time": "soon", "delta_velocity": (1, 0, 0)}]), r"impulses\[0\]\['time'\]"),
+    (dict(random_impulse_rate=-1.0), "random_impulse_rate"),
+    (dict(random_impulse_scale=1e300), "random_impulse_scale"),
+    (dict(quad_wind_force=[(0, 0, 1), (0, 1, 0)]), r"quad_wind_force must have shape"),
+    (dict(quad_wind_force=[(0, 0, 1), (0, 1, 0), (0, 0, np.nan)]), "quad_wind_force must be finite"),
+    (dict(quad_wind_force=[(0, 0, 1), (0, 1, 0), (0, 0, 1e300)]), r"quad_wind_force\[2\]"),
+    (dict(quad_wind_force=[(0, 0, 1), (0, 1), (0, 0, 1)]), "quad_wind_force"),
+    (dict(quad_wind_force=(0, 1)), "quad_wind_force"),
+])
+def test_bad_disturbances_name_themselves(options, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make(TEAM, **options)
+
+
+def test_a_single_env_schedule_carries_over_to_a_team_of_one_and_the_parallel_env_takes_kicks():
+    env = gym.make(TEAM, num_quads=1, impulses=[{"time": 0.0, "body": "quad", "delta_velocity": (0, 0.5, 0)}]).unwrapped
+    assert env.config.impulses[0].index == 0
+    pettingzoo = pytest.importorskip("pettingzoo")
+    from pettingzoo.test import parallel_api_test
+
+    import slungload_gym.team as team
+
+    assert pettingzoo
+    parallel_api_test(team.parallel_env(max_episode_steps=40, **unequal(3, random_impulse_rate=5.0, impulses=[
+        {"time": 0.1, "body": "quad", "index": 2, "delta_velocity": (0.3, 0.0, 0.0)}])), num_cycles=60)

@@ -22,13 +22,26 @@ SINGLE_CONFIGS = {
     "wind": {"wind_force": (0.4, -0.2, 0.1), "quad_wind_force": (0.1, 0.2, -0.3)},
     "square": {"task": "square"},
     "mass_range": {"load_mass": (0.1, 0.3), "battery_drain_rate": 0.02},
+    # kicks (tests/test_team_disturbances.py): at reset, two at once, one with the team's "index"
+    "impulses": {"impulses": [{"time": 0.0, "body": "quad", "delta_velocity": (0.3, 0.0, 0.1)},
+                              {"time": 1.0, "body": "load", "delta_velocity": (1.0, 0.0, 0.0)},
+                              {"time": 1.0, "body": "quad", "delta_velocity": (0.0, 0.5, 0.0)},
+                              {"time": 2.01, "body": "quad", "index": 0, "delta_velocity": (0.0, 1.0, 0.5)}]},
+    "random_kicks": {"random_impulse_rate": 2.0, "random_impulse_scale": 0.4},
+    "kicks_lag": {"random_impulse_rate": 1.0, "attitude_gain": 5.0, "quad_wind_force": [(0.1, 0.0, 0.2)],
+                  "impulses": [{"time": 0.5, "body": "load", "delta_velocity": (0.0, -0.7, 0.2)}]},
 }
 
 
 def _single_kwargs(options):
     """The single env's spelling of the same options (it has no nominal_load_mass: a range's
-    nominal is its params.load_mass, 0.145 kg, which is what the team env gets told)."""
+    nominal is its params.load_mass, 0.145 kg, which is what the team env gets told; no
+    impulse ``index``; ``quad_wind_force`` one (3,) vector)."""
     out = dict(options)
+    if "impulses" in out:
+        out["impulses"] = [{k: v for k, v in item.items() if k != "index"} for item in out["impulses"]]
+    if "quad_wind_force" in out:
+        out["quad_wind_force"] = np.ravel(out["quad_wind_force"])
     return out
 
 

@@ -91,10 +91,29 @@ class SlungLoadTeamEnv(SingleReference, ConfigAccessors, gym.Env):
     force boxes assume; default the mass or the range's midpoint), ``gravity``,
     ``formation_angle``, and the single env's ``attitude_gain``, ``task``, ``task_kwargs``,
     ``control_period``, ``substeps``, ``battery_drain_rate``, ``min_thrust_efficiency``,
-    ``wind_force`` (on the load), ``quad_wind_force`` (on every quadrotor), the initial ranges,
-    the reward weights, ``max_cable_angle``, ``max_position_error``, the force-box ratios,
-    ``observation_dtype``, ``observation_velocity_bound``, ``render_mode``, ``render_fps``.
-    Not (yet) for the team: impulses, random kicks, the hybrid cable.
+    ``wind_force`` (on the load), ``quad_wind_force`` (a (3,) force on every quadrotor, or
+    (n, 3), row i on quadrotor i), the initial ranges, the reward weights, ``max_cable_angle``,
+    ``max_position_error``, the force-box ratios, ``observation_dtype``,
+    ``observation_velocity_bound``, ``render_mode``, ``render_fps``, and the kicks
+    (:mod:`slungload_gym.team.kicks`):
+
+    * ``impulses``: the single env's list of dicts ``time``, ``body`` (``"load"``, default, or
+      ``"quad"``), ``delta_velocity``, plus ``index`` (0 … n−1, the kicked quadrotor) for
+      ``"quad"``: required when n > 1, 0 by default when n = 1, so a ``SlungLoad-v1`` schedule
+      carries over. Applied at the first control instant k·dt ≥ time − 1e-9 s (at reset if
+      time ≤ 0), then the state is projected back onto the n-cable manifold keeping the centre
+      of mass and the total momentum: the momentum jumps by exactly m·Δv or M_i·Δv.
+    * ``random_impulse_rate`` [1/s] and ``random_impulse_scale`` [m/s]: Poisson kicks checked
+      once per period, on one body drawn uniformly from the load and the n quadrotors, Δv ~
+      N(0, scale² I); the draws are the single env's, in its order (n = 1 equals ``SlungLoad-v1``).
+
+    Not (yet) for the team: the hybrid cable.
+
+    ## Version History
+
+    * v0: the team lift (issue 22). Added since, without changing the other options'
+      behaviour: ``impulses``, ``random_impulse_rate``/``random_impulse_scale``, per-quadrotor
+      ``quad_wind_force`` rows, and SAME_STEP autoreset on the torch engine.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}

@@ -24,15 +24,17 @@ __all__ = ["TorchTeamVectorEnv"]
 
 class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N team sub-environments on torch; the numpy :class:`~slungload_gym.team.vector_env.TeamVectorEnv`'s
-    API (NEXT_STEP or DISABLED autoreset), with every value a tensor on ``device``.
+    API (NEXT_STEP, SAME_STEP or DISABLED autoreset), with every value a tensor on ``device``.
+    SAME_STEP's ``info["final_obs"]`` is dense (N, D), its rows valid where ``_final_obs``, as
+    the single torch engine's; ``final_info`` holds the ended step's info with ``_key`` masks.
 
     Args: ``num_envs``, ``max_episode_steps``, ``autoreset_mode`` and the team env's keywords,
     plus ``device``, ``dtype`` (torch.float64 default, or float32), ``compile`` (the step under
     ``torch.compile``, fixed shapes: ended rows are reset on the host, outside the graph) and
     ``differentiable`` (keep the autograd graph: gradients flow to the actions and to a state
     given with :meth:`set_state`, through RK4, the tensions' solve and the projection; they
-    stop at autoresets). Episodes are drawn on the host by the numpy engine's code and
-    generator, so from the same seed and actions both engines give the same rollouts.
+    stop at autoresets). Episodes and random kicks are drawn on the host by the numpy engine's
+    code and generator, so from the same seed and actions both engines give the same rollouts.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}

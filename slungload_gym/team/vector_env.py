@@ -48,7 +48,8 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     dict of arrays with Gymnasium's ``_key`` masks (``tension`` (N, n), ``cable_angles``
     (N, n, 2), ``attitude_gain`` (N, n)). ``reset(seed=s)`` seeds one generator for the batch:
     with N = 1 the draws equal the single team env seeded s. Reset options as the single env's,
-    batched, plus ``reset_mask``.
+    batched, plus ``reset_mask``. Random kicks are drawn each step after the NEXT_STEP resets,
+    for the rows that step (:func:`slungload_gym.team.kicks.sample_random_kicks`).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
