@@ -364,3 +364,34 @@ def test_a_single_env_schedule_carries_over_to_a_team_of_one_and_the_parallel_en
     assert pettingzoo
     parallel_api_test(team.parallel_env(max_episode_steps=40, **unequal(3, random_impulse_rate=5.0, impulses=[
         {"time": 0.1, "body": "quad", "index": 2, "delta_velocity": (0.3, 0.0, 0.0)}])), num_cycles=60)
+
+
+def test_gradients_through_kicks_match_finite_differences():
+    """The differentiable torch engine: d(final state · weights)/d(actions) through scheduled and
+    random kicks (each kick's projection depends on the cable directions) equals central
+    differences of the same engine (same seed: the same random kicks)."""
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    options = unequal(3, random_impulse_rate=8.0, impulses=[
+        {"time": 0.06, "body": "quad", "index": 1, "delta_velocity": (0.4, -0.2, 0.3)},
+        {"time": 0.1, "body": "load", "delta_velocity": (0.0, 0.5, 0.0)}])
+    env = gym.make_vec(TEAM, num_envs=2, vectorization_mode="vector_entry_point", backend="torch",
+                       differentiable=True, **options).unwrapped
+    weights = torch.as_tensor(np.random.default_rng(3).normal(size=(2, env.config.state_dim)))
+
+    def final(actions):
+        env.reset(seed=6)
+        for a in actions:
+            env.step(a)
+        return (env.state * weights).sum()
+
+    rng = np.random.default_rng(1)
+    actions = torch.tensor(rng.uniform(-0.3, 0.3, size=(8, 2, 3, 3)), dtype=torch.float64, requires_grad=True)
+    (grad,) = torch.autograd.grad(final(actions), actions)
+    h = 1e-6
+    with torch.no_grad():
+        for index in [(0, 0, 0, 2), (2, 1, 1, 0), (4, 0, 2, 1), (6, 1, 0, 0)]:
+            bump = torch.zeros_like(actions)
+            bump[index] = h
+            fd = (final(actions + bump) - final(actions - bump)) / (2 * h)
+            assert abs(fd - grad[index]) <= 1e-6 * abs(fd) + 1e-9, (index, fd, grad[index])
