@@ -139,6 +139,7 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._set_render_mode(render_mode, render_fps)
         self.observation_slices = observation_slices(cfg.lagged, cfg.hybrid)
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._draws = episode_start.episode_draws(cfg, self.num_envs, self._draw_device())
         self._state: functional.EpisodeState | None = None
         self._params: functional.EpisodeParams | None = None
         self._obs: Any = None
@@ -151,6 +152,10 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
 
     def _check_config(self, cfg: EnvConfig) -> None:
         """Refuse a configuration this engine cannot run (a ValueError naming the option)."""
+
+    def _draw_device(self) -> Any:
+        """Where the counter-based draws run: None (numpy), or the torch engine's device."""
+        return None
 
     # -- accessors --------------------------------------------------------------------------------
     @property
@@ -178,9 +183,11 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
         options are the single env's, batched ((N, ...) or one value for all)."""
         if isinstance(seed, (list, tuple)):
             raise ValueError(f"{type(self).__name__}.reset seeds one generator for the batch: pass an int seed")
-        super().reset(seed=_validate.seed(seed))
+        seed = _validate.seed(seed)
+        super().reset(seed=seed)
         options = _validate.mapping(options, "reset options")
         mask = self._pop_reset_mask(options)
+        self._draws.seed(self.np_random, seed, mask)
         given_state = options.get("state")
         if given_state is not None:
             options["state"] = _validate.host_array(given_state, "state")  # validated on the host
@@ -198,8 +205,8 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return pop_reset_mask(options, self.num_envs, self._state is not None)
 
     def _reset(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: Any) -> None:
-        """New episodes for the rows of `mask` (`keep`: the same mask as the engine's), drawn from
-        ``np_random`` by :func:`episode_start.sample_episodes`; sub-env 0's trail restarts with it."""
+        """New episodes for the rows of `mask` (`keep`: the same mask as the engine's), drawn by
+        the draw source (``episode_draws``: ``np_random`` or Philox); sub-env 0's trail restarts with it."""
         if not mask.any():
             return
         self._reset_rows(mask, overrides, keep)
@@ -258,10 +265,8 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
 
     def _random_kicks(self, stepping: np.ndarray | None) -> tuple:
         """This period's random kicks (kicked mask, load Δv rows, quad Δv rows) in the engine's
-        arrays, drawn on the host for the rows `stepping` (None: all)."""
-        cfg = self._cfg
-        kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, self.num_envs, cfg.dt,
-                                                                        stepping)
+        arrays, drawn for the rows `stepping` (None: all) by the draw source (``episode_draws``)."""
+        kicked, load_dv, quad_dv = self._draws.kicks(self.np_random, self._state.step, stepping)
         return (self._engine_mask(kicked), tuple(self._engine_rows(c) for c in load_dv.T),
                 tuple(self._engine_rows(c) for c in quad_dv.T))
 

@@ -1,6 +1,6 @@
 """The environments' configuration: every constructor option, validated once, grouped by topic.
 
-:class:`EnvConfig` takes the 32 keyword options of the envs and builds one topic at a time
+:class:`EnvConfig` takes the 33 keyword options of the envs and builds one topic at a time
 (masses, attitude loop, cable, task, timing, disturbances, initial ranges, reward, termination,
 force box, observation), each by a small builder; the grouped values are frozen dataclasses
 (:class:`RewardWeights`, :class:`TerminationLimits`, :class:`ForceBox`, :class:`InitialRanges`,
@@ -39,12 +39,17 @@ __all__ = [
     "ForceBox",
     "InitialRanges",
     "CABLE_MODELS",
+    "EPISODE_DRAWS",
     "TERMINATION_REASONS",
     "TERMINATION_CODES",
     "termination_name",
 ]
 
 CABLE_MODELS = ("taut", "hybrid")
+# Where episodes and random kicks are drawn from (:mod:`slungload_gym.episode_start`): "legacy",
+# the env's np_random in one fixed order (the v1 ids); "counter", Philox4x32-10 of (key, episode,
+# step) (the v2 ids; :mod:`slungload_gym.counter_rng`).
+EPISODE_DRAWS = ("legacy", "counter")
 
 # name -> code; info["termination"] holds the code (an integer, 0 = not terminated).
 TERMINATION_CODES = {name or "none": code for code, name in enumerate(TERMINATION_REASONS)}
@@ -203,6 +208,7 @@ class EnvConfig:
         cable_model: str = "taut",
         restitution: float = 0.0,
         terminate_on_slack: bool | None = None,
+        episode_draws: str = "legacy",
     ) -> None:
         # One builder per topic, in this order (a bad option of an earlier topic is reported first).
         self._build_masses(params, load_mass, nominal_params)
@@ -217,6 +223,7 @@ class EnvConfig:
         self.termination = TerminationLimits(max_cable_angle, max_position_error)
         self._build_force_box(horizontal_force_ratio, vertical_force_ratio)
         self._build_observation(observation_dtype, observation_velocity_bound)
+        self._build_draws(episode_draws)
 
     def _build_masses(self, params: SlungLoadParams | None, load_mass: float | tuple[float, float] | None,
                       nominal_params: SlungLoadParams | None) -> None:
@@ -316,6 +323,12 @@ class EnvConfig:
                                                   positive=True, maximum=MAX_SPEED)
         self.inside_position_sq = self.observation_position_bound ** 2
         self.inside_velocity_sq = self.observation_velocity_bound ** 2
+
+    def _build_draws(self, episode_draws: str) -> None:
+        """``episode_draws``: one of :data:`EPISODE_DRAWS`."""
+        if not isinstance(episode_draws, str) or episode_draws not in EPISODE_DRAWS:
+            raise ValueError(f"episode_draws must be one of {EPISODE_DRAWS}, got {episode_draws!r}")
+        self.episode_draws = episode_draws
 
     # Aliases of force_box.nominal_hover_force / reward.alive_bonus, kept only because
     # functional.py reads them.

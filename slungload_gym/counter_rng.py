@@ -81,7 +81,7 @@ from ._validate import integer, is_tensor
 __all__ = [
     "PHILOX_ROUNDS", "STREAM_INITIAL_STATE", "STREAM_PARAMETERS", "STREAM_KICKS",
     "WordBackend", "NUMPY_WORDS", "torch_words", "backend_for", "philox4x32", "block_words",
-    "uniform", "normal", "key_from_generator", "key_from_seed", "keys_from_seeds", "SEED_KEY",
+    "uniform", "normal", "uniform_and_normal", "key_from_generator", "key_from_seed", "keys_from_seeds", "SEED_KEY",
 ]
 
 # Philox4x32 constants (Salmon et al. 2011, section 4.2; Random123 philox.h): the round
@@ -317,12 +317,33 @@ def normal(key: Sequence[Any], sub_env: Any, episode: Any, count: int, *, dtype:
     words, count, backend = _draw_blocks(key, sub_env, episode, count, ("normal", bits), stream,
                                          first_block, backend)
     xp = backend.xp
-    unit = _unit_values(words, 64, backend)
+    values = _box_muller(_unit_values(words, 64, backend), count, xp)
+    return values if bits == 64 else xp.astype(values, xp.float32)
+
+
+def _box_muller(unit: Any, count: int, xp: Any) -> Any:
+    """``rows + (count,)`` standard normals from float64 unit pairs ``rows + (blocks, 2)``."""
     radius = xp.sqrt(-2.0 * xp.log(1.0 - unit[..., 0]))  # 1 − u ∈ (0, 1]: finite radius ≤ 8.57
     angle = (2.0 * math.pi) * unit[..., 1]
     pairs = xp.stack([radius * xp.cos(angle), radius * xp.sin(angle)], axis=-1)
-    values = _flatten(pairs, count, xp)
-    return values if bits == 64 else xp.astype(values, xp.float32)
+    return _flatten(pairs, count, xp)
+
+
+def uniform_and_normal(key: Sequence[Any], sub_env: Any, episode: Any, uniforms: int, normals: int, *,
+                       stream: int = 0, first_block: Any = 0, backend: WordBackend | None = None
+                       ) -> tuple[Any, Any]:
+    """`uniforms` float64 uniforms on [0, 1) and `normals` standard normals per row from one
+    Philox call (half the operations of two calls): the values of ``uniform(..., uniforms,
+    first_block=f)`` and of ``normal(..., normals, first_block=f + ⌈uniforms/2⌉)``, bitwise."""
+    backend = backend_for(*key, sub_env, episode, first_block) if backend is None else backend
+    uniforms = integer(uniforms, "uniforms", minimum=1, maximum=1 << 40)
+    normals = integer(normals, "normals", minimum=1, maximum=1 << 40)
+    uniform_blocks = -(-uniforms // 2)
+    count = 2 * (uniform_blocks + -(-normals // 2))
+    words, _, backend = _draw_blocks(key, sub_env, episode, count, ("uniform", 64), stream, first_block, backend)
+    unit = _unit_values(words, 64, backend)
+    xp = backend.xp
+    return _flatten(unit[..., :uniform_blocks, :], uniforms, xp), _box_muller(unit[..., uniform_blocks:, :], normals, xp)
 
 
 def key_from_seed(seed: int) -> tuple[int, int]:

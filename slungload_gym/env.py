@@ -23,6 +23,8 @@ from .functional import EpisodeParams, EpisodeState, StepResult
 from . import functional
 from ._ops import FLOAT_OPS
 
+_ONE_ROW = np.ones(1, dtype=bool)  # the single env's reset mask for its draw source
+
 __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
            "observation_slices"]
 
@@ -238,6 +240,7 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
         # float64 observations can exceed |n_i| <= 1 by rounding; float32 casting cannot.
         self._clip_always = cfg.observation_dtype == np.float64
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._draws = episode_start.episode_draws(cfg, 1)  # episodes and kicks: np_random or Philox
         self._info_of = _info_converter(functional.info_spec(cfg))
         self._state: EpisodeState | None = None
         self._params: EpisodeParams | None = None
@@ -285,10 +288,12 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=_validate.seed(seed))
+        seed = _validate.seed(seed)
+        super().reset(seed=seed)
         cfg = self._cfg
         overrides = episode_start.parse_options(cfg, options, 1)
-        episode = episode_start.sample_episodes(cfg, self.np_random, 1, overrides)
+        self._draws.seed(self.np_random, seed, _ONE_ROW)
+        episode = self._draws.episodes(self.np_random, _ONE_ROW, overrides)
         p = cfg.params
         gain = episode["attitude_gain"]
         self._params = EpisodeParams(p.quad_mass, float(episode["load_mass"][0]), p.cable_length,
@@ -350,7 +355,7 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
         cfg = self._cfg
         random_kicks = None
         if self._has_random_kicks:
-            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, 1, cfg.dt)
+            kicked, load_dv, quad_dv = self._draws.kicks(self.np_random, self._state.step, None)
             random_kicks = (bool(kicked[0]), load_dv[0].tolist(), quad_dv[0].tolist())
         self._state, result = functional.step(cfg, self._state, self._params, a, FLOAT_OPS, random_kicks)
         if result.finite:

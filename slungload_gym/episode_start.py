@@ -13,15 +13,16 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import _validate, dynamics
+from . import _validate, counter_rng, dynamics
 from ._hybrid import MIN_LENGTH_RATIO
 from ._kernel import join, project_components
-from ._ops import ARRAY_OPS
+from ._ops import ARRAY_OPS, torch_ops
 from ._validate import MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, real_array
 from .functional import MANIFOLD_TOLERANCE
 
 __all__ = ["RESET_OPTION_KEYS", "parse_options", "known_options_and_mass", "option_rows", "validate_state", "cable_taut",
-           "sample_episodes", "draw_parameters", "target_rows"]
+           "sample_episodes", "draw_parameters", "target_rows", "counter_episodes", "counter_kicks", "LegacyDraws",
+           "CounterDraws", "episode_draws", "EPISODE_UNIFORMS", "KICK_BLOCKS"]
 
 RESET_OPTION_KEYS = ("state", "target", "load_mass", "attitude_gain")
 
@@ -170,7 +171,8 @@ def sample_episodes(config: Any, rng: np.random.Generator, n: int, overrides: Ma
     if "state" in overrides:
         x = overrides["state"].copy()
     else:
-        x = _start_state(config, task_params, mass, offset, angles, load_velocity, swing_velocity)
+        x = _start_state(config, tuple(np.asarray(task_params, dtype=np.float64).T), mass, tuple(offset.T),
+                         tuple(angles.T), tuple(load_velocity.T), tuple(swing_velocity.T), ARRAY_OPS)
     return {"load_mass": mass, "attitude_gain": gain, "task_params": task_params, "state": x}
 
 
@@ -200,25 +202,222 @@ def _draw(rng: np.random.Generator, spec: Any, fixed: Any, shape: tuple[int, ...
     return rng.uniform(spec[0], spec[1], size=shape) if isinstance(spec, tuple) else np.full(shape, fixed)
 
 
-def _start_state(config: Any, task_params: np.ndarray, mass: np.ndarray, offset: np.ndarray, angles: np.ndarray,
-                 load_velocity: np.ndarray, swing_velocity: np.ndarray) -> np.ndarray:
-    """The initial states (n, state_dim): the load at the reference plus `offset`, moving with
-    the reference plus `load_velocity`; the cable at the swing `angles` (φ, θ) of (8), the quad
-    moving relative to the load with `swing_velocity`'s component across the cable; r = e3
-    under the lag; projected onto Ω_x with the episode's load `mass`."""
+def _start_state(config: Any, q: tuple, mass: Any, offset: tuple, angles: tuple, load_velocity: tuple,
+                 swing_velocity: tuple, ops: Any) -> Any:
+    """The initial states (n, state_dim) on ``ops``' namespace, from components ((n,) rows):
+    the load at the reference (task parameters `q`) plus `offset`, moving with the reference
+    plus `load_velocity`; the cable at the swing `angles` (φ, θ) of (8), the quad moving
+    relative to the load with `swing_velocity`'s component across the cable; r = e3 under the
+    lag; projected onto Ω_x with the episode's load `mass`."""
     # Component arithmetic (this runs at every autoreset of the vector env).
-    n = len(mass)
-    p_ref, v_ref = config.task.reference(np.zeros(n), tuple(np.asarray(task_params, dtype=np.float64).T), ARRAY_OPS)
-    phi, theta = angles[:, 0], angles[:, 1]
-    cos_phi = np.cos(phi)
-    direction = (cos_phi * np.sin(theta), -np.sin(phi), cos_phi * np.cos(theta))  # n̂ of (8)
-    sv = swing_velocity.T
+    n = mass.shape[0]
+    p_ref, v_ref = config.task.reference(ops.xp.zeros_like(mass), q, ops)
+    phi, theta = angles
+    cos_phi = ops.cos(phi)
+    direction = (cos_phi * ops.sin(theta), -ops.sin(phi), cos_phi * ops.cos(theta))  # n̂ of (8)
+    sv = swing_velocity
     radial = sv[0] * direction[0] + sv[1] * direction[1] + sv[2] * direction[2]
     L = config.params.cable_length
-    load_pos = [p_ref[i] + offset[:, i] for i in range(3)]
-    v = [v_ref[i] + load_velocity[:, i] for i in range(3)]
+    load_pos = [p_ref[i] + offset[i] for i in range(3)]
+    v = [v_ref[i] + load_velocity[i] for i in range(3)]
     components = (*load_pos, *v, *[load_pos[i] + L * direction[i] for i in range(3)],
                   *[v[i] + (sv[i] - radial * direction[i]) for i in range(3)])
     if config.lagged:
         components += (0.0, 0.0, 1.0)  # r starts at e3, the hover thrust direction
     return join(project_components(components, config.params.quad_mass, mass, L), (n,))
+
+
+# -- where the draws come from (``episode_draws``) ----------------------------------------------
+# The counter-based episode start: one uniform draw of EPISODE_UNIFORMS values per episode
+# (stream STREAM_INITIAL_STATE), each quantity in its fixed slots whatever the configuration.
+_SLOTS = {"load_mass": (0,), "attitude_gain": (1,), "task": (2, 3, 4), "offset": (5, 6, 7), "angles": (8, 9),
+          "load_velocity": (10, 11, 12), "swing_velocity": (13, 14, 15)}
+EPISODE_UNIFORMS = 16
+# Philox blocks per control period of the random kicks (stream STREAM_KICKS, from block
+# KICK_BLOCKS·step): one of 2 uniforms (kick or not, load or quad), two of normals (Δv).
+KICK_BLOCKS = 3
+KICK_WINDOW = 64  # control periods of kicks the single env draws at once
+
+
+def counter_episodes(config: Any, key: tuple[Any, Any], sub_env: Any, episode: Any,
+                     overrides: Mapping[str, np.ndarray], words: Any, ops: Any) -> dict[str, Any]:
+    """The episodes of rows with Philox `key` (two word rows), `sub_env` and `episode` indices:
+    a pure function of them, computed on ``ops``' namespace (`words` its
+    :class:`~slungload_gym.counter_rng.WordBackend`), in float64, with the distributions of
+    :func:`sample_episodes`; `overrides` (host rows) replace their draws. Same dict as
+    :func:`sample_episodes`, arrays of ``ops``' namespace."""
+    unit = counter_rng.uniform(key, sub_env, episode, EPISODE_UNIFORMS, stream=counter_rng.STREAM_INITIAL_STATE,
+                               backend=words)
+
+    def signed(name: str, scale: float) -> tuple:  # U(−1, 1)·scale per slot, as sample_episodes draws it
+        return tuple((-1.0 + 2.0 * unit[:, slot]) * scale for slot in _SLOTS[name])
+
+    def given(name: str) -> Any:
+        return ops.xp.asarray(overrides[name], dtype=ops.xp.float64, device=ops.device)
+
+    n = unit.shape[0]
+    mass = given("load_mass") if "load_mass" in overrides else \
+        _from_unit(config.load_mass_spec, config.params.load_mass, unit[:, 0])
+    gain = None
+    if config.lagged:
+        gain = given("attitude_gain") if "attitude_gain" in overrides else \
+            _from_unit(config.attitude_gain_spec, config.attitude_gain_spec, unit[:, 1])
+    q = config.task.params_from_unit(tuple(unit[:, slot] for slot in _SLOTS["task"]), ops)
+    if "target" in overrides:
+        target = given("target")
+        q = (target[:, 0], target[:, 1], target[:, 2]) + q[3:]
+    ranges = config.initial_ranges
+    if "state" in overrides:
+        x = given("state")
+    else:
+        x = _start_state(config, q, mass, signed("offset", ranges.position), signed("angles", ranges.swing),
+                         signed("load_velocity", ranges.velocity), signed("swing_velocity", ranges.velocity), ops)
+    task_params = join(q, (n,)) if q else ops.xp.zeros((n, 0), dtype=ops.xp.float64, device=ops.device)
+    return {"load_mass": mass, "attitude_gain": gain, "task_params": task_params, "state": x}
+
+
+def _from_unit(spec: Any, fixed: Any, unit: Any) -> Any:
+    """U(low, high) from unit values over a (low, high) `spec` (numpy's formula), else `fixed`."""
+    return spec[0] + (spec[1] - spec[0]) * unit if isinstance(spec, tuple) else fixed + 0.0 * unit
+
+
+def counter_kicks(config: Any, key: tuple[Any, Any], sub_env: Any, episode: Any, step: Any, words: Any,
+                  ops: Any) -> tuple[Any, Any, Any]:
+    """The random kicks of the control period `step` (integer rows) of rows with Philox `key`,
+    `sub_env` and `episode`: (kicked (n,), load Δv (n, 3), quad Δv (n, 3)), a pure function of
+    them with the distribution of :meth:`~slungload_gym.disturbances.Disturbances.sample_random_kicks`
+    (a kick with probability 1 − exp(−rate·dt), on the load or the quad with probability ½,
+    Δv ~ N(0, scale² I))."""
+    disturbances = config.disturbances
+    unit, normal = counter_rng.uniform_and_normal(key, sub_env, episode, 2, 3, stream=counter_rng.STREAM_KICKS,
+                                                  first_block=step * KICK_BLOCKS, backend=words)
+    dv = normal * disturbances.random_impulse_scale
+    kicked = unit[:, 0] < disturbances.random_kick_probability(config.dt)
+    on_load = unit[:, 1:2] < 0.5
+    dv = ops.xp.where(kicked[:, None], dv, 0.0)
+    return kicked, ops.xp.where(on_load, dv, 0.0), ops.xp.where(on_load, 0.0, dv)
+
+
+class LegacyDraws:
+    """``episode_draws="legacy"`` (the v1 ids): episodes and kicks drawn from the env's
+    ``np_random`` in one fixed order, on the host (a vector env's rows share one stream)."""
+
+    def __init__(self, config: Any, n: int) -> None:
+        self.config, self.n = config, n
+
+    def seed(self, np_random: np.random.Generator, seed: int | None, mask: np.ndarray) -> None:
+        """Nothing to do: Gymnasium has seeded ``np_random``."""
+
+    def episodes(self, np_random: np.random.Generator, mask: np.ndarray, overrides: Mapping[str, np.ndarray]
+                 ) -> dict[str, Any]:
+        """New episodes for the rows of the host mask `mask` (:func:`sample_episodes`)."""
+        return sample_episodes(self.config, np_random, int(np.count_nonzero(mask)), overrides)
+
+    def kicks(self, np_random: np.random.Generator, step: Any, stepping: np.ndarray | None) -> tuple | None:
+        """This period's random kicks of every row (only the host mask `stepping` draws)."""
+        return self.config.disturbances.sample_random_kicks(np_random, self.n, self.config.dt, stepping)
+
+
+class CounterDraws:
+    """``episode_draws="counter"`` (the v2 ids): Philox4x32-10 draws (:mod:`.counter_rng`).
+
+    Row i holds a key, a sub-env index and its episode index k; episode k of row i and the kicks
+    of its control period t are pure functions of (key, sub-env, k[, t]), computed with integer
+    array operations on the engine's namespace (numpy, or torch on `device`), so they do not
+    depend on N, on the other rows or on when each resets. ``reset(seed=s)`` gives row i the key
+    of seed s + i (:func:`~slungload_gym.counter_rng.keys_from_seeds`; a single env seeded s + i
+    gets the same from its ``np_random``: :func:`~slungload_gym.counter_rng.key_from_generator`)
+    and episode 0; a first reset without a seed gives every row the key of ``np_random``
+    (Gymnasium's fresh entropy) and sub-env index i; every further reset of a row is its next
+    episode.
+    """
+
+    def __init__(self, config: Any, n: int, device: Any = None) -> None:
+        self.config, self.n, self.device = config, n, device
+        self._bind()
+        xp = self.ops.xp
+        zeros = xp.zeros(n, dtype=xp.int64, device=device)
+        self.key, self.sub_env, self.episode, self.seeded = (zeros, zeros), zeros, zeros - 1, False
+        self._window: tuple | None = None  # (first step, kicks) of the single env's current window
+
+    def _bind(self) -> None:
+        if self.device is None:
+            self.words, self.ops = counter_rng.NUMPY_WORDS, ARRAY_OPS
+        else:  # no range checks: they would synchronise with the device at every draw
+            self.words, self.ops = counter_rng.torch_words(self.device, check_values=False), torch_ops(self.device)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {key: value for key, value in self.__dict__.items() if key not in ("words", "ops")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind()
+
+    def _mask(self, mask: np.ndarray) -> Any:
+        return self.ops.xp.asarray(mask, device=self.device)
+
+    def _take(self, values: Any, index: Any) -> Any:
+        return self.ops.xp.take(values, index, axis=0)
+
+    def seed(self, np_random: np.random.Generator, seed: int | None, mask: np.ndarray) -> None:
+        """New keys for the rows of the host mask `mask` at a reset with `seed` (or the first)."""
+        if seed is None and self.seeded:
+            return
+        xp = self.ops.xp
+        if seed is None:  # one key (the generator's entropy), rows told apart by their sub-env index
+            key = tuple(xp.full(self.n, word, dtype=xp.int64, device=self.device)
+                        for word in counter_rng.key_from_generator(np_random))
+            sub_env = xp.arange(self.n, dtype=xp.int64, device=self.device)
+        else:
+            key = tuple(xp.astype(word, xp.int64) for word in counter_rng.keys_from_seeds(seed, self.n,
+                                                                                          backend=self.words))
+            sub_env = xp.zeros(self.n, dtype=xp.int64, device=self.device)
+        rows = self._mask(mask)
+        self.key = tuple(xp.where(rows, new, old) for new, old in zip(key, self.key))
+        self.sub_env = xp.where(rows, sub_env, self.sub_env)
+        self.episode = xp.where(rows, -1, self.episode)  # the reset that follows draws episode 0
+        self.seeded, self._window = True, None
+
+    def episodes(self, np_random: np.random.Generator, mask: np.ndarray, overrides: Mapping[str, np.ndarray]
+                 ) -> dict[str, Any]:
+        """The next episode of each row of the host mask `mask` (:func:`counter_episodes`)."""
+        xp = self.ops.xp
+        self.episode = xp.where(self._mask(mask), self.episode + 1, self.episode)
+        self._window = None
+        index = xp.asarray(np.flatnonzero(mask), device=self.device)
+        key = tuple(self._take(word, index) for word in self.key)
+        return counter_episodes(self.config, key, self._take(self.sub_env, index), self._take(self.episode, index),
+                                overrides, self.words, self.ops)
+
+    def kicks(self, np_random: np.random.Generator, step: Any, stepping: np.ndarray | None) -> tuple:
+        """The kicks of every row's control period `step` (its step counter; an int for one row),
+        none where the host mask `stepping` is False (:func:`counter_kicks`)."""
+        xp = self.ops.xp
+        if self.n == 1 and stepping is None and isinstance(step, int):  # the single env: a window at a time
+            return self._window_kicks(step)
+        step = xp.astype(xp.asarray(step, device=self.device), xp.int64)
+        kicked, load_dv, quad_dv = counter_kicks(self.config, self.key, self.sub_env, self.episode, step, self.words,
+                                                 self.ops)
+        if stepping is not None:
+            stepping = self._mask(stepping)
+            kicked = kicked & stepping
+            load_dv, quad_dv = (xp.where(stepping[:, None], dv, 0.0) for dv in (load_dv, quad_dv))
+        return kicked, load_dv, quad_dv
+
+
+    def _window_kicks(self, step: int) -> tuple:
+        """One row's kicks of period `step`, drawn for KICK_WINDOW periods at once (the same
+        values: each period's draw is a pure function of its counter)."""
+        start = step - step % KICK_WINDOW
+        if self._window is None or self._window[0] != start:
+            steps = self.ops.xp.arange(start, start + KICK_WINDOW, dtype=self.ops.xp.int64, device=self.device)
+            self._window = (start, counter_kicks(self.config, self.key, self.sub_env, self.episode, steps, self.words,
+                                                 self.ops))
+        row = step - start
+        return tuple(values[row:row + 1] for values in self._window[1])
+
+
+def episode_draws(config: Any, n: int, device: Any = None) -> LegacyDraws | CounterDraws:
+    """The draw source of ``config.episode_draws`` for n rows (`device`: a torch device for the
+    counter-based draws on torch; None: numpy)."""
+    return CounterDraws(config, n, device) if config.episode_draws == "counter" else LegacyDraws(config, n)

@@ -38,7 +38,11 @@ __all__ = [
     "TASKS",
     "make_task",
     "SQUARE_WAYPOINTS",
+    "TASK_UNIFORMS",
 ]
+
+# Unit uniforms a task may use per episode in :meth:`Task.params_from_unit` (the counter-based draws).
+TASK_UNIFORMS = 3
 
 
 
@@ -67,6 +71,12 @@ class Task:
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """Per-episode parameters, shape (n, num_params)."""
         return np.zeros((n, self.num_params))
+
+    def params_from_unit(self, unit: Sequence[Any], ops: Any) -> tuple[Any, ...]:
+        """The per-episode parameters q as ``num_params`` components from :data:`TASK_UNIFORMS`
+        unit uniforms `unit` (components on [0, 1), one value per row), with the distribution of
+        :meth:`sample_params` (the counter-based draws of ``episode_draws="counter"``)."""
+        return tuple(0.0 * unit[0] for _ in range(self.num_params))
 
     def with_target(self, q: np.ndarray, target: np.ndarray) -> np.ndarray:
         """q with its target / origin / centre replaced by `target` (n, 3)."""
@@ -119,6 +129,10 @@ class HoverTask(Task):
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * self.target_range if self.target_range else np.zeros((n, 3))
         return self.target + offset
+
+    def params_from_unit(self, unit, ops):
+        # target + U(−1, 1)·target_range per axis, as sample_params draws it
+        return tuple(float(t) + (-1.0 + 2.0 * u) * self.target_range for t, u in zip(self.target, unit))
 
     def reference(self, t, q, ops):
         return (q[0], q[1], q[2]), (0.0 * t, 0.0 * t, 0.0 * t)
@@ -192,6 +206,9 @@ class CircleTask(Task):
     def sample_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return np.tile(self.center, (n, 1))
 
+    def params_from_unit(self, unit, ops):
+        return tuple(float(c) + 0.0 * unit[0] for c in self.center)
+
     def reference(self, t, q, ops):
         phase = self.angular_rate * t
         c, s = ops.cos(phase), ops.sin(phase)
@@ -228,6 +245,13 @@ class VelocityTask(Task):
         else:
             velocity = np.tile(self.velocity, (n, 1))
         return np.concatenate([np.tile(self.origin, (n, 1)), velocity], axis=1)
+
+    def params_from_unit(self, unit, ops):
+        origin = tuple(float(c) + 0.0 * unit[0] for c in self.origin)
+        if self.velocity is None:  # U(−1, 1)·bound per axis, as sample_params draws it
+            bound = (self.max_speed, self.max_speed, self.max_vertical_speed)
+            return origin + tuple((-1.0 + 2.0 * u) * b for u, b in zip(unit, bound))
+        return origin + tuple(float(c) + 0.0 * unit[0] for c in self.velocity)
 
     def reference(self, t, q, ops):
         return ((q[0] + q[3] * t, q[1] + q[4] * t, q[2] + q[5] * t), (q[3] + 0.0 * t, q[4] + 0.0 * t, q[5] + 0.0 * t))

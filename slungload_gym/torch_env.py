@@ -159,6 +159,9 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
             raise ValueError("dtype must be torch.float64 with cable_model='hybrid' (its events are located to "
                              f"1e-12 s, below float32's resolution), got {self.dtype!r}")
 
+    def _draw_device(self) -> torch.device:
+        return self.device  # the counter-based draws run on the device, with torch ops
+
     def _bind_kernels(self, compile: bool) -> None:
         """The step, refresh and reset-step kernels: this class's methods, or compiled (once)."""
         cfg = self._cfg
@@ -358,20 +361,24 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         self._state = self._state._replace(x=table, **fields)
 
     def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: torch.Tensor) -> None:
-        """New episodes for the rows in `mask` (`keep`: the same mask on the device), drawn on the
-        host (numpy, ``np_random``) exactly as the numpy engine draws them, then moved to the
-        device; other rows are kept. Gradients stop at the reset rows."""
+        """New episodes for the rows in `mask` (`keep`: the same mask on the device), drawn as the
+        numpy engine draws them: on the host (numpy, ``np_random``) then moved to the device, or
+        (``episode_draws="counter"``) on the device with torch ops; other rows are kept.
+        Gradients stop at the reset rows."""
         rows = np.flatnonzero(mask)
-        episode = episode_start.sample_episodes(self._cfg, self.np_random, rows.size, overrides)
+        episode = self._draws.episodes(self.np_random, mask, overrides)  # host numpy, or on the device (Philox)
         idx = torch.from_numpy(rows).to(self.device)
-        # One host table (count, P + D) of the new parameters and states, moved to the device at once.
-        host = [episode["load_mass"][:, None]] \
+        # One table (count, P + D) of the new parameters and states, moved to the device at once.
+        columns = [episode["load_mass"][:, None]] \
             + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][:, None]]) \
             + [episode["task_params"], episode["state"]]
-        new_rows = self._tensor(np.ascontiguousarray(np.concatenate(host, 1).T))
+        if isinstance(episode["state"], torch.Tensor):
+            new_rows, host_states = self._tensor(torch.cat(columns, 1).T.contiguous()), None
+        else:
+            new_rows, host_states = self._tensor(np.ascontiguousarray(np.concatenate(columns, 1).T)), episode["state"]
         parameter_count = new_rows.shape[0] - episode["state"].shape[1]
         self._reset_parameter_rows(idx, keep, new_rows[:parameter_count])
-        self._reset_state_rows(idx, keep, new_rows[parameter_count:], episode["state"])
+        self._reset_state_rows(idx, keep, new_rows[parameter_count:], host_states)
 
     def _scatter_rows(self, table: torch.Tensor, values: torch.Tensor, idx: torch.Tensor, keep: torch.Tensor
                       ) -> torch.Tensor:
@@ -416,7 +423,8 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         pointer, taut = state.impulse_pointer, state.cable_taut
         if cfg.hybrid:
             taut = taut.clone()
-            taut[idx] = torch.as_tensor(episode_start.cable_taut(cfg, host_states, self._tolerance), device=self.device)
+            states = self._host(values.T) if host_states is None else host_states  # float64 (Philox draws)
+            taut[idx] = torch.as_tensor(episode_start.cable_taut(cfg, states, self._tolerance), device=self.device)
         if cfg.disturbances.impulses or cfg.hybrid:  # the hybrid cable: a separating full-length cable jerks
             kicked = functional.reset_kicks(cfg, self._params, unflatten(table.unbind(0)), self.ops, taut)
             table = torch.where(keep[None, :], torch.stack(flatten(kicked[0])), table)

@@ -163,7 +163,7 @@ class SlungLoadVectorEnv(BatchedEngine):
         """Draw new episodes for the sub-envs of `mask` (the single env's reset, batched)."""
         idx = np.flatnonzero(mask)
         cfg = self._cfg
-        episode = episode_start.sample_episodes(cfg, self.np_random, idx.size, overrides)
+        episode = self._draws.episodes(self.np_random, mask, overrides)
         p = cfg.params
         params = EpisodeParams(p.quad_mass, episode["load_mass"], p.cable_length, episode["attitude_gain"],
                                tuple(np.ascontiguousarray(c) for c in episode["task_params"].T))
