@@ -45,22 +45,26 @@ convention holds and the key does not depend on what else was drawn. :func:`keys
 of seeds ``s … s + N − 1`` in one array operation (at N = 65536 building N Generators instead
 took 5.8 s on the loaded development machine).
 
-**Wiring it into the engines** (a later step: it changes every registered env's random stream,
-so the ids move to their next version):
+**Wired into the engines** by :class:`~slungload_gym.episode_start.CounterDraws` (the option
+``episode_draws="counter"``, set by the v2 ids; the v1 ids keep the legacy ``np_random`` stream):
 
-* Single env: in ``reset(seed=s)`` after ``super().reset(seed=s)``: ``self._key =
-  key_from_generator(self.np_random)`` and ``self._episode = 0`` when ``s`` is given, else
-  ``self._episode += 1``; draw the initial state with ``normal``/``uniform(self._key, 0,
-  self._episode, count, stream=STREAM_INITIAL_STATE)`` and the per-episode parameters with
-  ``stream=STREAM_PARAMETERS``; kicks at step t with ``stream=STREAM_KICKS, first_block=t·b``.
-* Vector env (numpy or torch, N rows): at ``reset(seed=s)`` give row i the key of seed ``s + i``
-  (``keys_from_seeds(s, N, backend=...)``, on the engine's device) with sub-env index 0 and
-  episode 0; then row i draws exactly what a single env seeded ``s + i`` draws (the
-  ``SyncVectorEnv`` convention), on every engine. Inside the step, ``episode = where(done,
-  episode + 1, episode)``, the draws are made for all N rows with their own counters and
-  selected with ``where(done, new, old)``: no host draw, no scatter, no synchronisation, one
-  graph. ``sub_env`` is for callers that share one key over rows (e.g. the quads of a team, or
-  a key taken from the vector env's own ``np_random`` when it was reset with ``seed=None``).
+* At ``reset(seed=s)`` row i of an env of N rows (N = 1: the single env) gets the key of seed
+  ``s + i`` (:func:`keys_from_seeds`, on the engine's device; the single env's equals
+  :func:`key_from_generator` of its ``np_random``), sub-env index 0 and episode 0; a first reset
+  without a seed gives every row the key of ``np_random`` and sub-env index i. Each further
+  reset of a row is its next episode. So row i draws exactly what a single env seeded ``s + i``
+  draws (the ``SyncVectorEnv`` convention), on every engine.
+* Episode start: one :func:`uniform` call of 16 values per episode
+  (``stream=STREAM_INITIAL_STATE``; the mass, the gain, the task's draws and the initial state
+  each in fixed slots, :func:`~slungload_gym.episode_start.counter_episodes`).
+* Random kicks of control period t: one :func:`uniform_and_normal` call (2 uniforms, 3
+  normals) from block ``3·t`` (``stream=STREAM_KICKS``,
+  :func:`~slungload_gym.episode_start.counter_kicks`). ``STREAM_PARAMETERS`` is not used yet.
+* The torch engine draws on its device with torch ops, eagerly (outside its compiled step):
+  the rows that reset are gathered by index; a later compiled step can draw for all N rows and
+  select with ``where(done, new, old)`` instead (no host draw, no scatter, one graph).
+  ``sub_env`` is for callers that share one key over rows (the unseeded first reset above, or
+  the quads of a team).
 * Pass ``backend=torch_words(device)`` (or let it be inferred from a tensor argument: that too
   traces without a graph break). Each Philox call adds about 300 nodes to a traced graph (10
   rounds of about 25 integer operations): draw all of a reset's values with one call (one

@@ -133,7 +133,8 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
       (outside the point-mass model); it takes precedence over codes 2–5.
 
     Truncation: by ``gym.make``'s ``TimeLimit`` at the registered ``max_episode_steps``
-    (SlungLoad-v1 500 = 10 s, Square 3000 = 60 s, Circle 1500 = 30 s, Velocity 1000 = 20 s).
+    (SlungLoad-v1 500 = 10 s, Square 3000 = 60 s, Circle 1500 = 30 s, Velocity 1000 = 20 s; the
+    v2 ids alike).
     The unwrapped env never truncates.
 
     ## Info
@@ -204,11 +205,23 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
       slack–taut cable above; ``restitution`` (e ∈ [0, 1], 0 = inelastic; hybrid only);
       ``terminate_on_slack`` (None = True for "taut", the only valid value there, and False for
       "hybrid").
+    * ``episode_draws`` ("legacy" | "counter", "legacy"; the v2 ids set "counter"): where the
+      episodes and random kicks are drawn from: the env's ``np_random`` in one fixed order (v1,
+      the stream of the shipped checkpoints), or Philox4x32-10 of (key, episode, step) (v2, see
+      the Version History).
     * ``render_mode`` (None | "rgb_array" | "human"), ``render_fps`` (default 1/control_period):
       a 640×480 RGB frame, side (x–z) and top (x–y) views, drawn with pygame (the ``render`` extra).
 
     ## Version History
 
+    * v2: every episode (initial state, load mass, attitude gain, task parameters) and every
+      random kick is drawn by a counter-based generator (Philox4x32-10,
+      ``episode_draws="counter"``): episode k of a sub-env is a pure function of its key (from
+      ``np_random`` at ``reset(seed=...)``) and k, so the single env, the numpy vector env and
+      the torch engine (on its device) draw the same episodes, whatever N and whenever the other
+      sub-envs reset, and sub-env i of a vector env seeded s equals the single env seeded s + i.
+      The distributions are v1's; the random stream is new. Dynamics, observations, rewards and
+      every other argument are v1's.
     * v1: ``nominal_params`` defaults to ``params`` whatever ``load_mass`` draws (v0 used the
       fixed true mass or the range's midpoint, so the controller and the force box "knew" the
       unknown mass); every ``info`` value is a numpy scalar or array, and ``info["termination"]``

@@ -1,10 +1,17 @@
 """The episode start: reset options, a user-given state's validation, the hybrid cable's phase
-at reset, and the random draw of each episode.
+at reset, and the random draw of each episode and of the random kicks.
 
-Every function takes the :class:`~slungload_gym.config.EnvConfig` and works on batched numpy
-with n rows (the single environment calls it with n = 1, so a vector env of one sub-env seeded
+Every function takes the :class:`~slungload_gym.config.EnvConfig` and works on batched rows,
+n of them (the single environment calls it with n = 1, so a vector env of one sub-env seeded
 like a single env draws the same episode). The engines turn the result into their own
 :class:`~slungload_gym.functional.EpisodeParams` and :class:`~slungload_gym.functional.EpisodeState`.
+
+The draws come from a draw source chosen by ``episode_draws`` (:func:`episode_draws`):
+:class:`LegacyDraws` (v1) draws from the env's ``np_random`` in one fixed order on the host
+(:func:`sample_episodes`, numpy); :class:`CounterDraws` (v2) draws with Philox4x32-10
+(:mod:`.counter_rng`), episode k of a row a pure function of (its key, k) computed on the
+engine's namespace (numpy, or torch on its device) by :func:`counter_episodes` and
+:func:`counter_kicks`, with v1's distributions.
 """
 
 from __future__ import annotations

@@ -115,9 +115,11 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
     ``info["final_obs"]`` is a dense (N, D) tensor whose rows are valid where
     ``info["_final_obs"]`` is true.
 
-    Seeding and resets: episodes are drawn on the host by the same numpy code and generator as
-    the numpy engine, then moved to the device, so from the same seed, states and actions both
-    engines produce the same rollouts (to rounding), autoresets included.
+    Seeding and resets: from the same seed, states and actions both engines produce the same
+    rollouts (to rounding), autoresets included. With ``episode_draws="legacy"`` (v1) episodes and
+    kicks are drawn on the host by the same numpy code and generator as the numpy engine, then
+    moved to the device; with ``episode_draws="counter"`` (v2) by Philox on the device with torch
+    ops (eager, outside a compiled step).
     """
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
@@ -408,7 +410,7 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
     def _reset_state_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor,
                           host_states: np.ndarray) -> None:
         """The physical states of the rows `idx` from `values` (D, count) (`host_states`: the
-        same (count, D) on the host), their step and impulse pointer at 0 and their cable phase,
+        same (count, D) on the host, or None: taken from `values`), their step and impulse pointer at 0 and their cable phase,
         then the reset kicks under the new episode parameters."""
         cfg = self._cfg
         graph_free = not self.differentiable

@@ -41,9 +41,11 @@ class SlungLoadVectorEnv(BatchedEngine):
     Every sub-env has its own load mass, attitude gain, task parameters, start, time, impulse
     schedule pointer and random kicks; the observation, reward, termination and info values are
     exactly the single env's (the same code on arrays; ``tests/test_vector_env.py`` checks to
-    1e-12). Seeding: ``reset(seed=s)`` seeds ONE generator for the whole batch, so sub-env i is
-    not the single env seeded s + i; with N = 1 the draws match the single env seeded s. To
-    start from given states use ``options={"state": (N, dim)}``.
+    1e-12). Seeding: with ``episode_draws="legacy"`` (v1) ``reset(seed=s)`` seeds ONE generator
+    for the whole batch, so sub-env i is not the single env seeded s + i; with N = 1 the draws
+    match the single env seeded s. With ``episode_draws="counter"`` (v2) sub-env i draws exactly
+    what the single env seeded s + i draws (Philox, :class:`~slungload_gym.episode_start.CounterDraws`).
+    To start from given states use ``options={"state": (N, dim)}``.
 
     Autoreset (``autoreset_mode``, also ``metadata["autoreset_mode"]`` and the attribute
     ``autoreset_mode``; Gymnasium's three modes, https://farama.org/Vector-Autoreset-Mode):

@@ -532,6 +532,10 @@ def constructor_cases() -> list[Case]:
         add("choices", f"cable_model={value!r}", {"cable_model": value}, "cable_model")
     for value in ["taut", "hybrid"]:
         add("choices", f"cable_model={value!r}", {"cable_model": value}, None)
+    for value in ["Counter", "philox", "", 1, None, True, ("counter",)]:
+        add("choices", f"episode_draws={value!r}", {"episode_draws": value}, "episode_draws")
+    for value in ["legacy", "counter"]:
+        add("choices", f"episode_draws={value!r}", {"episode_draws": value}, None)
     for value in ["Hover", "spiral", "", 3, None, True, object]:
         add("choices", f"task={value!r}", {"task": value}, "task")
     for value in ["hover", "square", "circle", "velocity"]:

@@ -89,6 +89,7 @@ def test_numpy_and_torch_engines_draw_and_step_alike_through_autoresets(name, mo
         if mode == AutoresetMode.DISABLED and done.any():
             for k, env in enumerate(engines):
                 env.reset(options={"reset_mask": done if k == 0 else torch.as_tensor(done)})
+    print(f"\n{name} {mode.name}: max |numpy - torch| {worst:.2e} over {steps} steps, {ended} episode ends")
     assert worst <= TOL, worst
     assert ended >= 4 * n, ended  # the comparison went through autoresets
 

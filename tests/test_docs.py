@@ -177,7 +177,10 @@ def test_docstring_agrees_with_the_env():
 
     stated = {("slungload_gym/" + (k if k == "SlungLoad-v1" else f"SlungLoad{k}-v1")): int(v)
               for k, v in re.findall(r"(SlungLoad-v1|Square|Circle|Velocity) (\d+) =", sections["Episode End"])}
-    assert stated == {i: gym.spec(i).max_episode_steps for i in slungload_gym.ENV_IDS}
+    assert stated == {i: gym.spec(i).max_episode_steps for i in slungload_gym.ENV_IDS if i.endswith("-v1")}
+    assert "the v2 ids alike" in " ".join(sections["Episode End"].split())
+    assert all(gym.spec(i).max_episode_steps == gym.spec(i[:-1] + "1").max_episode_steps
+               for i in slungload_gym.ENV_IDS if i.endswith("-v2"))
     # Every registered version is in the Version History, and in the changelog's id history with
     # every name the Version History gives.
     changelog = (DOCS / "changelog.md").read_text(encoding="utf-8")

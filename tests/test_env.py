@@ -76,8 +76,8 @@ def test_sb3_env_checker_passes(variant):
 
 
 def test_registered_ids_make_and_truncate_at_max_episode_steps():
-    expected = {"slungload_gym/SlungLoad-v1": 500, "slungload_gym/SlungLoadSquare-v1": 3000,
-                "slungload_gym/SlungLoadCircle-v1": 1500, "slungload_gym/SlungLoadVelocity-v1": 1000}
+    expected = {f"slungload_gym/SlungLoad{name}-v{version}": steps for version in (1, 2)
+                for name, steps in (("", 500), ("Square", 3000), ("Circle", 1500), ("Velocity", 1000))}
     assert set(slungload_gym.ENV_IDS) == set(expected)
     for env_id, steps in expected.items():
         assert gym.spec(env_id).max_episode_steps == steps

@@ -38,7 +38,7 @@ _PAPER = SlungLoadParams()  # Section VII: the defaults of every quadrotor and t
 # The single env's options a team env takes too (not its masses, impulses or cable models), with
 # EnvConfig's defaults: declared once there.
 _SINGLE_ONLY = ("params", "load_mass", "nominal_params", "impulses", "random_impulse_rate",
-                "random_impulse_scale", "cable_model", "restitution", "terminate_on_slack")
+                "random_impulse_scale", "cable_model", "restitution", "terminate_on_slack", "episode_draws")
 _SHARED_PARAMETERS = tuple(p for p in EnvConfig.signature().parameters.values() if p.name not in _SINGLE_ONLY)
 _SHARED_DEFAULTS = {p.name: p.default for p in _SHARED_PARAMETERS}
 _REWARD_OPTIONS = ("position_weight", "velocity_weight", "swing_weight", "effort_weight", "alive_bonus")
