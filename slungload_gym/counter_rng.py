@@ -347,7 +347,8 @@ def uniform_and_normal(key: Sequence[Any], sub_env: Any, episode: Any, uniforms:
     words, _, backend = _draw_blocks(key, sub_env, episode, count, ("uniform", 64), stream, first_block, backend)
     unit = _unit_values(words, 64, backend)
     xp = backend.xp
-    return _flatten(unit[..., :uniform_blocks, :], uniforms, xp), _box_muller(unit[..., uniform_blocks:, :], normals, xp)
+    normal_values = _box_muller(unit[..., uniform_blocks:, :], normals, xp)
+    return _flatten(unit[..., :uniform_blocks, :], uniforms, xp), normal_values
 
 
 def key_from_seed(seed: int) -> tuple[int, int]:

@@ -408,10 +408,10 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
                                        task_params=tuple(fresh[1 if gain is None else 2:]))
 
     def _reset_state_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor,
-                          host_states: np.ndarray) -> None:
+                          host_states: np.ndarray | None) -> None:
         """The physical states of the rows `idx` from `values` (D, count) (`host_states`: the
-        same (count, D) on the host, or None: taken from `values`), their step and impulse pointer at 0 and their cable phase,
-        then the reset kicks under the new episode parameters."""
+        same (count, D) on the host, or None: taken from `values`), their step and impulse
+        pointer at 0 and their cable phase, then the reset kicks under the new episode parameters."""
         cfg = self._cfg
         graph_free = not self.differentiable
         state = self._state

@@ -78,7 +78,8 @@ def test_numpy_and_torch_engines_draw_and_step_alike_through_autoresets(name, mo
         action = _actions(rng, n)
         out = [env.step(action if k == 0 else torch.as_tensor(action)) for k, env in enumerate(engines)]
         (obs, reward, terminated, truncated, info), torch_out = out[0], [_numpy(v) for v in out[1]]
-        for mine, theirs in zip((obs, reward, engines[0].state), (torch_out[0], torch_out[1], _numpy(engines[1].state))):
+        torch_state = _numpy(engines[1].state)
+        for mine, theirs in zip((obs, reward, engines[0].state), (torch_out[0], torch_out[1], torch_state)):
             worst = max(worst, float(np.max(np.abs(mine - theirs))))
         np.testing.assert_array_equal(terminated, torch_out[2])
         np.testing.assert_array_equal(truncated, torch_out[3])
@@ -131,6 +132,35 @@ def test_single_env_seeded_s_plus_i_equals_sub_env_i(name, engine):
             np.testing.assert_allclose(single_obs, obs[i], rtol=0, atol=TOL)
             np.testing.assert_allclose(env.unwrapped.state, _numpy(venv.state)[i], rtol=0, atol=TOL)
     assert episodes >= 2 * n, episodes
+
+
+def test_hybrid_cable_draws_alike_on_every_engine():
+    """The hybrid cable with restitution and random kicks (slack phases, jerks): the single
+    envs seeded s + i, the numpy vector env and the torch engine seeded s agree to 1e-12 over
+    200 steps through autoresets (SAME_STEP)."""
+    n, limit = 3, 40
+    kwargs = _counter(cable_model="hybrid", restitution=0.3, random_impulse_rate=3.0, random_impulse_scale=0.6,
+                      initial_swing_range=0.2)
+    engines = [SlungLoadVectorEnv(n, max_episode_steps=limit, autoreset_mode="same_step", **kwargs),
+               TorchSlungLoadVectorEnv(n, max_episode_steps=limit, autoreset_mode="same_step", **kwargs)]
+    singles = [gym.wrappers.TimeLimit(SlungLoadEnv(**kwargs), limit) for _ in range(n)]
+    for env in engines:
+        env.reset(seed=30)
+    for i, env in enumerate(singles):
+        env.reset(seed=30 + i)
+    rng, slack = np.random.default_rng(3), 0
+    for _ in range(200):
+        action = _actions(rng, n)
+        vector_obs = engines[0].step(action)[0]
+        torch_obs = _numpy(engines[1].step(torch.as_tensor(action))[0])
+        np.testing.assert_allclose(torch_obs, vector_obs, rtol=0, atol=TOL)
+        for i, env in enumerate(singles):
+            obs, _, terminated, truncated, info = env.step(action[i])
+            slack += int(info["cable_taut"] == 0)
+            if terminated or truncated:
+                obs, _ = env.reset()
+            np.testing.assert_allclose(obs, vector_obs[i], rtol=0, atol=TOL)
+    assert slack > 0  # the kicks slackened the cable
 
 
 @pytest.mark.parametrize("env_id", V2_IDS)
