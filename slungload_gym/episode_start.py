@@ -289,20 +289,42 @@ def _from_unit(spec: Any, fixed: Any, unit: Any) -> Any:
 
 
 def counter_kicks(config: Any, key: tuple[Any, Any], sub_env: Any, episode: Any, step: Any, words: Any,
-                  ops: Any) -> tuple[Any, Any, Any]:
+                  ops: Any, stepping: Any = None, compact: bool = False) -> tuple[Any, Any, Any]:
     """The random kicks of the control period `step` (integer rows) of rows with Philox `key`,
     `sub_env` and `episode`: (kicked (n,), load Δv (n, 3), quad Δv (n, 3)), a pure function of
     them with the distribution of :meth:`~slungload_gym.disturbances.Disturbances.sample_random_kicks`
     (a kick with probability 1 − exp(−rate·dt), on the load or the quad with probability ½,
-    Δv ~ N(0, scale² I))."""
+    Δv ~ N(0, scale² I)); none where the row mask `stepping` is False.
+
+    ``compact=False``: one Philox call for every row, no host decision (what a compiled step
+    can include). ``compact=True`` (eager engines): the normals only of the kicked rows, gathered
+    by index (the same values; a third of the words when few rows are kicked).
+    """
     disturbances = config.disturbances
-    unit, normal = counter_rng.uniform_and_normal(key, sub_env, episode, 2, 3, stream=counter_rng.STREAM_KICKS,
-                                                  first_block=step * KICK_BLOCKS, backend=words)
-    dv = normal * disturbances.random_impulse_scale
-    kicked = unit[:, 0] < disturbances.random_kick_probability(config.dt)
+    xp, first = ops.xp, step * KICK_BLOCKS
+    probability, scale = disturbances.random_kick_probability(config.dt), disturbances.random_impulse_scale
+    if compact:
+        unit = counter_rng.uniform(key, sub_env, episode, 2, stream=counter_rng.STREAM_KICKS, first_block=first,
+                                   backend=words)
+        kicked = unit[:, 0] < probability
+        kicked = kicked if stepping is None else kicked & stepping
+        index = xp.nonzero(kicked)[0]
+        dv = xp.zeros((kicked.shape[0], 3), dtype=xp.float64, device=ops.device)
+        if index.shape[0]:
+            def rows(values: Any) -> Any:
+                return xp.take(xp.broadcast_to(values, kicked.shape), index, axis=0)
+
+            dv[index] = counter_rng.normal(tuple(rows(word) for word in key), rows(sub_env), rows(episode), 3,
+                                           stream=counter_rng.STREAM_KICKS, first_block=rows(first) + 1,
+                                           backend=words) * scale
+    else:
+        unit, normal = counter_rng.uniform_and_normal(key, sub_env, episode, 2, 3, stream=counter_rng.STREAM_KICKS,
+                                                      first_block=first, backend=words)
+        kicked = unit[:, 0] < probability
+        kicked = kicked if stepping is None else kicked & stepping
+        dv = xp.where(kicked[:, None], normal * scale, 0.0)
     on_load = unit[:, 1:2] < 0.5
-    dv = ops.xp.where(kicked[:, None], dv, 0.0)
-    return kicked, ops.xp.where(on_load, dv, 0.0), ops.xp.where(on_load, 0.0, dv)
+    return kicked, xp.where(on_load, dv, 0.0), xp.where(on_load, 0.0, dv)
 
 
 class LegacyDraws:
@@ -403,14 +425,8 @@ class CounterDraws:
         if self.n == 1 and stepping is None and isinstance(step, int):  # the single env: a window at a time
             return self._window_kicks(step)
         step = xp.astype(xp.asarray(step, device=self.device), xp.int64)
-        kicked, load_dv, quad_dv = counter_kicks(self.config, self.key, self.sub_env, self.episode, step, self.words,
-                                                 self.ops)
-        if stepping is not None:
-            stepping = self._mask(stepping)
-            kicked = kicked & stepping
-            load_dv, quad_dv = (xp.where(stepping[:, None], dv, 0.0) for dv in (load_dv, quad_dv))
-        return kicked, load_dv, quad_dv
-
+        return counter_kicks(self.config, self.key, self.sub_env, self.episode, step, self.words, self.ops,
+                             None if stepping is None else self._mask(stepping), compact=True)
 
     def _window_kicks(self, step: int) -> tuple:
         """One row's kicks of period `step`, drawn for KICK_WINDOW periods at once (the same
@@ -419,7 +435,7 @@ class CounterDraws:
         if self._window is None or self._window[0] != start:
             steps = self.ops.xp.arange(start, start + KICK_WINDOW, dtype=self.ops.xp.int64, device=self.device)
             self._window = (start, counter_kicks(self.config, self.key, self.sub_env, self.episode, steps, self.words,
-                                                 self.ops))
+                                                 self.ops, compact=True))
         row = step - start
         return tuple(values[row:row + 1] for values in self._window[1])
 

@@ -350,6 +350,16 @@ def test_the_kicks_of_one_call_equal_those_of_two():
     for step in (0, 1, 63, 64, 130):
         for a, b in zip(single.kicks(None, step, None), rows.kicks(None, np.array([step]), None)):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+    # the eager engines' compacted kicks (normals of the kicked rows only) equal the all-rows draw
+    n = 5000
+    key = counter_rng.keys_from_seeds(3, n)
+    step, sub_env, episode = np.arange(n) % 300, np.zeros(n, dtype=np.int64), np.arange(n) % 4
+    stepping = np.arange(n) % 7 != 0
+    kicks = [episode_start.counter_kicks(cfg, key, sub_env, episode, step, counter_rng.NUMPY_WORDS,
+                                         episode_start.ARRAY_OPS, stepping, compact=compact) for compact in (False, True)]
+    assert 0 < kicks[0][0].sum() < n and not kicks[0][0][~stepping].any()
+    for a, b in zip(*kicks):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
 
 
 def test_copies_continue_the_same_draws():
