@@ -236,7 +236,8 @@ def _start_state(config: Any, q: tuple, mass: Any, offset: tuple, angles: tuple,
 
 # -- where the draws come from (``episode_draws``) ----------------------------------------------
 # The counter-based episode start: one uniform draw of EPISODE_UNIFORMS values per episode
-# (stream STREAM_INITIAL_STATE), each quantity in its fixed slots whatever the configuration.
+# (stream STREAM_INITIAL_STATE), each quantity in its fixed slots whatever the configuration
+# (the task's: tasks.TASK_UNIFORMS of them), so that no option shifts another quantity's draw.
 _SLOTS = {"load_mass": (0,), "attitude_gain": (1,), "task": (2, 3, 4), "offset": (5, 6, 7), "angles": (8, 9),
           "load_velocity": (10, 11, 12), "swing_velocity": (13, 14, 15)}
 EPISODE_UNIFORMS = 16
