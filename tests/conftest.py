@@ -25,6 +25,7 @@ LONGEST_FIRST = (
     "test_sweep.py",
     "test_bad_input.py",
     "test_hardening.py",
+    "test_counter_draws.py",  # 220 s alone on the loaded 2-core machine (15 cases of 1000 steps on two engines)
     "test_sb3_adapter.py",
     "test_suite_evaluate.py",
     "test_model_based.py",
