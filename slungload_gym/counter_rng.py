@@ -45,22 +45,26 @@ convention holds and the key does not depend on what else was drawn. :func:`keys
 of seeds ``s … s + N − 1`` in one array operation (at N = 65536 building N Generators instead
 took 5.8 s on the loaded development machine).
 
-**Wiring it into the engines** (a later step: it changes every registered env's random stream,
-so the ids move to their next version):
+**Wired into the engines** by :class:`~slungload_gym.episode_start.CounterDraws` (the option
+``episode_draws="counter"``, set by the v2 ids; the v1 ids keep the legacy ``np_random`` stream):
 
-* Single env: in ``reset(seed=s)`` after ``super().reset(seed=s)``: ``self._key =
-  key_from_generator(self.np_random)`` and ``self._episode = 0`` when ``s`` is given, else
-  ``self._episode += 1``; draw the initial state with ``normal``/``uniform(self._key, 0,
-  self._episode, count, stream=STREAM_INITIAL_STATE)`` and the per-episode parameters with
-  ``stream=STREAM_PARAMETERS``; kicks at step t with ``stream=STREAM_KICKS, first_block=t·b``.
-* Vector env (numpy or torch, N rows): at ``reset(seed=s)`` give row i the key of seed ``s + i``
-  (``keys_from_seeds(s, N, backend=...)``, on the engine's device) with sub-env index 0 and
-  episode 0; then row i draws exactly what a single env seeded ``s + i`` draws (the
-  ``SyncVectorEnv`` convention), on every engine. Inside the step, ``episode = where(done,
-  episode + 1, episode)``, the draws are made for all N rows with their own counters and
-  selected with ``where(done, new, old)``: no host draw, no scatter, no synchronisation, one
-  graph. ``sub_env`` is for callers that share one key over rows (e.g. the quads of a team, or
-  a key taken from the vector env's own ``np_random`` when it was reset with ``seed=None``).
+* At ``reset(seed=s)`` row i of an env of N rows (N = 1: the single env) gets the key of seed
+  ``s + i`` (:func:`keys_from_seeds`, on the engine's device; the single env's equals
+  :func:`key_from_generator` of its ``np_random``), sub-env index 0 and episode 0; a first reset
+  without a seed gives every row the key of ``np_random`` and sub-env index i. Each further
+  reset of a row is its next episode. So row i draws exactly what a single env seeded ``s + i``
+  draws (the ``SyncVectorEnv`` convention), on every engine.
+* Episode start: one :func:`uniform` call of 16 values per episode
+  (``stream=STREAM_INITIAL_STATE``; the mass, the gain, the task's draws and the initial state
+  each in fixed slots, :func:`~slungload_gym.episode_start.counter_episodes`).
+* Random kicks of control period t: one :func:`uniform_and_normal` call (2 uniforms, 3
+  normals) from block ``3·t`` (``stream=STREAM_KICKS``,
+  :func:`~slungload_gym.episode_start.counter_kicks`). ``STREAM_PARAMETERS`` is not used yet.
+* The torch engine draws on its device with torch ops, eagerly (outside its compiled step):
+  the rows that reset are gathered by index; a later compiled step can draw for all N rows and
+  select with ``where(done, new, old)`` instead (no host draw, no scatter, one graph).
+  ``sub_env`` is for callers that share one key over rows (the unseeded first reset above, or
+  the quads of a team).
 * Pass ``backend=torch_words(device)`` (or let it be inferred from a tensor argument: that too
   traces without a graph break). Each Philox call adds about 300 nodes to a traced graph (10
   rounds of about 25 integer operations): draw all of a reset's values with one call (one
@@ -81,7 +85,7 @@ from ._validate import integer, is_tensor
 __all__ = [
     "PHILOX_ROUNDS", "STREAM_INITIAL_STATE", "STREAM_PARAMETERS", "STREAM_KICKS",
     "WordBackend", "NUMPY_WORDS", "torch_words", "backend_for", "philox4x32", "block_words",
-    "uniform", "normal", "key_from_generator", "key_from_seed", "keys_from_seeds", "SEED_KEY",
+    "uniform", "normal", "uniform_and_normal", "key_from_generator", "key_from_seed", "keys_from_seeds", "SEED_KEY",
 ]
 
 # Philox4x32 constants (Salmon et al. 2011, section 4.2; Random123 philox.h): the round
@@ -317,12 +321,34 @@ def normal(key: Sequence[Any], sub_env: Any, episode: Any, count: int, *, dtype:
     words, count, backend = _draw_blocks(key, sub_env, episode, count, ("normal", bits), stream,
                                          first_block, backend)
     xp = backend.xp
-    unit = _unit_values(words, 64, backend)
+    values = _box_muller(_unit_values(words, 64, backend), count, xp)
+    return values if bits == 64 else xp.astype(values, xp.float32)
+
+
+def _box_muller(unit: Any, count: int, xp: Any) -> Any:
+    """``rows + (count,)`` standard normals from float64 unit pairs ``rows + (blocks, 2)``."""
     radius = xp.sqrt(-2.0 * xp.log(1.0 - unit[..., 0]))  # 1 − u ∈ (0, 1]: finite radius ≤ 8.57
     angle = (2.0 * math.pi) * unit[..., 1]
     pairs = xp.stack([radius * xp.cos(angle), radius * xp.sin(angle)], axis=-1)
-    values = _flatten(pairs, count, xp)
-    return values if bits == 64 else xp.astype(values, xp.float32)
+    return _flatten(pairs, count, xp)
+
+
+def uniform_and_normal(key: Sequence[Any], sub_env: Any, episode: Any, uniforms: int, normals: int, *,
+                       stream: int = 0, first_block: Any = 0, backend: WordBackend | None = None
+                       ) -> tuple[Any, Any]:
+    """`uniforms` float64 uniforms on [0, 1) and `normals` standard normals per row from one
+    Philox call (half the operations of two calls): the values of ``uniform(..., uniforms,
+    first_block=f)`` and of ``normal(..., normals, first_block=f + ⌈uniforms/2⌉)``, bitwise."""
+    backend = backend_for(*key, sub_env, episode, first_block) if backend is None else backend
+    uniforms = integer(uniforms, "uniforms", minimum=1, maximum=1 << 40)
+    normals = integer(normals, "normals", minimum=1, maximum=1 << 40)
+    uniform_blocks = -(-uniforms // 2)
+    count = 2 * (uniform_blocks + -(-normals // 2))
+    words, _, backend = _draw_blocks(key, sub_env, episode, count, ("uniform", 64), stream, first_block, backend)
+    unit = _unit_values(words, 64, backend)
+    xp = backend.xp
+    normal_values = _box_muller(unit[..., uniform_blocks:, :], normals, xp)
+    return _flatten(unit[..., :uniform_blocks, :], uniforms, xp), normal_values
 
 
 def key_from_seed(seed: int) -> tuple[int, int]:

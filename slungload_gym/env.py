@@ -23,6 +23,8 @@ from .functional import EpisodeParams, EpisodeState, StepResult
 from . import functional
 from ._ops import FLOAT_OPS
 
+_ONE_ROW = np.ones(1, dtype=bool)  # the single env's reset mask for its draw source
+
 __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "split_observation",
            "observation_slices"]
 
@@ -131,7 +133,8 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
       (outside the point-mass model); it takes precedence over codes 2–5.
 
     Truncation: by ``gym.make``'s ``TimeLimit`` at the registered ``max_episode_steps``
-    (SlungLoad-v1 500 = 10 s, Square 3000 = 60 s, Circle 1500 = 30 s, Velocity 1000 = 20 s).
+    (SlungLoad-v1 500 = 10 s, Square 3000 = 60 s, Circle 1500 = 30 s, Velocity 1000 = 20 s; the
+    v2 ids alike).
     The unwrapped env never truncates.
 
     ## Info
@@ -202,11 +205,23 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
       slack–taut cable above; ``restitution`` (e ∈ [0, 1], 0 = inelastic; hybrid only);
       ``terminate_on_slack`` (None = True for "taut", the only valid value there, and False for
       "hybrid").
+    * ``episode_draws`` ("legacy" | "counter", "legacy"; the v2 ids set "counter"): where the
+      episodes and random kicks are drawn from: the env's ``np_random`` in one fixed order (v1,
+      the stream of the shipped checkpoints), or Philox4x32-10 of (key, episode, step) (v2, see
+      the Version History).
     * ``render_mode`` (None | "rgb_array" | "human"), ``render_fps`` (default 1/control_period):
       a 640×480 RGB frame, side (x–z) and top (x–y) views, drawn with pygame (the ``render`` extra).
 
     ## Version History
 
+    * v2: every episode (initial state, load mass, attitude gain, task parameters) and every
+      random kick is drawn by a counter-based generator (Philox4x32-10,
+      ``episode_draws="counter"``): episode k of a sub-env is a pure function of its key (from
+      ``np_random`` at ``reset(seed=...)``) and k, so the single env, the numpy vector env and
+      the torch engine (on its device) draw the same episodes, whatever N and whenever the other
+      sub-envs reset, and sub-env i of a vector env seeded s equals the single env seeded s + i.
+      The distributions are v1's; the random stream is new. Dynamics, observations, rewards and
+      every other argument are v1's.
     * v1: ``nominal_params`` defaults to ``params`` whatever ``load_mass`` draws (v0 used the
       fixed true mass or the range's midpoint, so the controller and the force box "knew" the
       unknown mass); every ``info`` value is a numpy scalar or array, and ``info["termination"]``
@@ -238,6 +253,7 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
         # float64 observations can exceed |n_i| <= 1 by rounding; float32 casting cannot.
         self._clip_always = cfg.observation_dtype == np.float64
         self._has_random_kicks = cfg.disturbances.random_impulse_rate > 0.0
+        self._draws = episode_start.episode_draws(cfg, 1)  # episodes and kicks: np_random or Philox
         self._info_of = _info_converter(functional.info_spec(cfg))
         self._state: EpisodeState | None = None
         self._params: EpisodeParams | None = None
@@ -285,10 +301,12 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=_validate.seed(seed))
+        seed = _validate.seed(seed)
+        super().reset(seed=seed)
         cfg = self._cfg
         overrides = episode_start.parse_options(cfg, options, 1)
-        episode = episode_start.sample_episodes(cfg, self.np_random, 1, overrides)
+        self._draws.seed(self.np_random, seed, _ONE_ROW)
+        episode = self._draws.episodes(self.np_random, _ONE_ROW, overrides)
         p = cfg.params
         gain = episode["attitude_gain"]
         self._params = EpisodeParams(p.quad_mass, float(episode["load_mass"][0]), p.cable_length,
@@ -350,7 +368,7 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
         cfg = self._cfg
         random_kicks = None
         if self._has_random_kicks:
-            kicked, load_dv, quad_dv = cfg.disturbances.sample_random_kicks(self.np_random, 1, cfg.dt)
+            kicked, load_dv, quad_dv = self._draws.kicks(self.np_random, self._state.step, None)
             random_kicks = (bool(kicked[0]), load_dv[0].tolist(), quad_dv[0].tolist())
         self._state, result = functional.step(cfg, self._state, self._params, a, FLOAT_OPS, random_kicks)
         if result.finite:
