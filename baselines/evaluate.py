@@ -183,6 +183,11 @@ def load_policy(spec: str) -> LoadedPolicy:
     side = sidecar_path(path)
     if side.exists():
         meta = json.loads(side.read_text())
+    if meta.get("algo") == "team-ppo":  # a team residual PPO policy (train/team_ppo.py)
+        from slungload_train.team_ppo import load_team_ppo_policy
+
+        return LoadedPolicy(label=meta.get("label") or path.stem, kind="apg", path=str(path),
+                            model=load_team_ppo_policy(path), meta=meta)
     if meta.get("algo") == "team-apg" or path.suffix == ".pt":  # a team policy (train/team_apg.py)
         from slungload_train.team_apg import load_team_apg_policy
 

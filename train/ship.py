@@ -79,10 +79,11 @@ def check_seed_ranges(meta: Mapping[str, Any]) -> None:
 def shipped_checkpoints(dest: Path) -> list[Path]:
     """Every SB3 ``<dest>/*.zip`` with a sidecar, sorted. APG checkpoints (sidecar ``"algo": "apg"``)
     share the folder but are shipped and documented on their own (``python -m slungload_train.apg
-    ship``, ``apg_results.json``, the APG section of docs/rl-baselines.md), so they stay out of these tables."""
+    ship``, ``apg_results.json``, the APG section of docs/rl-baselines.md), so they stay out of these tables;
+    so do the team residual PPO checkpoints (``"algo": "team-ppo"``, train/team_ppo.py, team_suite_results.json)."""
     return sorted(p for p in Path(dest).glob("*.zip")
                   if p.with_suffix(".json").exists()
-                  and json.loads(p.with_suffix(".json").read_text()).get("algo") != "apg")
+                  and json.loads(p.with_suffix(".json").read_text()).get("algo") not in ("apg", "team-ppo"))
 
 
 def ship(run_dirs: Sequence[Path], dest: Path, which: str = "best", evaluate_all: bool = True) -> list[str]:
