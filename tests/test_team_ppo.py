@@ -106,9 +106,11 @@ def test_a_short_run_trains_saves_and_loads_as_a_team_policy(tmp_path):
     obs = np.stack([env.reset(seed=s)[0] for s in (10_000, 10_001)])
     xi = np.array([0.1, -0.1])
     agent_obs = policy.model.residual.observe(obs.astype(np.float64), xi)
-    residual, _ = model.predict(agent_obs, deterministic=True)
+    residual, _ = model.predict(agent_obs, deterministic=True)  # SB3's float32 mean
+    np.testing.assert_allclose(policy.model.residual_action(agent_obs), residual, rtol=0, atol=1e-6)
+    assert np.max(np.abs(residual)) > 1e-4  # a residual that is not zero was compared
     action, xi_next = policy.model.predict(obs, state=xi)
-    np.testing.assert_array_equal(action, policy.model.residual.env_action(obs, xi, residual))
+    np.testing.assert_array_equal(action, policy.model.residual.env_action(obs, xi, policy.model.residual_action(agent_obs)))
     np.testing.assert_array_equal(xi_next, xi - env.unwrapped.config.dt * obs[:, 2].astype(np.float64))
     env.close()
 

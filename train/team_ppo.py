@@ -141,9 +141,19 @@ class TeamResidualVectorWrapper(gym.vector.VectorWrapper):
 
 class TeamResidualPPOPolicy:
     """A trained residual PPO model over team observations, with SB3's ``predict``: returns the
-    env actions (N, n, 3) and ξ after the step (N,) (0 where ``episode_start``), deterministic."""
+    env actions (N, n, 3) and ξ after the step (N,) (0 where ``episode_start``).
+
+    The deterministic residual is the Gaussian policy's mean, action_net(policy_net(obs)), run on a
+    float64 copy of those two layers of the SB3 policy (what SB3's ``predict(deterministic=True)``
+    computes in float32, up to rounding): float32 matrix products round differently with the batch
+    size, so episodes would depend on how many run together; in float64 they agree to ~1e-15.
+    ``deterministic=False`` samples with SB3's own ``predict``."""
 
     def __init__(self, model: Any, scenario: str, residual_bound: float) -> None:
+        import copy
+
+        import torch
+
         self.model, self.scenario = model, scenario
         env = get_scenario(scenario).make_env()
         self.residual = TeamResidual(env, residual_bound)
@@ -151,6 +161,19 @@ class TeamResidualPPOPolicy:
         if tuple(model.observation_space.shape) != self.residual.agent_observation_space.shape:
             raise ValueError(f"the model takes observations {model.observation_space.shape}, the residual agent of "
                              f"{scenario} sees {self.residual.agent_observation_space.shape}")
+        policy = model.policy  # MlpPolicy: a Flatten feature extractor shared by actor and critic
+        self.mean = torch.nn.Sequential(copy.deepcopy(policy.mlp_extractor.policy_net),
+                                        copy.deepcopy(policy.action_net)).to(torch.float64).eval()
+
+    def residual_action(self, agent_obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """The agent's residual (N, 3n) in [−1, 1] for its observations (N, 6 + 6n + 3n + 1)."""
+        if not deterministic:
+            return self.model.predict(agent_obs, deterministic=False)[0]
+        import torch
+
+        with torch.no_grad():
+            mean = self.mean(torch.as_tensor(np.asarray(agent_obs, dtype=np.float64))).numpy()
+        return np.clip(mean, -1.0, 1.0)
 
     @property
     def observation_space(self) -> gym.spaces.Box:
@@ -164,8 +187,7 @@ class TeamResidualPPOPolicy:
         xi = np.zeros(batch.shape[0]) if state is None else np.array(state, dtype=np.float64).reshape(-1)
         if episode_start is not None:
             xi = np.where(np.asarray(episode_start, dtype=bool).reshape(-1), 0.0, xi)
-        residual, _ = self.model.predict(self.residual.observe(batch, xi), deterministic=deterministic)
-        action = self.residual.env_action(batch, xi, residual)
+        action = self.residual.env_action(batch, xi, self.residual_action(self.residual.observe(batch, xi), deterministic))
         return (action[0] if obs.ndim == 1 else action), self.residual.advance(batch, xi)
 
 
