@@ -91,12 +91,20 @@ def test_bad_residual_inputs_are_refused_by_name():
 
 
 def test_a_short_run_trains_saves_and_loads_as_a_team_policy(tmp_path):
+    import torch
+
     from slungload_train.ship import shipped_checkpoints
     from slungload_train.team_ppo import HYPERPARAMS, save_team_ppo_policy, train_team_ppo
 
     hp = {**HYPERPARAMS, "n_steps": 16, "batch_size": 16, "n_epochs": 1}
     model, record = train_team_ppo("team-hover", 3, timesteps=32, n_envs=2, hyperparams=hp, log=lambda *_: None)
     assert record["timesteps"] == 32 and record["seed"] == 3
+    again, _ = train_team_ppo("team-hover", 3, timesteps=32, n_envs=2, hyperparams=hp, log=lambda *_: None)
+    for (name, a), (_, b) in zip(model.policy.state_dict().items(), again.policy.state_dict().items()):
+        assert torch.equal(a, b), name  # same seed, same training, bit for bit
+    init, _ = train_team_ppo("team-hover", 3, timesteps=16, n_envs=1, hyperparams={**hp, "n_steps": 16},
+                             log=lambda *_: None)
+    assert not torch.equal(init.policy.action_net.weight, model.policy.action_net.weight)  # a different run differs
     path = save_team_ppo_policy(model, record, tmp_path)
     assert path.name == "team-ppo-residual_team-hover_s3.zip"
     assert shipped_checkpoints(tmp_path) == []  # not a single-quadrotor checkpoint for the suite tables
