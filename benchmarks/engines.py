@@ -46,15 +46,19 @@ def _time_envs(cases: dict, seconds: float, repeats: int) -> dict:
     best = dict.fromkeys(cases, 0.0)
     for _ in range(repeats):
         for name, (env, actions) in cases.items():
-            steps, start = 0, time.perf_counter()
-            while True:
-                env.step(actions[steps % len(actions)])
-                steps += 1
-                elapsed = time.perf_counter() - start
-                if elapsed >= seconds and steps >= 3:
-                    break
-            best[name] = max(best[name], env.num_envs * steps / elapsed)
+            best[name] = max(best[name], timed_block(env, actions, seconds))
     return best
+
+
+def timed_block(env, actions: list, seconds: float) -> float:
+    """env-steps/s of one timed block of at least `seconds` (and 3 steps), `actions` cycled."""
+    steps, start = 0, time.perf_counter()
+    while True:
+        env.step(actions[steps % len(actions)])
+        steps += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds and steps >= 3:
+            return env.num_envs * steps / elapsed
 
 
 def measure(sizes, threads, device: str, seconds: float, repeats: int, engines, dtypes=("float64",)) -> list[dict]:

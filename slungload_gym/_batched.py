@@ -220,7 +220,7 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
     # -- step --------------------------------------------------------------------------------------
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """One control period of every sub-env, with Gymnasium's autoreset (``autoreset_mode``)."""
-        if self._state is None:
+        if self._params is None:  # (set with the state at the first reset; an engine may build _state on reading)
             raise RuntimeError("call reset() before step()")
         a = self._action_rows(actions)
         mode = self.autoreset_mode

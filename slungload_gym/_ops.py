@@ -1,6 +1,8 @@
 """Elementwise helpers that the step is written against, for every engine.
 
 * :data:`FLOAT_OPS`: Python floats, the single environment's fast path (``math``).
+* :data:`NUMPY_FLOAT_OPS`: Python floats with numpy's transcendental functions, so that a row
+  stepped on floats equals the numpy engine's row bitwise (the numpy vector env's small batches).
 * :class:`ArrayOps`: any array namespace of the Python Array API standard. numpy ≥ 2 is one
   itself (:data:`ARRAY_OPS`); torch goes through ``array_api_compat`` (:func:`torch_ops`), so
   torch is imported only when a torch engine is built.
@@ -17,7 +19,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["FLOAT_OPS", "ARRAY_OPS", "ArrayOps", "FloatOps", "TorchOps", "torch_ops", "FLOAT_MAX", "namespace_of"]
+__all__ = ["FLOAT_OPS", "NUMPY_FLOAT_OPS", "ARRAY_OPS", "ArrayOps", "FloatOps", "NumpyFloatOps", "TorchOps",
+           "torch_ops", "FLOAT_MAX", "namespace_of"]
 
 FLOAT_MAX = float(np.finfo(np.float64).max)
 
@@ -25,6 +28,7 @@ FLOAT_MAX = float(np.finfo(np.float64).max)
 class FloatOps:
     """Python floats (the single environment)."""
 
+    scalar = True  # one episode on Python numbers: the step decides with `if` (ArrayOps: False)
     xp = math
     exp = staticmethod(math.exp)
     cos = staticmethod(math.cos)
@@ -93,6 +97,8 @@ class ArrayOps:
     ``device`` and ``dtype`` place the constants it creates (waypoint tables); they default to
     the namespace's defaults (numpy: CPU, float64).
     """
+
+    scalar = False
 
     def __init__(self, xp: Any, device: Any = None, dtype: Any = None) -> None:
         self.xp = xp
@@ -168,7 +174,37 @@ class ArrayOps:
         return out
 
 
+class NumpyFloatOps(FloatOps):
+    """:class:`FloatOps` whose exp, cos, sin, asin and atan2 are numpy's, evaluated on one float.
+
+    numpy's SIMD loops (exp, arcsin, arctan2 on AVX-512) differ from libm's ``math`` functions
+    in the last bit of about 5 % of the values, and numpy gives the same bits on one value as
+    on an array; everything else the step uses (+, −, ×, /, √, comparisons) is correctly rounded
+    in both. So a step on these floats equals the numpy engine's (N,) rows bitwise."""
+
+    @staticmethod
+    def exp(x: float) -> float:
+        return float(np.exp(x))
+
+    @staticmethod
+    def cos(x: float) -> float:
+        return float(np.cos(x))
+
+    @staticmethod
+    def sin(x: float) -> float:
+        return float(np.sin(x))
+
+    @staticmethod
+    def atan2(y: float, x: float) -> float:
+        return float(np.arctan2(y, x))
+
+    @staticmethod
+    def asin(x: float) -> float:
+        return float(np.arcsin(-1.0 if x < -1.0 else 1.0 if x > 1.0 else x))
+
+
 FLOAT_OPS = FloatOps()
+NUMPY_FLOAT_OPS = NumpyFloatOps()
 ARRAY_OPS = ArrayOps(np)
 
 

@@ -152,14 +152,14 @@ def _add_velocity(x: PhysicalState, load_dv: Sequence[Any], quad_dv: Sequence[An
 
 def _restore(keep: Any, new: PhysicalState, old: PhysicalState, ops: Any) -> PhysicalState:
     """`new` where `keep`, else `old` (floats: one decision; arrays: component by component)."""
-    if ops is FLOAT_OPS:
+    if ops.scalar:
         return new if keep else old
     return unflatten(ops.restore(keep, flatten(new), flatten(old)), len(new.quads), new.thrust_directions is not None)
 
 
 def _all_finite(x: PhysicalState, ops: Any) -> Any:
     """Whether every component of x is finite (floats: one sum first, the hot path)."""
-    if ops is FLOAT_OPS:  # the named components summed directly (no joined tuple); NaN/inf propagate
+    if ops.scalar:  # the named components summed directly (no joined tuple); NaN/inf propagate
         (p, v), (P, V) = x.load, x.quads[0]
         total = p[0] + p[1] + p[2] + v[0] + v[1] + v[2] + P[0] + P[1] + P[2] + V[0] + V[1] + V[2]
         if x.thrust_directions is not None:
@@ -212,13 +212,13 @@ def _apply_kicks(config: Any, bundle: Physics, x: PhysicalState, t: Any, pointer
         load_dv = [load_dv[i] + load_random[i] for i in range(3)]
         quad_dv = [quad_dv[i] + quad_random[i] for i in range(3)]
     if taut is None:
-        if ops is FLOAT_OPS:
+        if ops.scalar:
             return (kick(bundle, x, load_dv, quad_dv) if due else x), pointer, None
         return _restore(due, kick(bundle, x, load_dv, quad_dv), x, ops), pointer, None
-    if ops is FLOAT_OPS and not due:
+    if ops.scalar and not due:
         return x, pointer, CablePhase(taut, 0, 0, 0.0)
     kicked_x, phase = relative_kick(_add_velocity(x, load_dv, quad_dv), taut, bundle, config.restitution, ops)
-    if ops is FLOAT_OPS:
+    if ops.scalar:
         return kicked_x, pointer, phase
     return (_restore(due, kicked_x, x, ops), pointer,
             CablePhase(ops.where(due, phase.taut, taut), ops.where(due, phase.slack_events, 0),
@@ -329,7 +329,7 @@ def evaluate(config: Any, params: EpisodeParams, bundle: Physics, x: PhysicalSta
     # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and reward
     # free of inf/NaN (NaN -> 0, ±inf -> ±max float). Floats test first; arrays always clamp (no
     # host sync).
-    if ops is not FLOAT_OPS or not (inside and finite):
+    if not ops.scalar or not (inside and finite):
         clamp = ops.clamp_finite
         reward, cable_tension = clamp(reward), clamp(cable_tension)
         terms = tuple(clamp(term) for term in terms)
@@ -412,7 +412,7 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
     if config.disturbances.impulses or random_kicks is not None:
         x, pointer, kicks = _apply_kicks(config, bundle, x, t, pointer, random_kicks, ops, taut)
     finite = _all_finite(x, ops)
-    if ops is not FLOAT_OPS:
+    if not ops.scalar:
         x = _restore(finite, x, state.x, ops)
     elif not finite:  # floats: one decision, no call (the hot path)
         x = state.x
@@ -431,10 +431,10 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
 def _at_rest(config: Any, state: EpisodeState, ops: Any) -> Transition:
     """What :func:`observe` evaluates: the state itself under the nominal hover force."""
     t = state.step * config.dt
-    u = (0.0 * t, 0.0 * t, config.nominal_hover_force + 0.0 * t) if ops is not FLOAT_OPS \
+    u = (0.0 * t, 0.0 * t, config.nominal_hover_force + 0.0 * t) if not ops.scalar \
         else (0.0, 0.0, config.nominal_hover_force)
     eta = _thrust_efficiency(config, t, ops)
-    finite = True if ops is FLOAT_OPS else ops.xp.ones_like(t, dtype=ops.xp.bool)
+    finite = True if ops.scalar else ops.xp.ones_like(t, dtype=ops.xp.bool)
     cable = None if not config.hybrid else CablePhase(state.cable_taut, 0 * state.step, 0 * state.step, 0.0 * t)
     return Transition(state, u, eta, t, finite, eta, cable)
 
@@ -470,12 +470,12 @@ def release_boundary(config: Any, params: EpisodeParams, x: PhysicalState, taut:
     (px, py, pz), (vx, vy, vz) = x.load
     (Px, Py, Pz), (Vx, Vy, Vz) = x.quads[0]
     d_dot_w = (Px - px) * (Vx - vx) + (Py - py) * (Vy - vy) + (Pz - pz) * (Vz - vz)
-    dtype = float if ops is FLOAT_OPS else px.dtype
+    dtype = float if ops.scalar else px.dtype
     separating = taut & (d_dot_w > manifold_tolerance(dtype))
-    if ops is FLOAT_OPS and not separating:
+    if ops.scalar and not separating:
         return x, taut
     jerked, phase = relative_kick(x, separating, physics(config, params), config.restitution, ops)
-    if ops is FLOAT_OPS:
+    if ops.scalar:
         return jerked, phase.taut
     return _restore(separating, jerked, x, ops), ops.where(separating, phase.taut, taut)
 
@@ -484,7 +484,7 @@ def reset_kicks(config: Any, params: EpisodeParams, x: PhysicalState, ops: Any, 
     """Scheduled impulses with time ≤ 0, applied at reset: (state, impulse pointer), plus the
     cable phase with the hybrid cable (``taut``, the phase of x; a separating full-length cable
     jerks first, :func:`release_boundary`)."""
-    zero = 0 if ops is FLOAT_OPS else ops.xp.zeros_like(x.load.position[0], dtype=ops.xp.int64)
+    zero = 0 if ops.scalar else ops.xp.zeros_like(x.load.position[0], dtype=ops.xp.int64)
     if taut is not None:
         x, taut = release_boundary(config, params, x, taut, ops)
     if not config.disturbances.impulses:

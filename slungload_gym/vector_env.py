@@ -8,6 +8,8 @@ values as (N,) rows by their kind."""
 
 from __future__ import annotations
 
+import math
+from itertools import repeat
 from typing import Any, Mapping
 
 import numpy as np
@@ -16,14 +18,158 @@ from gymnasium.vector import AutoresetMode
 from . import _validate, episode_start, functional
 from ._batched import BatchedEngine
 from .bodies import flatten, unflatten
+from .config import EnvConfig
 from .functional import EpisodeParams, EpisodeState, StepResult
 from .observation import observation_bounds
-from ._ops import ARRAY_OPS
+from ._ops import ARRAY_OPS, NUMPY_FLOAT_OPS
 
 __all__ = ["SlungLoadVectorEnv"]
 
 # Each kind of info value (functional.INFO_SPEC) as (N,) or (N, k) rows of its dtype.
 _INFO_DTYPES = {"f": np.float64, "v": np.float64, "i": np.int64}
+
+
+class _FloatRows:
+    """A small batch stepped row by row: each sub-env as the single env holds it (an
+    EpisodeState and EpisodeParams of Python floats) through the same :func:`functional.step`
+    on :data:`~slungload_gym._ops.NUMPY_FLOAT_OPS`, whose results equal the (N,) rows' bitwise.
+
+    A numpy call costs about a microsecond whatever N, and the batched step makes hundreds, so
+    up to a few dozen rows the float step (the single env's) is the faster one. The rows are
+    read from the engine's (N,) arrays, and after a step they are ahead of them: the engine
+    writes its arrays from them only when it reads its state (:meth:`arrays`). Each step's
+    results become arrays through one (N, K) float64 table (:meth:`_table`), each output a
+    view or one cast of its columns, so a step makes about ten numpy calls."""
+
+    def __init__(self, cfg: EnvConfig, obs_low: np.ndarray, obs_high: np.ndarray) -> None:
+        self.cfg = cfg
+        self._spec = functional.info_spec(cfg)
+        self._vectors = tuple(i for i, (_, kind) in enumerate(self._spec) if kind == "v")  # tuples among the values
+        self._bounds = tuple(zip(obs_low.tolist(), obs_high.tolist()))
+        # A float32 observation inside the Box's ball (result.inside) needs no clipping (as in the
+        # single env): only rounding can put |n_i| or |r_i| above 1, and the cast rounds it to 1.
+        self._clip_inside = cfg.observation_dtype != np.float32
+        # The table's columns: the observation, reward, terminated, truncated, done, then the info
+        # values (laid out from the first values' vector lengths).
+        self._info_columns: list | None = None
+        self._width = 0  # the table's columns
+        self._rows: list | None = None  # each sub-env's EpisodeState of floats
+        self._source: EpisodeState | None = None  # the engine's arrays the rows equal (None: ahead of them)
+        self._params: tuple = (None, [])  # (the engine's EpisodeParams, its rows)
+
+    @property
+    def ahead(self) -> bool:
+        """Whether the rows stepped since the engine's arrays were written."""
+        return self._rows is not None and self._source is None
+
+    def forget(self) -> None:
+        """Read the rows again at the next call (the engine replaced or wrote its arrays)."""
+        self._rows, self._source, self._params = None, None, (None, [])
+
+    def states(self, state: EpisodeState) -> list[EpisodeState]:
+        """The rows (read from the engine's `state` unless they are ahead of it or equal it)."""
+        if self.ahead or (self._rows is not None and self._source is state):
+            return self._rows
+        taut = repeat(None) if state.cable_taut is None else state.cable_taut.tolist()
+        self._rows = [EpisodeState(unflatten(x), k, pointer, phase) for x, k, pointer, phase in
+                      zip(zip(*(c.tolist() for c in flatten(state.x))), state.step.tolist(),
+                          state.impulse_pointer.tolist(), taut)]
+        self._source = state
+        return self._rows
+
+    def arrays(self) -> EpisodeState:
+        """The rows as the engine's EpisodeState of (N,) arrays (which they then equal)."""
+        rows, hybrid = self._rows, self.cfg.hybrid
+        columns = np.array([flatten(row.x) + ((row.step, row.impulse_pointer, row.cable_taut) if hybrid else
+                                              (row.step, row.impulse_pointer)) for row in rows], dtype=np.float64).T
+        dim = self.cfg.state_dim
+        counters = columns[dim:dim + 2].astype(np.int64)
+        self._source = EpisodeState(unflatten([columns[i] for i in range(dim)]), counters[0], counters[1],
+                                    columns[dim + 2] != 0.0 if hybrid else None)
+        return self._source
+
+    def params(self, params: EpisodeParams) -> list[EpisodeParams]:
+        held, rows = self._params
+        if held is not params:
+            gains = repeat(None) if params.attitude_gain is None else params.attitude_gain.tolist()
+            tasks = zip(*(c.tolist() for c in params.task_params)) if params.task_params else repeat(())
+            rows = [EpisodeParams(params.quad_mass, mass, params.cable_length, gain, tuple(task))
+                    for mass, gain, task in zip(params.load_mass.tolist(), gains, tasks)]
+            self._params = (params, rows)
+        return rows
+
+    def step(self, state: EpisodeState, params: EpisodeParams, actions: list, kicks: tuple | None,
+             fresh: np.ndarray | None, max_episode_steps: int) -> tuple:
+        """:func:`functional.step` of every row (`actions`: N lists of 3; the rows `fresh`, just
+        reset, are observed as they are, with reward 0 and both flags False), which are then
+        ahead of `state`: (observations (clipped, of the observation dtype), rewards, terminated,
+        truncated, done, info, the rows whose integration was not finite)."""
+        cfg, ops = self.cfg, NUMPY_FLOAT_OPS
+        kick_rows = repeat(None) if kicks is None else \
+            zip(kicks[0].tolist(), zip(*(c.tolist() for c in kicks[1])), zip(*(c.tolist() for c in kicks[2])))
+        param_rows = self.params(params)
+        new_rows, results, flags, not_finite = [], [], [], []
+        for i, (row, row_params, action, kick, is_fresh) in enumerate(zip(
+                self.states(state), param_rows, actions, kick_rows, repeat(False) if fresh is None else fresh.tolist())):
+            if is_fresh:
+                result = functional.observe(cfg, row, row_params, ops)
+                flags.append((0.0, False, False, False))
+            else:
+                row, result = functional.step(cfg, row, row_params, action, ops, kick)
+                terminated, truncated = result.termination != 0, row.step >= max_episode_steps
+                flags.append((result.reward, terminated, truncated, terminated or truncated))
+                if not result.finite:
+                    not_finite.append(i)
+            new_rows.append(row)
+            results.append(result)
+        self._rows, self._source = new_rows, None
+        return self._table(results, param_rows, flags) + (not_finite,)
+
+    def observe(self, state: EpisodeState, params: EpisodeParams, idx: np.ndarray) -> tuple[np.ndarray, dict]:
+        """:func:`functional.observe` of the rows `idx`: (observations, info)."""
+        rows, param_rows = self.states(state), self.params(params)
+        chosen = [param_rows[i] for i in idx.tolist()]
+        results = [functional.observe(self.cfg, rows[i], row_params, NUMPY_FLOAT_OPS)
+                   for i, row_params in zip(idx.tolist(), chosen)]
+        outputs = self._table(results, chosen, repeat((0.0, False, False, False)))
+        return outputs[0], outputs[-1]
+
+    def _line(self, result: StepResult, row_params: EpisodeParams, flags: tuple) -> tuple:
+        """One row of the table: the observation clipped to the Box, `flags`, then the info
+        values (each vector as its components)."""
+        obs = result.observation
+        if self._clip_inside or not result.inside:
+            obs = tuple(low if c < low else high if c > high else c for c, (low, high) in zip(obs, self._bounds))
+        line = obs + flags
+        values, start = functional.info_values(self.cfg, row_params, result, NUMPY_FLOAT_OPS), 0
+        if self._info_columns is None:
+            self._lay_out_info(values, len(line))
+        for i in self._vectors:
+            line = line + values[start:i] + tuple(values[i])
+            start = i + 1
+        return line + values[start:]
+
+    def _table(self, results: list[StepResult], param_rows: list[EpisodeParams], flags: Any) -> tuple:
+        """The rows' results and `flags` (reward, terminated, truncated, done per row) as
+        arrays: (observations, rewards, terminated, truncated, done, info rows by kind)."""
+        cfg = self.cfg
+        lines = [self._line(*line) for line in zip(results, param_rows, flags)]
+        # (No rows: a reset of none, after the first reset laid out the columns.)
+        columns = np.array(lines, dtype=np.float64).T if lines else np.empty((self._width, 0))
+        at = cfg.obs_dim
+        booleans = columns[at + 1:at + 4].astype(bool)  # terminated, truncated, done
+        info = {key: columns[c].T if kind == "v" else columns[c].astype(np.int64) if kind == "i" else columns[c]
+                for key, kind, c in self._info_columns}
+        return columns[:at].T.astype(cfg.observation_dtype), columns[at], booleans[0], booleans[1], booleans[2], info
+
+    def _lay_out_info(self, values: tuple, column: int) -> None:
+        """(key, kind, table column: an index, or a slice for a vector) of each info value, from `column` on."""
+        self._info_columns = []
+        for (key, kind), value in zip(self._spec, values):
+            width = len(value) if kind == "v" else 1
+            self._info_columns.append((key, kind, slice(column, column + width) if kind == "v" else column))
+            column += width
+        self._width = column
 
 
 class SlungLoadVectorEnv(BatchedEngine):
@@ -71,7 +217,14 @@ class SlungLoadVectorEnv(BatchedEngine):
     Reset options: those of the single env, batched ((N, ...) or broadcast from one value:
     ``state`` (N, dim) or (dim,), ``target``, ``load_mass``, ``attitude_gain``) plus
     ``reset_mask`` ((N,) bool: reset only those sub-envs; infos' masks mark them).
+
+    Up to ``ROW_BY_ROW_MAX_ENVS`` sub-envs are stepped row by row on Python floats (the single
+    env's step, with numpy's exp, sin, cos, asin and atan2), which at small N is several times
+    faster than a batched step of (N,) arrays and gives the same values bit for bit.
     """
+
+    # The measured crossover (benchmarks/small_n.py --crossover): row by row 1.23x the arrays at N = 16, 0.84x at 24.
+    ROW_BY_ROW_MAX_ENVS = 16
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
                  render_fps: float | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
@@ -80,6 +233,27 @@ class SlungLoadVectorEnv(BatchedEngine):
         low, high = observation_bounds(self._cfg)
         self._obs_low = low.astype(np.float64)
         self._obs_high = high.astype(np.float64)
+        self._float_rows = _FloatRows(self._cfg, low, high) if self.num_envs <= self.ROW_BY_ROW_MAX_ENVS else None
+
+    _float_rows: _FloatRows | None = None
+
+    @property
+    def _state(self) -> EpisodeState | None:
+        """The sub-envs' EpisodeState of (N,) arrays (written from the float rows when they are ahead)."""
+        if self._float_rows is not None and self._float_rows.ahead:
+            self._arrays = self._float_rows.arrays()
+        return self._arrays
+
+    @_state.setter
+    def _state(self, state: EpisodeState | None) -> None:
+        self._arrays = state
+        if self._float_rows is not None:
+            self._float_rows.forget()
+
+    @property
+    def row_by_row(self) -> bool:
+        """Whether the sub-envs are stepped row by row on Python floats (N <= ROW_BY_ROW_MAX_ENVS)."""
+        return self._float_rows is not None
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -133,7 +307,9 @@ class SlungLoadVectorEnv(BatchedEngine):
         return np.array([c[0] for c in self._state.x.load.position])
 
     def _masks(self, mask: np.ndarray, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-        return {key: mask.copy() for key in keys}  # one array each, as Gymnasium's vector envs give
+        table = np.empty((len(keys), self.num_envs), dtype=bool)
+        table[:] = mask
+        return {key: table[i] for i, key in enumerate(keys)}  # one array (row) each, as Gymnasium's vector envs give
 
     def _with_masks(self, info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
         return {**info, **self._masks(mask, self._mask_keys)}
@@ -184,10 +360,14 @@ class SlungLoadVectorEnv(BatchedEngine):
             self._params.attitude_gain[idx] = params.attitude_gain
         for row, value in zip(self._params.task_params, params.task_params):
             row[idx] = value
+        if self._float_rows is not None:
+            self._float_rows.forget()
 
     def _observe_rows(self, idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Observation and info of the sub-envs `idx` at their current state, with the nominal
         hover force as the held command (the reset-time convention of the single env)."""
+        if self._float_rows is not None:
+            return self._float_rows.observe(self._state, self._params, idx)
         state, params = self._rows(idx)
         result = functional.observe(self._cfg, state, params, ARRAY_OPS)
         return self._assemble(result.observation, idx.size), self._info(result, params, idx.size)
@@ -229,24 +409,35 @@ class SlungLoadVectorEnv(BatchedEngine):
         self._state = self._state._replace(x=x, cable_taut=taut)
         self._obs[:] = self._observe_rows(np.arange(self.num_envs))[0]
 
-    def _action_rows(self, actions: Any) -> np.ndarray:
-        """The actions (N, 3) as three contiguous float64 (N,) rows, checked (shape, finite)."""
+    def _action_rows(self, actions: Any) -> np.ndarray | list:
+        """The actions (N, 3) as three contiguous float64 (N,) rows, checked (shape, finite);
+        stepped row by row, as N lists of 3 floats."""
         n = self.num_envs
+        if self._float_rows is not None and type(actions) is np.ndarray and actions.shape == (n, 3) \
+                and actions.dtype in (np.float32, np.float64):
+            rows = actions.tolist()  # Python floats (float32 -> float is exact)
+            if math.isfinite(sum(map(sum, rows))):  # (a finite sum that overflowed: the check below)
+                return rows
         if type(actions) is np.ndarray and actions.dtype in (np.float32, np.float64):
             a = actions.astype(np.float64)  # fast path
         else:
             a = _validate.real_array(actions, "actions")
         if a.shape != (n, 3):
             raise ValueError(f"actions must have shape ({n}, 3), got shape {a.shape}")
-        a = a.T.copy()  # three contiguous (N,) rows
         if not np.isfinite(a).all():
-            bad = np.flatnonzero(~np.isfinite(a).all(axis=0))
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
             raise ValueError(f"actions must be finite (NaN or inf in sub-env(s) {bad.tolist()})")
-        return a
+        return a.tolist() if self._float_rows is not None else a.T.copy()  # three contiguous (N,) rows
 
-    def _transition(self, actions: np.ndarray, kicks: tuple | None, fresh: np.ndarray | None) -> tuple:
+    def _transition(self, actions: np.ndarray | list, kicks: tuple | None, fresh: np.ndarray | None) -> tuple:
         cfg, n = self._cfg, self.num_envs
         old_obs = self._obs
+        if self._float_rows is not None:
+            obs, reward, terminated, truncated, done, info, not_finite = self._float_rows.step(
+                self._arrays, self._params, actions, kicks, fresh, self.max_episode_steps)
+            if not_finite:
+                obs[not_finite] = old_obs[not_finite]
+            return obs, reward, terminated, truncated, done, info
         self._state, result = functional.step(cfg, self._state, self._params, actions, ARRAY_OPS, kicks, fresh)
         finite = result.finite
         obs = self._assemble(result.observation, n)

@@ -40,14 +40,25 @@ def assert_info_row(vector_info: dict, i: int, single_info: dict) -> None:
 MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED)
 
 
+class BatchedVectorEnv(SlungLoadVectorEnv):
+    """The numpy engine on its (N,) arrays at every N (by default small N steps row by row)."""
+
+    ROW_BY_ROW_MAX_ENVS = 0
+
+
+ENGINE_PATHS = {"row_by_row": SlungLoadVectorEnv, "batched": BatchedVectorEnv}
+
+
+@pytest.mark.parametrize("path", sorted(ENGINE_PATHS))
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
-def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(variant, mode):
+def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(variant, mode, path):
     kwargs = VARIANTS[variant]
     n, horizon, limit = 5, 160, 70
     # A deterministic start distribution (ranges 0) so autoreset episodes coincide too.
     kwargs = dict(dict(initial_position_range=0.0, initial_swing_range=0.0, initial_velocity_range=0.0), **kwargs)
-    venv = SlungLoadVectorEnv(n, max_episode_steps=limit, autoreset_mode=mode, **kwargs)
+    venv = ENGINE_PATHS[path](n, max_episode_steps=limit, autoreset_mode=mode, **kwargs)
+    assert venv.row_by_row == (path == "row_by_row")
     assert venv.autoreset_mode == mode and venv.metadata["autoreset_mode"] == mode
     singles = [TimeLimit(SlungLoadEnv(**kwargs), max_episode_steps=limit) for _ in range(n)]
     rng = np.random.default_rng(7)
@@ -118,6 +129,71 @@ def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(vari
                 assert_info_row(info, i, inf)
             assert not info["_tension"][~done].any()  # only the reset rows are reported
     assert ends["terminated"] > 0 and ends["truncated"] > 0, ends  # both autoreset paths were exercised
+
+
+def assert_identical(a, b, where: str) -> None:
+    """`a` and `b` equal bit for bit (NaN where NaN), with the same dtypes and shapes, through dicts
+    and Gymnasium's object arrays of final observations."""
+    if isinstance(a, tuple):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_identical(x, y, f"{where}.{i}")
+    elif isinstance(a, dict):
+        assert set(a) == set(b), (where, set(a) ^ set(b))
+        for key in a:
+            assert_identical(a[key], b[key], f"{where}/{key}")
+    elif isinstance(a, np.ndarray) and a.dtype == object:
+        assert b.dtype == object and [x is None for x in a] == [y is None for y in b], where
+        for i, (x, y) in enumerate(zip(a, b)):
+            if x is not None:
+                assert_identical(x, y, f"{where}[{i}]")
+    else:
+        a, b = np.asarray(a), np.asarray(b)
+        assert (a.dtype, a.shape) == (b.dtype, b.shape), (where, a.dtype, b.dtype, a.shape, b.shape)
+        if a.dtype.kind == "f":  # the bits, so that -0.0 and NaN payloads count too
+            a, b = (np.ascontiguousarray(x).reshape(-1).view(np.uint8) for x in (a, b))
+        assert np.array_equal(a, b), where
+
+
+ROW_VARIANTS = {
+    "default": {},
+    # every disturbance: lag, a mass and gain range, battery, wind on both bodies, random kicks, a task
+    # whose reference uses cos/sin, float64 observations
+    "lag-everything": dict(attitude_gain=(1.5, 4.0), load_mass=(0.3, 0.8), battery_drain_rate=0.02,
+                           wind_force=(0.5, -0.3, 0.1), quad_wind_force=(0.2, 0.1, 0.0), random_impulse_rate=1.0,
+                           task="circle", observation_dtype=np.float64),
+    "hybrid-kicks": dict(cable_model="hybrid", random_impulse_rate=1.0, restitution=0.3, task="square",
+                         impulses=[{"time": 0.5, "body": "load", "delta_velocity": (0.0, 0.0, 1.5)}]),
+}
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+@pytest.mark.parametrize("variant", sorted(ROW_VARIANTS))
+@pytest.mark.parametrize("n", [1, 2, 8])
+def test_row_by_row_equals_the_batched_arrays_bitwise(n, variant, mode):
+    """Small N is stepped row by row on Python floats: every output, the state and the step
+    counters equal the batched (N,) array step's bit for bit, through random draws, kicks and
+    autoresets (episodes of random actions end within a few dozen steps, or are truncated at 40)."""
+    kwargs = dict(ROW_VARIANTS[variant], max_episode_steps=40, autoreset_mode=mode)  # truncations too
+    rows, batched = SlungLoadVectorEnv(n, **kwargs), BatchedVectorEnv(n, **kwargs)
+    assert rows.row_by_row and not batched.row_by_row
+    assert_identical(rows.reset(seed=11), batched.reset(seed=11), "reset")
+    rng, ends, events = np.random.default_rng(5), 0, 0
+    for t in range(150):
+        actions = rng.uniform(-1.0, 1.0, (n, 3)).astype(np.float32)
+        out = rows.step(actions)
+        assert_identical(out, batched.step(actions), f"step {t}")
+        assert_identical(rows.state, batched.state, f"state {t}")
+        assert_identical(rows.elapsed_steps, batched.elapsed_steps, f"steps {t}")
+        done = out[2] | out[3]
+        ends += int(done.sum())
+        events += int(out[4]["jerks"].sum()) if "jerks" in out[4] else 0
+        if mode == AutoresetMode.DISABLED and done.any():
+            assert_identical(rows.reset(options={"reset_mask": done}), batched.reset(options={"reset_mask": done}),
+                             f"reset {t}")
+    assert ends >= 3 * n  # autoresets happened
+    assert variant != "hybrid-kicks" or events > 0  # and the hybrid cable jerked
+    assert_identical(rows.episode_params, batched.episode_params, "params")
 
 
 def test_one_sub_env_seeded_like_the_single_env_draws_the_same_episodes():
