@@ -189,7 +189,8 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
         with self._step_context():
             if self._state is None:
                 self._allocate()
-            self._reset(mask, {key: value[mask] for key, value in overrides.items()}, keep)
+            if mask.any():
+                self._reset(mask, {key: value[mask] for key, value in overrides.items()}, keep)
             obs, info = self._observe_reset(mask, keep, given_state)
         self._needs_reset = self._needs_reset & ~keep
         return obs, info
@@ -198,10 +199,9 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return pop_reset_mask(options, self.num_envs, self._state is not None)
 
     def _reset(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: Any) -> None:
-        """New episodes for the rows of `mask` (`keep`: the same mask as the engine's), drawn from
-        ``np_random`` by :func:`episode_start.sample_episodes`; sub-env 0's trail restarts with it."""
-        if not mask.any():
-            return
+        """New episodes for the rows of `mask` (at least one; `keep`: the same mask as the
+        engine's), drawn from ``np_random`` by :func:`episode_start.sample_episodes`; sub-env 0's
+        trail restarts with it."""
         self._reset_rows(mask, overrides, keep)
         if self.render_mode is not None and mask[0]:
             self._trail.clear()
