@@ -11,12 +11,20 @@ engine is float64 only), 0.02 s period, 3 substeps, with and without the attitud
 lag. Each figure is the best of ``--repeats`` timed blocks of env-steps/s, the engines' blocks
 interleaved. Compile times: "cold" compiles into an empty inductor cache in a fresh process;
 "warm" is a second fresh process on the same cache.
+
+``--baseline DIR`` instead compares this tree with an older one in the same process (issue 20's
+"speed no worse"): DIR holds that tree's package renamed ``slungload_gym_old`` (its imports are
+relative), e.g. ``git worktree add --detach /tmp/base ba27d1e && mkdir /tmp/old && cp -r
+/tmp/base/slungload_gym /tmp/old/slungload_gym_old``. Each engine and size runs three envs (old,
+new, new again) in rotating order; the paired ratio new/new is the run's noise floor.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import statistics
 import os
 import platform
 import subprocess
@@ -90,6 +98,38 @@ def measure(sizes, threads, device: str, seconds: float, repeats: int, engines, 
                 row[f"{key}_vs_numpy"] = row[key] / row["numpy"]
         rows.append(row)
         print(json.dumps(row), flush=True)
+    return rows
+
+
+def against_baseline(directory: str, sizes, engines, seconds: float, repeats: int) -> list[dict]:
+    """Per engine ("numpy", "compiled") and N: best env-steps/s of the old and the new tree and
+    the paired ratios new/old and new/new (medians over the repeats), interleaved."""
+    import torch
+
+    from slungload_gym import SlungLoadVectorEnv
+    from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+    sys.path.insert(0, directory)
+    old = {"numpy": importlib.import_module("slungload_gym_old.vector_env").SlungLoadVectorEnv,
+           "compiled": importlib.import_module("slungload_gym_old.torch_env").TorchSlungLoadVectorEnv}
+    new = {"numpy": SlungLoadVectorEnv, "compiled": TorchSlungLoadVectorEnv}
+    torch.set_num_threads(1)
+    rows = []
+    for engine, n in [(e, n) for e in engines if e in new for n in sizes]:
+        kwargs = {"compile": True} if engine == "compiled" else {}
+        actions = _actions(n) if engine == "numpy" else [torch.as_tensor(a) for a in _actions(n)]
+        envs = {"old": old[engine](n, **kwargs), "new": new[engine](n, **kwargs), "new_again": new[engine](n, **kwargs)}
+        _time_envs({name: (env, actions) for name, env in envs.items()}, seconds, 1)  # warm-up (and compiles)
+        names, rates = list(envs), {name: [] for name in envs}
+        for r in range(repeats):
+            for name in names[r % 3:] + names[:r % 3]:
+                rates[name].append(timed_block(envs[name], actions, seconds))
+        def paired(a, b):
+            return statistics.median(x / y for x, y in zip(rates[a], rates[b]))
+        rows.append({"engine": engine, "N": n, **{f"{name}_best": max(v) for name, v in rates.items()},
+                     "new / old": paired("new", "old"), "new_again / old": paired("new_again", "old"),
+                     "new_again / new (noise)": paired("new_again", "new")})
+        print(json.dumps(rows[-1]), flush=True)
     return rows
 
 
@@ -183,8 +223,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dtypes", nargs="+", default=["float64"], choices=["float64", "float32"],
                         help="the torch engine's dtypes (numpy runs in float64 only)")
     parser.add_argument("--no-compile-times", action="store_true")
+    parser.add_argument("--baseline", metavar="DIR",
+                        help="compare with the package slungload_gym_old in DIR (numpy and compiled engines; see above)")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "engines.json"))
     args = parser.parse_args(argv)
+    if args.baseline:
+        engines = [e for e in args.engines if e in ("numpy", "compiled")]
+        rows = against_baseline(args.baseline, args.sizes, engines, args.seconds, args.repeats)
+        Path(args.out).write_text(json.dumps({"baseline": args.baseline, "rows": rows}, indent=1))
+        return 0
     import torch
 
     cpu = platform.processor() or platform.machine()
