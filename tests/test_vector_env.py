@@ -49,12 +49,13 @@ class BatchedVectorEnv(SlungLoadVectorEnv):
 ENGINE_PATHS = {"row_by_row": SlungLoadVectorEnv, "batched": BatchedVectorEnv}
 
 
-@pytest.mark.parametrize("path", sorted(ENGINE_PATHS))
+@pytest.mark.parametrize("path, n", [("row_by_row", 1), ("row_by_row", 2), ("row_by_row", 5), ("row_by_row", 8),
+                                     ("batched", 5)])
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
-def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(variant, mode, path):
+def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(variant, mode, path, n):
     kwargs = VARIANTS[variant]
-    n, horizon, limit = 5, 160, 70
+    horizon, limit = 160, 70
     # A deterministic start distribution (ranges 0) so autoreset episodes coincide too.
     kwargs = dict(dict(initial_position_range=0.0, initial_swing_range=0.0, initial_velocity_range=0.0), **kwargs)
     venv = ENGINE_PATHS[path](n, max_episode_steps=limit, autoreset_mode=mode, **kwargs)
@@ -87,7 +88,7 @@ def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(vari
         assert_info_row(info, i, inf)
     ends = {"terminated": 0, "truncated": 0}
     controller = PaperController(PaperGains(), venv.nominal_params)
-    noise = np.array([0.0, 0.02, 0.6, 2.0, 4.0])[:, None]  # calm sub-envs truncate, noisy ones terminate
+    noise = np.array([4.0, 0.0, 2.0, 0.02, 0.6, 4.0, 0.0, 2.0])[:n, None]  # calm sub-envs truncate, noisy ones terminate
     pending = np.zeros(n, dtype=bool)  # NEXT_STEP: ended at the previous step, reset by this one
     for step in range(horizon):
         parts = split_observation(obs.astype(np.float64))
@@ -128,7 +129,7 @@ def test_vector_env_equals_n_single_envs_across_terminations_and_autoresets(vari
                 np.testing.assert_allclose(obs[i], o, atol=TOL, rtol=0)
                 assert_info_row(info, i, inf)
             assert not info["_tension"][~done].any()  # only the reset rows are reported
-    assert ends["terminated"] > 0 and ends["truncated"] > 0, ends  # both autoreset paths were exercised
+    assert ends["terminated"] > 0 and (n == 1 or ends["truncated"] > 0), ends  # both autoreset paths were exercised
 
 
 def assert_identical(a, b, where: str) -> None:
