@@ -115,9 +115,11 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
     ``info["final_obs"]`` is a dense (N, D) tensor whose rows are valid where
     ``info["_final_obs"]`` is true.
 
-    Seeding and resets: episodes are drawn on the host by the same numpy code and generator as
-    the numpy engine, then moved to the device, so from the same seed, states and actions both
-    engines produce the same rollouts (to rounding), autoresets included.
+    Seeding and resets: from the same seed, states and actions both engines produce the same
+    rollouts (to rounding), autoresets included. With ``episode_draws="legacy"`` (v1) episodes and
+    kicks are drawn on the host by the same numpy code and generator as the numpy engine, then
+    moved to the device; with ``episode_draws="counter"`` (v2) by Philox on the device with torch
+    ops (eager, outside a compiled step).
     """
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,
@@ -158,6 +160,9 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         if cfg.hybrid and self.dtype != torch.float64:
             raise ValueError("dtype must be torch.float64 with cable_model='hybrid' (its events are located to "
                              f"1e-12 s, below float32's resolution), got {self.dtype!r}")
+
+    def _draw_device(self) -> torch.device:
+        return self.device  # the counter-based draws run on the device, with torch ops
 
     def _bind_kernels(self, compile: bool) -> None:
         """The step, refresh and reset-step kernels: this class's methods, or compiled (once)."""
@@ -358,20 +363,24 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         self._state = self._state._replace(x=table, **fields)
 
     def _reset_rows(self, mask: np.ndarray, overrides: Mapping[str, np.ndarray], keep: torch.Tensor) -> None:
-        """New episodes for the rows in `mask` (`keep`: the same mask on the device), drawn on the
-        host (numpy, ``np_random``) exactly as the numpy engine draws them, then moved to the
-        device; other rows are kept. Gradients stop at the reset rows."""
+        """New episodes for the rows in `mask` (`keep`: the same mask on the device), drawn as the
+        numpy engine draws them: on the host (numpy, ``np_random``) then moved to the device, or
+        (``episode_draws="counter"``) on the device with torch ops; other rows are kept.
+        Gradients stop at the reset rows."""
         rows = np.flatnonzero(mask)
-        episode = episode_start.sample_episodes(self._cfg, self.np_random, rows.size, overrides)
+        episode = self._draws.episodes(self.np_random, mask, overrides)  # host numpy, or on the device (Philox)
         idx = torch.from_numpy(rows).to(self.device)
-        # One host table (count, P + D) of the new parameters and states, moved to the device at once.
-        host = [episode["load_mass"][:, None]] \
+        # One table (count, P + D) of the new parameters and states, moved to the device at once.
+        columns = [episode["load_mass"][:, None]] \
             + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][:, None]]) \
             + [episode["task_params"], episode["state"]]
-        new_rows = self._tensor(np.ascontiguousarray(np.concatenate(host, 1).T))
+        if isinstance(episode["state"], torch.Tensor):
+            new_rows, host_states = self._tensor(torch.cat(columns, 1).T.contiguous()), None
+        else:
+            new_rows, host_states = self._tensor(np.ascontiguousarray(np.concatenate(columns, 1).T)), episode["state"]
         parameter_count = new_rows.shape[0] - episode["state"].shape[1]
         self._reset_parameter_rows(idx, keep, new_rows[:parameter_count])
-        self._reset_state_rows(idx, keep, new_rows[parameter_count:], episode["state"])
+        self._reset_state_rows(idx, keep, new_rows[parameter_count:], host_states)
 
     def _scatter_rows(self, table: torch.Tensor, values: torch.Tensor, idx: torch.Tensor, keep: torch.Tensor
                       ) -> torch.Tensor:
@@ -399,10 +408,10 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
                                        task_params=tuple(fresh[1 if gain is None else 2:]))
 
     def _reset_state_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor,
-                          host_states: np.ndarray) -> None:
+                          host_states: np.ndarray | None) -> None:
         """The physical states of the rows `idx` from `values` (D, count) (`host_states`: the
-        same (count, D) on the host), their step and impulse pointer at 0 and their cable phase,
-        then the reset kicks under the new episode parameters."""
+        same (count, D) on the host, or None: taken from `values`), their step and impulse
+        pointer at 0 and their cable phase, then the reset kicks under the new episode parameters."""
         cfg = self._cfg
         graph_free = not self.differentiable
         state = self._state
@@ -416,7 +425,8 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         pointer, taut = state.impulse_pointer, state.cable_taut
         if cfg.hybrid:
             taut = taut.clone()
-            taut[idx] = torch.as_tensor(episode_start.cable_taut(cfg, host_states, self._tolerance), device=self.device)
+            states = self._host(values.T) if host_states is None else host_states  # float64 (Philox draws)
+            taut[idx] = torch.as_tensor(episode_start.cable_taut(cfg, states, self._tolerance), device=self.device)
         if cfg.disturbances.impulses or cfg.hybrid:  # the hybrid cable: a separating full-length cable jerks
             kicked = functional.reset_kicks(cfg, self._params, unflatten(table.unbind(0)), self.ops, taut)
             table = torch.where(keep[None, :], torch.stack(flatten(kicked[0])), table)
