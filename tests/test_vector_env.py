@@ -165,6 +165,9 @@ ROW_VARIANTS = {
                            task="circle", observation_dtype=np.float64),
     "hybrid-kicks": dict(cable_model="hybrid", random_impulse_rate=1.0, restitution=0.3, task="square",
                          impulses=[{"time": 0.5, "body": "load", "delta_velocity": (0.0, 0.0, 1.5)}]),
+    # v2: episodes and random kicks from the counter-based draws
+    "counter-draws": dict(episode_draws="counter", attitude_gain=(1.5, 4.0), load_mass=(0.3, 0.8),
+                          random_impulse_rate=1.0, task="velocity"),
 }
 
 
