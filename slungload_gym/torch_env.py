@@ -18,6 +18,8 @@ the info values. :class:`NumpyView` shows it to numpy clients.
 from __future__ import annotations
 
 import shutil
+import sys
+import time
 import types
 import warnings
 from typing import Any, Mapping
@@ -180,9 +182,11 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
             else:
                 # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
                 options = {"cpp_wrapper": True} if self.device.type == "cpu" else None
-                self._kernel = torch.compile(_own_code(self._step_kernel), dynamic=False, options=options)
-                self._refresh = torch.compile(_own_code(self._refresh_kernel), dynamic=False, options=options)
-                self._reset_step = torch.compile(_own_code(self._step_reset_kernel), dynamic=False, options=options)
+                for attr, method, label in (("_kernel", self._step_kernel, "step"),
+                                            ("_refresh", self._refresh_kernel, "reset observation"),
+                                            ("_reset_step", self._step_reset_kernel, "step with resets")):
+                    compiled = torch.compile(_own_code(method), dynamic=False, options=options)
+                    setattr(self, attr, _announce_first_call(self, attr, compiled, label))
                 self.compiled = True
 
     # -- copies: pickle and deepcopy rebuild the ops namespace and the kernels -------------------------
@@ -678,6 +682,21 @@ class _TensorInfo:
             value, new = (v if isinstance(v, torch.Tensor) else self.constant_row(key, v) for v in (value, new))
             merged[key] = torch.where(_row_mask(rows, value) != 0.0, new, value)
         return merged
+
+
+def _announce_first_call(env: "TorchSlungLoadVectorEnv", attr: str, compiled: Any, label: str) -> Any:
+    """`compiled` behind a first call that prints one line to stderr while torch.compile works
+    (a cold compile takes 30–60 s; the on-disk cache makes it a few seconds), then puts
+    `compiled` itself on ``env.<attr>``, so later steps pay nothing."""
+    def first_call(*args: Any, **kwargs: Any) -> Any:
+        print(f"slungload_gym: compiling the torch {label} (N = {env.num_envs}, {str(env.dtype)[6:]}, "
+              f"{env.device.type}; 30-60 s cold, seconds from the cache) ...", end="", file=sys.stderr, flush=True)
+        start = time.perf_counter()
+        result = compiled(*args, **kwargs)
+        print(f" done in {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
+        setattr(env, attr, compiled)
+        return result
+    return first_call
 
 
 def _own_code(method: Any) -> Any:

@@ -116,6 +116,22 @@ def test_each_compiled_env_has_its_own_dynamo_cache():
         first.step(torch.zeros(4, 3))
 
 
+def test_a_compile_prints_one_line_and_later_steps_print_nothing(capfd):
+    # A cold compile takes 30-60 s: the first call of each compiled kernel says so on stderr,
+    # in one line, and then steps silently (the compiled function itself replaces the notice).
+    env = TorchSlungLoadVectorEnv(4, compile=True)
+    if not env.compiled:
+        pytest.skip("no C++ compiler for torch.compile")
+    env.reset(seed=0)
+    capfd.readouterr()
+    env.step(torch.zeros(4, 3))
+    lines = capfd.readouterr().err.splitlines()
+    notices = [line for line in lines if line.startswith("slungload_gym: compiling the torch step")]
+    assert len(notices) == 1 and " done in " in notices[0], lines
+    env.step(torch.zeros(4, 3))
+    assert "compiling" not in capfd.readouterr().err
+
+
 def test_make_vec_backend_torch_and_errors():
     env = gym.make_vec(HOVER_ID, num_envs=4, vectorization_mode="vector_entry_point", backend="torch",
                        device="cpu", dtype=torch.float32)
