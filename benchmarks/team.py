@@ -6,14 +6,22 @@ Blocks of 10 steps are interleaved, the best block counts; a block is timed in t
 CPU time (time.process_time: on a shared machine the time other processes take is not counted;
 with one thread it is the step's cost). Writes benchmarks/team.json.
 
-    python benchmarks/team.py [--num-envs 4096] [--threads 1] [--blocks 7]
+``--baseline CHECKOUT`` adds that checkout's team engines (its ``slungload_gym`` package copied
+under another name and imported beside this one), stepped in the same interleaved blocks: a
+before/after comparison in one run.
+
+    python benchmarks/team.py [--num-envs 4096] [--threads 1] [--blocks 7] [--baseline /work/main]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import platform
+import shutil
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -23,11 +31,24 @@ import numpy as np
 import slungload_gym  # noqa: F401  (registers the ids)
 
 
+def _baseline_engines(checkout: str, N: int, torch) -> dict:
+    """The team numpy and compiled torch engines of another checkout's package (copied as
+    ``slungload_gym_baseline``: its imports are relative, so both packages load side by side)."""
+    folder = Path(tempfile.mkdtemp(prefix="team_baseline_"))
+    shutil.copytree(Path(checkout) / "slungload_gym", folder / "slungload_gym_baseline")
+    sys.path.insert(0, str(folder))
+    make = importlib.import_module("slungload_gym_baseline.team.vector_env").make_team_vector_env
+    return {"baseline_team_numpy": (make(num_envs=N, max_episode_steps=500), np.zeros((N, 3, 3), np.float32)),
+            "baseline_team_torch_compiled": (make(num_envs=N, max_episode_steps=500, backend="torch", compile=True),
+                                             torch.zeros(N, 3, 3, dtype=torch.float64))}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num-envs", type=int, default=4096)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--blocks", type=int, default=7)
+    parser.add_argument("--baseline", help="another checkout whose team engines are timed alongside")
     parser.add_argument("--out", default=str(Path(__file__).with_name("team.json")))
     args = parser.parse_args()
     import torch
@@ -39,13 +60,16 @@ def main() -> None:
         "single_numpy": (gym.make_vec("slungload_gym/SlungLoad-v1", **make), np.zeros((N, 3), np.float32)),
         "team_numpy": (gym.make_vec("slungload_gym/SlungLoadTeam-v0", **make), np.zeros((N, 3, 3), np.float32)),
     }
-    start = time.perf_counter()
     compiled = gym.make_vec("slungload_gym/SlungLoadTeam-v0", backend="torch", compile=True, **make)
     engines["team_torch_compiled"] = (compiled, torch.zeros(N, 3, 3, dtype=torch.float64))
-    for env, action in engines.values():
+    if args.baseline:
+        engines.update(_baseline_engines(args.baseline, N, torch))
+    first_steps = {}  # the compiled engines' include the compile (or the cache's load)
+    for name, (env, action) in engines.items():
+        start = time.perf_counter()
         env.reset(seed=0)
         env.step(action)
-    compile_seconds = time.perf_counter() - start
+        first_steps[name] = round(time.perf_counter() - start, 1)
     best = {name: float("inf") for name in engines}
     for _ in range(args.blocks):
         for name, (env, action) in engines.items():
@@ -60,8 +84,12 @@ def main() -> None:
         "env_steps_per_s": {k: round(v) for k, v in rates.items()},
         "team_over_single_numpy": rates["team_numpy"] / rates["single_numpy"],
         "compiled_over_numpy_team": rates["team_torch_compiled"] / rates["team_numpy"],
-        "first_steps_with_compile_s": compile_seconds, "clock": "process_time",
+        "first_steps_s": first_steps, "clock": "process_time",
     }
+    if args.baseline:
+        result["baseline"] = args.baseline
+        result["baseline_team_over_single_numpy"] = rates["baseline_team_numpy"] / rates["single_numpy"]
+        result["baseline_compiled_over_numpy_team"] = rates["baseline_team_torch_compiled"] / rates["baseline_team_numpy"]
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     print(json.dumps(result, indent=2))
 

@@ -95,11 +95,9 @@ def _coupling_matrix(directions: Sequence[tuple], c: TeamConstants) -> list:
     return rows
 
 
-def _accelerations(q: Sequence[tuple], d: Sequence[tuple], w: Sequence[tuple], c: TeamConstants
-                   ) -> tuple[list, tuple, tuple]:
-    """(ẇ_i, σ, F/m): the cable vectors' accelerations ẇ_i = q_i − T_i n_i/M_i − F/m, the
-    scaled tensions σ_i = T_i/(m L_i) (T_i = ``c.tension_scales[i]``·σ_i) and the cables' pull
-    on the load over its mass F/m = Σ_j σ_j d_j.
+def _scaled_tensions(q: Sequence[tuple], d: Sequence[tuple], w: Sequence[tuple], c: TeamConstants) -> tuple:
+    """The scaled tensions σ_i = T_i/(m L_i) (T_i = ``c.tension_scales[i]``·σ_i) at the cable
+    vectors d_i, w_i under the inputs q_i.
 
     Solved for σ (so that d_i serves for n_i·L_i and no 1/m enters the matrix: fewer
     operations): the system A T = b multiplied by m L_i on both sides reads Σ_j (δ_ij L_i² m/M_i
@@ -109,7 +107,15 @@ def _accelerations(q: Sequence[tuple], d: Sequence[tuple], w: Sequence[tuple], c
     rows = []
     for i, di in enumerate(d):
         rows.append([di[0] * dj[0] + di[1] * dj[1] + di[2] * dj[2] for dj in d[:i]] + [c.scaled_diagonal[i]])
-    sigma = solve_spd(rows, b)
+    return solve_spd(rows, b)
+
+
+def _accelerations(q: Sequence[tuple], d: Sequence[tuple], w: Sequence[tuple], c: TeamConstants
+                   ) -> tuple[list, tuple, tuple]:
+    """(ẇ_i, σ, F/m): the cable vectors' accelerations ẇ_i = q_i − T_i n_i/M_i − F/m, the
+    scaled tensions σ_i of :func:`_scaled_tensions` and the cables' pull on the load over its
+    mass F/m = Σ_j σ_j d_j."""
+    sigma = _scaled_tensions(q, d, w, c)
     Fm = [sigma[0] * d[0][0], sigma[0] * d[0][1], sigma[0] * d[0][2]]
     for si, di in zip(sigma[1:], d[1:]):
         Fm = [Fm[0] + si * di[0], Fm[1] + si * di[1], Fm[2] + si * di[2]]
@@ -146,7 +152,7 @@ def tensions(x: Sequence[Any], thrusts: Sequence[tuple], c: TeamConstants) -> tu
     """The cable tensions T_i (A T = b above) at state x under the delivered thrusts u_i (the
     wind of ``c`` added) [N]."""
     d, w = _cable_vectors(x, c.num_quads)
-    return _tensions_of(_accelerations(_cable_inputs(thrusts, c), d, w, c)[1], c)
+    return _tensions_of(_scaled_tensions(_cable_inputs(thrusts, c), d, w, c), c)
 
 
 def cable_accelerations(x: Sequence[Any], thrusts: Sequence[tuple], c: TeamConstants) -> tuple[list, tuple]:

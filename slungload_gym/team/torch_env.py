@@ -21,6 +21,13 @@ from .config import TeamConfig, configure_vector_env
 
 __all__ = ["TorchTeamVectorEnv"]
 
+# Inductor fuses at most 64 nodes into one kernel by default: the team step (3 substeps x 4
+# stages of the n-cable field, the projection, observation and reward) then ran as 12 loops
+# over the rows with ~240 intermediate (N,) buffers written and read back and ~200 allocated per
+# call; with the limit raised it is one loop (intermediates stay in registers, 47 buffers), and
+# the C++ wrapper calls it without the Python wrapper's per-buffer cost (benchmarks/team.md).
+COMPILE_OPTIONS = {"max_fusion_size": 4096, "cpp_wrapper": True}
+
 
 class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     """N team sub-environments on torch; the numpy :class:`~slungload_gym.team.vector_env.TeamVectorEnv`'s
@@ -67,7 +74,8 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._x: tuple | None = None
         self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = bool(compile)
-        self._kernel = torch.compile(self._step_kernel, dynamic=False) if compile else self._step_kernel
+        self._kernel = (torch.compile(self._step_kernel, dynamic=False, options=COMPILE_OPTIONS) if compile
+                        else self._step_kernel)
 
     # ------------------------------------------------------------------------------------------
     @property
