@@ -89,7 +89,8 @@ def main() -> None:
     if args.baseline:
         result["baseline"] = args.baseline
         result["baseline_team_over_single_numpy"] = rates["baseline_team_numpy"] / rates["single_numpy"]
-        result["baseline_compiled_over_numpy_team"] = rates["baseline_team_torch_compiled"] / rates["baseline_team_numpy"]
+        result["baseline_compiled_over_numpy_team"] = (rates["baseline_team_torch_compiled"]
+                                                       / rates["baseline_team_numpy"])
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     print(json.dumps(result, indent=2))
 
