@@ -26,6 +26,7 @@ __all__ = ["TorchTeamVectorEnv"]
 # over the rows with ~240 intermediate (N,) buffers written and read back and ~200 allocated per
 # call; with the limit raised it is one loop (intermediates stay in registers, 47 buffers), and
 # the C++ wrapper calls it without the Python wrapper's per-buffer cost (benchmarks/team.md).
+# Applied on the CPU (where it was measured); other devices keep inductor's defaults.
 COMPILE_OPTIONS = {"max_fusion_size": 4096, "cpp_wrapper": True}
 
 
@@ -74,7 +75,8 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._x: tuple | None = None
         self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = bool(compile)
-        self._kernel = (torch.compile(self._step_kernel, dynamic=False, options=COMPILE_OPTIONS) if compile
+        options = COMPILE_OPTIONS if self.device.type == "cpu" else None  # measured on CPU only
+        self._kernel = (torch.compile(self._step_kernel, dynamic=False, options=options) if compile
                         else self._step_kernel)
 
     # ------------------------------------------------------------------------------------------
