@@ -186,7 +186,7 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
                                             ("_refresh", self._refresh_kernel, "reset observation"),
                                             ("_reset_step", self._step_reset_kernel, "step with resets")):
                     compiled = torch.compile(_own_code(method), dynamic=False, options=options)
-                    setattr(self, attr, _announce_first_call(self, attr, compiled, label))
+                    setattr(self, attr, announce_first_call(self, attr, compiled, label))
                 self.compiled = True
 
     # -- copies: pickle and deepcopy rebuild the ops namespace and the kernels -------------------------
@@ -684,13 +684,13 @@ class _TensorInfo:
         return merged
 
 
-def _announce_first_call(env: "TorchSlungLoadVectorEnv", attr: str, compiled: Any, label: str) -> Any:
+def announce_first_call(env: Any, attr: str, compiled: Any, label: str) -> Any:
     """`compiled` behind a first call that prints one line to stderr while torch.compile works
     (a cold compile takes 30–60 s; the on-disk cache makes it a few seconds), then puts
     `compiled` itself on ``env.<attr>``, so later steps pay nothing."""
     def first_call(*args: Any, **kwargs: Any) -> Any:
         print(f"slungload_gym: compiling the torch {label} (N = {env.num_envs}, {str(env.dtype)[6:]}, "
-              f"{env.device.type}; 30-60 s cold, seconds from the cache) ...", end="", file=sys.stderr, flush=True)
+              f"{env.device.type}; about a minute or more cold, seconds from the on-disk cache) ...", end="", file=sys.stderr, flush=True)
         start = time.perf_counter()
         result = compiled(*args, **kwargs)
         print(f" done in {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
