@@ -686,11 +686,12 @@ class _TensorInfo:
 
 def announce_first_call(env: Any, attr: str, compiled: Any, label: str) -> Any:
     """`compiled` behind a first call that prints one line to stderr while torch.compile works
-    (a cold compile takes 30–60 s; the on-disk cache makes it a few seconds), then puts
+    (a cold compile takes a minute or more; the on-disk cache makes it seconds), then puts
     `compiled` itself on ``env.<attr>``, so later steps pay nothing."""
     def first_call(*args: Any, **kwargs: Any) -> Any:
         print(f"slungload_gym: compiling the torch {label} (N = {env.num_envs}, {str(env.dtype)[6:]}, "
-              f"{env.device.type}; about a minute or more cold, seconds from the on-disk cache) ...", end="", file=sys.stderr, flush=True)
+              f"{env.device.type}; about a minute or more cold, seconds from the on-disk cache) ...",
+              end="", file=sys.stderr, flush=True)
         start = time.perf_counter()
         result = compiled(*args, **kwargs)
         print(f" done in {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
