@@ -44,6 +44,7 @@ from typing import Any
 from ._kernel import (advance_centre_of_mass, bodies_from_cable, cable_coordinates, cable_inputs, cable_inputs_of,
                       cable_of_bodies, cable_rk4_step, from_cable_coordinates,
                       fxbar_components, project, rk4_step, sqrt)
+from ._ops import FLOAT_OPS
 from .bodies import CablePhase, Physics, PhysicalState, flatten, unflatten
 
 __all__ = ["advance_hybrid", "relative_kick", "STICK_SPEED", "TIME_TOLERANCE", "MAX_EVENTS_PER_SUBSTEP",
@@ -93,6 +94,14 @@ class _CableModel:
     def __init__(self, cable_acceleration, L):
         self.acceleration, self.L, self.inv_L = cable_acceleration, L, 1.0 / L
 
+    def inputs(self):
+        """What the model is built from (:meth:`rebuilt` takes it back), per row or shared."""
+        return self.acceleration, self.L
+
+    @classmethod
+    def rebuilt(cls, inputs):
+        return cls(*inputs)
+
     def step(self, z, h, on):
         return cable_rk4_step(self.acceleration, z, h, self.inv_L, on)
 
@@ -123,6 +132,14 @@ class _StateModel:
     def __init__(self, physics: Physics, lagged: bool, force=None):
         self.physics, self.lagged, self.force = physics, lagged, force
         self.L = physics.cable_lengths[0]
+
+    def inputs(self):
+        """What the model is built from (:meth:`rebuilt` takes it back), per row or shared."""
+        return self.physics, self.lagged, self.force
+
+    @classmethod
+    def rebuilt(cls, inputs):
+        return cls(*inputs)
 
     def step(self, z, h, on):
         return rk4_step(z, h, fxbar_components, (self.force, self.physics, on))
@@ -233,8 +250,8 @@ def _go_slack(model, z):
 class _Tally:
     """Per-row event counts and the energy lost, plus the optional event log (floats)."""
 
-    def __init__(self, log):
-        self.slack_events, self.jerks, self.energy_loss, self.log = 0, 0, 0.0, log
+    def __init__(self, log, slack_events=0, jerks=0, energy_loss=0.0):
+        self.slack_events, self.jerks, self.energy_loss, self.log = slack_events, jerks, energy_loss, log
 
     def add(self, ops, slack, jerk, loss):
         self.slack_events = self.slack_events + ops.where(slack, 1, 0)
@@ -254,21 +271,24 @@ def _catch(model, z, e, mu, inv_L, ops):
 def _confirmed_dip(model, z, taut, remaining, on, maybe, G0, dG0, G1, dG1, margin, inv_L, ops):
     """The rows of `maybe` whose cubic Hermite interpolant of G dips below `margin` inside the step
     of length `remaining` from z, confirmed on the integrator (G ≤ 0 at the dip): (dip, σ there,
-    G there)."""
+    G there, the state there)."""
     dip, s_min = _hermite_dip(G0, dG0, G1, dG1, remaining, margin, ops)
     dip = maybe & dip
     if not ops.any(dip):
-        return dip, None, None
+        return dip, None, None, None
     sigma = s_min * remaining
-    G_mid, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
-    return dip & (G_mid <= 0.0), sigma, G_mid
+    z_mid = model.step(z, sigma, on)
+    G_mid, _ = _event_values(model, z_mid, taut, inv_L, ops)
+    return dip & (G_mid <= 0.0), sigma, G_mid, z_mid
 
 
-def _event_time(model, z, taut, on, candidate, bracket_end, G0, G_end, G1, inv_L, ops):
+def _event_time(model, z, taut, on, candidate, bracket_end, z_end, G0, G_end, G1, inv_L, ops):
     """The event's step length σ from z, to TIME_TOLERANCE: Illinois iterations on [0, bracket_end]
-    (G0 and G_end at its ends, G1 at the step's end), vectorised over the rows with an event
-    (`candidate`)."""
+    (G0 and G_end at its ends, G1 at the step's end; z_end the state at bracket_end), vectorised
+    over the rows with an event (`candidate`). Returns (σ, the state at σ: the RK4 step of
+    length σ from z, kept from the iteration that found it)."""
     a, b = 0.0 * G1, ops.where(candidate, bracket_end, 0.0 * G1)
+    z_b = z_end
     Ga, Gb = ops.maximum(G0, 0.0), G_end
     last_left = last_right = False
     for _ in range(MAX_ROOT_ITERATIONS):
@@ -279,22 +299,23 @@ def _event_time(model, z, taut, on, candidate, bracket_end, G0, G_end, G1, inv_L
             break
         sigma = b - Gb * (b - a) / ops.where(Gb - Ga < 0.0, Gb - Ga, -1.0)
         sigma = ops.where((sigma > a) & (sigma < b), sigma, 0.5 * (a + b))
-        G_sigma, _ = _event_values(model, model.step(z, sigma, on), taut, inv_L, ops)
+        z_sigma = model.step(z, sigma, on)
+        G_sigma, _ = _event_values(model, z_sigma, taut, inv_L, ops)
         left = open_rows & (G_sigma > 0.0)
         right = open_rows & _not(G_sigma > 0.0)
+        z_b = _select(ops, right, z_sigma, z_b)
         Ga = ops.where(right & last_right, 0.5 * Ga, Ga)
         Gb = ops.where(left & last_left, 0.5 * Gb, Gb)
         a, Ga = ops.where(left, sigma, a), ops.where(left, G_sigma, Ga)
         b, Gb = ops.where(right, sigma, b), ops.where(right, G_sigma, Gb)
         last_left, last_right = left, right
-    return b
+    return b, z_b
 
 
-def _apply_event(model, z, z1, taut, active, candidate, sigma, on, e, mu, inv_L, tally, ops, time):
-    """The events σ into the step from z (rows in `candidate`; the others of `active` end at
-    z1): a taut cable goes slack, a slack one jerks (:func:`_catch`). Counts them in `tally`
-    (logged at `time` + σ) and returns (z, taut) just after them."""
-    z_event = model.step(z, sigma, on)
+def _apply_event(model, z, z1, taut, active, candidate, sigma, z_event, e, mu, inv_L, tally, ops, time):
+    """The events σ into the step from z (rows in `candidate`, the state there z_event; the others
+    of `active` end at z1): a taut cable goes slack, a slack one jerks (:func:`_catch`). Counts
+    them in `tally` (logged at `time` + σ) and returns (z, taut) just after them."""
     to_slack, to_jerk = candidate & taut, candidate & _not(taut)
     z_slack = _go_slack(model, z_event)
     z_jerk, caught, loss = _catch(model, z_event, e, mu, inv_L, ops)
@@ -306,49 +327,186 @@ def _apply_event(model, z, z1, taut, active, candidate, sigma, on, e, mu, inv_L,
     return z, (taut & _not(to_slack)) | (to_jerk & caught)
 
 
+def _phase_on(taut, ops):
+    """The tension multiplier of :func:`~slungload_gym._kernel.cable_law`: 1.0 taut, 0.0 slack."""
+    return 1.0 if taut is True else 0.0 if taut is False else ops.where(taut, 1.0, 0.0)
+
+
+def _possible_events(model, taut, remaining, active, G0, dG0, G1, dG1, inv_L, ops):
+    """(crossed, maybe, margin) of a step of length `remaining`: the rows whose G ≤ 0 at its end,
+    and those (not crossed) where G's cubic Hermite interpolant may dip below `margin` inside it."""
+    crossed = active & (G1 <= 0.0)
+    margin = 0.0
+    if model.exact_slack and taut is not True:
+        margin = ops.where(taut, 0.0, _dot(model.acceleration, model.acceleration) * (remaining * remaining) ** 2
+                           * (inv_L * inv_L) / 64.0)
+    maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
+                                      + margin)
+    return crossed, maybe, margin
+
+
 def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
     """One RK4 substep of length h with event location. `start` is (G, Ġ) at z when known.
-    Returns (z, taut, (G, Ġ) at the end or None)."""
+    Returns (z, taut, (G, Ġ) at the end or None). On arrays, the events are located and resolved
+    only on the rows where one is possible (:func:`_events_on_rows`)."""
+    G0, dG0 = _event_values(model, z, taut, inv_L, ops) if start is None else start
+    z1 = model.step(z, h, _phase_on(taut, ops))
+    G1, dG1 = _event_values(model, z1, taut, inv_L, ops)
+    first = (G0, dG0, z1, G1, dG1)
+    if isinstance(G1, float):  # Python floats (the single env)
+        return _resolve_events(model, z, taut, h, first, e, mu, inv_L, tally, ops, t0)
+    crossed, maybe, margin = _possible_events(model, taut, h, True, G0, dG0, G1, dG1, inv_L, ops)
+    rows = crossed
+    if ops.any(maybe):  # only an interpolant that dips can hide an event (see _confirmed_dip)
+        rows = crossed | (maybe & _hermite_dip(G0, dG0, G1, dG1, h, margin, ops)[0])
+    if not ops.any(rows):
+        return z1, taut, (G1, dG1)
+    z, taut = _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0)
+    return z, taut, None
+
+
+def _resolve_events(model, z, taut, h, first, e, mu, inv_L, tally, ops, t0):
+    """The events of one RK4 substep of length h from z, located and resolved in turn; `first` is
+    (G0, Ġ0, z1, G1, Ġ1): the step's end z1 and G, Ġ at both ends. Returns (z, taut, (G, Ġ) at
+    the end or None)."""
     remaining, active, elapsed = h, True, 0.0
     for _ in range(MAX_EVENTS_PER_SUBSTEP):
-        on = 1.0 if taut is True else 0.0 if taut is False else ops.where(taut, 1.0, 0.0)
-        G0, dG0 = _event_values(model, z, taut, inv_L, ops) if start is None else start
-        start = None
+        on = _phase_on(taut, ops)
+        if first is None:
+            G0, dG0 = _event_values(model, z, taut, inv_L, ops)
+            z1 = model.step(z, remaining, on)
+            G1, dG1 = _event_values(model, z1, taut, inv_L, ops)
+        else:
+            (G0, dG0, z1, G1, dG1), first = first, None
         # Locate: a crossing G ≤ 0 at the step's end, or a dip of G's Hermite interpolant.
-        z1 = model.step(z, remaining, on)
-        G1, dG1 = _event_values(model, z1, taut, inv_L, ops)
-        crossed = active & (G1 <= 0.0)
-        margin = 0.0
-        if model.exact_slack and taut is not True:
-            margin = ops.where(taut, 0.0, _dot(model.acceleration, model.acceleration) * (remaining * remaining) ** 2
-                               * (inv_L * inv_L) / 64.0)
-        maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
-                                          + margin)
-        candidate, bracket_end, G_end = crossed, remaining, G1
+        crossed, maybe, margin = _possible_events(model, taut, remaining, active, G0, dG0, G1, dG1, inv_L, ops)
+        candidate, bracket_end, G_end, z_end = crossed, remaining, G1, z1
         if ops.any(maybe):
-            dip, sigma, G_mid = _confirmed_dip(model, z, taut, remaining, on, maybe, G0, dG0, G1, dG1, margin, inv_L,
-                                               ops)
+            dip, sigma, G_mid, z_mid = _confirmed_dip(model, z, taut, remaining, on, maybe, G0, dG0, G1, dG1, margin,
+                                                      inv_L, ops)
             if sigma is not None:
                 bracket_end, G_end = ops.where(dip, sigma, bracket_end), ops.where(dip, G_mid, G_end)
+                z_end = _select(ops, dip, z_mid, z1)
                 candidate = candidate | dip
         if not ops.any(candidate):
             return _select(ops, active, z1, z), taut, (G1, dG1) if active is True else None
-        b = _event_time(model, z, taut, on, candidate, bracket_end, G0, G_end, G1, inv_L, ops)
-        z, taut = _apply_event(model, z, z1, taut, active, candidate, b, on, e, mu, inv_L, tally, ops, t0 + elapsed)
+        b, z_b = _event_time(model, z, taut, on, candidate, bracket_end, z_end, G0, G_end, G1, inv_L, ops)
+        z, taut = _apply_event(model, z, z1, taut, active, candidate, b, z_b, e, mu, inv_L, tally, ops,
+                               t0 + elapsed)
         elapsed = elapsed + ops.where(candidate, b, 0.0)
         remaining = ops.where(candidate, remaining - b, 0.0)
         active = candidate & (remaining > 0.0)
         if not ops.any(active):
             return z, taut, None
-    # Event budget spent (never seen in practice): end the substep, catching any overshoot.
-    on = ops.where(taut, 1.0, 0.0)
-    z1 = model.step(z, remaining, on)
+    z, taut = _budget_spent(model, z, taut, remaining, active, mu, inv_L, tally, ops)
+    return z, taut, None
+
+
+def _budget_spent(model, z, taut, remaining, active, mu, inv_L, tally, ops):
+    """The event budget of a substep spent (never seen in practice): end the substep, catching
+    any overshoot |d| > L with a perfectly inelastic jerk. Returns (z, taut)."""
+    z1 = model.step(z, remaining, ops.where(taut, 1.0, 0.0))
     G1, _ = _event_values(model, z1, taut, inv_L, ops)
     over = active & _not(taut) & (G1 < 0.0)
     z_jerk, caught, loss = _catch(model, z1, 0.0, mu, inv_L, ops)
     tally.add(ops, False, over, loss)
     taut = (taut & _not(over)) | (over & caught)
-    return _select(ops, active, _select(ops, over, z_jerk, z1), z), taut, None
+    return _select(ops, active, _select(ops, over, z_jerk, z1), z), taut
+
+
+# --- The rows with an event, apart ---------------------------------------------------------
+# Each row's arithmetic does not depend on the other rows of the batch, so resolving the events
+# of the few rows that have one, gathered (as arrays, or one by one on Python floats: IEEE
+# double arithmetic, the single env's path), and scattering them back gives the same rows as
+# resolving them in the whole batch, at the cost of those rows only.
+
+FLOAT_ROWS = 24  # at most this many rows with a possible event go one by one on Python floats
+_FLOAT_SAFE = 1e30  # larger values keep to arrays (NaN and overflow handling differ on floats)
+
+
+def _columns(ops, values, k):
+    """A (len(values), k) float64 table of `values` (numbers, bools or (k,) rows)."""
+    xp = ops.xp
+    return xp.stack([xp.broadcast_to(xp.asarray(v, dtype=xp.float64, device=ops.device), (k,)) for v in values])
+
+
+def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0):
+    """:func:`_resolve_events` on the rows of `rows` only, gathered and scattered back; the others
+    end at the step's end first[2]. Returns (z, taut); the tally's rows are updated."""
+    xp = ops.xp
+    n = rows.shape[0]
+    index = xp.nonzero(rows)[0]
+    packed = (model.inputs(), z, taut, first, mu, inv_L, (tally.slack_events, tally.jerks, tally.energy_loss))
+    leaves = []
+    spec = _leaf_spec(packed, n, leaves)
+    table = _float_rows(type(model), spec, leaves, index, h, e, t0, ops) if index.shape[0] <= FLOAT_ROWS else None
+    if table is None:
+        inputs, z_rows, taut_rows, first_rows, mu_rows, inv_L_rows, counts = _filled(
+            spec, [xp.take(leaf, index, axis=0) for leaf in leaves])
+        if not isinstance(taut_rows, bool):  # one phase for every gathered row: the cheaper branches
+            taut_rows = True if ops.every(taut_rows) else False if not ops.any(taut_rows) else taut_rows
+        row_tally = _Tally(None, *counts)
+        z_rows, taut_rows, _ = _resolve_events(type(model).rebuilt(inputs), z_rows, taut_rows, h, first_rows, e,
+                                               mu_rows, inv_L_rows, row_tally, ops, t0)
+        table = _columns(ops, [*z_rows, taut_rows, row_tally.slack_events, row_tally.jerks, row_tally.energy_loss],
+                         index.shape[0])
+    # Scatter: row i of the batch reads column position[i] of the table where `rows` holds.
+    position = xp.clip(xp.cumulative_sum(xp.astype(rows, xp.int64)) - 1, min=0)
+    spread = xp.take(table, position, axis=1)
+    size, where, int64 = len(z), ops.where, xp.int64
+    tally.slack_events = where(rows, xp.astype(spread[size + 1], int64), tally.slack_events)
+    tally.jerks = where(rows, xp.astype(spread[size + 2], int64), tally.jerks)
+    tally.energy_loss = where(rows, spread[size + 3], tally.energy_loss)
+    return tuple(where(rows, spread[i], first[2][i]) for i in range(size)), where(rows, spread[size] != 0.0, taut)
+
+
+def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
+    """The rows `index` of the packed values of :func:`_events_on_rows` (`spec` and its `leaves`,
+    :func:`_leaf_spec`) resolved one by one on Python floats: their (C, k) table, or None where a
+    value needs autograd or is beyond _FLOAT_SAFE."""
+    if any(getattr(leaf, "requires_grad", False) for leaf in leaves):
+        return None
+    columns = list(zip(*[leaf[index].tolist() for leaf in leaves]))  # bools, ints and floats, as in the single env
+    if not all(-_FLOAT_SAFE < value < _FLOAT_SAFE for column in columns for value in column):
+        return None
+    results = []
+    for column in columns:
+        inputs, z, taut, first, mu, inv_L, counts = _filled(spec, column)
+        row_tally = _Tally(None, *counts)
+        z, taut, _ = _resolve_events(model_type.rebuilt(inputs), z, taut, h, first, e, mu, inv_L, row_tally,
+                                     FLOAT_OPS, t0)
+        results.append([*z, float(taut), row_tally.slack_events, row_tally.jerks, row_tally.energy_loss])
+    return ops.xp.asarray(results, dtype=ops.xp.float64, device=ops.device).T
+
+
+class _Slot(int):
+    """A leaf's place in the columns of :func:`_float_rows`."""
+
+
+def _leaf_spec(value, n, leaves):
+    """`value`'s structure with each (n,) array replaced by its slot in `leaves` (appended), each
+    part without one kept as it is (wrapped in a 1-tuple) and each other sequence as (its
+    constructor from a list, its items), for :func:`_filled`."""
+    if isinstance(value, (tuple, list)):
+        items = [_leaf_spec(item, n, leaves) for item in value]
+        if all(type(item) is tuple and len(item) == 1 for item in items):
+            return (value,)
+        return getattr(type(value), "_make", type(value)), items
+    shape = getattr(value, "shape", None)
+    if shape is not None and tuple(shape) == (n,):
+        leaves.append(value)
+        return _Slot(len(leaves) - 1)
+    return (value,)
+
+
+def _filled(spec, column):
+    """The structure of `spec` (:func:`_leaf_spec`) with each slot's value from `column`."""
+    if type(spec) is _Slot:
+        return column[spec]
+    if len(spec) == 1:
+        return spec[0]
+    build, items = spec
+    return build([_filled(item, column) for item in items])
 
 
 def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):

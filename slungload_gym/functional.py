@@ -472,7 +472,7 @@ def release_boundary(config: Any, params: EpisodeParams, x: PhysicalState, taut:
     d_dot_w = (Px - px) * (Vx - vx) + (Py - py) * (Vy - vy) + (Pz - pz) * (Vz - vz)
     dtype = float if ops is FLOAT_OPS else px.dtype
     separating = taut & (d_dot_w > manifold_tolerance(dtype))
-    if ops is FLOAT_OPS and not separating:
+    if not ops.any(separating):  # none separates (the common case): nothing to do
         return x, taut
     jerked, phase = relative_kick(x, separating, physics(config, params), config.restitution, ops)
     if ops is FLOAT_OPS:

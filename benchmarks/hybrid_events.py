@@ -1,0 +1,153 @@
+"""Hybrid cable with events: env-steps/s of ``cable_model="hybrid"`` against the taut cable, on the
+numpy vector env and the eager torch engine (the compiled engine refuses the hybrid cable), in one
+run on one machine.
+
+    python benchmarks/hybrid_events.py [--sizes 256 4096] [--seconds 0.5] [--repeats 6]
+                                       [--engines numpy torch] [--out benchmarks/hybrid_events.json]
+
+Uniform random actions in [−1, 1]³, so that the cable goes slack and jerks often (RL
+exploration's regime) and episodes end and autoreset (NEXT_STEP) inside every block; float64,
+one thread, 0.02 s period, 3 substeps. Two option sets: "default" and "every disturbance" (wind
+on the load and on the quad, random impulses, the battery's drain and the attitude lag). Each
+figure is the best of ``--repeats`` timed blocks; the blocks of the taut and hybrid envs of one
+(engine, N, options) are interleaved, so a machine whose speed drifts slows both alike. The
+hybrid rows also report the jerks and slack events per 1000 env-steps seen while timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+OPTION_SETS = {
+    "default": {},
+    "every_disturbance": {"wind_force": (0.5, -0.3, 0.1), "quad_wind_force": (0.2, 0.1, 0.0),
+                          "random_impulse_rate": 1.0, "battery_drain_rate": 0.01, "attitude_gain": 3.0},
+}
+TARGETS = {"default": 0.5, "every_disturbance": 0.3}  # hybrid / taut (issue 21, Definition of done)
+
+
+def _build(engine: str, n: int, options: dict):
+    if engine == "numpy":
+        from slungload_gym.vector_env import SlungLoadVectorEnv
+
+        return SlungLoadVectorEnv(n, **options)
+    import torch
+
+    from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+    return TorchSlungLoadVectorEnv(n, compile=False, dtype=torch.float64, **options)
+
+
+def _action_blocks(engine: str, n: int, count: int = 16) -> list:
+    rng = np.random.default_rng(0)
+    actions = [rng.uniform(-1.0, 1.0, (n, 3)) for _ in range(count)]
+    if engine == "numpy":
+        return actions
+    import torch
+
+    return [torch.as_tensor(a, dtype=torch.float64) for a in actions]
+
+
+def _events(info: dict) -> tuple[int, int]:
+    return int(np.asarray(info["jerks"]).sum()), int(np.asarray(info["slack_events"]).sum())
+
+
+def _time_pair(envs: dict, actions: list, seconds: float, repeats: int) -> dict:
+    """Best env-steps/s of each env of `envs` (name: env), blocks interleaved; the hybrid env's
+    jerks and slack events counted over its timed steps."""
+    for env in envs.values():
+        env.reset(seed=0)
+        for a in actions[:3]:
+            env.step(a)
+    best = dict.fromkeys(envs, 0.0)
+    steps_total, jerks, slacks = 0, 0, 0
+    for _ in range(repeats):
+        for name, env in envs.items():
+            steps, start = 0, time.perf_counter()
+            while True:
+                info = env.step(actions[steps % len(actions)])[4]
+                steps += 1
+                if name == "hybrid":
+                    j, s = _events(info)
+                    jerks, slacks = jerks + j, slacks + s
+                elapsed = time.perf_counter() - start
+                if elapsed >= seconds and steps >= 2:
+                    break
+            if name == "hybrid":
+                steps_total += steps * env.num_envs
+            best[name] = max(best[name], env.num_envs * steps / elapsed)
+    best["jerks_per_1k_env_steps"] = 1e3 * jerks / max(steps_total, 1)
+    best["slack_events_per_1k_env_steps"] = 1e3 * slacks / max(steps_total, 1)
+    return best
+
+
+def measure(sizes, engines, seconds: float, repeats: int) -> list[dict]:
+    rows = []
+    for engine in engines:
+        for n in sizes:
+            for label, options in OPTION_SETS.items():
+                envs = {"taut": _build(engine, n, options), "hybrid": _build(engine, n, dict(options,
+                                                                                           cable_model="hybrid"))}
+                row = {"engine": engine, "N": n, "options": label}
+                row.update(_time_pair(envs, _action_blocks(engine, n), seconds, repeats))
+                row["hybrid_vs_taut"] = row["hybrid"] / row["taut"]
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    return rows
+
+
+def markdown(results: dict) -> str:
+    lines = [f"# Hybrid cable with events ({results['machine']['cpu']})", "",
+             f"numpy {results['machine']['numpy']}, torch {results['machine']['torch']}; float64, 1 thread, "
+             "uniform random actions, NEXT_STEP autoreset; env-steps/s, best of the interleaved blocks. "
+             "Targets (issue 21): hybrid / taut ≥ 0.5× by default, ≥ 0.3× with every disturbance.", "",
+             "| engine | N | options | taut | hybrid | hybrid / taut | target | jerks / 1k env-steps |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in results["rows"]:
+        target = TARGETS[row["options"]]
+        met = "yes" if row["hybrid_vs_taut"] >= target else "**no**"
+        lines.append(f"| {row['engine']} | {row['N']} | {row['options']} | {row['taut'] / 1e3:,.1f}k | "
+                     f"{row['hybrid'] / 1e3:,.1f}k | {row['hybrid_vs_taut']:.2f}× | ≥ {target}× ({met}) | "
+                     f"{row['jerks_per_1k_env_steps']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _machine(torch_version: str) -> dict:
+    cpuinfo = Path("/proc/cpuinfo")
+    names = [line.partition(":")[2].strip() for line in cpuinfo.read_text().splitlines()
+             if line.startswith("model name")] if cpuinfo.exists() else []
+    return {"cpu": names[0] if names else platform.machine(), "cores": os.cpu_count(),
+            "python": platform.python_version(), "numpy": np.__version__, "torch": torch_version}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[256, 4096])
+    parser.add_argument("--engines", nargs="+", default=["numpy", "torch"], choices=["numpy", "torch"])
+    parser.add_argument("--seconds", type=float, default=0.5, help="length of one timed block")
+    parser.add_argument("--repeats", type=int, default=6, help="timed blocks per env, interleaved")
+    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "hybrid_events.json"))
+    args = parser.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    results = {"machine": _machine(torch.__version__), "rows": measure(args.sizes, args.engines, args.seconds,
+                                                                       args.repeats)}
+    out = Path(args.out)
+    out.write_text(json.dumps(results, indent=1) + "\n")
+    out.with_suffix(".md").write_text(markdown(results))
+    print(markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
