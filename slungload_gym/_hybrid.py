@@ -103,6 +103,10 @@ class _CableModel:
         return cls(*inputs)
 
     def step(self, z, h, on):
+        ax, ay, az = self.acceleration
+        if type(on) is float and on == 0.0 and type(h) is type(ax) is type(z[0]) is float:  # one slack row, floats
+            if ax and ay and az and max(abs(ax), abs(ay), abs(az), abs(h), *map(abs, z)) < _FLOAT_SAFE:
+                return _slack_rk4_step(ax, ay, az, z, h)
         return cable_rk4_step(self.acceleration, z, h, self.inv_L, on)
 
     def parts(self, z):
@@ -120,6 +124,20 @@ class _CableModel:
         inv_L = self.inv_L
         k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L
         return k, (3.0 * (ax * wx + ay * wy + az * wz) - 2.0 * k * (dx * wx + dy * wy + dz * wz) * inv_L) * inv_L
+
+
+def _slack_rk4_step(ax, ay, az, z, h):
+    """:func:`~slungload_gym._kernel.cable_rk4_step` with ``on = 0`` (slack, d̈ = a) on Python
+    floats, bit for bit: there each stage's cable law returns a − (0·k)·n = a exactly (each
+    component of a ≠ 0; k finite, every value below _FLOAT_SAFE), so the stages' accelerations
+    are a and their positions unused."""
+    dx, dy, dz, wx, wy, wz = z
+    half, sixth = 0.5 * h, h / 6.0
+    w2x, w2y, w2z = wx + half * ax, wy + half * ay, wz + half * az
+    w4x, w4y, w4z = wx + h * ax, wy + h * ay, wz + h * az
+    return (dx + sixth * (wx + 2.0 * (w2x + w2x) + w4x), dy + sixth * (wy + 2.0 * (w2y + w2y) + w4y),
+            dz + sixth * (wz + 2.0 * (w2z + w2z) + w4z), wx + sixth * (ax + 2.0 * (ax + ax) + ax),
+            wy + sixth * (ay + 2.0 * (ay + ay) + ay), wz + sixth * (az + 2.0 * (az + az) + az))
 
 
 class _StateModel:
@@ -358,11 +376,22 @@ def _substep(model, z, taut, h, e, mu, inv_L, tally, ops, t0, start):
     crossed, maybe, margin = _possible_events(model, taut, h, True, G0, dG0, G1, dG1, inv_L, ops)
     rows = crossed
     if ops.any(maybe):  # only an interpolant that dips can hide an event (see _confirmed_dip)
-        rows = crossed | (maybe & _hermite_dip(G0, dG0, G1, dG1, h, margin, ops)[0])
+        rows = crossed | _dips_of(maybe, (G0, dG0, G1, dG1, margin), h, ops)
     if not ops.any(rows):
         return z1, taut, (G1, dG1)
-    z, taut = _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0)
-    return z, taut, None
+    return _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0)
+
+
+def _dips_of(maybe, values, h, ops):
+    """The rows of `maybe` whose cubic Hermite interpolant of G dips (:func:`_hermite_dip` of
+    `values` = (G0, Ġ0, G1, Ġ1, margin)), evaluated on those rows only."""
+    xp = ops.xp
+    n = maybe.shape[0]
+    index = xp.nonzero(maybe)[0]
+    gathered = [xp.take(v, index, axis=0) if getattr(v, "shape", None) == (n,) else v for v in values]
+    dip = _hermite_dip(*gathered[:4], h, gathered[4], ops)[0]
+    position = xp.clip(xp.cumulative_sum(xp.astype(maybe, xp.int64)) - 1, min=0)
+    return maybe & xp.take(dip, position, axis=0)
 
 
 def _resolve_events(model, z, taut, h, first, e, mu, inv_L, tally, ops, t0):
@@ -420,7 +449,7 @@ def _budget_spent(model, z, taut, remaining, active, mu, inv_L, tally, ops):
 # double arithmetic, the single env's path), and scattering them back gives the same rows as
 # resolving them in the whole batch, at the cost of those rows only.
 
-FLOAT_ROWS = 24  # at most this many rows with a possible event go one by one on Python floats
+FLOAT_ROWS = 64  # at most this many rows with a possible event go one by one on Python floats
 _FLOAT_SAFE = 1e30  # larger values keep to arrays (NaN and overflow handling differ on floats)
 
 
@@ -432,7 +461,8 @@ def _columns(ops, values, k):
 
 def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0):
     """:func:`_resolve_events` on the rows of `rows` only, gathered and scattered back; the others
-    end at the step's end first[2]. Returns (z, taut); the tally's rows are updated."""
+    end at the step's end first[2]. Returns (z, taut, (G, Ġ) at the end); the tally's rows are
+    updated."""
     xp = ops.xp
     n = rows.shape[0]
     index = xp.nonzero(rows)[0]
@@ -446,10 +476,11 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
         if not isinstance(taut_rows, bool):  # one phase for every gathered row: the cheaper branches
             taut_rows = True if ops.every(taut_rows) else False if not ops.any(taut_rows) else taut_rows
         row_tally = _Tally(None, *counts)
-        z_rows, taut_rows, _ = _resolve_events(type(model).rebuilt(inputs), z_rows, taut_rows, h, first_rows, e,
-                                               mu_rows, inv_L_rows, row_tally, ops, t0)
-        table = _columns(ops, [*z_rows, taut_rows, row_tally.slack_events, row_tally.jerks, row_tally.energy_loss],
-                         index.shape[0])
+        model_rows = type(model).rebuilt(inputs)
+        z_rows, taut_rows, _ = _resolve_events(model_rows, z_rows, taut_rows, h, first_rows, e, mu_rows, inv_L_rows,
+                                               row_tally, ops, t0)
+        table = _columns(ops, [*z_rows, taut_rows, row_tally.slack_events, row_tally.jerks, row_tally.energy_loss,
+                               *_event_values(model_rows, z_rows, taut_rows, inv_L_rows, ops)], index.shape[0])
     # Scatter: row i of the batch reads column position[i] of the table where `rows` holds.
     position = xp.clip(xp.cumulative_sum(xp.astype(rows, xp.int64)) - 1, min=0)
     spread = xp.take(table, position, axis=1)
@@ -457,7 +488,8 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
     tally.slack_events = where(rows, xp.astype(spread[size + 1], int64), tally.slack_events)
     tally.jerks = where(rows, xp.astype(spread[size + 2], int64), tally.jerks)
     tally.energy_loss = where(rows, spread[size + 3], tally.energy_loss)
-    return tuple(where(rows, spread[i], first[2][i]) for i in range(size)), where(rows, spread[size] != 0.0, taut)
+    return (tuple(where(rows, spread[i], first[2][i]) for i in range(size)), where(rows, spread[size] != 0.0, taut),
+            (where(rows, spread[size + 4], first[3]), where(rows, spread[size + 5], first[4])))
 
 
 def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
@@ -473,9 +505,10 @@ def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
     for column in columns:
         inputs, z, taut, first, mu, inv_L, counts = _filled(spec, column)
         row_tally = _Tally(None, *counts)
-        z, taut, _ = _resolve_events(model_type.rebuilt(inputs), z, taut, h, first, e, mu, inv_L, row_tally,
-                                     FLOAT_OPS, t0)
-        results.append([*z, float(taut), row_tally.slack_events, row_tally.jerks, row_tally.energy_loss])
+        model = model_type.rebuilt(inputs)
+        z, taut, _ = _resolve_events(model, z, taut, h, first, e, mu, inv_L, row_tally, FLOAT_OPS, t0)
+        results.append([*z, float(taut), row_tally.slack_events, row_tally.jerks, row_tally.energy_loss,
+                        *_event_values(model, z, taut, inv_L, FLOAT_OPS)])
     return ops.xp.asarray(results, dtype=ops.xp.float64, device=ops.device).T
 
 
