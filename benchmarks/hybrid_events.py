@@ -4,6 +4,7 @@ run on one machine.
 
     python benchmarks/hybrid_events.py [--sizes 256 4096] [--seconds 0.5] [--repeats 6]
                                        [--engines numpy torch] [--out benchmarks/hybrid_events.json]
+                                       [--before BEFORE.json]
 
 Uniform random actions in [−1, 1]³, so that the cable goes slack and jerks often (RL
 exploration's regime) and episodes end and autoreset (NEXT_STEP) inside every block; float64,
@@ -12,6 +13,8 @@ on the load and on the quad, random impulses, the battery's drain and the attitu
 figure is the best of ``--repeats`` timed blocks; the blocks of the taut and hybrid envs of one
 (engine, N, options) are interleaved, so a machine whose speed drifts slows both alike. The
 hybrid rows also report the jerks and slack events per 1000 env-steps seen while timing.
+``--before``: a JSON this script wrote for an earlier version of the package (run it with that
+version on PYTHONPATH); its ratios are shown next to this run's and kept in the JSON.
 """
 
 from __future__ import annotations
@@ -106,19 +109,27 @@ def measure(sizes, engines, seconds: float, repeats: int) -> list[dict]:
 
 
 def markdown(results: dict) -> str:
+    before = {(row["engine"], row["N"], row["options"]): row for row in results.get("before", {}).get("rows", [])}
     lines = [f"# Hybrid cable with events ({results['machine']['cpu']})", "",
              f"numpy {results['machine']['numpy']}, torch {results['machine']['torch']}; float64, 1 thread, "
              "uniform random actions, NEXT_STEP autoreset; env-steps/s, best of the interleaved blocks. "
              "Targets (issue 21): hybrid / taut ≥ 0.5× by default, ≥ 0.3× with every disturbance.", "",
-             "| engine | N | options | taut | hybrid | hybrid / taut | target | jerks / 1k env-steps |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| engine | N | options | taut | hybrid | hybrid / taut | target | jerks / 1k env-steps | before: taut, "
+             "hybrid, hybrid / taut |", "|---|---|---|---|---|---|---|---|---|"]
     for row in results["rows"]:
+        key = (row["engine"], row["N"], row["options"])
         target = TARGETS[row["options"]]
         met = "yes" if row["hybrid_vs_taut"] >= target else "**no**"
         lines.append(f"| {row['engine']} | {row['N']} | {row['options']} | {row['taut'] / 1e3:,.1f}k | "
                      f"{row['hybrid'] / 1e3:,.1f}k | {row['hybrid_vs_taut']:.2f}× | ≥ {target}× ({met}) | "
-                     f"{row['jerks_per_1k_env_steps']:.1f} |")
+                     f"{row['jerks_per_1k_env_steps']:.1f} | {_before_cell(before.get(key))} |")
     return "\n".join(lines) + "\n"
+
+
+def _before_cell(row: dict | None) -> str:
+    if row is None:
+        return "–"
+    return f"{row['taut'] / 1e3:,.1f}k, {row['hybrid'] / 1e3:,.1f}k, {row['hybrid_vs_taut']:.2f}×"
 
 
 def _machine(torch_version: str) -> dict:
@@ -136,12 +147,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=0.5, help="length of one timed block")
     parser.add_argument("--repeats", type=int, default=6, help="timed blocks per env, interleaved")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "hybrid_events.json"))
+    parser.add_argument("--before", help="a JSON of this script run on an earlier version, shown alongside")
     args = parser.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
     results = {"machine": _machine(torch.__version__), "rows": measure(args.sizes, args.engines, args.seconds,
                                                                        args.repeats)}
+    if args.before:
+        results["before"] = json.loads(Path(args.before).read_text())
     out = Path(args.out)
     out.write_text(json.dumps(results, indent=1) + "\n")
     out.with_suffix(".md").write_text(markdown(results))

@@ -41,6 +41,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from ._kernel import (advance_centre_of_mass, bodies_from_cable, cable_coordinates, cable_inputs, cable_inputs_of,
                       cable_of_bodies, cable_rk4_step, from_cable_coordinates,
                       fxbar_components, project, rk4_step, sqrt)
@@ -481,15 +483,37 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
                                                row_tally, ops, t0)
         table = _columns(ops, [*z_rows, taut_rows, row_tally.slack_events, row_tally.jerks, row_tally.energy_loss,
                                *_event_values(model_rows, z_rows, taut_rows, inv_L_rows, ops)], index.shape[0])
-    # Scatter: row i of the batch reads column position[i] of the table where `rows` holds.
+    size = len(z)
+    merged = _scattered(ops, rows, index, table, [*first[2], taut, tally.slack_events, tally.jerks,
+                                                  tally.energy_loss, first[3], first[4]])
+    tally.slack_events, tally.jerks, tally.energy_loss = merged[size + 1:size + 4]
+    return tuple(merged[:size]), merged[size], (merged[size + 4], merged[size + 5])
+
+
+def _scattered(ops, rows, index, table, fulls):
+    """Each of `fulls` ((n,) rows or numbers) with its rows `index` (where `rows` holds) taken
+    from the matching row of `table` (float64, converted to the kind of each: bool, int or float)."""
+    n = rows.shape[0]
+    if isinstance(rows, np.ndarray):  # numpy: a copy with the rows written in
+        out = []
+        for value, column in zip(fulls, table):
+            row = value.copy() if isinstance(value, np.ndarray) else np.full(n, value)
+            row[index] = column
+            out.append(row)
+        return out
+    xp = ops.xp  # elsewhere: row i reads column position[i] of the table where `rows` holds
     position = xp.clip(xp.cumulative_sum(xp.astype(rows, xp.int64)) - 1, min=0)
     spread = xp.take(table, position, axis=1)
-    size, where, int64 = len(z), ops.where, xp.int64
-    tally.slack_events = where(rows, xp.astype(spread[size + 1], int64), tally.slack_events)
-    tally.jerks = where(rows, xp.astype(spread[size + 2], int64), tally.jerks)
-    tally.energy_loss = where(rows, spread[size + 3], tally.energy_loss)
-    return (tuple(where(rows, spread[i], first[2][i]) for i in range(size)), where(rows, spread[size] != 0.0, taut),
-            (where(rows, spread[size + 4], first[3]), where(rows, spread[size + 5], first[4])))
+    out = []
+    for i, value in enumerate(fulls):
+        dtype = getattr(value, "dtype", None)
+        column = spread[i]
+        if isinstance(value, bool) or dtype == xp.bool:
+            column = column != 0.0
+        elif isinstance(value, int) or dtype == xp.int64:
+            column = xp.astype(column, xp.int64)
+        out.append(ops.where(rows, column, value))
+    return out
 
 
 def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
@@ -516,15 +540,27 @@ class _Slot(int):
     """A leaf's place in the columns of :func:`_float_rows`."""
 
 
+class _Run:
+    """A sequence of leaves in consecutive slots [start, stop), built from their slice."""
+
+    __slots__ = ("build", "start", "stop")
+
+    def __init__(self, build, start, stop):
+        self.build, self.start, self.stop = build, start, stop
+
+
 def _leaf_spec(value, n, leaves):
     """`value`'s structure with each (n,) array replaced by its slot in `leaves` (appended), each
-    part without one kept as it is (wrapped in a 1-tuple) and each other sequence as (its
-    constructor from a list, its items), for :func:`_filled`."""
+    part without one kept as it is (wrapped in a 1-tuple), each sequence of leaves only as a
+    _Run and each other sequence as (its constructor from a list, its items), for :func:`_filled`."""
     if isinstance(value, (tuple, list)):
         items = [_leaf_spec(item, n, leaves) for item in value]
         if all(type(item) is tuple and len(item) == 1 for item in items):
             return (value,)
-        return getattr(type(value), "_make", type(value)), items
+        build = getattr(type(value), "_make", type(value))
+        if all(type(item) is _Slot for item in items) and items == list(range(items[0], items[0] + len(items))):
+            return _Run(build, items[0], items[0] + len(items))  # a state's components: one slice
+        return build, items
     shape = getattr(value, "shape", None)
     if shape is not None and tuple(shape) == (n,):
         leaves.append(value)
@@ -534,8 +570,11 @@ def _leaf_spec(value, n, leaves):
 
 def _filled(spec, column):
     """The structure of `spec` (:func:`_leaf_spec`) with each slot's value from `column`."""
-    if type(spec) is _Slot:
+    kind = type(spec)
+    if kind is _Slot:
         return column[spec]
+    if kind is _Run:
+        return spec.build(column[spec.start:spec.stop])
     if len(spec) == 1:
         return spec[0]
     build, items = spec
