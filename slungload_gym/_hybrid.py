@@ -25,7 +25,11 @@ since G is then a quartic); a dip is confirmed on the integrator itself. The roo
 by Illinois iterations on the length σ of one RK4 step from the substep's start, to
 ``TIME_TOLERANCE``; without the attitude loop the slack step is exact (constant d̈), so this is
 the ballistic quartic's root. The substep then goes on from the event with what remains of it,
-so rows without events follow exactly the taut model's substep grid and arithmetic.
+so rows without events follow exactly the taut model's substep grid and arithmetic. On a batch,
+only the rows where an event is possible (a crossing, or a Hermite dip) are located and resolved:
+gathered, one by one on Python floats up to ``FLOAT_ROWS`` of them (the single env's IEEE
+arithmetic) or as arrays, and scattered back. Each row's arithmetic is independent of the other
+rows, so this gives the whole batch's results (bit for bit on numpy).
 
 **Stick rule.** A rebound slower than ``STICK_SPEED`` (e·w_r < 1 mm/s, shorter than about
 0.2 ms under gravity) is absorbed: the jerk is made perfectly inelastic. This ends the Zeno
