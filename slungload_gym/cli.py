@@ -20,6 +20,7 @@ import math
 import os
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -288,6 +289,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``slungload <command> ...``; returns the exit code (argparse's 2 for a bad argument)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    with warnings.catch_warnings():
+        # The commands run the v1 ids on purpose (the shipped checkpoints' stream): Gymnasium's
+        # "is out of date, consider v2" notice is for users' own gym.make calls, not for them.
+        warnings.filterwarnings("ignore", message=r".*slungload_gym/\w+-v1 is out of date",
+                                category=DeprecationWarning)
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     try:
         return _dispatch(argv)
     except SystemExit as stop:  # argparse's --help (0) and errors (2): a code like every other outcome
