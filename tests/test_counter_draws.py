@@ -66,8 +66,9 @@ def _actions(rng: np.random.Generator, n: int) -> np.ndarray:
 def test_numpy_and_torch_engines_draw_and_step_alike_through_autoresets(name, mode):
     """1000 steps of N = 4 with random actions and short episodes (so that many autoresets and
     terminations happen): states, observations, rewards, flags and every info value agree to
-    1e-12 between the numpy vector env and the torch engine (eager, float64, CPU)."""
-    n, steps = 4, 1000
+    1e-12 between the numpy vector env and the torch engine (eager, float64, CPU). The three
+    tasks' draws differ from hover's only in their task parameters: 400 steps each (suite time)."""
+    n, steps = 4, (1000 if name in ("hover", "lag-disturbed") else 400)
     kwargs = _counter(**CONFIGS[name])
     engines = [SlungLoadVectorEnv(n, max_episode_steps=60, autoreset_mode=mode, **kwargs),
                TorchSlungLoadVectorEnv(n, max_episode_steps=60, autoreset_mode=mode, dtype=torch.float64, **kwargs)]

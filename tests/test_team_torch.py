@@ -54,11 +54,8 @@ def test_eager_torch_equals_numpy(name):
     assert_same_rollout(*pair(CONFIGS[name], 6), steps=60)  # 25-step episodes: NEXT_STEP autoresets
 
 
-def test_compiled_torch_equals_numpy():
-    torch.set_num_threads(1)
-    numpy_env, torch_env = pair(dict(UNEQUAL, substeps=1), 4, compile=True)  # one substep: a third of the graph to compile
-    assert torch_env.compiled
-    assert_same_rollout(numpy_env, torch_env, steps=30)
+# The compiled team engine is compared with numpy once, with kicks and SAME_STEP, in
+# tests/test_team_disturbances.py (a cold team compile takes minutes: one graph for the suite).
 
 
 def _rollout(env, x0, actions):
