@@ -168,26 +168,7 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
 
     def _bind_kernels(self, compile: bool) -> None:
         """The step, refresh and reset-step kernels: this class's methods, or compiled (once)."""
-        cfg = self._cfg
-        self.compiled = False
-        self._kernel, self._refresh, self._reset_step = self._step_kernel, self._refresh_kernel, self._step_reset_kernel
-        if compile and cfg.hybrid:
-            warnings.warn("compile=True with cable_model='hybrid': locating slack and jerk events takes host-side "
-                          "decisions (graph breaks, minute-long compiles); running eager", RuntimeWarning,
-                          stacklevel=2)
-        elif compile:
-            if self.device.type == "cpu" and not _have_cpp_compiler():
-                warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): "
-                              "running eager", RuntimeWarning, stacklevel=2)
-            else:
-                # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
-                options = {"cpp_wrapper": True} if self.device.type == "cpu" else None
-                for attr, method, label in (("_kernel", self._step_kernel, "step"),
-                                            ("_refresh", self._refresh_kernel, "reset observation"),
-                                            ("_reset_step", self._step_reset_kernel, "step with resets")):
-                    compiled = torch.compile(_own_code(method), dynamic=False, options=options)
-                    setattr(self, attr, announce_first_call(self, attr, compiled, label))
-                self.compiled = True
+        self._kernel, self._refresh, self._reset_step, self.compiled = _kernels(self, compile)
 
     # -- copies: pickle and deepcopy rebuild the ops namespace and the kernels -------------------------
     _UNPICKLED = ("ops", "_kernel", "_refresh", "_reset_step", "_renderer")
@@ -682,6 +663,27 @@ class _TensorInfo:
             value, new = (v if isinstance(v, torch.Tensor) else self.constant_row(key, v) for v in (value, new))
             merged[key] = torch.where(_row_mask(rows, value) != 0.0, new, value)
         return merged
+
+
+def _kernels(env: TorchSlungLoadVectorEnv, compile: bool) -> tuple:
+    """`env`'s step, refresh and reset-step kernels (its methods, or each compiled once, behind
+    :func:`announce_first_call`), and whether they are compiled."""
+    eager = (env._step_kernel, env._refresh_kernel, env._step_reset_kernel)
+    if compile and env._cfg.hybrid:
+        warnings.warn("compile=True with cable_model='hybrid': locating slack and jerk events takes host-side "
+                      "decisions (graph breaks, minute-long compiles); running eager", RuntimeWarning, stacklevel=3)
+        return (*eager, False)
+    if not compile:
+        return (*eager, False)
+    if env.device.type == "cpu" and not _have_cpp_compiler():
+        warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): running eager",
+                      RuntimeWarning, stacklevel=3)
+        return (*eager, False)
+    # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
+    options = {"cpp_wrapper": True} if env.device.type == "cpu" else None
+    names = (("_kernel", "step"), ("_refresh", "reset observation"), ("_reset_step", "step with resets"))
+    return (*(announce_first_call(env, attr, torch.compile(_own_code(method), dynamic=False, options=options), label)
+              for method, (attr, label) in zip(eager, names)), True)
 
 
 def announce_first_call(env: Any, attr: str, compiled: Any, label: str) -> Any:
