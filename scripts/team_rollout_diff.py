@@ -1,6 +1,7 @@
 """Team rollouts for refactors that must change nothing (issue 22 speed work): every configuration
-on the single team env, the numpy team vector env, eager torch and compiled torch, through
-autoresets. Writes all observations, rewards, flags, states and info values to an .npz; with a
+on the single team env, the numpy team vector env (NEXT_STEP, SAME_STEP, DISABLED autoreset),
+eager torch and compiled torch (NEXT_STEP, SAME_STEP), through autoresets (SAME_STEP's final_obs
+and final_info recorded too). Writes all observations, rewards, flags, states and info values to an .npz; with a
 second .npz, prints the largest difference per configuration and engine.
 
     python scripts/team_rollout_diff.py OUT.npz [--steps 120] [--no-compile] [--compare BEFORE.npz]
@@ -11,6 +12,7 @@ import torch
 
 torch.set_num_threads(1)
 import gymnasium as gym  # noqa: E402
+from gymnasium.vector import AutoresetMode  # noqa: E402
 
 import slungload_gym  # noqa: E402,F401
 
@@ -26,7 +28,14 @@ CONFIGS = {
                            task="circle", battery_drain_rate=0.05),
     "n2_velocity_lag": dict(num_quads=2, task="velocity", attitude_gain=3.0),
     "n3_substeps1": dict(num_quads=3, substeps=1, **UNEQUAL),
+    "n3_kicks_lag": dict(num_quads=3, attitude_gain=(4.0, 9.0), random_impulse_rate=6.0,
+                         random_impulse_scale=0.6, task="square", impulses=[
+                             {"time": 0.0, "body": "load", "delta_velocity": (0.2, 0.0, 0.0)},
+                             {"time": 0.1, "body": "quad", "index": 1, "delta_velocity": (0.0, 0.5, 0.0)}],
+                         **UNEQUAL),
 }
+COMPILED = ("n1", "n3_unequal_mass", "n3_lag_square", "n4_wind_circle", "n3_kicks_lag")
+COMPILED_SAME_STEP = ("n3_kicks_lag",)
 
 
 def arrays(*values):
@@ -40,6 +49,7 @@ def info_arrays(info):
 def vector_rollout(kw, steps, N=5, **extra):
     env = gym.make_vec(TEAM, num_envs=N, vectorization_mode="vector_entry_point", max_episode_steps=30,
                        **kw, **extra).unwrapped
+    disabled = str(extra.get("autoreset_mode", "")).endswith("DISABLED")
     n = env.config.num_quads
     out = []
     obs, info = env.reset(seed=4)
@@ -50,6 +60,13 @@ def vector_rollout(kw, steps, N=5, **extra):
         a = torch.as_tensor(a) if "backend" in extra else a
         obs, r, te, tr, info = env.step(a)
         out += arrays(obs, r, te, tr, env.state) + info_arrays(info)
+        if "final_obs" in info:
+            final = info["final_obs"]
+            final = np.stack([row for row in final if row is not None]) if final.dtype == object else final
+            out += arrays(info["_final_obs"], final) + info_arrays(info["final_info"])
+        if disabled and (te | tr).any():
+            obs, info = env.reset(options={"reset_mask": np.asarray(te | tr)})
+            out += arrays(obs) + info_arrays(info)
     return out
 
 
@@ -78,13 +95,20 @@ def main():
     args = ap.parse_args()
     engines = {"single": lambda kw: single_rollout(kw, args.steps),
                "numpy": lambda kw: vector_rollout(kw, args.steps),
-               "torch": lambda kw: vector_rollout(kw, args.steps, backend="torch")}
+               "numpy_same_step": lambda kw: vector_rollout(kw, args.steps, autoreset_mode=AutoresetMode.SAME_STEP),
+               "numpy_disabled": lambda kw: vector_rollout(kw, args.steps, autoreset_mode=AutoresetMode.DISABLED),
+               "torch": lambda kw: vector_rollout(kw, args.steps, backend="torch"),
+               "torch_same_step": lambda kw: vector_rollout(kw, args.steps, backend="torch",
+                                                            autoreset_mode=AutoresetMode.SAME_STEP)}
     if not args.no_compile:
         engines["compiled"] = lambda kw: vector_rollout(dict(kw), args.steps, backend="torch", compile=True)
+        engines["compiled_same_step"] = lambda kw: vector_rollout(dict(kw), args.steps, backend="torch", compile=True,
+                                                                  autoreset_mode=AutoresetMode.SAME_STEP)
     saved = {}
     for name, kw in CONFIGS.items():
         for engine, run in engines.items():
-            if engine == "compiled" and name not in ("n3_unequal_mass", "n3_lag_square", "n4_wind_circle", "n1"):
+            if (engine == "compiled" and name not in COMPILED
+                    or engine == "compiled_same_step" and name not in COMPILED_SAME_STEP):
                 continue
             parts = run(kw)
             for i, a in enumerate(parts):

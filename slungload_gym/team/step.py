@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple, Sequence
 
-from .._ops import FLOAT_OPS
+from .._ops import ARRAY_OPS, FLOAT_OPS
 from ..functional import ANGLE, NON_FINITE, OUT_OF_CHART, POSITION, SLACK, EpisodeState, cable_angles
 from . import kicks, model
 
@@ -78,7 +78,8 @@ def step(config: Any, state: EpisodeState, params: TeamParams, action: Sequence[
     if config.impulses or params.random_kicks is not None:  # the kicks due at t_{k+1}, then back onto Ω
         x = kicks.apply_due(config.impulses, params.constants, x, k, params.random_kicks, ops)
     finite = ops.all_finite(x)
-    x = ops.restore(finite, x, state.x)
+    if not (ops is ARRAY_OPS and finite.all()):  # numpy rows all finite: x as it is, without 6n + 6 wheres
+        x = ops.restore(finite, x, state.x)
     if fresh is not None:
         x = ops.restore(fresh, state.x, x)
         k = ops.where(fresh, state.step, k)

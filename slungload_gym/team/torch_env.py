@@ -73,6 +73,7 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._obs_high = torch.as_tensor(high.astype(np.float64), dtype=self.dtype, device=self.device)
         self._obs_dtype = torch.float32 if cfg.observation_dtype == np.float32 else torch.float64
         self._x: tuple | None = None
+        self._rows_owned = False  # whether self._x and the step count are this env's own tensors (writable in place)
         self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = bool(compile)
         options = COMPILE_OPTIONS if self.device.type == "cpu" else None  # measured on CPU only
@@ -129,10 +130,17 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
                                                                   device=self.device)
             self._task_params = torch.zeros(N, cfg.task.num_params, dtype=self.dtype, device=self.device)
         keep = torch.as_tensor(mask, device=self.device)
-        states = torch.zeros(N, cfg.state_dim, dtype=self.dtype, device=self.device)
-        states[keep] = self._tensor(episode["state"])
-        self._x = tuple(torch.where(keep, states[:, k], row) for k, row in enumerate(self._x))
-        self._step_count = torch.where(keep, 0.0, self._step_count)
+        if self._rows_owned and not self.differentiable:  # the step's own rows: write the new episodes in
+            index = torch.as_tensor(np.flatnonzero(mask), device=self.device)
+            for row, column in zip(self._x, self._tensor(episode["state"].T)):
+                row.index_copy_(0, index, column)
+            self._step_count.index_fill_(0, index, 0.0)
+        else:
+            states = torch.zeros(N, cfg.state_dim, dtype=self.dtype, device=self.device)
+            states[keep] = self._tensor(episode["state"])
+            self._x = tuple(torch.where(keep, states[:, k], row) for k, row in enumerate(self._x))
+            self._step_count = torch.where(keep, 0.0, self._step_count)
+            self._rows_owned = True
         mass = self._mass.clone()
         mass[keep] = self._tensor(episode["load_mass"])
         self._mass = mass
@@ -152,6 +160,7 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         given = state if isinstance(state, torch.Tensor) else self._tensor(state)
         given = torch.broadcast_to(given.to(self.device, self.dtype), (self.num_envs, self._cfg.state_dim))
         self._x = tuple(given[:, k] for k in range(given.shape[1]))
+        self._rows_owned = False  # views of the caller's tensor
         with self._grad_context():
             self._obs = self._assemble(team_step.observe(self._cfg, self._episode_state(), self._current_params(),
                                                          self.ops).observation)
@@ -220,26 +229,33 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         a = a.to(self.device, self.dtype)
         if a.shape != (N, n, 3):
             raise ValueError(f"actions must have shape ({N}, {n}, 3), got shape {tuple(a.shape)}")
-        if not bool(torch.isfinite(a).all()):
+        if not bool(torch.isfinite(a.detach().sum())) and not bool(torch.isfinite(a).all()):  # one sum when finite
             raise ValueError("actions must be finite (NaN or inf)")
         pending = self._needs_reset
         pending_host = pending.cpu().numpy()
-        if self.autoreset_mode == AutoresetMode.DISABLED and bool(pending_host.any()):
+        resetting = bool(pending_host.any())
+        if self.autoreset_mode == AutoresetMode.DISABLED and resetting:
             raise RuntimeError("sub-env(s) ended and autoreset is DISABLED: call reset(options={'reset_mask': mask})")
-        if bool(pending_host.any()):
+        if resetting:
             self._reset_rows(pending_host, {})
         with self._grad_context():
             x, step_count, obs_rows, reward, code, finite, info = self._kernel(
                 self._x, self._step_count, self._mass, None if self._gains is None else self._gains.T.contiguous(),
                 self._task_rows(pending_host), a.permute(1, 2, 0).contiguous(), pending)
-        obs = torch.where(finite[:, None], obs_rows.T, self._obs).contiguous()
-        self._x, self._step_count, self._obs = x, step_count, obs
-        terminated = (code != 0) & ~pending
-        truncated = (step_count >= self.max_episode_steps) & ~pending
-        reward = torch.where(pending, 0.0, reward)
+        if self.differentiable or not bool(finite.all()):
+            obs = torch.where(finite[:, None], obs_rows.T, self._obs).contiguous()
+        else:  # every row finite: the new observations, in one copy
+            obs = obs_rows.T.contiguous()
+        self._x, self._step_count, self._obs, self._rows_owned = x, step_count, obs, True
+        terminated = code != 0
+        truncated = step_count >= self.max_episode_steps
+        if resetting:  # the rows just reset report no reward and no end
+            terminated, truncated = terminated & ~pending, truncated & ~pending
+            reward = torch.where(pending, 0.0, reward)
         done = terminated | truncated
+        every_row = torch.ones(N, dtype=torch.bool, device=self.device)  # one mask for every key, as final_info's
         for key in list(info):
-            info[f"_{key}"] = torch.ones(N, dtype=torch.bool, device=self.device)
+            info[f"_{key}"] = every_row
         if self.autoreset_mode != AutoresetMode.SAME_STEP:
             self._needs_reset = done
         elif bool(done.any()):

@@ -142,13 +142,17 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return self._assemble(result.observation, idx.size), self._info(result, params, idx.size)
 
     def _assemble(self, obs_c: tuple, rows: int) -> np.ndarray:
-        obs = join(obs_c, (rows,))
-        np.clip(obs, self._obs_low, self._obs_high, out=obs)  # float64 first: no overflow in the cast
-        return obs.astype(self._cfg.observation_dtype, copy=False)
+        """The (rows, D) observations: the components written as contiguous (D, rows) rows,
+        clipped in float64 (no overflow in the cast), then cast and transposed in one copy."""
+        table = np.empty((len(obs_c), rows))
+        for row, component in zip(table, obs_c):
+            row[...] = component
+        np.clip(table, self._obs_low[:, None], self._obs_high[:, None], out=table)
+        return np.ascontiguousarray(table.T, dtype=self._cfg.observation_dtype)
 
     def _info(self, result: team_step.TeamResult, params: team_step.TeamParams, rows: int) -> dict[str, np.ndarray]:
         def scalar(value: Any) -> np.ndarray:
-            return join([value], (rows,))[:, 0]
+            return np.array(np.broadcast_to(value, (rows,)), dtype=np.float64)
 
         def vector(value: tuple) -> np.ndarray:
             if isinstance(value[0], tuple):  # (n, k) entries
@@ -156,7 +160,7 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             return join(value, (rows,))
 
         return team_step.info_values(self._cfg, params, result, ARRAY_OPS, scalar, vector,
-                                     lambda value: scalar(value).astype(np.int64))
+                                     lambda value: np.array(np.broadcast_to(value, (rows,)), dtype=np.int64))
 
     # ------------------------------------------------------------------------------------------
     def _action_rows(self, actions: Any) -> tuple:
