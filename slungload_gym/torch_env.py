@@ -682,7 +682,7 @@ def _kernels(env: TorchSlungLoadVectorEnv, compile: bool) -> tuple:
     # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
     options = {"cpp_wrapper": True} if env.device.type == "cpu" else None
     names = (("_kernel", "step"), ("_refresh", "reset observation"), ("_reset_step", "step with resets"))
-    return (*(announce_first_call(env, attr, torch.compile(_own_code(method), dynamic=False, options=options), label)
+    return (*(announce_first_call(env, attr, torch.compile(own_code(method), dynamic=False, options=options), label)
               for method, (attr, label) in zip(eager, names)), True)
 
 
@@ -702,7 +702,7 @@ def announce_first_call(env: Any, attr: str, compiled: Any, label: str) -> Any:
     return first_call
 
 
-def _own_code(method: Any) -> Any:
+def own_code(method: Any) -> Any:
     """`method` bound to a private copy of its code object. Dynamo keeps one cache per code
     object and guards each entry on the instance's config, so without a copy the 9th compiled
     env of a process would exceed its recompile limit (8) and silently run eager."""

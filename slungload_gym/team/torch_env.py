@@ -15,7 +15,7 @@ from .._ops import torch_ops
 from ..bodies import Physics
 from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
 from .._shell import ConfigAccessors
-from ..torch_env import announce_first_call
+from ..torch_env import announce_first_call, own_code
 from ..functional import EpisodeState, manifold_tolerance
 from . import kicks, model, step as team_step
 from .config import TeamConfig, configure_vector_env
@@ -77,7 +77,8 @@ class TorchTeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._needs_reset = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self.compiled = bool(compile)
         options = COMPILE_OPTIONS if self.device.type == "cpu" else None  # measured on CPU only
-        self._kernel = (announce_first_call(self, "_kernel", torch.compile(self._step_kernel, dynamic=False,
+        # own_code: a private code object, so that each env has its own dynamo cache (see there).
+        self._kernel = (announce_first_call(self, "_kernel", torch.compile(own_code(self._step_kernel), dynamic=False,
                                                                           options=options), "team step")
                         if compile else self._step_kernel)
 
