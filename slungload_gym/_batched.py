@@ -266,7 +266,10 @@ class BatchedEngine(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def _random_kicks(self, stepping: np.ndarray | None) -> tuple:
         """This period's random kicks (kicked mask, load Δv rows, quad Δv rows) in the engine's
         arrays, drawn for the rows `stepping` (None: all) by the draw source (``episode_draws``)."""
-        kicked, load_dv, quad_dv = self._draws.kicks(self.np_random, self._state.step, stepping)
+        # Only a counter-based source reads the step counters (in the numpy engine's row mode,
+        # reading them writes the (N,) arrays from the float rows).
+        step = self._state.step if self._draws.reads_step else None
+        kicked, load_dv, quad_dv = self._draws.kicks(self.np_random, step, stepping)
         return (self._engine_mask(kicked), tuple(self._engine_rows(c) for c in load_dv.T),
                 tuple(self._engine_rows(c) for c in quad_dv.T))
 

@@ -332,6 +332,8 @@ class LegacyDraws:
     """``episode_draws="legacy"`` (the v1 ids): episodes and kicks drawn from the env's
     ``np_random`` in one fixed order, on the host (a vector env's rows share one stream)."""
 
+    reads_step = False  # kicks() ignores the step counters
+
     def __init__(self, config: Any, n: int) -> None:
         self.config, self.n = config, n
 
@@ -361,6 +363,8 @@ class CounterDraws:
     (Gymnasium's fresh entropy) and sub-env index i; every further reset of a row is its next
     episode.
     """
+
+    reads_step = True  # kicks() draws from each row's step counter
 
     def __init__(self, config: Any, n: int, device: Any = None) -> None:
         self.config, self.n, self.device = config, n, device
