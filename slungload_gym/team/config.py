@@ -28,6 +28,7 @@ from ..dynamics import SlungLoadParams
 from ..functional import MANIFOLD_TOLERANCE
 from ..tasks import make_task
 from . import kicks, model
+from .workspace import project_rows
 
 __all__ = ["TeamConfig", "RESET_OPTION_KEYS", "MAX_QUADS", "configure_vector_env"]
 
@@ -197,7 +198,12 @@ class TeamConfig:
         return tuple(box.nominal_hover_force for box in self.force_boxes)
 
     def physics(self, load_mass: Any, gains: Any) -> Physics:
-        """The :class:`~slungload_gym.bodies.Physics` of episodes with these load masses and gains."""
+        """The :class:`~slungload_gym.bodies.Physics` of episodes with these load masses and gains.
+        Numpy rows that all hold one mass give it as a float: the constants are then numbers, and
+        the rows' arithmetic on them is bitwise that on the rows of equal values, with fewer
+        array operations."""
+        if isinstance(load_mass, np.ndarray) and load_mass.size and np.all(load_mass == load_mass.flat[0]):
+            load_mass = float(load_mass.flat[0])
         return Physics(load_mass, self.quad_masses, self.cable_lengths, self.gravity, gains, self.load_force,
                        self.quad_forces)
 
@@ -329,7 +335,7 @@ class TeamConfig:
         if self.lagged:
             components += (0.0, 0.0, 1.0) * n  # r_i start at e3, the hover thrust direction
         c = model.constants(self.physics(mass, None if gains is None else tuple(gains.T)))
-        return join(model.project(components, c), (rows,))
+        return join(project_rows(components, c), (rows,))  # model.project on stacks (bitwise the same)
 
 
 # The signature help() and option_names() show: the team's own options, then the shared ones.

@@ -36,6 +36,7 @@ class TeamParams(NamedTuple):
     task_params: tuple  # the task's per-episode parameters (components)
     constants: model.TeamConstants  # the model's constants for these masses and gains
     random_kicks: Any = None  # this period's random kicks, drawn by the shell (slungload_gym.team.kicks); None: none
+    workspace: Any = None  # the numpy rows' CableWorkspace (slungload_gym.team.workspace); None: the component code
 
 
 class TeamResult(NamedTuple):
@@ -73,7 +74,7 @@ def step(config: Any, state: EpisodeState, params: TeamParams, action: Sequence[
     keep their state and report :func:`observe`'s values."""
     u = command(config, action, ops)
     eta = _efficiency(config, state.step * config.dt, ops)
-    x = model.advance(state.x, u, params.constants, config.dt, config.substeps, eta)
+    x = model.advance(state.x, u, params.constants, config.dt, config.substeps, eta, workspace=params.workspace)
     k = state.step + 1
     if config.impulses or params.random_kicks is not None:  # the kicks due at t_{k+1}, then back onto Ω
         x = kicks.apply_due(config.impulses, params.constants, x, k, params.random_kicks, ops)

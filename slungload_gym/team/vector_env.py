@@ -19,6 +19,7 @@ from . import kicks, step as team_step
 from ..vectorize import BACKENDS, reject_torch_options
 from .config import configure_vector_env
 from .env import make_params
+from .workspace import CableWorkspace
 
 __all__ = ["TeamVectorEnv", "make_team_vector_env", "BACKENDS"]
 
@@ -114,11 +115,13 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         self._gains = np.ones((N, cfg.num_quads)) if cfg.lagged else None
         self._task_params = np.zeros((N, cfg.task.num_params))
         self._obs = np.zeros((N, cfg.obs_dim), dtype=cfg.observation_dtype)
+        self._workspace = CableWorkspace(cfg.num_quads, N)
 
     def _rebuild_params(self) -> None:
         gains = None if self._gains is None else tuple(np.ascontiguousarray(g) for g in self._gains.T)
         self._params = make_params(self._cfg, self._mass.copy(), gains,
-                                   tuple(np.ascontiguousarray(c) for c in self._task_params.T))
+                                   tuple(np.ascontiguousarray(c) for c in self._task_params.T)
+                                   )._replace(workspace=self._workspace)
 
     def _reset_rows(self, idx: np.ndarray, overrides: Mapping[str, np.ndarray]) -> None:
         if idx.size == 0:
@@ -142,22 +145,25 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         return self._assemble(result.observation, idx.size), self._info(result, params, idx.size)
 
     def _assemble(self, obs_c: tuple, rows: int) -> np.ndarray:
-        """The (rows, D) observations: the components written as contiguous (D, rows) rows,
-        clipped in float64 (no overflow in the cast), then cast and transposed in one copy."""
-        table = np.empty((len(obs_c), rows))
-        for row, component in zip(table, obs_c):
-            row[...] = component
-        np.clip(table, self._obs_low[:, None], self._obs_high[:, None], out=table)
-        return np.ascontiguousarray(table.T, dtype=self._cfg.observation_dtype)
+        """The (rows, D) observations: each component clipped in float64 (no overflow in the
+        cast) straight into its column of the observation dtype (one pass per component)."""
+        out = np.empty((rows, len(obs_c)), dtype=self._cfg.observation_dtype)
+        for j, (component, low, high) in enumerate(zip(obs_c, self._obs_low, self._obs_high)):
+            np.clip(component, low, high, out=out[:, j])
+        return out
 
     def _info(self, result: team_step.TeamResult, params: team_step.TeamParams, rows: int) -> dict[str, np.ndarray]:
         def scalar(value: Any) -> np.ndarray:
             return np.array(np.broadcast_to(value, (rows,)), dtype=np.float64)
 
         def vector(value: tuple) -> np.ndarray:
-            if isinstance(value[0], tuple):  # (n, k) entries
-                return np.stack([join(v, (rows,)) for v in value], axis=1)
-            return join(value, (rows,))
+            if not isinstance(value[0], tuple):
+                return join(value, (rows,))
+            out = np.empty((rows, len(value), len(value[0])))  # (n, k) entries
+            for i, entry in enumerate(value):
+                for j, component in enumerate(entry):
+                    out[:, i, j] = component
+            return out
 
         return team_step.info_values(self._cfg, params, result, ARRAY_OPS, scalar, vector,
                                      lambda value: np.array(np.broadcast_to(value, (rows,)), dtype=np.int64))

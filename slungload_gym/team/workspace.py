@@ -1,0 +1,147 @@
+"""The numpy team engine's RK4 of the cable vectors on stacked (n, 3, N) arrays, in buffers it
+keeps (:class:`CableWorkspace`): the same operations, in the same order on every element, as
+:func:`slungload_gym.team.model.advance`'s component loop (``rk4_step`` over
+``_relative_field``), so the result is bitwise the same; it makes ~3× fewer numpy calls per
+stage and allocates no (n, 3, N) temporary (those, above glibc's mmap threshold at N = 4096,
+cost page faults every step when allocated afresh).
+
+The vector env (:class:`~slungload_gym.team.vector_env.TeamVectorEnv`) owns one and passes it
+through :class:`~slungload_gym.team.step.TeamParams`; the single env and the torch engine keep
+the component code.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from .linalg import solve_spd
+from .model import from_relative, normalised_directions, project_relative, to_relative
+
+__all__ = ["CableWorkspace", "project_stacked", "project_rows"]
+
+_STAGE_BUFFERS = ("d2", "w2", "d3", "w3", "d4", "w4", "a1", "a2", "a3", "a4", "scratch")
+
+
+class CableWorkspace:
+    """Buffers for ``substeps`` RK4 steps of the n cable vectors (d_i, w_i) of N rows."""
+
+    def __init__(self, num_quads: int, rows: int) -> None:
+        self.shape = (num_quads, 3, rows)
+        self.d, self.w, self.q = np.empty(self.shape), np.empty(self.shape), np.empty(self.shape)
+        self._buffers = {name: np.empty(self.shape) for name in _STAGE_BUFFERS}
+
+    def advance(self, d: Sequence[tuple], w: Sequence[tuple], q: Sequence[tuple], c: Any, h: float,
+                substeps: int, project_back: bool = True) -> tuple[list, list]:
+        """(d_i, w_i) after ``substeps`` RK4 steps of length h under the constant inputs q_i,
+        then (``project_back``) :func:`project_stacked`: components in, rows out (without the
+        projection, views of this workspace's buffers, valid until its next call)."""
+        n = c.num_quads
+        D, W, Q = self.d, self.w, self.q
+        for i in range(n):
+            for k in range(3):
+                D[i, k], W[i, k], Q[i, k] = d[i][k], w[i][k], q[i][k]
+        ratio = _column(c.mass_ratios, self.shape[2])
+        for _ in range(substeps):
+            self._step(Q, ratio, c.scaled_diagonal, h)
+        if project_back:
+            D, W = project_stacked(D, W, c)
+        return _rows(D), _rows(W)
+
+    def _step(self, Q: np.ndarray, ratio: np.ndarray, diagonal: tuple, h: float) -> None:
+        """One RK4 step of (d, w), in place: rk4_step's stages (ḋ = w, ẇ of the field)."""
+        b = self._buffers
+        D, W, scratch = self.d, self.w, b["scratch"]
+        half, sixth = 0.5 * h, h / 6.0
+        stages = ((D, W, b["a1"]), (b["d2"], b["w2"], b["a2"]), (b["d3"], b["w3"], b["a3"]), (b["d4"], b["w4"], b["a4"]))
+        for s, (Ds, Ws, A) in enumerate(stages):
+            _field(Ds, Ws, Q, ratio, diagonal, A, scratch)
+            if s < 3:  # the next stage: z + (half or h)·k
+                Dn, Wn, _ = stages[s + 1]
+                step = half if s < 2 else h
+                np.add(D, np.multiply(step, Ws, out=scratch), out=Dn)
+                np.add(W, np.multiply(step, A, out=scratch), out=Wn)
+        for base, k1, k2, k3, k4 in ((D, W, b["w2"], b["w3"], b["w4"]), (W, b["a1"], b["a2"], b["a3"], b["a4"])):
+            # a + sixth·(b1 + 2·(b2 + b3) + b4)
+            np.add(k2, k3, out=scratch)
+            np.multiply(2.0, scratch, out=scratch)
+            np.add(k1, scratch, out=scratch)
+            np.add(scratch, k4, out=scratch)
+            np.multiply(sixth, scratch, out=scratch)
+            np.add(base, scratch, out=base)
+
+
+def _column(values: tuple, rows: int) -> np.ndarray:
+    """(n,) floats or (N,) rows -> an (n, 1, 1) or (n, 1, N) array."""
+    if all(np.ndim(v) == 0 for v in values):
+        return np.array(values, dtype=np.float64).reshape(-1, 1, 1)
+    return np.stack([np.broadcast_to(v, (rows,)) for v in values])[:, None, :]
+
+
+def _field(D: np.ndarray, W: np.ndarray, Q: np.ndarray, ratio: np.ndarray, diagonal: tuple, out: np.ndarray,
+           scratch: np.ndarray) -> None:
+    """ẇ_i = q_i − σ_i(m/M_i)d_i − Σ_j σ_j d_j into ``out`` (model._accelerations on stacks)."""
+    n = D.shape[0]
+    b = Q[:, 0] * D[:, 0] + Q[:, 1] * D[:, 1] + Q[:, 2] * D[:, 2] + (W[:, 0] * W[:, 0] + W[:, 1] * W[:, 1]
+                                                                      + W[:, 2] * W[:, 2])
+    sigma = np.stack(solve_spd(_gram(D, diagonal), list(b)))
+    pull = np.multiply(sigma[:, None, :], D, out=scratch)  # σ_j d_j, then Σ_j in order
+    Fm = pull[0] + pull[1] if n > 1 else pull[0].copy()
+    for j in range(2, n):
+        Fm += pull[j]
+    np.multiply((sigma[:, None, :] * ratio), D, out=scratch)
+    np.subtract(Q, scratch, out=out)
+    np.subtract(out, Fm, out=out)
+
+
+def _rows(stack: np.ndarray) -> list:
+    return [tuple(stack[i, k] for k in range(3)) for i in range(stack.shape[0])]
+
+
+def _gram(U: np.ndarray, diagonal: tuple) -> list:
+    """The lower triangle [u_iᵀu_j for j < i] + [diagonal_i] of the stacked (n, 3, R) vectors."""
+    rows = [[diagonal[0]]]
+    for i in range(1, U.shape[0]):
+        t = U[:i] * U[i]
+        rows.append(list(t[:, 0] + t[:, 1] + t[:, 2]) + [diagonal[i]])
+    return rows
+
+
+def _mass_weighted_move(U: np.ndarray, residuals: np.ndarray, c: Any) -> np.ndarray:
+    """model._mass_weighted_move on stacks: δd_i = μ_i (m/M_i) n_i + Σ_j μ_j n_j, m·A μ = residuals."""
+    n = U.shape[0]
+    mu = np.stack(solve_spd(_gram(U, c.unit_diagonal), list(residuals)))
+    pulls = mu[:, None, :] * U
+    pull = pulls[0]
+    for j in range(1, n):
+        pull = pull + pulls[j]
+    return (mu * _column(c.mass_ratios, U.shape[2])[:, 0])[:, None, :] * U + pull
+
+
+def project_stacked(D: np.ndarray, W: np.ndarray, c: Any) -> tuple[np.ndarray, np.ndarray]:
+    """model.project_relative on stacked (n, 3, R) cable vectors (n > 1: one Gauss–Newton step
+    of the mass-weighted closest point for |d_i| = L_i, then the tangency d_iᵀw_i = 0; n = 1 the
+    single env's rescaling), bitwise the same; new arrays."""
+    if D.shape[0] == 1:
+        d, w = project_relative(_rows(D), _rows(W), c)
+        return np.array([d[0]]), np.array([w[0]])
+    squared = D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1] + D[:, 2] * D[:, 2]
+    length = np.sqrt(squared)
+    inv = 1.0 / length + 0.0 * squared  # NaN where |d|² overflows (the finite guard ends it)
+    lengths = np.array(c.cable_lengths)[:, None]
+    D = D + _mass_weighted_move(D * inv[:, None, :], lengths - length, c)
+    squared = D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1] + D[:, 2] * D[:, 2]
+    directions = D * (1.0 / np.sqrt(squared) + 0.0 * squared)[:, None, :]
+    radial = -(directions[:, 0] * W[:, 0] + directions[:, 1] * W[:, 1] + directions[:, 2] * W[:, 2])
+    return D, W + _mass_weighted_move(directions, radial, c)
+
+
+def project_rows(x: Sequence[Any], c: Any) -> tuple:
+    """model.project on numpy rows, through :func:`project_stacked` (bitwise the same)."""
+    com, com_v, d, w = to_relative(x, c)
+    D, W = project_stacked(np.array(d, dtype=np.float64), np.array(w, dtype=np.float64), c)
+    out = from_relative(com, com_v, _rows(D), _rows(W), c)
+    if c.attitude_gains is not None:
+        out = out + normalised_directions(x, c.num_quads)
+    return out
