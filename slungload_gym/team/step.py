@@ -161,17 +161,41 @@ def evaluate(config: Any, params: TeamParams, x: Sequence[Any], u: Sequence[tupl
         least_tension = ops.minimum(least_tension, Ti)
     reward, terms = _reward(config, ep2, ev2, directions, u, ops)
     limits = config.termination
-    code = ops.select([finite == False, lowest_nz <= 0.0, least_tension <= 0.0,  # noqa: E712
-                       lowest_nz < limits.min_cable_cos, ep2 > limits.max_position_error_sq],
-                      [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
-    reward = ops.where(finite, reward, 0.0)
+    code = _select(ops, [finite == False, lowest_nz <= 0.0, least_tension <= 0.0,  # noqa: E712
+                         lowest_nz < limits.min_cable_cos, ep2 > limits.max_position_error_sq],
+                   [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+    if not (ops is ARRAY_OPS and finite.all()):  # numpy rows all finite: where(True, r, 0) is r
+        reward = ops.where(finite, reward, 0.0)
     if ops is not FLOAT_OPS or not (inside and finite):  # no inf/NaN in reward or info (as the single env)
-        clamp = ops.clamp_finite
-        reward = clamp(reward)
-        T = tuple(clamp(Ti) for Ti in T)
-        terms = tuple(clamp(term) for term in terms)
+        reward, T, terms = _clamp_finite(ops, reward, T, terms)
     return TeamResult(obs, reward, terms, T, code, p_ref, v_ref, inside, finite, t,
                       eta if eta_next is None else eta_next, tuple(u))
+
+
+def _select(ops: Any, conditions: list, codes: list) -> Any:
+    """``ops.select``; on numpy rows of which none meets a condition, its zeros without the
+    chain of wheres (one ``|`` per condition on booleans instead)."""
+    if ops is ARRAY_OPS:
+        hit = conditions[0]
+        for condition in conditions[1:]:
+            hit = hit | condition
+        if not hit.any():
+            return ops.xp.zeros(ops.xp.shape(hit), dtype=ops.xp.int64)
+    return ops.select(conditions, codes)
+
+
+def _clamp_finite(ops: Any, reward: Any, T: tuple, terms: tuple) -> tuple[Any, tuple, tuple]:
+    """``ops.clamp_finite`` of the reward, tensions and reward terms (NaN → 0, ±inf → ±max). On
+    numpy rows whose sum is finite every value is (a NaN or an inf, or an overflow, makes the
+    sum non-finite), and the clamp is the identity: skipped."""
+    if ops is ARRAY_OPS:
+        total = reward
+        for value in T + terms:
+            total = total + value
+        if ops.xp.isfinite(total).all():
+            return reward, T, terms
+    clamp = ops.clamp_finite
+    return clamp(reward), tuple(clamp(Ti) for Ti in T), tuple(clamp(term) for term in terms)
 
 
 def info_values(config: Any, params: TeamParams, result: TeamResult, ops: Any, scalar: Any, vector: Any,

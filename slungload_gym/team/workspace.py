@@ -21,7 +21,7 @@ from .model import from_relative, normalised_directions, project_relative, to_re
 
 __all__ = ["CableWorkspace", "project_stacked", "project_rows"]
 
-_STAGE_BUFFERS = ("d2", "w2", "d3", "w3", "d4", "w4", "a1", "a2", "a3", "a4", "scratch")
+_STAGE_BUFFERS = ("d_stage", "w2", "w3", "w4", "a1", "a2", "a3", "scratch")
 
 
 class CableWorkspace:
@@ -50,22 +50,25 @@ class CableWorkspace:
         return _rows(D), _rows(W)
 
     def _step(self, Q: np.ndarray, ratio: np.ndarray, diagonal: tuple, h: float) -> None:
-        """One RK4 step of (d, w), in place: rk4_step's stages (ḋ = w, ẇ of the field)."""
+        """One RK4 step of (d, w), in place: rk4_step's stages (ḋ = w, ẇ of the field), its
+        sums k2 + k3 formed as soon as k3 is known (so 8 buffers, not 14)."""
         b = self._buffers
-        D, W, scratch = self.d, self.w, b["scratch"]
+        D, W, scratch, d_stage = self.d, self.w, b["scratch"], b["d_stage"]
         half, sixth = 0.5 * h, h / 6.0
-        stages = ((D, W, b["a1"]), (b["d2"], b["w2"], b["a2"]), (b["d3"], b["w3"], b["a3"]), (b["d4"], b["w4"], b["a4"]))
-        for s, (Ds, Ws, A) in enumerate(stages):
-            _field(Ds, Ws, Q, ratio, diagonal, A, scratch)
-            if s < 3:  # the next stage: z + (half or h)·k
-                Dn, Wn, _ = stages[s + 1]
-                step = half if s < 2 else h
-                np.add(D, np.multiply(step, Ws, out=scratch), out=Dn)
-                np.add(W, np.multiply(step, A, out=scratch), out=Wn)
-        for base, k1, k2, k3, k4 in ((D, W, b["w2"], b["w3"], b["w4"]), (W, b["a1"], b["a2"], b["a3"], b["a4"])):
+        _field(D, W, Q, ratio, diagonal, b["a1"], scratch)
+        stages = ((half, b["w2"], b["a1"], b["a2"]), (half, b["w3"], b["a2"], b["a3"]), (h, b["w4"], b["a3"], b["a3"]))
+        w_previous = W
+        for step, w_stage, a_previous, a_out in stages:  # z + (h/2 or h)·k, then k of it
+            np.add(D, np.multiply(step, w_previous, out=scratch), out=d_stage)
+            np.add(W, np.multiply(step, a_previous, out=scratch), out=w_stage)
+            if w_stage is b["w4"]:  # k2 + k3 (d: w2 + w3, w: a2 + a3), before a4 takes a3's buffer
+                np.add(b["w2"], b["w3"], out=b["w2"])
+                np.add(b["a2"], b["a3"], out=b["a2"])
+            _field(d_stage, w_stage, Q, ratio, diagonal, a_out, scratch)
+            w_previous = w_stage
+        for base, k1, k23, k4 in ((D, W, b["w2"], b["w4"]), (W, b["a1"], b["a2"], b["a3"])):
             # a + sixth·(b1 + 2·(b2 + b3) + b4)
-            np.add(k2, k3, out=scratch)
-            np.multiply(2.0, scratch, out=scratch)
+            np.multiply(2.0, k23, out=scratch)
             np.add(k1, scratch, out=scratch)
             np.add(scratch, k4, out=scratch)
             np.multiply(sixth, scratch, out=scratch)
