@@ -28,7 +28,6 @@ from ..dynamics import SlungLoadParams
 from ..functional import MANIFOLD_TOLERANCE
 from ..tasks import make_task
 from . import kicks, model
-from .workspace import project_rows
 
 __all__ = ["TeamConfig", "RESET_OPTION_KEYS", "MAX_QUADS", "configure_vector_env"]
 
@@ -335,7 +334,7 @@ class TeamConfig:
         if self.lagged:
             components += (0.0, 0.0, 1.0) * n  # r_i start at e3, the hover thrust direction
         c = model.constants(self.physics(mass, None if gains is None else tuple(gains.T)))
-        return join(project_rows(components, c), (rows,))  # model.project on stacks (bitwise the same)
+        return join(model.project(components, c), (rows,))
 
 
 # The signature help() and option_names() show: the team's own options, then the shared ones.

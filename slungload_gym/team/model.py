@@ -40,7 +40,7 @@ from ..bodies import Physics, state_size
 from .linalg import solve_spd
 
 __all__ = ["TeamConstants", "constants", "solve_spd", "tensions", "cable_accelerations", "field", "advance",
-           "project", "project_relative", "normalised_directions", "to_relative", "from_relative", "delivered_thrusts", "formation_directions",
+           "project", "to_relative", "from_relative", "delivered_thrusts", "formation_directions",
            "formation_angles", "advance_array"]
 
 
@@ -261,7 +261,7 @@ def _unit(v: Sequence[Any]) -> tuple:
     return (v[0] * inv, v[1] * inv, v[2] * inv)
 
 
-def project_relative(d: Sequence[tuple], w: Sequence[tuple], c: TeamConstants) -> tuple[list, list]:
+def _project_relative(d: Sequence[tuple], w: Sequence[tuple], c: TeamConstants) -> tuple[list, list]:
     """The cable vectors returned to Ω (see :func:`project`)."""
     unit, gaps = [], []
     for di, L in zip(d, c.cable_lengths):
@@ -291,8 +291,7 @@ def project_relative(d: Sequence[tuple], w: Sequence[tuple], c: TeamConstants) -
     return d, w
 
 
-def normalised_directions(x: Sequence[Any], n: int) -> tuple:
-    """The thrust directions r_i of a lagged state x, renormalised to unit length."""
+def _normalised_directions(x: Sequence[Any], n: int) -> tuple:
     o = 6 + 6 * n
     out = ()
     for i in range(n):
@@ -310,10 +309,10 @@ def project(x: Sequence[Any], c: TeamConstants) -> tuple:
     single env's projection (d rescaled to L about the centre of mass, the radial part of w
     removed); r_i are renormalised."""
     com, com_v, d, w = to_relative(x, c)
-    d, w = project_relative(d, w, c)
+    d, w = _project_relative(d, w, c)
     out = from_relative(com, com_v, d, w, c)
     if c.attitude_gains is not None:
-        out = out + normalised_directions(x, c.num_quads)
+        out = out + _normalised_directions(x, c.num_quads)
     return out
 
 
@@ -343,16 +342,16 @@ def advance(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, dt: float, s
     com_acc = (total_force[0] * inv_total, total_force[1] * inv_total, total_force[2] * inv_total - c.gravity)
     com, com_v, d, w = to_relative(x, c)
     com, com_v = advance_centre_of_mass(com, com_v, com_acc, dt)  # exact under constant acceleration
-    if workspace is not None:  # the numpy engine: the same RK4 and projection on stacks (bitwise equal)
-        d, w = workspace.advance(d, w, q, c, h, substeps, project_back)
-        return from_relative(com, com_v, d, w, c)
-    z = tuple(a for di in d for a in di) + tuple(a for wi in w for a in wi)
-    for _ in range(substeps):
-        z = rk4_step(z, h, _relative_field, (q, c))
-    d = [tuple(z[3 * i:3 * i + 3]) for i in range(n)]
-    w = [tuple(z[3 * n + 3 * i:3 * n + 3 * i + 3]) for i in range(n)]
+    if workspace is not None:  # the numpy engine: the same RK4 on stacked buffers (bitwise equal)
+        d, w = workspace.rk4(d, w, q, c, h, substeps)
+    else:
+        z = tuple(a for di in d for a in di) + tuple(a for wi in w for a in wi)
+        for _ in range(substeps):
+            z = rk4_step(z, h, _relative_field, (q, c))
+        d = [tuple(z[3 * i:3 * i + 3]) for i in range(n)]
+        w = [tuple(z[3 * n + 3 * i:3 * n + 3 * i + 3]) for i in range(n)]
     if project_back:
-        d, w = project_relative(d, w, c)
+        d, w = _project_relative(d, w, c)
     return from_relative(com, com_v, d, w, c)
 
 

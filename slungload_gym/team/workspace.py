@@ -17,9 +17,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from .linalg import solve_spd
-from .model import from_relative, normalised_directions, project_relative, to_relative
 
-__all__ = ["CableWorkspace", "project_stacked", "project_rows"]
+__all__ = ["CableWorkspace"]
 
 _STAGE_BUFFERS = ("d_stage", "w2", "w3", "w4", "a1", "a2", "a3", "scratch")
 
@@ -32,11 +31,10 @@ class CableWorkspace:
         self.d, self.w, self.q = np.empty(self.shape), np.empty(self.shape), np.empty(self.shape)
         self._buffers = {name: np.empty(self.shape) for name in _STAGE_BUFFERS}
 
-    def advance(self, d: Sequence[tuple], w: Sequence[tuple], q: Sequence[tuple], c: Any, h: float,
-                substeps: int, project_back: bool = True) -> tuple[list, list]:
-        """(d_i, w_i) after ``substeps`` RK4 steps of length h under the constant inputs q_i,
-        then (``project_back``) :func:`project_stacked`: components in, rows out (without the
-        projection, views of this workspace's buffers, valid until its next call)."""
+    def rk4(self, d: Sequence[tuple], w: Sequence[tuple], q: Sequence[tuple], c: Any, h: float,
+            substeps: int) -> tuple[list, list]:
+        """(d_i, w_i) after ``substeps`` RK4 steps of length h under the constant inputs q_i
+        (components in; rows out, views of this workspace's buffers, valid until its next call)."""
         n = c.num_quads
         D, W, Q = self.d, self.w, self.q
         for i in range(n):
@@ -45,8 +43,6 @@ class CableWorkspace:
         ratio = _column(c.mass_ratios, self.shape[2])
         for _ in range(substeps):
             self._step(Q, ratio, c.scaled_diagonal, h)
-        if project_back:
-            D, W = project_stacked(D, W, c)
         return _rows(D), _rows(W)
 
     def _step(self, Q: np.ndarray, ratio: np.ndarray, diagonal: tuple, h: float) -> None:
@@ -109,42 +105,3 @@ def _gram(U: np.ndarray, diagonal: tuple) -> list:
         t = U[:i] * U[i]
         rows.append(list(t[:, 0] + t[:, 1] + t[:, 2]) + [diagonal[i]])
     return rows
-
-
-def _mass_weighted_move(U: np.ndarray, residuals: np.ndarray, c: Any) -> np.ndarray:
-    """model._mass_weighted_move on stacks: δd_i = μ_i (m/M_i) n_i + Σ_j μ_j n_j, m·A μ = residuals."""
-    n = U.shape[0]
-    mu = np.stack(solve_spd(_gram(U, c.unit_diagonal), list(residuals)))
-    pulls = mu[:, None, :] * U
-    pull = pulls[0]
-    for j in range(1, n):
-        pull = pull + pulls[j]
-    return (mu * _column(c.mass_ratios, U.shape[2])[:, 0])[:, None, :] * U + pull
-
-
-def project_stacked(D: np.ndarray, W: np.ndarray, c: Any) -> tuple[np.ndarray, np.ndarray]:
-    """model.project_relative on stacked (n, 3, R) cable vectors (n > 1: one Gauss–Newton step
-    of the mass-weighted closest point for |d_i| = L_i, then the tangency d_iᵀw_i = 0; n = 1 the
-    single env's rescaling), bitwise the same; new arrays."""
-    if D.shape[0] == 1:
-        d, w = project_relative(_rows(D), _rows(W), c)
-        return np.array([d[0]]), np.array([w[0]])
-    squared = D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1] + D[:, 2] * D[:, 2]
-    length = np.sqrt(squared)
-    inv = 1.0 / length + 0.0 * squared  # NaN where |d|² overflows (the finite guard ends it)
-    lengths = np.array(c.cable_lengths)[:, None]
-    D = D + _mass_weighted_move(D * inv[:, None, :], lengths - length, c)
-    squared = D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1] + D[:, 2] * D[:, 2]
-    directions = D * (1.0 / np.sqrt(squared) + 0.0 * squared)[:, None, :]
-    radial = -(directions[:, 0] * W[:, 0] + directions[:, 1] * W[:, 1] + directions[:, 2] * W[:, 2])
-    return D, W + _mass_weighted_move(directions, radial, c)
-
-
-def project_rows(x: Sequence[Any], c: Any) -> tuple:
-    """model.project on numpy rows, through :func:`project_stacked` (bitwise the same)."""
-    com, com_v, d, w = to_relative(x, c)
-    D, W = project_stacked(np.array(d, dtype=np.float64), np.array(w, dtype=np.float64), c)
-    out = from_relative(com, com_v, _rows(D), _rows(W), c)
-    if c.attitude_gains is not None:
-        out = out + normalised_directions(x, c.num_quads)
-    return out
