@@ -197,7 +197,12 @@ class TeamConfig:
         return tuple(box.nominal_hover_force for box in self.force_boxes)
 
     def physics(self, load_mass: Any, gains: Any) -> Physics:
-        """The :class:`~slungload_gym.bodies.Physics` of episodes with these load masses and gains."""
+        """The :class:`~slungload_gym.bodies.Physics` of episodes with these load masses and gains.
+        Numpy rows that all hold one mass give it as a float: the constants are then numbers, and
+        the rows' arithmetic on them is bitwise that on the rows of equal values, with fewer
+        array operations."""
+        if isinstance(load_mass, np.ndarray) and load_mass.size and np.all(load_mass == load_mass.flat[0]):
+            load_mass = float(load_mass.flat[0])
         return Physics(load_mass, self.quad_masses, self.cable_lengths, self.gravity, gains, self.load_force,
                        self.quad_forces)
 

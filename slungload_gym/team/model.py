@@ -317,9 +317,11 @@ def project(x: Sequence[Any], c: TeamConstants) -> tuple:
 
 
 def advance(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, dt: float, substeps: int, eta: Any = 1.0,
-            project_back: bool = True) -> tuple:
+            project_back: bool = True, workspace: Any = None) -> tuple:
     """One control period under the held commands u_i (delivered as η·u_i): ``substeps`` RK4
-    steps, then :func:`project` (see the module docstring)."""
+    steps, then :func:`project` (see the module docstring). ``workspace``: a
+    :class:`~slungload_gym.team.workspace.CableWorkspace` of the rows' shape (numpy rows only),
+    which runs the cable vectors' RK4 on its stacked buffers."""
     n = c.num_quads
     if len(x) != state_size(n, c.attitude_gains is not None):
         raise ValueError(f"state must have {state_size(n, c.attitude_gains is not None)} components, got {len(x)}")
@@ -340,11 +342,14 @@ def advance(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, dt: float, s
     com_acc = (total_force[0] * inv_total, total_force[1] * inv_total, total_force[2] * inv_total - c.gravity)
     com, com_v, d, w = to_relative(x, c)
     com, com_v = advance_centre_of_mass(com, com_v, com_acc, dt)  # exact under constant acceleration
-    z = tuple(a for di in d for a in di) + tuple(a for wi in w for a in wi)
-    for _ in range(substeps):
-        z = rk4_step(z, h, _relative_field, (q, c))
-    d = [tuple(z[3 * i:3 * i + 3]) for i in range(n)]
-    w = [tuple(z[3 * n + 3 * i:3 * n + 3 * i + 3]) for i in range(n)]
+    if workspace is not None:  # the numpy engine: the same RK4 on stacked buffers (bitwise equal)
+        d, w = workspace.rk4(d, w, q, c, h, substeps)
+    else:
+        z = tuple(a for di in d for a in di) + tuple(a for wi in w for a in wi)
+        for _ in range(substeps):
+            z = rk4_step(z, h, _relative_field, (q, c))
+        d = [tuple(z[3 * i:3 * i + 3]) for i in range(n)]
+        w = [tuple(z[3 * n + 3 * i:3 * n + 3 * i + 3]) for i in range(n)]
     if project_back:
         d, w = _project_relative(d, w, c)
     return from_relative(com, com_v, d, w, c)
