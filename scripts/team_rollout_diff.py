@@ -117,10 +117,11 @@ def main():
     np.savez_compressed(args.out, **saved)
     if args.compare:
         before = np.load(args.compare)
+        names = set(before.files)  # NpzFile.files is a list: a membership test per key was quadratic
         worst, bitwise = {}, {}
         for key, a in saved.items():
             group = key.rsplit("/", 1)[0]
-            if key not in before.files:
+            if key not in names:
                 worst[group] = "missing"
                 continue
             b = before[key]
