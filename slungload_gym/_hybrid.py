@@ -96,13 +96,25 @@ class _CableModel:
     in closed form outside)."""
 
     exact_slack = True  # d̈ = a is constant when slack: RK4 is exact and G a quartic
+    float_rows_scale = 16  # rows resolved on floats: up to FLOAT_ROWS times this (a row's RK4 is cheap)
 
     def __init__(self, cable_acceleration, L):
         self.acceleration, self.L, self.inv_L = cable_acceleration, L, 1.0 / L
+        self._margin_key = self._margin = self._margin_inv_L = None  # slack_margin's last (key, value, inv_L)
 
     def inputs(self):
         """What the model is built from (:meth:`rebuilt` takes it back), per row or shared."""
         return self.acceleration, self.L
+
+    def slack_margin(self, remaining, inv_L):
+        """The error bound |a|²·remaining⁴/(64 L²) of the slack G's cubic Hermite interpolant
+        (G a quartic), kept for the substep length h of every substep of the period."""
+        if type(remaining) is float and self._margin_key == (remaining, id(inv_L)):
+            return self._margin
+        margin = _dot(self.acceleration, self.acceleration) * (remaining * remaining) ** 2 * (inv_L * inv_L) / 64.0
+        if type(remaining) is float:
+            self._margin_key, self._margin, self._margin_inv_L = (remaining, id(inv_L)), margin, inv_L
+        return margin
 
     @classmethod
     def rebuilt(cls, inputs):
@@ -152,6 +164,7 @@ class _StateModel:
     acceleration a = ((uᵀr)r + f_quad)/M − f_load/m changes with r."""
 
     exact_slack = False
+    float_rows_scale = 1
 
     def __init__(self, physics: Physics, lagged: bool, force=None):
         self.physics, self.lagged, self.force = physics, lagged, force
@@ -209,14 +222,19 @@ def _event_values(model, z, taut, inv_L, ops):
     """(G, Ġ): the taut phase's tension factor k (T = μk, :meth:`taut_values`) and the slack phase's 1 − |d|²/L²."""
     if taut is True:
         return model.taut_values(z)
+    return _mixed_values(model, z, taut, inv_L, ops, None if taut is False else model.taut_values(z))
+
+
+def _mixed_values(model, z, taut, inv_L, ops, taut_values):
+    """:func:`_event_values` with the taut rows' (k, k̇) given (`taut_values`, None where no row is taut)."""
     d, w = model.parts(z)
     dx, dy, dz = d
     inv_L2 = inv_L * inv_L
     slack_g = 1.0 - (dx * dx + dy * dy + dz * dz) * inv_L2
     slack_g_dot = -2.0 * (dx * w[0] + dy * w[1] + dz * w[2]) * inv_L2
-    if taut is False:
+    if taut_values is None:
         return slack_g, slack_g_dot
-    tension_factor, rate = model.taut_values(z)
+    tension_factor, rate = taut_values
     return ops.where(taut, tension_factor, slack_g), ops.where(taut, rate, slack_g_dot)
 
 
@@ -311,6 +329,8 @@ def _event_time(model, z, taut, on, candidate, bracket_end, z_end, G0, G_end, G1
     (G0 and G_end at its ends, G1 at the step's end; z_end the state at bracket_end), vectorised
     over the rows with an event (`candidate`). Returns (σ, the state at σ: the RK4 step of
     length σ from z, kept from the iteration that found it)."""
+    if type(G1) is float:
+        return _event_time_floats(model, z, taut, on, bracket_end, z_end, G0, G_end, G1, inv_L)
     a, b = 0.0 * G1, ops.where(candidate, bracket_end, 0.0 * G1)
     z_b = z_end
     Ga, Gb = ops.maximum(G0, 0.0), G_end
@@ -336,13 +356,44 @@ def _event_time(model, z, taut, on, candidate, bracket_end, z_end, G0, G_end, G1
     return b, z_b
 
 
+def _event_time_floats(model, z, taut, on, b, z_b, G0, Gb, G1, inv_L):
+    """:func:`_event_time` of one row on Python floats (`taut` a bool): the same iterates, bit
+    for bit, without the per-row selections."""
+    step = model.step
+    a, Ga = 0.0 * G1, (G0 if G0 > 0.0 else 0.0)
+    last_left = last_right = False
+    for _ in range(MAX_ROOT_ITERATIONS):
+        if not b - a > TIME_TOLERANCE:
+            break
+        slope = Gb - Ga
+        sigma = b - Gb * (b - a) / (slope if slope < 0.0 else -1.0)
+        if not (sigma > a and sigma < b):
+            sigma = 0.5 * (a + b)
+        z_sigma = step(z, sigma, on)
+        if taut:
+            G_sigma = model.taut_values(z_sigma)[0]
+        else:
+            (dx, dy, dz), _ = model.parts(z_sigma)
+            G_sigma = 1.0 - (dx * dx + dy * dy + dz * dz) * (inv_L * inv_L)
+        if G_sigma > 0.0:
+            if last_left:
+                Gb = 0.5 * Gb
+            a, Ga, last_left, last_right = sigma, G_sigma, True, False
+        else:
+            if last_right:
+                Ga = 0.5 * Ga
+            b, Gb, z_b, last_left, last_right = sigma, G_sigma, z_sigma, False, True
+    return b, z_b
+
+
 def _apply_event(model, z, z1, taut, active, candidate, sigma, z_event, e, mu, inv_L, tally, ops, time):
     """The events σ into the step from z (rows in `candidate`, the state there z_event; the others
     of `active` end at z1): a taut cable goes slack, a slack one jerks (:func:`_catch`). Counts
     them in `tally` (logged at `time` + σ) and returns (z, taut) just after them."""
     to_slack, to_jerk = candidate & taut, candidate & _not(taut)
-    z_slack = _go_slack(model, z_event)
-    z_jerk, caught, loss = _catch(model, z_event, e, mu, inv_L, ops)
+    # One phase for every row (a bool): only its own transition is computed (the other's rows are none).
+    z_slack = _go_slack(model, z_event) if taut is not False else z1
+    z_jerk, caught, loss = _catch(model, z_event, e, mu, inv_L, ops) if taut is not True else (z1, False, 0.0)
     if tally.log is not None:
         tally.log.append({"time": time + sigma, "kind": "slack" if taut else "jerk", "before": z_event,
                           "after": z_slack if taut else z_jerk, "energy_loss": 0.0 if taut else loss})
@@ -362,8 +413,7 @@ def _possible_events(model, taut, remaining, active, G0, dG0, G1, dG1, inv_L, op
     crossed = active & (G1 <= 0.0)
     margin = 0.0
     if model.exact_slack and taut is not True:
-        margin = ops.where(taut, 0.0, _dot(model.acceleration, model.acceleration) * (remaining * remaining) ** 2
-                           * (inv_L * inv_L) / 64.0)
+        margin = ops.where(taut, 0.0, model.slack_margin(remaining, inv_L))
     maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
                                       + margin)
     return crossed, maybe, margin
@@ -395,9 +445,9 @@ def _dips_of(maybe, values, h, ops):
     n = maybe.shape[0]
     index = xp.nonzero(maybe)[0]
     gathered = [xp.take(v, index, axis=0) if getattr(v, "shape", None) == (n,) else v for v in values]
-    dip = _hermite_dip(*gathered[:4], h, gathered[4], ops)[0]
-    position = xp.clip(xp.cumulative_sum(xp.astype(maybe, xp.int64)) - 1, min=0)
-    return maybe & xp.take(dip, position, axis=0)
+    out = xp.zeros_like(maybe)
+    out[index] = _hermite_dip(*gathered[:4], h, gathered[4], ops)[0]  # numpy and torch: written in place
+    return out
 
 
 def _resolve_events(model, z, taut, h, first, e, mu, inv_L, tally, ops, t0):
@@ -455,7 +505,7 @@ def _budget_spent(model, z, taut, remaining, active, mu, inv_L, tally, ops):
 # double arithmetic, the single env's path), and scattering them back gives the same rows as
 # resolving them in the whole batch, at the cost of those rows only.
 
-FLOAT_ROWS = 64  # at most this many rows with a possible event go one by one on Python floats
+FLOAT_ROWS = 64  # at most this many rows (times the model's float_rows_scale) with a possible event go on floats
 _FLOAT_SAFE = 1e30  # larger values keep to arrays (NaN and overflow handling differ on floats)
 
 
@@ -475,7 +525,8 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
     packed = (model.inputs(), z, taut, first, mu, inv_L, (tally.slack_events, tally.jerks, tally.energy_loss))
     leaves = []
     spec = _leaf_spec(packed, n, leaves)
-    table = _float_rows(type(model), spec, leaves, index, h, e, t0, ops) if index.shape[0] <= FLOAT_ROWS else None
+    table = _float_rows(type(model), spec, leaves, index, h, e, t0, ops) \
+        if index.shape[0] <= FLOAT_ROWS * model.float_rows_scale else None
     if table is None:
         inputs, z_rows, taut_rows, first_rows, mu_rows, inv_L_rows, counts = _filled(
             spec, [xp.take(leaf, index, axis=0) for leaf in leaves])
@@ -526,7 +577,9 @@ def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
     value needs autograd or is beyond _FLOAT_SAFE."""
     if any(getattr(leaf, "requires_grad", False) for leaf in leaves):
         return None
-    columns = list(zip(*[leaf[index].tolist() for leaf in leaves]))  # bools, ints and floats, as in the single env
+    # bools, ints and floats, as in the single env (torch: index_select, cheaper than indexing)
+    columns = list(zip(*[(leaf[index] if isinstance(leaf, np.ndarray) else leaf.index_select(0, index)).tolist()
+                         for leaf in leaves]))
     if not all(-_FLOAT_SAFE < value < _FLOAT_SAFE for column in columns for value in column):
         return None
     results = []
@@ -610,7 +663,10 @@ def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
         tally.add(ops, release, False, 0.0)
         z = _select(ops, release, _go_slack(model, z), z)
         taut = taut & _not(release)
-    return z, taut, None
+    if isinstance(taut, bool):
+        return z, taut, None
+    # (G, Ġ) at the first substep's start: the rows still taut kept their state, so their k, k̇.
+    return z, taut, _mixed_values(model, z, taut, inv_L, ops, (G, G_dot))
 
 
 def _taut_floats(model, z, step, substeps, h):
