@@ -121,10 +121,22 @@ class _CableModel:
         return cls(*inputs)
 
     def step(self, z, h, on):
+        return self.stepper(z, h, on)(z, h, on)
+
+    def stepper(self, z, h_max, on):
+        """A function (z, h, on) equal to :meth:`step` from this z for every 0 ≤ h ≤ h_max: on one
+        slack row of floats, :func:`_slack_rk4_step`."""
         ax, ay, az = self.acceleration
-        if type(on) is float and on == 0.0 and type(h) is type(ax) is type(z[0]) is float:  # one slack row, floats
-            if ax and ay and az and max(abs(ax), abs(ay), abs(az), abs(h), *map(abs, z)) < _FLOAT_SAFE:
-                return _slack_rk4_step(ax, ay, az, z, h)
+        if type(on) is float and on == 0.0 and type(h_max) is type(ax) is type(z[0]) is float:  # one slack row
+            if ax and ay and az and max(abs(ax), abs(ay), abs(az), abs(h_max), *map(abs, z)) < _FLOAT_SAFE:
+                return self._slack_step
+        return self._general_step
+
+    def _slack_step(self, z, h, on):
+        ax, ay, az = self.acceleration
+        return _slack_rk4_step(ax, ay, az, z, h)
+
+    def _general_step(self, z, h, on):
         return cable_rk4_step(self.acceleration, z, h, self.inv_L, on)
 
     def parts(self, z):
@@ -180,6 +192,10 @@ class _StateModel:
 
     def step(self, z, h, on):
         return rk4_step(z, h, fxbar_components, (self.force, self.physics, on))
+
+    def stepper(self, z, h_max, on):
+        """:meth:`step` (one function for every h: see :meth:`_CableModel.stepper`)."""
+        return self.step
 
     def parts(self, z):
         px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz = z[0:12]
@@ -359,7 +375,7 @@ def _event_time(model, z, taut, on, candidate, bracket_end, z_end, G0, G_end, G1
 def _event_time_floats(model, z, taut, on, b, z_b, G0, Gb, G1, inv_L):
     """:func:`_event_time` of one row on Python floats (`taut` a bool): the same iterates, bit
     for bit, without the per-row selections."""
-    step = model.step
+    step = model.stepper(z, b, on)  # every σ tried lies in (0, b)
     a, Ga = 0.0 * G1, (G0 if G0 > 0.0 else 0.0)
     last_left = last_right = False
     for _ in range(MAX_ROOT_ITERATIONS):
@@ -444,7 +460,7 @@ def _dips_of(maybe, values, h, ops):
     xp = ops.xp
     n = maybe.shape[0]
     index = xp.nonzero(maybe)[0]
-    gathered = [xp.take(v, index, axis=0) if getattr(v, "shape", None) == (n,) else v for v in values]
+    gathered = [_rows_of(v, index) if getattr(v, "shape", None) == (n,) else v for v in values]
     out = xp.zeros_like(maybe)
     out[index] = _hermite_dip(*gathered[:4], h, gathered[4], ops)[0]  # numpy and torch: written in place
     return out
@@ -529,7 +545,7 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
         if index.shape[0] <= FLOAT_ROWS * model.float_rows_scale else None
     if table is None:
         inputs, z_rows, taut_rows, first_rows, mu_rows, inv_L_rows, counts = _filled(
-            spec, [xp.take(leaf, index, axis=0) for leaf in leaves])
+            spec, [_rows_of(leaf, index) for leaf in leaves])
         if not isinstance(taut_rows, bool):  # one phase for every gathered row: the cheaper branches
             taut_rows = True if ops.every(taut_rows) else False if not ops.any(taut_rows) else taut_rows
         row_tally = _Tally(None, *counts)
@@ -548,27 +564,25 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
 def _scattered(ops, rows, index, table, fulls):
     """Each of `fulls` ((n,) rows or numbers) with its rows `index` (where `rows` holds) taken
     from the matching row of `table` (float64, converted to the kind of each: bool, int or float)."""
-    n = rows.shape[0]
-    if isinstance(rows, np.ndarray):  # numpy: a copy with the rows written in
-        out = []
-        for value, column in zip(fulls, table):
-            row = value.copy() if isinstance(value, np.ndarray) else np.full(n, value)
-            row[index] = column
-            out.append(row)
-        return out
-    xp = ops.xp  # elsewhere: row i reads column position[i] of the table where `rows` holds
-    position = xp.clip(xp.cumulative_sum(xp.astype(rows, xp.int64)) - 1, min=0)
-    spread = xp.take(table, position, axis=1)
+    xp, n = ops.xp, rows.shape[0]
     out = []
-    for i, value in enumerate(fulls):
-        dtype = getattr(value, "dtype", None)
-        column = spread[i]
-        if isinstance(value, bool) or dtype == xp.bool:
-            column = column != 0.0
-        elif isinstance(value, int) or dtype == xp.int64:
-            column = xp.astype(column, xp.int64)
-        out.append(ops.where(rows, column, value))
+    for value, column in zip(fulls, table):
+        if isinstance(value, (bool, int, float)):  # a number for every row: its (n,) row
+            kind = xp.bool if isinstance(value, bool) else xp.int64 if isinstance(value, int) else table.dtype
+            row = xp.full((n,), value, dtype=kind, device=ops.device)
+        elif value.dtype in (xp.bool, xp.int64):
+            row = xp.asarray(value, copy=True)
+        else:  # floats take the table's precision where it is wider (as a where of the two would)
+            row = xp.astype(value, xp.result_type(value.dtype, table.dtype), copy=True)
+        row[index] = column if row.dtype == table.dtype else (column != 0.0) if row.dtype == xp.bool \
+            else xp.astype(column, row.dtype)
+        out.append(row)
     return out
+
+
+def _rows_of(values, index):
+    """values[index] of an (n,) array (torch: index_select, cheaper than its indexing)."""
+    return values[index] if isinstance(values, np.ndarray) else values.index_select(0, index)
 
 
 def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
@@ -577,11 +591,12 @@ def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
     value needs autograd or is beyond _FLOAT_SAFE."""
     if any(getattr(leaf, "requires_grad", False) for leaf in leaves):
         return None
-    # bools, ints and floats, as in the single env (torch: index_select, cheaper than indexing)
-    columns = list(zip(*[(leaf[index] if isinstance(leaf, np.ndarray) else leaf.index_select(0, index)).tolist()
-                         for leaf in leaves]))
-    if not all(-_FLOAT_SAFE < value < _FLOAT_SAFE for column in columns for value in column):
-        return None
+    rows = [_rows_of(leaf, index).tolist() for leaf in leaves]  # bools, ints and floats, as in the single env
+    for row in rows:  # a NaN makes the sum NaN (no overflow below _FLOAT_SAFE)
+        total = sum(row)
+        if not (total == total and -_FLOAT_SAFE < min(row) and max(row) < _FLOAT_SAFE):
+            return None
+    columns = list(zip(*rows))
     results = []
     for column in columns:
         inputs, z, taut, first, mu, inv_L, counts = _filled(spec, column)
