@@ -570,8 +570,8 @@ def _scattered(ops, rows, index, table, fulls):
         if isinstance(value, (bool, int, float)):  # a number for every row: its (n,) row
             kind = xp.bool if isinstance(value, bool) else xp.int64 if isinstance(value, int) else table.dtype
             row = xp.full((n,), value, dtype=kind, device=ops.device)
-        elif value.dtype in (xp.bool, xp.int64):
-            row = xp.asarray(value, copy=True)
+        elif isinstance(value, np.ndarray) or value.dtype in (xp.bool, xp.int64):  # numpy keeps its dtype
+            row = value.copy() if isinstance(value, np.ndarray) else xp.asarray(value, copy=True)
         else:  # floats take the table's precision where it is wider (as a where of the two would)
             row = xp.astype(value, xp.result_type(value.dtype, table.dtype), copy=True)
         row[index] = column if row.dtype == table.dtype else (column != 0.0) if row.dtype == xp.bool \
