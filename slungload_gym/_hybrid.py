@@ -43,6 +43,7 @@ when it goes slack); a slack state keeps |P − p| ≤ L to rounding.
 
 from __future__ import annotations
 
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -544,8 +545,8 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
     table = _float_rows(type(model), spec, leaves, index, h, e, t0, ops) \
         if index.shape[0] <= FLOAT_ROWS * model.float_rows_scale else None
     if table is None:
-        inputs, z_rows, taut_rows, first_rows, mu_rows, inv_L_rows, counts = _filled(
-            spec, [_rows_of(leaf, index) for leaf in leaves])
+        inputs, z_rows, taut_rows, first_rows, mu_rows, inv_L_rows, counts = _filler(spec)(
+            tuple(_rows_of(leaf, index) for leaf in leaves))
         if not isinstance(taut_rows, bool):  # one phase for every gathered row: the cheaper branches
             taut_rows = True if ops.every(taut_rows) else False if not ops.any(taut_rows) else taut_rows
         row_tally = _Tally(None, *counts)
@@ -596,10 +597,9 @@ def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
         total = sum(row)
         if not (total == total and -_FLOAT_SAFE < min(row) and max(row) < _FLOAT_SAFE):
             return None
-    columns = list(zip(*rows))
-    results = []
-    for column in columns:
-        inputs, z, taut, first, mu, inv_L, counts = _filled(spec, column)
+    fill, results = _filler(spec), []
+    for column in zip(*rows):
+        inputs, z, taut, first, mu, inv_L, counts = fill(column)
         row_tally = _Tally(None, *counts)
         model = model_type.rebuilt(inputs)
         z, taut, _ = _resolve_events(model, z, taut, h, first, e, mu, inv_L, row_tally, FLOAT_OPS, t0)
@@ -624,7 +624,7 @@ class _Run:
 def _leaf_spec(value, n, leaves):
     """`value`'s structure with each (n,) array replaced by its slot in `leaves` (appended), each
     part without one kept as it is (wrapped in a 1-tuple), each sequence of leaves only as a
-    _Run and each other sequence as (its constructor from a list, its items), for :func:`_filled`."""
+    _Run and each other sequence as (its constructor from a list, its items), for :func:`_filler`."""
     if isinstance(value, (tuple, list)):
         items = [_leaf_spec(item, n, leaves) for item in value]
         if all(type(item) is tuple and len(item) == 1 for item in items):
@@ -640,17 +640,23 @@ def _leaf_spec(value, n, leaves):
     return (value,)
 
 
-def _filled(spec, column):
-    """The structure of `spec` (:func:`_leaf_spec`) with each slot's value from `column`."""
+def _filler(spec):
+    """A function of a column (a tuple, one value per slot) that builds the structure of `spec`
+    (:func:`_leaf_spec`) with each slot's value from it; built once per spec, called per row."""
     kind = type(spec)
     if kind is _Slot:
-        return column[spec]
+        return itemgetter(spec)
     if kind is _Run:
-        return spec.build(column[spec.start:spec.stop])
+        build, part = spec.build, slice(spec.start, spec.stop)
+        if build is tuple:
+            return itemgetter(part)
+        return lambda column: build(column[part])
     if len(spec) == 1:
-        return spec[0]
+        value = spec[0]
+        return lambda column: value
     build, items = spec
-    return build([_filled(item, column) for item in items])
+    fillers = [_filler(item) for item in items]
+    return lambda column: build([fill(column) for fill in fillers])
 
 
 def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
