@@ -27,9 +27,10 @@ by Illinois iterations on the length σ of one RK4 step from the substep's start
 the ballistic quartic's root. The substep then goes on from the event with what remains of it,
 so rows without events follow exactly the taut model's substep grid and arithmetic. On a batch,
 only the rows where an event is possible (a crossing, or a Hermite dip) are located and resolved:
-gathered, one by one on Python floats up to ``FLOAT_ROWS`` of them (the single env's IEEE
-arithmetic) or as arrays, and scattered back. Each row's arithmetic is independent of the other
-rows, so this gives the whole batch's results (bit for bit on numpy).
+gathered, one by one on Python floats up to ``FLOAT_ROWS`` of them (times the model's
+``float_rows_scale``: 16 without the attitude loop, whose rows cost a few RK4s of 6 scalars; the
+single env's IEEE arithmetic) or as arrays, and scattered back. Each row's arithmetic is
+independent of the other rows, so this gives the whole batch's results (bit for bit on numpy).
 
 **Stick rule.** A rebound slower than ``STICK_SPEED`` (e·w_r < 1 mm/s, shorter than about
 0.2 ms under gravity) is absorbed: the jerk is made perfectly inelastic. This ends the Zeno
