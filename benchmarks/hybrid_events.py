@@ -4,7 +4,8 @@ run on one machine.
 
     python benchmarks/hybrid_events.py [--sizes 256 4096] [--seconds 0.5] [--repeats 6]
                                        [--engines numpy torch] [--out benchmarks/hybrid_events.json]
-                                       [--before BEFORE.json]
+                                       [--before BEFORE.json] [--clock wall|cpu]
+    python benchmarks/hybrid_events.py --runs 'before_*.json' 'after_*.json'   # alternated runs' table
 
 Uniform random actions in [−1, 1]³, so that the cable goes slack and jerks often (RL
 exploration's regime) and episodes end and autoreset (NEXT_STEP) inside every block; float64,
@@ -20,6 +21,7 @@ version on PYTHONPATH); its ratios are shown next to this run's and kept in the 
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import platform
@@ -64,9 +66,9 @@ def _events(info: dict) -> tuple[int, int]:
     return int(np.asarray(info["jerks"]).sum()), int(np.asarray(info["slack_events"]).sum())
 
 
-def _time_pair(envs: dict, actions: list, seconds: float, repeats: int) -> dict:
-    """Best env-steps/s of each env of `envs` (name: env), blocks interleaved; the hybrid env's
-    jerks and slack events counted over its timed steps."""
+def _time_pair(envs: dict, actions: list, seconds: float, repeats: int, clock=time.perf_counter) -> dict:
+    """Best env-steps/s of each env of `envs` (name: env), blocks interleaved, timed by `clock`; the
+    hybrid env's jerks and slack events counted over its timed steps."""
     for env in envs.values():
         env.reset(seed=0)
         for a in actions[:3]:
@@ -75,14 +77,14 @@ def _time_pair(envs: dict, actions: list, seconds: float, repeats: int) -> dict:
     steps_total, jerks, slacks = 0, 0, 0
     for _ in range(repeats):
         for name, env in envs.items():
-            steps, start = 0, time.perf_counter()
+            steps, start = 0, clock()
             while True:
                 info = env.step(actions[steps % len(actions)])[4]
                 steps += 1
                 if name == "hybrid":
                     j, s = _events(info)
                     jerks, slacks = jerks + j, slacks + s
-                elapsed = time.perf_counter() - start
+                elapsed = clock() - start
                 if elapsed >= seconds and steps >= 2:
                     break
             if name == "hybrid":
@@ -93,7 +95,7 @@ def _time_pair(envs: dict, actions: list, seconds: float, repeats: int) -> dict:
     return best
 
 
-def measure(sizes, engines, seconds: float, repeats: int) -> list[dict]:
+def measure(sizes, engines, seconds: float, repeats: int, clock=time.perf_counter) -> list[dict]:
     rows = []
     for engine in engines:
         for n in sizes:
@@ -101,7 +103,7 @@ def measure(sizes, engines, seconds: float, repeats: int) -> list[dict]:
                 envs = {"taut": _build(engine, n, options), "hybrid": _build(engine, n, dict(options,
                                                                                            cable_model="hybrid"))}
                 row = {"engine": engine, "N": n, "options": label}
-                row.update(_time_pair(envs, _action_blocks(engine, n), seconds, repeats))
+                row.update(_time_pair(envs, _action_blocks(engine, n), seconds, repeats, clock))
                 row["hybrid_vs_taut"] = row["hybrid"] / row["taut"]
                 rows.append(row)
                 print(json.dumps(row), flush=True)
@@ -112,6 +114,7 @@ def markdown(results: dict) -> str:
     before = {(row["engine"], row["N"], row["options"]): row for row in results.get("before", {}).get("rows", [])}
     lines = [f"# Hybrid cable with events ({results['machine']['cpu']})", "",
              f"numpy {results['machine']['numpy']}, torch {results['machine']['torch']}; float64, 1 thread, "
+             f"{'CPU time (time.process_time)' if results.get('clock') == 'cpu' else 'wall-clock time'}, "
              "uniform random actions, NEXT_STEP autoreset; env-steps/s, best of the interleaved blocks. "
              "Targets (issue 21): hybrid / taut ≥ 0.5× by default, ≥ 0.3× with every disturbance.", "",
              "| engine | N | options | taut | hybrid | hybrid / taut | target | jerks / 1k env-steps | before: taut, "
@@ -123,6 +126,27 @@ def markdown(results: dict) -> str:
         lines.append(f"| {row['engine']} | {row['N']} | {row['options']} | {row['taut'] / 1e3:,.1f}k | "
                      f"{row['hybrid'] / 1e3:,.1f}k | {row['hybrid_vs_taut']:.2f}× | ≥ {target}× ({met}) | "
                      f"{row['jerks_per_1k_env_steps']:.1f} | {_before_cell(before.get(key))} |")
+    return "\n".join(lines) + "\n"
+
+
+def runs_table(before_runs: list[dict], after_runs: list[dict]) -> str:
+    """Markdown: hybrid / taut of each (engine, N, options) in every run of `before_runs` and
+    `after_runs` (JSONs this script wrote, run in alternation), with the median after."""
+    def ratios(runs):
+        table = {}
+        for run in runs:
+            for row in run["rows"]:
+                table.setdefault((row["engine"], row["N"], row["options"]), []).append(row["hybrid_vs_taut"])
+        return table
+
+    before, after = ratios(before_runs), ratios(after_runs)
+    lines = [f"| engine | N | options | before: hybrid / taut, {len(before_runs)} runs | after: hybrid / taut, "
+             f"{len(after_runs)} runs | after, median | target |", "|---|---|---|---|---|---|---|"]
+    for key, values in after.items():
+        median, target = float(np.median(values)), TARGETS[key[2]]
+        lines.append(f"| {key[0]} | {key[1]} | {key[2]} | {', '.join(f'{v:.2f}' for v in before.get(key, []))} | "
+                     f"{', '.join(f'{v:.2f}' for v in values)} | {median:.2f}× | ≥ {target}× "
+                     f"({'yes' if median >= target else '**no**'}) |")
     return "\n".join(lines) + "\n"
 
 
@@ -148,12 +172,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=6, help="timed blocks per env, interleaved")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "hybrid_events.json"))
     parser.add_argument("--before", help="a JSON of this script run on an earlier version, shown alongside")
+    parser.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                        help="cpu: this process's CPU time (time.process_time), steadier on a shared machine")
+    parser.add_argument("--runs", nargs=2, metavar=("BEFORE_GLOB", "AFTER_GLOB"),
+                        help="measure nothing: print the table of the JSONs of alternated runs (before, after)")
     args = parser.parse_args(argv)
+    if args.runs:
+        before, after = ([json.loads(Path(path).read_text()) for path in sorted(glob.glob(pattern))]
+                         for pattern in args.runs)
+        print(runs_table(before, after))
+        return 0
     import torch
 
     torch.set_num_threads(1)
-    results = {"machine": _machine(torch.__version__), "rows": measure(args.sizes, args.engines, args.seconds,
-                                                                       args.repeats)}
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
+    results = {"machine": _machine(torch.__version__), "clock": args.clock,
+               "rows": measure(args.sizes, args.engines, args.seconds, args.repeats, clock)}
     if args.before:
         results["before"] = json.loads(Path(args.before).read_text())
     out = Path(args.out)

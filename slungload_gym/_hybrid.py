@@ -325,6 +325,8 @@ def _catch(model, z, e, mu, inv_L, ops):
     z, rebounds, loss = _jerk(model, z, e, mu, ops)
     G, _ = _event_values(model, z, True, inv_L, ops)
     taut = _not(rebounds) & (G > 0.0)
+    if isinstance(taut, bool):  # one row (floats): only the state it keeps
+        return (z if taut else _inset(model, z)), taut, loss
     return _select(ops, taut, z, _inset(model, z)), taut, loss
 
 
