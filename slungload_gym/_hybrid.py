@@ -465,9 +465,7 @@ def _dips_of(maybe, values, h, ops):
     n = maybe.shape[0]
     index = xp.nonzero(maybe)[0]
     gathered = [_rows_of(v, index) if getattr(v, "shape", None) == (n,) else v for v in values]
-    out = xp.zeros_like(maybe)
-    out[index] = _hermite_dip(*gathered[:4], h, gathered[4], ops)[0]  # numpy and torch: written in place
-    return out
+    return _with_rows(maybe, index, _hermite_dip(*gathered[:4], h, gathered[4], ops)[0])  # False off `maybe`
 
 
 def _resolve_events(model, z, taut, h, first, e, mu, inv_L, tally, ops, t0):
@@ -573,20 +571,26 @@ def _scattered(ops, rows, index, table, fulls):
     for value, column in zip(fulls, table):
         if isinstance(value, (bool, int, float)):  # a number for every row: its (n,) row
             kind = xp.bool if isinstance(value, bool) else xp.int64 if isinstance(value, int) else table.dtype
-            row = xp.full((n,), value, dtype=kind, device=ops.device)
-        elif isinstance(value, np.ndarray) or value.dtype in (xp.bool, xp.int64):  # numpy keeps its dtype
-            row = value.copy() if isinstance(value, np.ndarray) else xp.asarray(value, copy=True)
-        else:  # floats take the table's precision where it is wider (as a where of the two would)
-            row = xp.astype(value, xp.result_type(value.dtype, table.dtype), copy=True)
-        row[index] = column if row.dtype == table.dtype else (column != 0.0) if row.dtype == xp.bool \
-            else xp.astype(column, row.dtype)
-        out.append(row)
+            value = xp.full((n,), value, dtype=kind, device=ops.device)
+        elif not isinstance(value, np.ndarray) and value.dtype not in (xp.bool, xp.int64):  # numpy keeps its dtype
+            value = xp.astype(value, xp.result_type(value.dtype, table.dtype))  # as a where of the two would
+        out.append(_with_rows(value, index, column if value.dtype == table.dtype else (column != 0.0)
+                              if value.dtype == xp.bool else xp.astype(column, value.dtype)))
     return out
 
 
 def _rows_of(values, index):
     """values[index] of an (n,) array (torch: index_select, cheaper than its indexing)."""
     return values[index] if isinstance(values, np.ndarray) else values.index_select(0, index)
+
+
+def _with_rows(values, index, new):
+    """A copy of the (n,) array `values` with values[index] = new (torch: index_copy, one call)."""
+    if isinstance(values, np.ndarray):
+        out = values.copy()
+        out[index] = new
+        return out
+    return values.index_copy(0, index, new)
 
 
 def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
