@@ -66,10 +66,14 @@ def _events(info: dict) -> tuple[int, int]:
     return int(np.asarray(info["jerks"]).sum()), int(np.asarray(info["slack_events"]).sum())
 
 
-def _time_pair(envs: dict, actions: list, seconds: float, repeats: int, clock=time.perf_counter) -> dict:
+def _time_pair(envs: dict, actions: list, seconds: float, repeats: int, clock=time.perf_counter,
+               setup: dict | None = None) -> dict:
     """Best env-steps/s of each env of `envs` (name: env), blocks interleaved, timed by `clock`; the
-    hybrid env's jerks and slack events counted over its timed steps."""
-    for env in envs.values():
+    hybrid env's jerks and slack events counted over its timed steps. `setup` (name: callable) is
+    called before each block of that env."""
+    setup = setup or {}
+    for name, env in envs.items():
+        setup.get(name, lambda: None)()
         env.reset(seed=0)
         for a in actions[:3]:
             env.step(a)
@@ -77,6 +81,7 @@ def _time_pair(envs: dict, actions: list, seconds: float, repeats: int, clock=ti
     steps_total, jerks, slacks = 0, 0, 0
     for _ in range(repeats):
         for name, env in envs.items():
+            setup.get(name, lambda: None)()
             steps, start = 0, clock()
             while True:
                 info = env.step(actions[steps % len(actions)])[4]
@@ -110,6 +115,40 @@ def measure(sizes, engines, seconds: float, repeats: int, clock=time.perf_counte
     return rows
 
 
+def measure_ab(sizes, engines, seconds: float, repeats: int, clock, before_hybrid: str) -> list[dict]:
+    """As :func:`measure`, with a third env in the same interleaved blocks: the hybrid cable run by
+    the module file `before_hybrid` (an earlier ``slungload_gym/_hybrid.py``) in place of the
+    package's own (functional.advance_hybrid and relative_kick swapped before each block)."""
+    import importlib.util
+
+    from slungload_gym import _hybrid, functional
+
+    spec = importlib.util.spec_from_file_location("slungload_gym._hybrid_before", before_hybrid)
+    before = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(before)
+
+    def use(module):
+        return lambda: setattr(functional, "advance_hybrid", module.advance_hybrid) or setattr(
+            functional, "relative_kick", module.relative_kick)
+
+    rows = []
+    for engine in engines:
+        for n in sizes:
+            for label, options in OPTION_SETS.items():
+                hybrid = dict(options, cable_model="hybrid")
+                envs = {"taut": _build(engine, n, options), "hybrid_before": _build(engine, n, hybrid),
+                        "hybrid": _build(engine, n, hybrid)}
+                row = {"engine": engine, "N": n, "options": label}
+                row.update(_time_pair(envs, _action_blocks(engine, n), seconds, repeats, clock,
+                                      {"taut": use(_hybrid), "hybrid_before": use(before), "hybrid": use(_hybrid)}))
+                use(_hybrid)()
+                row["hybrid_vs_taut"] = row["hybrid"] / row["taut"]
+                row["before_vs_taut"] = row["hybrid_before"] / row["taut"]
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    return rows
+
+
 def markdown(results: dict) -> str:
     before = {(row["engine"], row["N"], row["options"]): row for row in results.get("before", {}).get("rows", [])}
     lines = [f"# Hybrid cable with events ({results['machine']['cpu']})", "",
@@ -125,21 +164,22 @@ def markdown(results: dict) -> str:
         met = "yes" if row["hybrid_vs_taut"] >= target else "**no**"
         lines.append(f"| {row['engine']} | {row['N']} | {row['options']} | {row['taut'] / 1e3:,.1f}k | "
                      f"{row['hybrid'] / 1e3:,.1f}k | {row['hybrid_vs_taut']:.2f}× | ≥ {target}× ({met}) | "
-                     f"{row['jerks_per_1k_env_steps']:.1f} | {_before_cell(before.get(key))} |")
+                     f"{row['jerks_per_1k_env_steps']:.1f} | {_before_cell(before.get(key), row)} |")
     return "\n".join(lines) + "\n"
 
 
 def runs_table(before_runs: list[dict], after_runs: list[dict]) -> str:
     """Markdown: hybrid / taut of each (engine, N, options) in every run of `before_runs` and
     `after_runs` (JSONs this script wrote, run in alternation), with the median after."""
-    def ratios(runs):
+    def ratios(runs, key):  # an A/B run (--ab-before) holds its before ratio too
         table = {}
         for run in runs:
             for row in run["rows"]:
-                table.setdefault((row["engine"], row["N"], row["options"]), []).append(row["hybrid_vs_taut"])
+                table.setdefault((row["engine"], row["N"], row["options"]), []).append(row.get(key,
+                                                                                              row["hybrid_vs_taut"]))
         return table
 
-    before, after = ratios(before_runs), ratios(after_runs)
+    before, after = ratios(before_runs, "before_vs_taut"), ratios(after_runs, "hybrid_vs_taut")
     lines = [f"| engine | N | options | before: hybrid / taut, {len(before_runs)} runs | after: hybrid / taut, "
              f"{len(after_runs)} runs | after, median | target |", "|---|---|---|---|---|---|---|"]
     for key, values in after.items():
@@ -150,7 +190,10 @@ def runs_table(before_runs: list[dict], after_runs: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _before_cell(row: dict | None) -> str:
+def _before_cell(row: dict | None, this: dict) -> str:
+    if "hybrid_before" in this:  # --ab-before: timed in the same blocks
+        return (f"{this['taut'] / 1e3:,.1f}k, {this['hybrid_before'] / 1e3:,.1f}k, {this['before_vs_taut']:.2f}× "
+                "(same blocks)")
     if row is None:
         return "–"
     return f"{row['taut'] / 1e3:,.1f}k, {row['hybrid'] / 1e3:,.1f}k, {row['hybrid_vs_taut']:.2f}×"
@@ -174,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--before", help="a JSON of this script run on an earlier version, shown alongside")
     parser.add_argument("--clock", choices=["wall", "cpu"], default="wall",
                         help="cpu: this process's CPU time (time.process_time), steadier on a shared machine")
+    parser.add_argument("--ab-before", metavar="HYBRID_PY",
+                        help="also time an earlier slungload_gym/_hybrid.py in the same blocks (before/after A/B)")
     parser.add_argument("--runs", nargs=2, metavar=("BEFORE_GLOB", "AFTER_GLOB"),
                         help="measure nothing: print the table of the JSONs of alternated runs (before, after)")
     args = parser.parse_args(argv)
@@ -186,8 +231,9 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     clock = time.process_time if args.clock == "cpu" else time.perf_counter
-    results = {"machine": _machine(torch.__version__), "clock": args.clock,
-               "rows": measure(args.sizes, args.engines, args.seconds, args.repeats, clock)}
+    rows = measure(args.sizes, args.engines, args.seconds, args.repeats, clock) if not args.ab_before else \
+        measure_ab(args.sizes, args.engines, args.seconds, args.repeats, clock, args.ab_before)
+    results = {"machine": _machine(torch.__version__), "clock": args.clock, "rows": rows}
     if args.before:
         results["before"] = json.loads(Path(args.before).read_text())
     out = Path(args.out)
