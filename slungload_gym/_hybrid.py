@@ -27,9 +27,10 @@ by Illinois iterations on the length σ of one RK4 step from the substep's start
 the ballistic quartic's root. The substep then goes on from the event with what remains of it,
 so rows without events follow exactly the taut model's substep grid and arithmetic. On a batch,
 only the rows where an event is possible (a crossing, or a Hermite dip) are located and resolved:
-gathered, one by one on Python floats up to ``FLOAT_ROWS`` of them (the single env's IEEE
-arithmetic) or as arrays, and scattered back. Each row's arithmetic is independent of the other
-rows, so this gives the whole batch's results (bit for bit on numpy).
+gathered, one by one on Python floats up to ``FLOAT_ROWS`` of them (times the model's
+``float_rows_scale``: 16 without the attitude loop, whose rows cost a few RK4s of 6 scalars; the
+single env's IEEE arithmetic) or as arrays, and scattered back. Each row's arithmetic is
+independent of the other rows, so this gives the whole batch's results (bit for bit on numpy).
 
 **Stick rule.** A rebound slower than ``STICK_SPEED`` (e·w_r < 1 mm/s, shorter than about
 0.2 ms under gravity) is absorbed: the jerk is made perfectly inelastic. This ends the Zeno
@@ -43,6 +44,7 @@ when it goes slack); a slack state keeps |P − p| ≤ L to rounding.
 
 from __future__ import annotations
 
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -96,23 +98,47 @@ class _CableModel:
     in closed form outside)."""
 
     exact_slack = True  # d̈ = a is constant when slack: RK4 is exact and G a quartic
+    float_rows_scale = 16  # rows resolved on floats: up to FLOAT_ROWS times this (a row's RK4 is cheap)
 
     def __init__(self, cable_acceleration, L):
         self.acceleration, self.L, self.inv_L = cable_acceleration, L, 1.0 / L
+        self._margin_key = self._margin = self._margin_inv_L = None  # slack_margin's last (key, value, inv_L)
 
     def inputs(self):
         """What the model is built from (:meth:`rebuilt` takes it back), per row or shared."""
         return self.acceleration, self.L
+
+    def slack_margin(self, remaining, inv_L):
+        """The error bound |a|²·remaining⁴/(64 L²) of the slack G's cubic Hermite interpolant
+        (G a quartic), kept for the substep length h of every substep of the period."""
+        if type(remaining) is float and self._margin_key == (remaining, id(inv_L)):
+            return self._margin
+        margin = _dot(self.acceleration, self.acceleration) * (remaining * remaining) ** 2 * (inv_L * inv_L) / 64.0
+        if type(remaining) is float:
+            self._margin_key, self._margin, self._margin_inv_L = (remaining, id(inv_L)), margin, inv_L
+        return margin
 
     @classmethod
     def rebuilt(cls, inputs):
         return cls(*inputs)
 
     def step(self, z, h, on):
+        return self.stepper(z, h, on)(z, h, on)
+
+    def stepper(self, z, h_max, on):
+        """A function (z, h, on) equal to :meth:`step` from this z for every 0 ≤ h ≤ h_max: on one
+        slack row of floats, :func:`_slack_rk4_step`."""
         ax, ay, az = self.acceleration
-        if type(on) is float and on == 0.0 and type(h) is type(ax) is type(z[0]) is float:  # one slack row, floats
-            if ax and ay and az and max(abs(ax), abs(ay), abs(az), abs(h), *map(abs, z)) < _FLOAT_SAFE:
-                return _slack_rk4_step(ax, ay, az, z, h)
+        if type(on) is float and on == 0.0 and type(h_max) is type(ax) is type(z[0]) is float:  # one slack row
+            if ax and ay and az and max(abs(ax), abs(ay), abs(az), abs(h_max), *map(abs, z)) < _FLOAT_SAFE:
+                return self._slack_step
+        return self._general_step
+
+    def _slack_step(self, z, h, on):
+        ax, ay, az = self.acceleration
+        return _slack_rk4_step(ax, ay, az, z, h)
+
+    def _general_step(self, z, h, on):
         return cable_rk4_step(self.acceleration, z, h, self.inv_L, on)
 
     def parts(self, z):
@@ -152,6 +178,7 @@ class _StateModel:
     acceleration a = ((uᵀr)r + f_quad)/M − f_load/m changes with r."""
 
     exact_slack = False
+    float_rows_scale = 1
 
     def __init__(self, physics: Physics, lagged: bool, force=None):
         self.physics, self.lagged, self.force = physics, lagged, force
@@ -167,6 +194,10 @@ class _StateModel:
 
     def step(self, z, h, on):
         return rk4_step(z, h, fxbar_components, (self.force, self.physics, on))
+
+    def stepper(self, z, h_max, on):
+        """:meth:`step` (one function for every h: see :meth:`_CableModel.stepper`)."""
+        return self.step
 
     def parts(self, z):
         px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz = z[0:12]
@@ -209,14 +240,19 @@ def _event_values(model, z, taut, inv_L, ops):
     """(G, Ġ): the taut phase's tension factor k (T = μk, :meth:`taut_values`) and the slack phase's 1 − |d|²/L²."""
     if taut is True:
         return model.taut_values(z)
+    return _mixed_values(model, z, taut, inv_L, ops, None if taut is False else model.taut_values(z))
+
+
+def _mixed_values(model, z, taut, inv_L, ops, taut_values):
+    """:func:`_event_values` with the taut rows' (k, k̇) given (`taut_values`, None where no row is taut)."""
     d, w = model.parts(z)
     dx, dy, dz = d
     inv_L2 = inv_L * inv_L
     slack_g = 1.0 - (dx * dx + dy * dy + dz * dz) * inv_L2
     slack_g_dot = -2.0 * (dx * w[0] + dy * w[1] + dz * w[2]) * inv_L2
-    if taut is False:
+    if taut_values is None:
         return slack_g, slack_g_dot
-    tension_factor, rate = model.taut_values(z)
+    tension_factor, rate = taut_values
     return ops.where(taut, tension_factor, slack_g), ops.where(taut, rate, slack_g_dot)
 
 
@@ -289,6 +325,8 @@ def _catch(model, z, e, mu, inv_L, ops):
     z, rebounds, loss = _jerk(model, z, e, mu, ops)
     G, _ = _event_values(model, z, True, inv_L, ops)
     taut = _not(rebounds) & (G > 0.0)
+    if isinstance(taut, bool):  # one row (floats): only the state it keeps
+        return (z if taut else _inset(model, z)), taut, loss
     return _select(ops, taut, z, _inset(model, z)), taut, loss
 
 
@@ -311,6 +349,8 @@ def _event_time(model, z, taut, on, candidate, bracket_end, z_end, G0, G_end, G1
     (G0 and G_end at its ends, G1 at the step's end; z_end the state at bracket_end), vectorised
     over the rows with an event (`candidate`). Returns (σ, the state at σ: the RK4 step of
     length σ from z, kept from the iteration that found it)."""
+    if type(G1) is float:
+        return _event_time_floats(model, z, taut, on, bracket_end, z_end, G0, G_end, G1, inv_L)
     a, b = 0.0 * G1, ops.where(candidate, bracket_end, 0.0 * G1)
     z_b = z_end
     Ga, Gb = ops.maximum(G0, 0.0), G_end
@@ -336,13 +376,44 @@ def _event_time(model, z, taut, on, candidate, bracket_end, z_end, G0, G_end, G1
     return b, z_b
 
 
+def _event_time_floats(model, z, taut, on, b, z_b, G0, Gb, G1, inv_L):
+    """:func:`_event_time` of one row on Python floats (`taut` a bool): the same iterates, bit
+    for bit, without the per-row selections."""
+    step = model.stepper(z, b, on)  # every σ tried lies in (0, b)
+    a, Ga = 0.0 * G1, (G0 if G0 > 0.0 else 0.0)
+    last_left = last_right = False
+    for _ in range(MAX_ROOT_ITERATIONS):
+        if not b - a > TIME_TOLERANCE:
+            break
+        slope = Gb - Ga
+        sigma = b - Gb * (b - a) / (slope if slope < 0.0 else -1.0)
+        if not (sigma > a and sigma < b):
+            sigma = 0.5 * (a + b)
+        z_sigma = step(z, sigma, on)
+        if taut:
+            G_sigma = model.taut_values(z_sigma)[0]
+        else:
+            (dx, dy, dz), _ = model.parts(z_sigma)
+            G_sigma = 1.0 - (dx * dx + dy * dy + dz * dz) * (inv_L * inv_L)
+        if G_sigma > 0.0:
+            if last_left:
+                Gb = 0.5 * Gb
+            a, Ga, last_left, last_right = sigma, G_sigma, True, False
+        else:
+            if last_right:
+                Ga = 0.5 * Ga
+            b, Gb, z_b, last_left, last_right = sigma, G_sigma, z_sigma, False, True
+    return b, z_b
+
+
 def _apply_event(model, z, z1, taut, active, candidate, sigma, z_event, e, mu, inv_L, tally, ops, time):
     """The events σ into the step from z (rows in `candidate`, the state there z_event; the others
     of `active` end at z1): a taut cable goes slack, a slack one jerks (:func:`_catch`). Counts
     them in `tally` (logged at `time` + σ) and returns (z, taut) just after them."""
     to_slack, to_jerk = candidate & taut, candidate & _not(taut)
-    z_slack = _go_slack(model, z_event)
-    z_jerk, caught, loss = _catch(model, z_event, e, mu, inv_L, ops)
+    # One phase for every row (a bool): only its own transition is computed (the other's rows are none).
+    z_slack = _go_slack(model, z_event) if taut is not False else z1
+    z_jerk, caught, loss = _catch(model, z_event, e, mu, inv_L, ops) if taut is not True else (z1, False, 0.0)
     if tally.log is not None:
         tally.log.append({"time": time + sigma, "kind": "slack" if taut else "jerk", "before": z_event,
                           "after": z_slack if taut else z_jerk, "energy_loss": 0.0 if taut else loss})
@@ -362,8 +433,7 @@ def _possible_events(model, taut, remaining, active, G0, dG0, G1, dG1, inv_L, op
     crossed = active & (G1 <= 0.0)
     margin = 0.0
     if model.exact_slack and taut is not True:
-        margin = ops.where(taut, 0.0, _dot(model.acceleration, model.acceleration) * (remaining * remaining) ** 2
-                           * (inv_L * inv_L) / 64.0)
+        margin = ops.where(taut, 0.0, model.slack_margin(remaining, inv_L))
     maybe = active & _not(crossed) & (ops.minimum(G0, G1) <= _HERMITE_BOUND * remaining * (abs(dG0) + abs(dG1))
                                       + margin)
     return crossed, maybe, margin
@@ -394,10 +464,8 @@ def _dips_of(maybe, values, h, ops):
     xp = ops.xp
     n = maybe.shape[0]
     index = xp.nonzero(maybe)[0]
-    gathered = [xp.take(v, index, axis=0) if getattr(v, "shape", None) == (n,) else v for v in values]
-    dip = _hermite_dip(*gathered[:4], h, gathered[4], ops)[0]
-    position = xp.clip(xp.cumulative_sum(xp.astype(maybe, xp.int64)) - 1, min=0)
-    return maybe & xp.take(dip, position, axis=0)
+    gathered = [_rows_of(v, index) if getattr(v, "shape", None) == (n,) else v for v in values]
+    return _with_rows(maybe, index, _hermite_dip(*gathered[:4], h, gathered[4], ops)[0])  # False off `maybe`
 
 
 def _resolve_events(model, z, taut, h, first, e, mu, inv_L, tally, ops, t0):
@@ -455,7 +523,7 @@ def _budget_spent(model, z, taut, remaining, active, mu, inv_L, tally, ops):
 # double arithmetic, the single env's path), and scattering them back gives the same rows as
 # resolving them in the whole batch, at the cost of those rows only.
 
-FLOAT_ROWS = 64  # at most this many rows with a possible event go one by one on Python floats
+FLOAT_ROWS = 64  # at most this many rows (times the model's float_rows_scale) with a possible event go on floats
 _FLOAT_SAFE = 1e30  # larger values keep to arrays (NaN and overflow handling differ on floats)
 
 
@@ -475,10 +543,11 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
     packed = (model.inputs(), z, taut, first, mu, inv_L, (tally.slack_events, tally.jerks, tally.energy_loss))
     leaves = []
     spec = _leaf_spec(packed, n, leaves)
-    table = _float_rows(type(model), spec, leaves, index, h, e, t0, ops) if index.shape[0] <= FLOAT_ROWS else None
+    table = _float_rows(type(model), spec, leaves, index, h, e, t0, ops) \
+        if index.shape[0] <= FLOAT_ROWS * model.float_rows_scale else None
     if table is None:
-        inputs, z_rows, taut_rows, first_rows, mu_rows, inv_L_rows, counts = _filled(
-            spec, [xp.take(leaf, index, axis=0) for leaf in leaves])
+        inputs, z_rows, taut_rows, first_rows, mu_rows, inv_L_rows, counts = _filler(spec)(
+            tuple(_rows_of(leaf, index) for leaf in leaves))
         if not isinstance(taut_rows, bool):  # one phase for every gathered row: the cheaper branches
             taut_rows = True if ops.every(taut_rows) else False if not ops.any(taut_rows) else taut_rows
         row_tally = _Tally(None, *counts)
@@ -497,27 +566,31 @@ def _events_on_rows(model, z, taut, h, first, rows, e, mu, inv_L, tally, ops, t0
 def _scattered(ops, rows, index, table, fulls):
     """Each of `fulls` ((n,) rows or numbers) with its rows `index` (where `rows` holds) taken
     from the matching row of `table` (float64, converted to the kind of each: bool, int or float)."""
-    n = rows.shape[0]
-    if isinstance(rows, np.ndarray):  # numpy: a copy with the rows written in
-        out = []
-        for value, column in zip(fulls, table):
-            row = value.copy() if isinstance(value, np.ndarray) else np.full(n, value)
-            row[index] = column
-            out.append(row)
-        return out
-    xp = ops.xp  # elsewhere: row i reads column position[i] of the table where `rows` holds
-    position = xp.clip(xp.cumulative_sum(xp.astype(rows, xp.int64)) - 1, min=0)
-    spread = xp.take(table, position, axis=1)
+    xp, n = ops.xp, rows.shape[0]
     out = []
-    for i, value in enumerate(fulls):
-        dtype = getattr(value, "dtype", None)
-        column = spread[i]
-        if isinstance(value, bool) or dtype == xp.bool:
-            column = column != 0.0
-        elif isinstance(value, int) or dtype == xp.int64:
-            column = xp.astype(column, xp.int64)
-        out.append(ops.where(rows, column, value))
+    for value, column in zip(fulls, table):
+        if isinstance(value, (bool, int, float)):  # a number for every row: its (n,) row
+            kind = xp.bool if isinstance(value, bool) else xp.int64 if isinstance(value, int) else table.dtype
+            value = xp.full((n,), value, dtype=kind, device=ops.device)
+        elif not isinstance(value, np.ndarray) and value.dtype not in (xp.bool, xp.int64):  # numpy keeps its dtype
+            value = xp.astype(value, xp.result_type(value.dtype, table.dtype))  # as a where of the two would
+        out.append(_with_rows(value, index, column if value.dtype == table.dtype else (column != 0.0)
+                              if value.dtype == xp.bool else xp.astype(column, value.dtype)))
     return out
+
+
+def _rows_of(values, index):
+    """values[index] of an (n,) array (torch: index_select, cheaper than its indexing)."""
+    return values[index] if isinstance(values, np.ndarray) else values.index_select(0, index)
+
+
+def _with_rows(values, index, new):
+    """A copy of the (n,) array `values` with values[index] = new (torch: index_copy, one call)."""
+    if isinstance(values, np.ndarray):
+        out = values.copy()
+        out[index] = new
+        return out
+    return values.index_copy(0, index, new)
 
 
 def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
@@ -526,12 +599,14 @@ def _float_rows(model_type, spec, leaves, index, h, e, t0, ops):
     value needs autograd or is beyond _FLOAT_SAFE."""
     if any(getattr(leaf, "requires_grad", False) for leaf in leaves):
         return None
-    columns = list(zip(*[leaf[index].tolist() for leaf in leaves]))  # bools, ints and floats, as in the single env
-    if not all(-_FLOAT_SAFE < value < _FLOAT_SAFE for column in columns for value in column):
-        return None
-    results = []
-    for column in columns:
-        inputs, z, taut, first, mu, inv_L, counts = _filled(spec, column)
+    rows = [_rows_of(leaf, index).tolist() for leaf in leaves]  # bools, ints and floats, as in the single env
+    for row in rows:  # a NaN makes the sum NaN (no overflow below _FLOAT_SAFE)
+        total = sum(row)
+        if not (total == total and -_FLOAT_SAFE < min(row) and max(row) < _FLOAT_SAFE):
+            return None
+    fill, results = _filler(spec), []
+    for column in zip(*rows):
+        inputs, z, taut, first, mu, inv_L, counts = fill(column)
         row_tally = _Tally(None, *counts)
         model = model_type.rebuilt(inputs)
         z, taut, _ = _resolve_events(model, z, taut, h, first, e, mu, inv_L, row_tally, FLOAT_OPS, t0)
@@ -556,7 +631,7 @@ class _Run:
 def _leaf_spec(value, n, leaves):
     """`value`'s structure with each (n,) array replaced by its slot in `leaves` (appended), each
     part without one kept as it is (wrapped in a 1-tuple), each sequence of leaves only as a
-    _Run and each other sequence as (its constructor from a list, its items), for :func:`_filled`."""
+    _Run and each other sequence as (its constructor from a list, its items), for :func:`_filler`."""
     if isinstance(value, (tuple, list)):
         items = [_leaf_spec(item, n, leaves) for item in value]
         if all(type(item) is tuple and len(item) == 1 for item in items):
@@ -572,17 +647,23 @@ def _leaf_spec(value, n, leaves):
     return (value,)
 
 
-def _filled(spec, column):
-    """The structure of `spec` (:func:`_leaf_spec`) with each slot's value from `column`."""
+def _filler(spec):
+    """A function of a column (a tuple, one value per slot) that builds the structure of `spec`
+    (:func:`_leaf_spec`) with each slot's value from it; built once per spec, called per row."""
     kind = type(spec)
     if kind is _Slot:
-        return column[spec]
+        return itemgetter(spec)
     if kind is _Run:
-        return spec.build(column[spec.start:spec.stop])
+        build, part = spec.build, slice(spec.start, spec.stop)
+        if build is tuple:
+            return itemgetter(part)
+        return lambda column: build(column[part])
     if len(spec) == 1:
-        return spec[0]
+        value = spec[0]
+        return lambda column: value
     build, items = spec
-    return build([_filled(item, column) for item in items])
+    fillers = [_filler(item) for item in items]
+    return lambda column: build([fill(column) for fill in fillers])
 
 
 def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
@@ -610,7 +691,10 @@ def _start_transitions(model, z, taut, e, mu, inv_L, tally, ops):
         tally.add(ops, release, False, 0.0)
         z = _select(ops, release, _go_slack(model, z), z)
         taut = taut & _not(release)
-    return z, taut, None
+    if isinstance(taut, bool):
+        return z, taut, None
+    # (G, Ġ) at the first substep's start: the rows still taut kept their state, so their k, k̇.
+    return z, taut, _mixed_values(model, z, taut, inv_L, ops, (G, G_dot))
 
 
 def _taut_floats(model, z, step, substeps, h):
