@@ -17,6 +17,11 @@ interleaved. Compile times: "cold" compiles into an empty inductor cache in a fr
 relative), e.g. ``git worktree add --detach /tmp/base ba27d1e && mkdir /tmp/old && cp -r
 /tmp/base/slungload_gym /tmp/old/slungload_gym_old``. Each engine and size runs three envs (old,
 new, new again) in rotating order; the paired ratio new/new is the run's noise floor.
+
+``--clock cpu`` times the blocks in this process's CPU time (``time.process_time``) instead of
+wall time: on a machine shared with other jobs, the time this process waits for a core then
+does not count (with one torch thread the step runs on the main thread, so CPU time is its
+work; memory and cache contention still count).
 """
 
 from __future__ import annotations
@@ -43,7 +48,10 @@ def _actions(n: int, count: int = 8) -> list[np.ndarray]:
     return [rng.uniform(-1.0, 1.0, (n, 3)) for _ in range(count)]
 
 
-def _time_envs(cases: dict, seconds: float, repeats: int) -> dict:
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def _time_envs(cases: dict, seconds: float, repeats: int, clock=time.perf_counter) -> dict:
     """Best env-steps/s of each ``name: (env, actions)``, the timed blocks interleaved across the
     envs (one block of each per repeat), so that a machine whose speed drifts within the run
     slows every engine alike."""
@@ -54,17 +62,17 @@ def _time_envs(cases: dict, seconds: float, repeats: int) -> dict:
     best = dict.fromkeys(cases, 0.0)
     for _ in range(repeats):
         for name, (env, actions) in cases.items():
-            best[name] = max(best[name], timed_block(env, actions, seconds))
+            best[name] = max(best[name], timed_block(env, actions, seconds, clock))
     return best
 
 
-def timed_block(env, actions: list, seconds: float) -> float:
-    """env-steps/s of one timed block of at least `seconds` (and 3 steps), `actions` cycled."""
-    steps, start = 0, time.perf_counter()
+def timed_block(env, actions: list, seconds: float, clock=time.perf_counter) -> float:
+    """env-steps/s of one timed block of at least `seconds` (and 3 steps) on `clock`, `actions` cycled."""
+    steps, start = 0, clock()
     while True:
         env.step(actions[steps % len(actions)])
         steps += 1
-        elapsed = time.perf_counter() - start
+        elapsed = clock() - start
         if elapsed >= seconds and steps >= 3:
             return env.num_envs * steps / elapsed
 
@@ -101,9 +109,12 @@ def measure(sizes, threads, device: str, seconds: float, repeats: int, engines, 
     return rows
 
 
-def against_baseline(directory: str, sizes, engines, seconds: float, repeats: int) -> list[dict]:
+def against_baseline(directory: str, sizes, engines, seconds: float, repeats: int, clock_name: str = "wall"
+                     ) -> list[dict]:
     """Per engine ("numpy", "compiled") and N: best env-steps/s of the old and the new tree and
-    the paired ratios new/old and new/new (medians over the repeats), interleaved."""
+    the paired ratios new/old and new/new (medians over the repeats), interleaved, on the clock
+    `clock_name` ("wall" or "cpu", see :data:`CLOCKS`)."""
+    clock = CLOCKS[clock_name]
     import torch
 
     from slungload_gym import SlungLoadVectorEnv
@@ -119,14 +130,15 @@ def against_baseline(directory: str, sizes, engines, seconds: float, repeats: in
         kwargs = {"compile": True} if engine == "compiled" else {}
         actions = _actions(n) if engine == "numpy" else [torch.as_tensor(a) for a in _actions(n)]
         envs = {"old": old[engine](n, **kwargs), "new": new[engine](n, **kwargs), "new_again": new[engine](n, **kwargs)}
-        _time_envs({name: (env, actions) for name, env in envs.items()}, seconds, 1)  # warm-up (and compiles)
+        _time_envs({name: (env, actions) for name, env in envs.items()}, seconds, 1, clock)  # warm-up, compiles
         names, rates = list(envs), {name: [] for name in envs}
         for r in range(repeats):
             for name in names[r % 3:] + names[:r % 3]:
-                rates[name].append(timed_block(envs[name], actions, seconds))
+                rates[name].append(timed_block(envs[name], actions, seconds, clock))
         def paired(a, b):
             return statistics.median(x / y for x, y in zip(rates[a], rates[b]))
-        rows.append({"engine": engine, "N": n, **{f"{name}_best": max(v) for name, v in rates.items()},
+        rows.append({"engine": engine, "N": n, "clock": clock_name, "load": round(os.getloadavg()[0], 2),
+                     **{f"{name}_best": max(v) for name, v in rates.items()},
                      "new / old": paired("new", "old"), "new_again / old": paired("new_again", "old"),
                      "new_again / new (noise)": paired("new_again", "new")})
         print(json.dumps(rows[-1]), flush=True)
@@ -225,11 +237,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-compile-times", action="store_true")
     parser.add_argument("--baseline", metavar="DIR",
                         help="compare with the package slungload_gym_old in DIR (numpy and compiled engines; see above)")
+    parser.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                        help="time the blocks in wall time or in this process's CPU time (see above)")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "engines.json"))
     args = parser.parse_args(argv)
     if args.baseline:
         engines = [e for e in args.engines if e in ("numpy", "compiled")]
-        rows = against_baseline(args.baseline, args.sizes, engines, args.seconds, args.repeats)
+        rows = against_baseline(args.baseline, args.sizes, engines, args.seconds, args.repeats, args.clock)
         Path(args.out).write_text(json.dumps({"baseline": args.baseline, "rows": rows}, indent=1))
         return 0
     import torch

@@ -169,12 +169,15 @@ def sample_episodes(config: Any, rng: np.random.Generator, n: int, overrides: Ma
     """
     mass, gain, task_params = draw_parameters(config, rng, (n,), config.params.load_mass, overrides)
 
-    # Random start about the reference at t = 0.
+    # Random start about the reference at t = 0: per episode U(−1, 1) for the offset (3), the
+    # swing angles (2), the load velocity (3) and the swing velocity (3), in this order. One draw
+    # of 11·n values gives the same stream as a draw of each (n, k) block in turn (row-major).
     ranges = config.initial_ranges
-    offset = rng.uniform(-1.0, 1.0, size=(n, 3)) * ranges.position
-    angles = rng.uniform(-1.0, 1.0, size=(n, 2)) * ranges.swing
-    load_velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * ranges.velocity
-    swing_velocity = rng.uniform(-1.0, 1.0, size=(n, 3)) * ranges.velocity
+    unit = rng.uniform(-1.0, 1.0, size=11 * n)
+    offset = unit[:3 * n].reshape(n, 3) * ranges.position
+    angles = unit[3 * n:5 * n].reshape(n, 2) * ranges.swing
+    load_velocity = unit[5 * n:8 * n].reshape(n, 3) * ranges.velocity
+    swing_velocity = unit[8 * n:].reshape(n, 3) * ranges.velocity
     if "state" in overrides:
         x = overrides["state"].copy()
     else:
@@ -218,7 +221,7 @@ def _start_state(config: Any, q: tuple, mass: Any, offset: tuple, angles: tuple,
     lag; projected onto Ω_x with the episode's load `mass`."""
     # Component arithmetic (this runs at every autoreset of the vector env).
     n = mass.shape[0]
-    p_ref, v_ref = config.task.reference(ops.xp.zeros_like(mass), q, ops)
+    p_ref, v_ref = config.task.reference(0.0 * mass, q, ops)  # t = 0 (mass > 0: +0.0), rows like mass's
     phi, theta = angles
     cos_phi = ops.cos(phi)
     direction = (cos_phi * ops.sin(theta), -ops.sin(phi), cos_phi * ops.cos(theta))  # n̂ of (8)

@@ -154,7 +154,7 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         # writes its rows in one scatter, a compiled step takes one tensor); episode_state and
         # the functional calls here see it as a tuple of rows.
         self._leaves: tuple | None = None  # detach(leaves=True)'s components
-        self._param_table: tuple | None = None  # (P, N) table of the episode parameters, and its rows
+        self._param_table: tuple | None = None  # (P, N) table of the episode parameters, its rows, their EpisodeParams
         self._infos = _TensorInfo(cfg, self.num_envs, self.dtype, self.device)
         self._bind_kernels(bool(compile))
 
@@ -202,6 +202,15 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
 
     def _engine_rows(self, rows: np.ndarray) -> torch.Tensor:
         return self._tensor(rows)
+
+    def _device_rows(self, rows: np.ndarray) -> torch.Tensor:
+        """Host values as the engine's tensor: int64 indices as they are, floats in the engine's
+        dtype. Where no cast is due, torch.from_numpy (on CPU a view, as as_tensor gives; a third
+        of its cost), moved to the device."""
+        if rows.dtype != np.int64 and (rows.dtype != np.float64 or self.dtype != torch.float64):
+            return self._tensor(rows)
+        tensor = torch.from_numpy(rows)
+        return tensor if self.device.type == "cpu" else tensor.to(self.device)
 
     @staticmethod
     def _host(value: torch.Tensor) -> np.ndarray:
@@ -352,17 +361,17 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         numpy engine draws them: on the host (numpy, ``np_random``) then moved to the device, or
         (``episode_draws="counter"``) on the device with torch ops; other rows are kept.
         Gradients stop at the reset rows."""
-        rows = np.flatnonzero(mask)
         episode = self._draws.episodes(self.np_random, mask, overrides)  # host numpy, or on the device (Philox)
-        idx = torch.from_numpy(rows).to(self.device)
-        # One table (count, P + D) of the new parameters and states, moved to the device at once.
-        columns = [episode["load_mass"][:, None]] \
-            + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][:, None]]) \
-            + [episode["task_params"], episode["state"]]
+        idx = self._device_rows(mask.nonzero()[0])  # (the 1-D mask's np.flatnonzero)
+        # One table (P + D, count) of the new parameters and states, moved to the device at once
+        # (concatenated from the transposed blocks: contiguous as it is made).
+        columns = [episode["load_mass"][None]] \
+            + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][None]]) \
+            + [episode["task_params"].T, episode["state"].T]
         if isinstance(episode["state"], torch.Tensor):
-            new_rows, host_states = self._tensor(torch.cat(columns, 1).T.contiguous()), None
+            new_rows, host_states = self._tensor(torch.cat(columns, 0)), None
         else:
-            new_rows, host_states = self._tensor(np.ascontiguousarray(np.concatenate(columns, 1).T)), episode["state"]
+            new_rows, host_states = self._device_rows(np.concatenate(columns, 0)), episode["state"]
         parameter_count = new_rows.shape[0] - episode["state"].shape[1]
         self._reset_parameter_rows(idx, keep, new_rows[:parameter_count])
         self._reset_state_rows(idx, keep, new_rows[parameter_count:], host_states)
@@ -379,18 +388,20 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         (P, count), as :meth:`_reset_rows` draws them."""
         params = self._params
         gain = params.attitude_gain
-        old = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
         # Out of place: info values may alias the episode parameters. Their (P, N) table is kept
-        # between resets while the parameters are its rows.
+        # between resets while the parameters are its rows (surely so while _params is the
+        # EpisodeParams this method made last).
         cached = self._param_table
-        if cached is None or len(cached[1]) != len(old) or any(a is not b for a, b in zip(cached[1], old)):
-            n = self.num_envs
-            cached = (torch.stack([torch.broadcast_to(c, (n,)) for c in old]), ())
+        if cached is None or cached[2] is not params:
+            old = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
+            if cached is None or len(cached[1]) != len(old) or any(a is not b for a, b in zip(cached[1], old)):
+                n = self.num_envs
+                cached = (torch.stack([torch.broadcast_to(c, (n,)) for c in old]), (), None)
         table = self._scatter_rows(cached[0], values, idx, keep)
         fresh = table.unbind(0)
-        self._param_table = (table, fresh)
         self._params = params._replace(load_mass=fresh[0], attitude_gain=None if gain is None else fresh[1],
                                        task_params=tuple(fresh[1 if gain is None else 2:]))
+        self._param_table = (table, fresh, self._params)
 
     def _reset_state_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor,
                           host_states: np.ndarray | None) -> None:
@@ -640,8 +651,16 @@ class _TensorInfo:
     def publish(self, info: dict[str, Any], params: EpisodeParams) -> dict[str, torch.Tensor]:
         """`info` with its constant entries as cached expanded (stride-0, read-only) rows, and
         the episode parameters `params` in place of ``_EPISODE_PARAMETER``."""
-        return {key: value if isinstance(value, torch.Tensor) else getattr(params, key)
-                if value is _EPISODE_PARAMETER else self.constant_row(key, value) for key, value in info.items()}
+        published, rows = {}, self._constant_rows
+        for key, value in info.items():  # (a loop: one lookup per constant, no call, when cached)
+            if isinstance(value, torch.Tensor):
+                published[key] = value
+            elif value is _EPISODE_PARAMETER:
+                published[key] = getattr(params, key)
+            else:
+                row = rows.get((key, value))
+                published[key] = row if row is not None else self.constant_row(key, value)
+        return published
 
     def constant_row(self, key: str, value: Any) -> torch.Tensor:
         cache_key = (key, value)
