@@ -195,7 +195,9 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         return torch.as_tensor(value, dtype=self.dtype if dtype is None else dtype, device=self.device)
 
     def _step_context(self) -> Any:
-        return torch.enable_grad() if self.differentiable else torch.no_grad()
+        # torch.enable_grad() or torch.no_grad() (entered at once: use it in a `with`), at half
+        # no_grad's cost (no decorator check on construction).
+        return torch.set_grad_enabled(self.differentiable)
 
     def _engine_mask(self, mask: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(mask, dtype=torch.bool, device=self.device)
@@ -369,19 +371,25 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
             + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][None]]) \
             + [episode["task_params"].T, episode["state"].T]
         if isinstance(episode["state"], torch.Tensor):
-            new_rows, host_states = self._tensor(torch.cat(columns, 0)), None
+            table, host_states = self._tensor(torch.cat(columns, 0)), None
         else:
-            new_rows, host_states = self._device_rows(np.concatenate(columns, 0)), episode["state"]
-        parameter_count = new_rows.shape[0] - episode["state"].shape[1]
-        self._reset_parameter_rows(idx, keep, new_rows[:parameter_count])
-        self._reset_state_rows(idx, keep, new_rows[parameter_count:], host_states)
+            table, host_states = np.concatenate(columns, 0), episode["state"]
+            if self.device.type != "cpu":
+                table = self._device_rows(table)
+        parameter_count = table.shape[0] - episode["state"].shape[1]  # m[, k̄] and the task's q
+        parameters, states = table[:parameter_count], table[parameter_count:]
+        if isinstance(parameters, np.ndarray):  # on CPU: numpy takes the views faster than torch
+            parameters, states = self._device_rows(parameters), self._device_rows(states)
+        self._reset_parameter_rows(idx, keep, parameters)
+        self._reset_state_rows(idx, keep, states, host_states)
 
     def _scatter_rows(self, table: torch.Tensor, values: torch.Tensor, idx: torch.Tensor, keep: torch.Tensor
                       ) -> torch.Tensor:
         """`table` (P, N) with its columns `idx` replaced by `values` (P, count), out of place;
         in differentiable mode gradients stop at those rows (`keep`, the same rows as a mask)."""
-        fresh = table.detach().index_copy(1, idx, values)
-        return fresh if not self.differentiable else torch.where(keep[None, :], fresh, table)
+        if not self.differentiable:
+            return table.index_copy(1, idx, values)  # (no graph to cut: a graph-free env's table has none)
+        return torch.where(keep[None, :], table.detach().index_copy(1, idx, values), table)
 
     def _reset_parameter_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor) -> None:
         """The episode parameters (m, k̄ with the lag, the task's) of the rows `idx` from `values`
@@ -438,7 +446,9 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
             step.index_fill_(0, idx, 0)
         else:
             step = torch.where(keep, torch.zeros_like(state.step), state.step)
-        self._set_table(table, step=step, impulse_pointer=pointer, cable_taut=taut)
+        if not (table is state.x and step is state.step and pointer is state.impulse_pointer
+                and taut is state.cable_taut):  # (else every row was written in place)
+            self._set_table(table, step=step, impulse_pointer=pointer, cable_taut=taut)
 
     def _set_state(self, given: Any, checked: np.ndarray, taut: np.ndarray | None) -> None:
         """The given tensor itself becomes the state (its graph kept in differentiable mode; it is
