@@ -109,26 +109,49 @@ def measure(sizes, threads, device: str, seconds: float, repeats: int, engines, 
     return rows
 
 
+class _SingleAutoreset:
+    """A single env as :func:`timed_block` steps a vector env of one: reset where an episode
+    ends (the reset counts in the time, as the vector envs' autoresets do)."""
+
+    num_envs = 1
+
+    def __init__(self, env) -> None:
+        self.env = env
+
+    def reset(self, seed=None):
+        return self.env.reset(seed=seed)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if terminated or truncated:
+            self.env.reset()
+        return obs, reward, terminated, truncated, info
+
+
 def against_baseline(directory: str, sizes, engines, seconds: float, repeats: int, clock_name: str = "wall"
                      ) -> list[dict]:
-    """Per engine ("numpy", "compiled") and N: best env-steps/s of the old and the new tree and
-    the paired ratios new/old and new/new (medians over the repeats), interleaved, on the clock
-    `clock_name` ("wall" or "cpu", see :data:`CLOCKS`)."""
+    """Per engine ("numpy", "compiled"; "single": the single env, once, N = 1) and N: best
+    env-steps/s of the old and the new tree and the paired ratios new/old and new/new (medians
+    over the repeats), interleaved, on the clock `clock_name` ("wall" or "cpu", see :data:`CLOCKS`)."""
     clock = CLOCKS[clock_name]
     import torch
 
-    from slungload_gym import SlungLoadVectorEnv
+    from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv
     from slungload_gym.torch_env import TorchSlungLoadVectorEnv
 
     sys.path.insert(0, directory)
+    old_single = importlib.import_module("slungload_gym_old.env").SlungLoadEnv
     old = {"numpy": importlib.import_module("slungload_gym_old.vector_env").SlungLoadVectorEnv,
-           "compiled": importlib.import_module("slungload_gym_old.torch_env").TorchSlungLoadVectorEnv}
-    new = {"numpy": SlungLoadVectorEnv, "compiled": TorchSlungLoadVectorEnv}
+           "compiled": importlib.import_module("slungload_gym_old.torch_env").TorchSlungLoadVectorEnv,
+           "single": lambda n: _SingleAutoreset(old_single())}
+    new = {"numpy": SlungLoadVectorEnv, "compiled": TorchSlungLoadVectorEnv,
+           "single": lambda n: _SingleAutoreset(SlungLoadEnv())}
     torch.set_num_threads(1)
     rows = []
-    for engine, n in [(e, n) for e in engines if e in new for n in sizes]:
+    for engine, n in [(e, n) for e in engines if e in new for n in ([1] if e == "single" else sizes)]:
         kwargs = {"compile": True} if engine == "compiled" else {}
-        actions = _actions(n) if engine == "numpy" else [torch.as_tensor(a) for a in _actions(n)]
+        actions = _actions(n) if engine == "numpy" else [a[0] for a in _actions(1)] if engine == "single" \
+            else [torch.as_tensor(a) for a in _actions(n)]
         envs = {"old": old[engine](n, **kwargs), "new": new[engine](n, **kwargs), "new_again": new[engine](n, **kwargs)}
         _time_envs({name: (env, actions) for name, env in envs.items()}, seconds, 1, clock)  # warm-up, compiles
         names, rates = list(envs), {name: [] for name in envs}
@@ -227,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--engines", nargs="+", default=["numpy", "eager", "compiled"],
-                        choices=["numpy", "eager", "compiled"])
+                        choices=["numpy", "eager", "compiled", "single"],
+                        help="(single: the single env, with --baseline only)")
     parser.add_argument("--seconds", type=float, default=0.25, help="length of one timed block")
     parser.add_argument("--repeats", type=int, default=16,
                         help="timed blocks per engine, interleaved (many short blocks: on a shared machine whose "
@@ -236,13 +260,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="the torch engine's dtypes (numpy runs in float64 only)")
     parser.add_argument("--no-compile-times", action="store_true")
     parser.add_argument("--baseline", metavar="DIR",
-                        help="compare with the package slungload_gym_old in DIR (numpy and compiled engines; see above)")
+                        help="compare with the package slungload_gym_old in DIR (numpy, compiled, single; see above)")
     parser.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
                         help="time the blocks in wall time or in this process's CPU time (see above)")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "engines.json"))
     args = parser.parse_args(argv)
     if args.baseline:
-        engines = [e for e in args.engines if e in ("numpy", "compiled")]
+        engines = [e for e in args.engines if e in ("numpy", "compiled", "single")]
         rows = against_baseline(args.baseline, args.sizes, engines, args.seconds, args.repeats, args.clock)
         Path(args.out).write_text(json.dumps({"baseline": args.baseline, "rows": rows}, indent=1))
         return 0
