@@ -74,6 +74,16 @@ def _check_device(device: torch.device, given: Any) -> None:
         raise ValueError(f"device {given!r} is not available on this machine ({reason[:160]})") from None
 
 
+def _host_tensor(rows: np.ndarray, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """Host values as an engine tensor: int64 indices as they are, floats in `dtype`, on `device`.
+    Where no cast is due, torch.from_numpy (on CPU a view, as torch.as_tensor gives, at a third of
+    its cost), moved to the device."""
+    if rows.dtype != np.int64 and (rows.dtype != np.float64 or dtype != torch.float64):
+        return torch.as_tensor(rows, dtype=dtype, device=device)
+    tensor = torch.from_numpy(rows)
+    return tensor if device.type == "cpu" else tensor.to(device)
+
+
 def _have_cpp_compiler() -> bool:
     return any(shutil.which(name) for name in ("c++", "g++", "clang++"))
 
@@ -204,15 +214,6 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
 
     def _engine_rows(self, rows: np.ndarray) -> torch.Tensor:
         return self._tensor(rows)
-
-    def _device_rows(self, rows: np.ndarray) -> torch.Tensor:
-        """Host values as the engine's tensor: int64 indices as they are, floats in the engine's
-        dtype. Where no cast is due, torch.from_numpy (on CPU a view, as as_tensor gives; a third
-        of its cost), moved to the device."""
-        if rows.dtype != np.int64 and (rows.dtype != np.float64 or self.dtype != torch.float64):
-            return self._tensor(rows)
-        tensor = torch.from_numpy(rows)
-        return tensor if self.device.type == "cpu" else tensor.to(self.device)
 
     @staticmethod
     def _host(value: torch.Tensor) -> np.ndarray:
@@ -364,7 +365,7 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         (``episode_draws="counter"``) on the device with torch ops; other rows are kept.
         Gradients stop at the reset rows."""
         episode = self._draws.episodes(self.np_random, mask, overrides)  # host numpy, or on the device (Philox)
-        idx = self._device_rows(mask.nonzero()[0])  # (the 1-D mask's np.flatnonzero)
+        idx = _host_tensor(mask.nonzero()[0], self.dtype, self.device)  # (the 1-D mask's np.flatnonzero)
         # One table (P + D, count) of the new parameters and states, moved to the device at once
         # (concatenated from the transposed blocks: contiguous as it is made).
         columns = [episode["load_mass"][None]] \
@@ -375,11 +376,12 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         else:
             table, host_states = np.concatenate(columns, 0), episode["state"]
             if self.device.type != "cpu":
-                table = self._device_rows(table)
+                table = _host_tensor(table, self.dtype, self.device)
         parameter_count = table.shape[0] - episode["state"].shape[1]  # m[, k̄] and the task's q
         parameters, states = table[:parameter_count], table[parameter_count:]
         if isinstance(parameters, np.ndarray):  # on CPU: numpy takes the views faster than torch
-            parameters, states = self._device_rows(parameters), self._device_rows(states)
+            dtype, device = self.dtype, self.device
+            parameters, states = _host_tensor(parameters, dtype, device), _host_tensor(states, dtype, device)
         self._reset_parameter_rows(idx, keep, parameters)
         self._reset_state_rows(idx, keep, states, host_states)
 
