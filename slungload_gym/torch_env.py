@@ -74,6 +74,16 @@ def _check_device(device: torch.device, given: Any) -> None:
         raise ValueError(f"device {given!r} is not available on this machine ({reason[:160]})") from None
 
 
+def _host_tensor(rows: np.ndarray, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """Host values as an engine tensor: int64 indices as they are, floats in `dtype`, on `device`.
+    Where no cast is due, torch.from_numpy (on CPU a view, as torch.as_tensor gives, at a third of
+    its cost), moved to the device."""
+    if rows.dtype != np.int64 and (rows.dtype != np.float64 or dtype != torch.float64):
+        return torch.as_tensor(rows, dtype=dtype, device=device)
+    tensor = torch.from_numpy(rows)
+    return tensor if device.type == "cpu" else tensor.to(device)
+
+
 def _have_cpp_compiler() -> bool:
     return any(shutil.which(name) for name in ("c++", "g++", "clang++"))
 
@@ -154,7 +164,7 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         # writes its rows in one scatter, a compiled step takes one tensor); episode_state and
         # the functional calls here see it as a tuple of rows.
         self._leaves: tuple | None = None  # detach(leaves=True)'s components
-        self._param_table: tuple | None = None  # (P, N) table of the episode parameters, and its rows
+        self._param_table: tuple | None = None  # (P, N) table of the episode parameters, its rows, their EpisodeParams
         self._infos = _TensorInfo(cfg, self.num_envs, self.dtype, self.device)
         self._bind_kernels(bool(compile))
 
@@ -195,7 +205,9 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         return torch.as_tensor(value, dtype=self.dtype if dtype is None else dtype, device=self.device)
 
     def _step_context(self) -> Any:
-        return torch.enable_grad() if self.differentiable else torch.no_grad()
+        # torch.enable_grad() or torch.no_grad() (entered at once: use it in a `with`), at half
+        # no_grad's cost (no decorator check on construction).
+        return torch.set_grad_enabled(self.differentiable)
 
     def _engine_mask(self, mask: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(mask, dtype=torch.bool, device=self.device)
@@ -352,45 +364,54 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         numpy engine draws them: on the host (numpy, ``np_random``) then moved to the device, or
         (``episode_draws="counter"``) on the device with torch ops; other rows are kept.
         Gradients stop at the reset rows."""
-        rows = np.flatnonzero(mask)
         episode = self._draws.episodes(self.np_random, mask, overrides)  # host numpy, or on the device (Philox)
-        idx = torch.from_numpy(rows).to(self.device)
-        # One table (count, P + D) of the new parameters and states, moved to the device at once.
-        columns = [episode["load_mass"][:, None]] \
-            + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][:, None]]) \
-            + [episode["task_params"], episode["state"]]
+        idx = _host_tensor(mask.nonzero()[0], self.dtype, self.device)  # (the 1-D mask's np.flatnonzero)
+        # One table (P + D, count) of the new parameters and states, moved to the device at once
+        # (concatenated from the transposed blocks: contiguous as it is made).
+        columns = [episode["load_mass"][None]] \
+            + ([] if self._params.attitude_gain is None else [episode["attitude_gain"][None]]) \
+            + [episode["task_params"].T, episode["state"].T]
         if isinstance(episode["state"], torch.Tensor):
-            new_rows, host_states = self._tensor(torch.cat(columns, 1).T.contiguous()), None
+            table, host_states = self._tensor(torch.cat(columns, 0)), None
         else:
-            new_rows, host_states = self._tensor(np.ascontiguousarray(np.concatenate(columns, 1).T)), episode["state"]
-        parameter_count = new_rows.shape[0] - episode["state"].shape[1]
-        self._reset_parameter_rows(idx, keep, new_rows[:parameter_count])
-        self._reset_state_rows(idx, keep, new_rows[parameter_count:], host_states)
+            table, host_states = np.concatenate(columns, 0), episode["state"]
+            if self.device.type != "cpu":
+                table = _host_tensor(table, self.dtype, self.device)
+        parameter_count = table.shape[0] - episode["state"].shape[1]  # m[, k̄] and the task's q
+        parameters, states = table[:parameter_count], table[parameter_count:]
+        if isinstance(parameters, np.ndarray):  # on CPU: numpy takes the views faster than torch
+            dtype, device = self.dtype, self.device
+            parameters, states = _host_tensor(parameters, dtype, device), _host_tensor(states, dtype, device)
+        self._reset_parameter_rows(idx, keep, parameters)
+        self._reset_state_rows(idx, keep, states, host_states)
 
     def _scatter_rows(self, table: torch.Tensor, values: torch.Tensor, idx: torch.Tensor, keep: torch.Tensor
                       ) -> torch.Tensor:
         """`table` (P, N) with its columns `idx` replaced by `values` (P, count), out of place;
         in differentiable mode gradients stop at those rows (`keep`, the same rows as a mask)."""
-        fresh = table.detach().index_copy(1, idx, values)
-        return fresh if not self.differentiable else torch.where(keep[None, :], fresh, table)
+        if not self.differentiable:
+            return table.index_copy(1, idx, values)  # (no graph to cut: a graph-free env's table has none)
+        return torch.where(keep[None, :], table.detach().index_copy(1, idx, values), table)
 
     def _reset_parameter_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor) -> None:
         """The episode parameters (m, k̄ with the lag, the task's) of the rows `idx` from `values`
         (P, count), as :meth:`_reset_rows` draws them."""
         params = self._params
         gain = params.attitude_gain
-        old = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
         # Out of place: info values may alias the episode parameters. Their (P, N) table is kept
-        # between resets while the parameters are its rows.
+        # between resets while the parameters are its rows (surely so while _params is the
+        # EpisodeParams this method made last).
         cached = self._param_table
-        if cached is None or len(cached[1]) != len(old) or any(a is not b for a, b in zip(cached[1], old)):
-            n = self.num_envs
-            cached = (torch.stack([torch.broadcast_to(c, (n,)) for c in old]), ())
+        if cached is None or cached[2] is not params:
+            old = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
+            if cached is None or len(cached[1]) != len(old) or any(a is not b for a, b in zip(cached[1], old)):
+                n = self.num_envs
+                cached = (torch.stack([torch.broadcast_to(c, (n,)) for c in old]), (), None)
         table = self._scatter_rows(cached[0], values, idx, keep)
         fresh = table.unbind(0)
-        self._param_table = (table, fresh)
         self._params = params._replace(load_mass=fresh[0], attitude_gain=None if gain is None else fresh[1],
                                        task_params=tuple(fresh[1 if gain is None else 2:]))
+        self._param_table = (table, fresh, self._params)
 
     def _reset_state_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor,
                           host_states: np.ndarray | None) -> None:
@@ -427,7 +448,9 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
             step.index_fill_(0, idx, 0)
         else:
             step = torch.where(keep, torch.zeros_like(state.step), state.step)
-        self._set_table(table, step=step, impulse_pointer=pointer, cable_taut=taut)
+        if not (table is state.x and step is state.step and pointer is state.impulse_pointer
+                and taut is state.cable_taut):  # (else every row was written in place)
+            self._set_table(table, step=step, impulse_pointer=pointer, cable_taut=taut)
 
     def _set_state(self, given: Any, checked: np.ndarray, taut: np.ndarray | None) -> None:
         """The given tensor itself becomes the state (its graph kept in differentiable mode; it is
@@ -640,8 +663,16 @@ class _TensorInfo:
     def publish(self, info: dict[str, Any], params: EpisodeParams) -> dict[str, torch.Tensor]:
         """`info` with its constant entries as cached expanded (stride-0, read-only) rows, and
         the episode parameters `params` in place of ``_EPISODE_PARAMETER``."""
-        return {key: value if isinstance(value, torch.Tensor) else getattr(params, key)
-                if value is _EPISODE_PARAMETER else self.constant_row(key, value) for key, value in info.items()}
+        published, rows = {}, self._constant_rows
+        for key, value in info.items():  # (a loop: one lookup per constant, no call, when cached)
+            if isinstance(value, torch.Tensor):
+                published[key] = value
+            elif value is _EPISODE_PARAMETER:
+                published[key] = getattr(params, key)
+            else:
+                row = rows.get((key, value))
+                published[key] = row if row is not None else self.constant_row(key, value)
+        return published
 
     def constant_row(self, key: str, value: Any) -> torch.Tensor:
         cache_key = (key, value)
