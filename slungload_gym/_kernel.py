@@ -35,7 +35,8 @@ def sqrt(v):
 __all__ = ["sqrt", "cable_law", "tension", "cable_angles", "fx_components",
            "fxbar_components", "rk4_step", "rk4_components", "cable_inputs", "advance_centre_of_mass", "cable_rk4_step",
            "from_cable_coordinates", "bodies_from_cable", "cable_coordinates", "cable_of_bodies", "cable_inputs_of",
-           "cable_vector", "project", "project_components", "advance_taut",
+           "cable_vector", "project", "project_components", "external_relative_acceleration", "lag_stage", "lag_rk4_step",
+           "advance_taut",
            "split", "join"]
 
 
@@ -319,38 +320,126 @@ def cable_rk4_step(cable_acceleration, z, h, inv_L, on=None, steps=1):
     return dx, dy, dz, wx, wy, wz
 
 
+def external_relative_acceleration(physics, M, m, total):
+    """The part of the cable law's relative acceleration that the external forces give,
+    f_quad/M − f_load/m; None without external forces."""
+    if physics.quad_forces is None and physics.load_force is None:
+        return None
+    return cable_inputs_of((0.0, 0.0, 0.0), M, m, total, physics)[0]
+
+
+def lag_stage(dx, dy, dz, wx, wy, wz, rx, ry, rz, ux, uy, uz, gux, guy, guz, gain_over_norm, inv_M, offset, inv_L2):
+    """(21) on the lag split's state (d, w, r) under the held command u: (d̈, ṙ) as 6 components.
+
+    ṙ = k̄·Π(r)·u/|u| = g·u − g·(uᵀr)·r (``gain_over_norm`` g = k̄/|u|, ``gux…`` = g·u), and the
+    cable law (:func:`cable_law`, E1) under the relative acceleration a = (uᵀr)r/M + ``offset``
+    (f_quad/M − f_load/m; None for 0), written with d in place of n = d/L (one fewer product):
+    d̈ = a − k·n = a − ((aᵀd + |w|²)/L²)·d (``inv_L2`` = 1/L²)."""
+    along = ux * rx + uy * ry + uz * rz
+    alpha, turn = along * inv_M, along * gain_over_norm
+    ax, ay, az = alpha * rx, alpha * ry, alpha * rz
+    if offset is not None:
+        ax, ay, az = ax + offset[0], ay + offset[1], az + offset[2]
+    k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L2
+    return ax - k * dx, ay - k * dy, az - k * dz, gux - turn * rx, guy - turn * ry, guz - turn * rz
+
+
+def lag_rk4_step(command, z, h, gain_over_norm, inv_M, offset, inv_L, steps=1):
+    """`steps` RK4 steps of length h of the lag split's z = (d, w, r) under the held command u
+    (:func:`lag_stage`). Returns z and (ρ, Δ): Δ = r − r₀ and ρ, RK4's integral of r − r₀ over
+    the steps (ρ += h·Δ + h²/6·(ṙ₁ + ṙ₂ + ṙ₃), the same update as a position under the
+    accelerations ṙᵢ), each 3 components, accumulated apart from r₀ so that they keep their own
+    digits. The same RK4 as :func:`rk4_step` on (21), written out on local scalars."""
+    ux, uy, uz = command
+    g = gain_over_norm
+    gux, guy, guz = g * ux, g * uy, g * uz
+    inv_L2 = inv_L * inv_L
+    dx, dy, dz, wx, wy, wz, r0x, r0y, r0z = z
+    rx, ry, rz = r0x, r0y, r0z
+    Dx = Dy = Dz = Px = Py = Pz = 0.0
+    half, sixth, h2_sixth = 0.5 * h, h / 6.0, h * h / 6.0
+    constants = (ux, uy, uz, gux, guy, guz, g, inv_M, offset, inv_L2)
+    stage = lag_stage
+    for _ in range(steps):
+        a1x, a1y, a1z, q1x, q1y, q1z = stage(dx, dy, dz, wx, wy, wz, rx, ry, rz, *constants)
+        w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
+        a2x, a2y, a2z, q2x, q2y, q2z = stage(dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
+                                             rx + half * q1x, ry + half * q1y, rz + half * q1z, *constants)
+        w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
+        a3x, a3y, a3z, q3x, q3y, q3z = stage(dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y, w3z,
+                                             rx + half * q2x, ry + half * q2y, rz + half * q2z, *constants)
+        w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
+        a4x, a4y, a4z, q4x, q4y, q4z = stage(dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z,
+                                             rx + h * q3x, ry + h * q3y, rz + h * q3z, *constants)
+        dx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x)
+        dy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y)
+        dz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z)
+        wx = wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x)
+        wy = wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y)
+        wz = wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z)
+        sx, sy, sz = q2x + q3x, q2y + q3y, q2z + q3z
+        Px, Py, Pz = (Px + h * Dx + h2_sixth * (q1x + sx), Py + h * Dy + h2_sixth * (q1y + sy),
+                      Pz + h * Dz + h2_sixth * (q1z + sz))
+        Dx, Dy, Dz = (Dx + sixth * (q1x + 2.0 * sx + q4x), Dy + sixth * (q1y + 2.0 * sy + q4y),
+                      Dz + sixth * (q1z + 2.0 * sz + q4z))
+        rx, ry, rz = r0x + Dx, r0y + Dy, r0z + Dz
+    return (dx, dy, dz, wx, wy, wz, rx, ry, rz), (Px, Py, Pz, Dx, Dy, Dz)
+
+
 def advance_taut(state: PhysicalState, force: Sequence[Any], physics: Physics, dt: Any, substeps: int,
                  projected: bool = True) -> PhysicalState:
     """One control period of the taut cable under the held force: `substeps` RK4 steps, then the
     projection.
 
-    Without the attitude loop the state is split, by a linear change of variables, into the
-    centre of mass and the cable vector d = P − p. RK4 commutes with linear changes of variables
-    and integrates the centre of mass's (u + f_load)/(M + m) − g e3 (constant) exactly, so this is
-    the same RK4 as on (5) up to rounding, at half the cost. From (5)–(6) (E1) the cable obeys
+    The state is split, by a linear change of variables, into the centre of mass and the cable
+    vector d = P − p. RK4 commutes with linear changes of variables, so this is the same RK4 as
+    on (5) (or (21)) up to rounding, at a fraction of the cost. From (5)–(6) (E1) the cable obeys
 
-        d̈ = a − (aᵀn + |ḋ|²/L)·n,   a = u/M − f_load/m,   n = d/L.
+        d̈ = a − (aᵀn + |ḋ|²/L)·n,   a = u/M − f_load/m,   n = d/L,
 
-    With the attitude loop (21) the thrust (uᵀr)r varies with r: the generic RK4 of
-    :func:`rk4_components` on (21) runs on the flat components, then the projection. The split
-    is this module's one fast path (about 3× cheaper than the generic RK4 on floats).
+    and the centre of mass is a double integrator under the delivered force: without the
+    attitude loop its acceleration (u + f_load)/(M + m) − g e3 is constant and integrated exactly.
+    With the attitude loop (21) the delivered thrust (uᵀr)r depends only on r, and ṙ =
+    k̄·Π(r)·u/|u| only on r: RK4 runs on (d, w, r) (:func:`lag_rk4_step`) and the centre of mass
+    takes the stage thrusts. This split is this module's one fast path (about 3× cheaper than
+    the generic RK4 of :func:`rk4_components` on floats).
 
     The external force on the quad (wind) is added to the thrust; the load's acts on the load.
     """
-    if physics.attitude_gains is not None:
-        flat = rk4_components(flatten(state), force, physics, dt, substeps)
-        state = unflatten(flat, 1, True)
-        return project(state, physics) if projected else state
     M, m, L = physics.quad_masses[0], physics.load_mass, physics.cable_lengths[0]  # read once
     total = M + m
     quad_share, load_share = m / total, M / total
-    cable_acceleration, centre_acceleration = cable_inputs_of(force, M, m, total, physics)
     centre_of_mass, centre_velocity, d, w = cable_of_bodies(state.load, state.quads[0], quad_share, load_share)
+    if physics.attitude_gains is not None:
+        return _advance_lagged(state, force, physics, dt, substeps, projected, centre_of_mass, centre_velocity,
+                               d + w, (M, m, L, total, quad_share, load_share))
+    cable_acceleration, centre_acceleration = cable_inputs_of(force, M, m, total, physics)
     centre_of_mass, centre_velocity = advance_centre_of_mass(centre_of_mass, centre_velocity, centre_acceleration,
                                                              dt)  # exact under constant acceleration
     dx, dy, dz, wx, wy, wz = cable_rk4_step(cable_acceleration, d + w, dt / substeps, 1.0 / L, None, substeps)
     return bodies_from_cable(centre_of_mass, centre_velocity, (dx, dy, dz), (wx, wy, wz), None, quad_share, load_share, L,
                        projected)
+
+
+def _advance_lagged(state, command, physics, dt, substeps, projected, centre_of_mass, centre_velocity, cable, sizes):
+    """:func:`advance_taut` with the attitude loop (21). The delivered thrust is (uᵀr)r =
+    u − ṙ/g (g = k̄/|u|), so the centre of mass moves as without the lag (exactly, under
+    (u + f_quad + f_load)/(M + m) − g e3) less the withheld thrust's part: its velocity less
+    Δ/(g(M + m)) and its position less ρ/(g(M + m)), with Δ, ρ from :func:`lag_rk4_step` (RK4 is
+    linear in the stages' ṙ, so this is its centre of mass update to rounding). Needs k̄ > 0."""
+    M, m, L, total, quad_share, load_share = sizes
+    ux, uy, uz = command
+    _, centre_acceleration = cable_inputs_of(command, M, m, total, physics)
+    gain_over_norm = physics.attitude_gains[0] / sqrt(ux * ux + uy * uy + uz * uz)
+    z, (Px, Py, Pz, Dx, Dy, Dz) = lag_rk4_step(command, cable + state.thrust_directions[0], dt / substeps,
+                                                gain_over_norm, 1.0 / M, external_relative_acceleration(
+                                                    physics, M, m, total), 1.0 / L, substeps)
+    (cx, cy, cz), (vx, vy, vz) = advance_centre_of_mass(centre_of_mass, centre_velocity, centre_acceleration, dt)
+    withheld = 1.0 / (gain_over_norm * total)
+    centre_of_mass = (cx - Px * withheld, cy - Py * withheld, cz - Pz * withheld)
+    centre_velocity = (vx - Dx * withheld, vy - Dy * withheld, vz - Dz * withheld)
+    return bodies_from_cable(centre_of_mass, centre_velocity, z[0:3], z[3:6], z[6:9], quad_share, load_share, L,
+                             projected)
 
 
 def split(a: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -338,6 +338,8 @@ def integrate(x: Any, u: Any, dt: float, params: SlungLoadParams = SlungLoadPara
     shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
     f_load = None if load_force is None else _split(_as_vec3(load_force, "load_force"))
     gain = None if attitude_gain is None else np.asarray(attitude_gain, dtype=np.float64)
+    if gain is not None and not np.all(gain > 0.0):  # (21) is stepped through u − ṙ/k̄·|u| (the lag split)
+        raise ValueError(f"attitude_gain must be positive, got {attitude_gain!r}")
     f_quad = None if quad_force is None else _split(_as_vec3(quad_force, "quad_force"))
     physics = _physics(params, load_mass, gain, f_load, f_quad)
     state = _advance_taut(unflatten(_split(x)), _split(u), physics, float(dt), int(substeps), project)

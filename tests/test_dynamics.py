@@ -467,3 +467,141 @@ def test_wind_on_the_quad_agrees_with_dop853_with_and_without_lag():
     r = xbar0[12:15]
     np.testing.assert_allclose(D.f_xbar(xbar0, u, 3.0, PARAMS, quad_force=quad_wind)[:12],
                                D.f_x(x0, (u @ r) * r + quad_wind, PARAMS), atol=1e-13)
+
+
+# --------------------------------------------------------------------------------------------
+# The attitude-lag split: centre of mass + RK4 on (d, w, r), against the generic RK4 on (21)
+# --------------------------------------------------------------------------------------------
+
+
+def lag_batch(rng, n, wind=True):
+    """n random augmented states on Ω_x × S², commands about hover, gains k̄ over 10⁻²…10² and
+    (``wind``) external forces on both bodies: (flat components, command components, Physics)."""
+    r = D.direction_from_angles(rng.uniform(-0.8, 0.8, (n, 2)))
+    xbar = np.concatenate([random_states(rng, n, speed=1.5), r], axis=1)
+    u = rng.normal(size=(n, 3)) * 4.0 + [0.0, 0.0, PARAMS.hover_force]
+    gain = 10.0 ** rng.uniform(-2.0, 2.0, n)
+    load_wind = tuple(rng.normal(size=(3, n))) if wind else None
+    quad_wind = (tuple(rng.normal(size=(3, n))),) if wind else None
+    physics = Physics(PARAMS.m, (PARAMS.M,), (PARAMS.L,), PARAMS.g, (gain,), load_wind, quad_wind)
+    return K.split(xbar), K.split(u), physics
+
+
+def generic_lag_period(s, u, physics, dt, substeps, projected):
+    """The generic RK4 of (21) on the 15 flat components, then (``projected``) the projection."""
+    out = K.rk4_components(s, u, physics, dt, substeps)
+    return K.flatten(K.project(K.unflatten(out, 1, True), physics)) if projected else out
+
+
+@pytest.mark.parametrize("wind", [False, True])
+@pytest.mark.parametrize("substeps", [1, 3, 5])
+@pytest.mark.parametrize("projected", [False, True])
+def test_lag_split_is_the_generic_rk4_on_21(wind, substeps, projected):
+    """advance_taut with the attitude loop runs RK4 on (d, w, r) and moves the centre of mass by
+    the stage thrusts; RK4 commutes with that linear change of variables, so one period must
+    equal the generic 15-component RK4 of (21) to rounding: 2000 numpy rows, then 100 of them
+    one by one on Python floats (the single env's path)."""
+    rng = np.random.default_rng(21 + substeps + 10 * wind)
+    s, u, physics = lag_batch(rng, 2000, wind)
+    split = K.flatten(K.advance_taut(K.unflatten(s, 1, True), u, physics, 0.02, substeps, projected))
+    generic = generic_lag_period(s, u, physics, 0.02, substeps, projected)
+    assert np.max(np.abs(K.join(split, (2000,)) - K.join(generic, (2000,)))) < 1e-13
+    # the thrust direction does move (k̄ up to 10²), so a frozen or unscaled r would fail above
+    assert np.max(np.abs(K.join(split[12:15], (2000,)) - K.join(s[12:15], (2000,)))) > 0.1
+    for i in range(100):
+        row = tuple(float(c[i]) for c in s)
+        command = tuple(float(c[i]) for c in u)
+        row_physics = physics._replace(attitude_gains=(float(physics.attitude_gains[0][i]),),
+                                       load_force=None if not wind else tuple(float(c[i]) for c in physics.load_force),
+                                       quad_forces=None if not wind else (tuple(float(c[i]) for c in
+                                                                                physics.quad_forces[0]),))
+        one = K.flatten(K.advance_taut(K.unflatten(row, 1, True), command, row_physics, 0.02, substeps, projected))
+        assert all(type(c) is float for c in one)
+        np.testing.assert_allclose(one, [c[i] for c in generic], rtol=0.0, atol=1e-13)
+
+
+def test_lag_split_follows_the_generic_rk4_over_1000_periods():
+    """Rounding differences stay at rounding level over 1000 projected periods (20 s) with a new
+    command each period and wind on both bodies."""
+    rng = np.random.default_rng(7)
+    s, _, physics = lag_batch(rng, 64)
+    physics = physics._replace(attitude_gains=(rng.uniform(1.0, 6.0, 64),),
+                               load_force=tuple(0.05 * f for f in physics.load_force),
+                               quad_forces=(tuple(0.05 * f for f in physics.quad_forces[0]),))
+    split, generic = s, s
+    for _ in range(1000):
+        u = tuple(rng.normal(size=(3, 64)) * 0.5 + np.array([[0.0], [0.0], [PARAMS.hover_force]]))
+        split = K.flatten(K.advance_taut(K.unflatten(split, 1, True), u, physics, 0.02, 3))
+        generic = generic_lag_period(generic, u, physics, 0.02, 3, True)
+    split, generic = K.join(split, (64,)), K.join(generic, (64,))
+    assert np.all(np.isfinite(split))
+    assert np.max(np.abs(split - generic)) < 1e-11
+
+
+def independent_lag_field(y, u, gain, load_force, quad_force):
+    """(21) from Newton's laws: the KKT solve of constrained_accelerations under the thrust
+    (uᵀr)r plus the wind on the quad, and ṙ = k̄(u − (uᵀr)r)/|u|."""
+    r = y[12:15]
+    thrust = (u @ r) * r
+    load_acc, quad_acc, _ = constrained_accelerations(y[:12], thrust + quad_force, PARAMS, load_force)
+    return np.concatenate([y[3:6], load_acc, y[9:12], quad_acc, gain * (u - thrust) / np.linalg.norm(u)])
+
+
+def test_lag_split_agrees_with_dop853_on_newtons_laws_and_keeps_omega():
+    """250 projected periods (5 s) of the split against solve_ivp(DOP853, rtol 1e-12) of (21)
+    built from Newton's laws (no package code), wind on both bodies, a swinging start and a
+    tilted thrust; fourth order without the projection; |d| = L, dᵀw = 0 and |r| = 1 after each
+    projection."""
+    u = np.array([1.2, -0.9, PARAMS.hover_force + 0.4])
+    load_wind, quad_wind, gain = np.array([0.3, -0.2, 0.1]), np.array([-0.4, 0.25, 0.15]), 2.5
+    x0 = np.concatenate([swinging_state(), D.direction_from_angles([0.35, -0.45])])
+    reference = solve_ivp(lambda t, y: independent_lag_field(y, u, gain, load_wind, quad_wind), (0.0, 5.0), x0,
+                          method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    errors = []
+    for substeps in (1, 2, 4):
+        x = x0
+        for _ in range(250):
+            x = D.integrate(x, u, 0.02, PARAMS, substeps=substeps, attitude_gain=gain, load_force=load_wind,
+                            quad_force=quad_wind)
+            d, w = x[6:9] - x[0:3], x[9:12] - x[3:6]
+            assert abs(np.linalg.norm(d) - PARAMS.L) < 1e-14
+            assert abs(d @ w) < 1e-13
+            assert abs(np.linalg.norm(x[12:15]) - 1.0) < 1e-15
+        errors.append(np.max(np.abs(x - reference)))
+    assert errors[1] < 1e-6
+    unprojected = []
+    for substeps in (1, 2, 4):  # one unprojected second: the RK4 error alone
+        x = x0
+        for _ in range(50):
+            x = D.integrate(x, u, 0.02, PARAMS, substeps=substeps, attitude_gain=gain, load_force=load_wind,
+                            quad_force=quad_wind, project=False)
+        ref = solve_ivp(lambda t, y: independent_lag_field(y, u, gain, load_wind, quad_wind), (0.0, 1.0), x0,
+                        method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+        unprojected.append(np.max(np.abs(x - ref)))
+    for coarse, fine in zip(unprojected, unprojected[1:]):
+        assert 12.0 < coarse / fine < 20.0
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan")])
+def test_integrate_rejects_a_non_positive_attitude_gain(bad):
+    with pytest.raises(ValueError, match="attitude_gain"):
+        D.integrate(np.concatenate([swinging_state(), E3]), [0.0, 0.0, PARAMS.hover_force], 0.02, PARAMS,
+                    attitude_gain=bad)
+
+
+def test_lag_split_runs_the_same_code_on_torch_tensors():
+    """The split is plain arithmetic: on float64 torch tensors (eager, differentiable) it gives
+    the numpy rows to rounding."""
+    torch = pytest.importorskip("torch")
+    rng = np.random.default_rng(5)
+    s, u, physics = lag_batch(rng, 500)
+    on_numpy = K.join(K.flatten(K.advance_taut(K.unflatten(s, 1, True), u, physics, 0.02, 3)), (500,))
+
+    def tensors(components):
+        return tuple(torch.as_tensor(c) for c in components)
+
+    torch_physics = physics._replace(attitude_gains=(torch.as_tensor(physics.attitude_gains[0]),),
+                                     load_force=tensors(physics.load_force), quad_forces=(tensors(physics.quad_forces[0]),))
+    state = K.unflatten(tensors(s), 1, True)
+    on_torch = torch.stack(K.flatten(K.advance_taut(state, tensors(u), torch_physics, 0.02, 3)), -1)
+    assert np.max(np.abs(on_torch.numpy() - on_numpy)) < 1e-13

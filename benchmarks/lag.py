@@ -1,0 +1,158 @@
+"""Attitude-lag benchmark: env-steps/s of the attitude-lag step (21) against the no-lag step (5),
+for the single env, the numpy vector env and the compiled torch engine, this tree against an
+older one, in one run on one machine (issue 21 item 3: lag ≥ 0.8× no-lag at every N).
+
+    python benchmarks/lag.py --baseline DIR [--sizes 256 4096 65536] [--engines single numpy compiled]
+                             [--seconds 0.2] [--repeats 12] [--out benchmarks/lag.json]
+
+DIR holds the older tree's package renamed ``slungload_gym_old`` (its imports are relative), e.g.
+``mkdir /tmp/old && git archive main slungload_gym | tar -x -C /tmp/old && mv
+/tmp/old/slungload_gym /tmp/old/slungload_gym_old``. Uniform random actions in [−1, 1]³ with
+autoresets (episodes end every few dozen steps; the single env resets by hand), float64, 1
+thread, 0.02 s period, 3 substeps, attitude gain k̄ = 3. For each engine and N the four envs
+(before / after × no-lag / lag) run short timed blocks in rotating order; each figure is the best
+block, each ratio lag / no-lag the median of the repeats' paired ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+LAG_TARGET = 0.8  # lag / no-lag env-steps/s (issue 21)
+ATTITUDE_GAIN = 3.0
+
+
+def random_actions(shape: tuple, count: int = 8) -> list[np.ndarray]:
+    rng = np.random.default_rng(0)
+    return [rng.uniform(-1.0, 1.0, shape).astype(np.float32 if len(shape) == 1 else np.float64)
+            for _ in range(count)]
+
+
+def block_rate(env, actions: list, seconds: float) -> float:
+    """env-steps/s of one block of at least `seconds` (and 3 steps), `actions` cycled; a single
+    env (no ``num_envs``) is reset whenever its episode ends."""
+    single = not hasattr(env, "num_envs")
+    width = 1 if single else env.num_envs
+    steps, start = 0, time.perf_counter()
+    while True:
+        result = env.step(actions[steps % len(actions)])
+        if single and (result[2] or result[3]):
+            env.reset()
+        steps += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds and steps >= 3:
+            return width * steps / elapsed
+
+
+def factories(package: str) -> dict:
+    """engine name -> make(N, lagged) for the package `package` (slungload_gym or the baseline)."""
+    env_module = importlib.import_module(f"{package}.env")
+    vector_module = importlib.import_module(f"{package}.vector_env")
+
+    def options(lagged: bool) -> dict:
+        return {"attitude_gain": ATTITUDE_GAIN} if lagged else {}
+
+    def compiled(n: int, lagged: bool):
+        torch_module = importlib.import_module(f"{package}.torch_env")
+        return torch_module.TorchSlungLoadVectorEnv(n, compile=True, dtype=torch_float64(), **options(lagged))
+
+    return {"single": lambda n, lagged: env_module.SlungLoadEnv(**options(lagged)),
+            "numpy": lambda n, lagged: vector_module.SlungLoadVectorEnv(n, **options(lagged)),
+            "compiled": compiled}
+
+
+def torch_float64():
+    import torch
+
+    return torch.float64
+
+
+def measure_case(engine: str, n: int, makers: dict, seconds: float, repeats: int) -> dict:
+    """One engine at one N: before / after × no-lag / lag, interleaved (see the module docstring)."""
+    envs = {(tree, lagged): makers[tree][engine](n, lagged) for tree in makers for lagged in (False, True)}
+    if engine == "single":
+        actions = random_actions((3,))
+    elif engine == "numpy":
+        actions = random_actions((n, 3))
+    else:
+        import torch
+
+        actions = [torch.as_tensor(a) for a in random_actions((n, 3))]
+    for env in envs.values():  # warm-up (and the compiles)
+        env.reset(seed=0)
+        block_rate(env, actions, 0.0)
+    keys, rates = list(envs), {key: [] for key in envs}
+    for r in range(repeats):
+        for key in keys[r % len(keys):] + keys[:r % len(keys)]:
+            rates[key].append(block_rate(envs[key], actions, seconds))
+    row = {"engine": engine, "N": 1 if engine == "single" else n}
+    for tree in makers:
+        no_lag, lag = rates[(tree, False)], rates[(tree, True)]
+        row[f"{tree}_no_lag"], row[f"{tree}_lag"] = max(no_lag), max(lag)
+        row[f"{tree}_ratio"] = statistics.median(a / b for a, b in zip(lag, no_lag))
+    print(json.dumps(row), flush=True)
+    return row
+
+
+def markdown(results: dict) -> str:
+    lines = ["# Attitude-lag step against the no-lag step", "",
+             f"{results['machine']}; float64, 1 thread, 0.02 s, 3 substeps, k̄ = {ATTITUDE_GAIN}, uniform random "
+             "actions with autoresets. env-steps/s, best of the interleaved blocks; ratio = lag / no-lag, the "
+             "median of the paired blocks. Before: " + results["baseline_label"] + "; after: this tree.", "",
+             "| engine | N | before no-lag | before lag | before ratio | after no-lag | after lag | after ratio "
+             f"| ≥ {LAG_TARGET}× |", "|---|---|---|---|---|---|---|---|---|"]
+    for row in results["rows"]:
+        def rate(key):
+            return f"{row[key] / 1e3:,.1f}k"
+        met = "yes" if row["new_ratio"] >= LAG_TARGET else "**no**"
+        lines.append(f"| {row['engine']} | {row['N']} | {rate('old_no_lag')} | {rate('old_lag')} | "
+                     f"{row['old_ratio']:.2f}× | {rate('new_no_lag')} | {rate('new_lag')} | {row['new_ratio']:.2f}× "
+                     f"| {met} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", required=True, metavar="DIR", help="holds the older package slungload_gym_old")
+    parser.add_argument("--baseline-label", default="main", help="how the tables name the older tree")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[256, 4096, 65536])
+    parser.add_argument("--engines", nargs="+", default=["single", "numpy", "compiled"],
+                        choices=["single", "numpy", "compiled"])
+    parser.add_argument("--seconds", type=float, default=0.2, help="length of one timed block")
+    parser.add_argument("--repeats", type=int, default=12, help="timed blocks per env, interleaved")
+    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "lag.json"))
+    args = parser.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    sys.path.insert(0, args.baseline)
+    makers = {"old": factories("slungload_gym_old"), "new": factories("slungload_gym")}
+    cases = [(engine, n) for engine in args.engines for n in ([1] if engine == "single" else args.sizes)]
+    rows = [measure_case(engine, n, makers, args.seconds, args.repeats) for engine, n in cases]
+    results = {"machine": f"CPU ({platform_line()})", "baseline_label": args.baseline_label, "rows": rows}
+    out = Path(args.out)
+    out.write_text(json.dumps(results, indent=1))
+    out.with_suffix(".md").write_text(markdown(results))
+    print(markdown(results))
+    return 0
+
+
+def platform_line() -> str:
+    import platform
+
+    import torch
+
+    return f"Python {platform.python_version()}, numpy {np.__version__}, torch {torch.__version__}"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
