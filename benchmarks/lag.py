@@ -107,7 +107,9 @@ def markdown(results: dict) -> str:
     lines = ["# Attitude-lag step against the no-lag step", "",
              f"{results['machine']}; float64, 1 thread, 0.02 s, 3 substeps, k̄ = {ATTITUDE_GAIN}, uniform random "
              "actions with autoresets. env-steps/s, best of the interleaved blocks; ratio = lag / no-lag, the "
-             "median of the paired blocks. Before: " + results["baseline_label"] + "; after: this tree.", "",
+             "median of the paired blocks. Before: " + results["baseline_label"] + "; after: this tree."
+             + ("" if results.get("max_fusion_size") is None else
+                f" Inductor max_fusion_size = {results['max_fusion_size']} (both trees)."), "",
              "| engine | N | before no-lag | before lag | before ratio | after no-lag | after lag | after ratio "
              f"| ≥ {LAG_TARGET}× |", "|---|---|---|---|---|---|---|---|---|"]
     for row in results["rows"]:
@@ -129,16 +131,24 @@ def main(argv: list[str] | None = None) -> int:
                         choices=["single", "numpy", "compiled"])
     parser.add_argument("--seconds", type=float, default=0.2, help="length of one timed block")
     parser.add_argument("--repeats", type=int, default=12, help="timed blocks per env, interleaved")
+    parser.add_argument("--max-fusion-size", type=int, default=None,
+                        help="set torch._inductor.config.max_fusion_size for every compile in the run (default 64: "
+                             "the lag step's graph then splits into several loops that store their intermediates)")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "lag.json"))
     args = parser.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
+    if args.max_fusion_size is not None:
+        import torch._inductor.config
+
+        torch._inductor.config.max_fusion_size = args.max_fusion_size
     sys.path.insert(0, args.baseline)
     makers = {"old": factories("slungload_gym_old"), "new": factories("slungload_gym")}
     cases = [(engine, n) for engine in args.engines for n in ([1] if engine == "single" else args.sizes)]
     rows = [measure_case(engine, n, makers, args.seconds, args.repeats) for engine, n in cases]
-    results = {"machine": f"CPU ({platform_line()})", "baseline_label": args.baseline_label, "rows": rows}
+    results = {"machine": f"CPU ({platform_line()})", "baseline_label": args.baseline_label, "rows": rows,
+               "max_fusion_size": args.max_fusion_size}
     out = Path(args.out)
     out.write_text(json.dumps(results, indent=1))
     out.with_suffix(".md").write_text(markdown(results))

@@ -1,7 +1,7 @@
 """How far the attitude-lag rollouts of scripts/rollout_hash.py ("lag": k̄ = 2.5, 400 steps,
-random actions, seed 3; and the same with float64 observations) move between an older tree and this one, per engine: the largest
-absolute difference of observations, rewards and (single env) states, and whether every
-termination, truncation and reset happened at the same step.
+random actions, seed 3; and the same with float64 observations) move between an older tree and
+this one, per engine: the largest absolute difference of observations, rewards and (single env)
+states, and whether every termination, truncation and reset happened at the same step.
 
     python scripts/lag_rollout_diff.py DIR [STEPS]
 

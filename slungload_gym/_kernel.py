@@ -35,8 +35,8 @@ def sqrt(v):
 __all__ = ["sqrt", "cable_law", "tension", "cable_angles", "fx_components",
            "fxbar_components", "rk4_step", "rk4_components", "cable_inputs", "advance_centre_of_mass", "cable_rk4_step",
            "from_cable_coordinates", "bodies_from_cable", "cable_coordinates", "cable_of_bodies", "cable_inputs_of",
-           "cable_vector", "project", "project_components", "external_relative_acceleration", "lag_stage", "lag_rk4_step",
-           "advance_taut",
+           "cable_vector", "project", "project_components", "external_relative_acceleration", "lag_stage",
+           "lag_rk4_step", "advance_taut",
            "split", "join"]
 
 
@@ -371,17 +371,14 @@ def lag_rk4_step(command, z, h, gain_over_norm, inv_M, offset, inv_L, steps=1):
         w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
         a4x, a4y, a4z, q4x, q4y, q4z = stage(dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z,
                                              rx + h * q3x, ry + h * q3y, rz + h * q3z, *constants)
-        dx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x)
-        dy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y)
-        dz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z)
-        wx = wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x)
-        wy = wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y)
-        wz = wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z)
+        # per axis: (d, w) as in rk4_step, then (ρ, Δ), a position and velocity under ṙ
+        dx, wx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x), wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x)
+        dy, wy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y), wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y)
+        dz, wz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z), wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z)
         sx, sy, sz = q2x + q3x, q2y + q3y, q2z + q3z
-        Px, Py, Pz = (Px + h * Dx + h2_sixth * (q1x + sx), Py + h * Dy + h2_sixth * (q1y + sy),
-                      Pz + h * Dz + h2_sixth * (q1z + sz))
-        Dx, Dy, Dz = (Dx + sixth * (q1x + 2.0 * sx + q4x), Dy + sixth * (q1y + 2.0 * sy + q4y),
-                      Dz + sixth * (q1z + 2.0 * sz + q4z))
+        Px, Dx = Px + h * Dx + h2_sixth * (q1x + sx), Dx + sixth * (q1x + 2.0 * sx + q4x)
+        Py, Dy = Py + h * Dy + h2_sixth * (q1y + sy), Dy + sixth * (q1y + 2.0 * sy + q4y)
+        Pz, Dz = Pz + h * Dz + h2_sixth * (q1z + sz), Dz + sixth * (q1z + 2.0 * sz + q4z)
         rx, ry, rz = r0x + Dx, r0y + Dy, r0z + Dz
     return (dx, dy, dz, wx, wy, wz, rx, ry, rz), (Px, Py, Pz, Dx, Dy, Dz)
 

@@ -601,7 +601,8 @@ def test_lag_split_runs_the_same_code_on_torch_tensors():
         return tuple(torch.as_tensor(c) for c in components)
 
     torch_physics = physics._replace(attitude_gains=(torch.as_tensor(physics.attitude_gains[0]),),
-                                     load_force=tensors(physics.load_force), quad_forces=(tensors(physics.quad_forces[0]),))
+                                     load_force=tensors(physics.load_force),
+                                     quad_forces=(tensors(physics.quad_forces[0]),))
     state = K.unflatten(tensors(s), 1, True)
     on_torch = torch.stack(K.flatten(K.advance_taut(state, tensors(u), torch_physics, 0.02, 3)), -1)
     assert np.max(np.abs(on_torch.numpy() - on_numpy)) < 1e-13
