@@ -7,7 +7,7 @@ bundle (masses, cable length, gravity, attitude gain, external forces). Each com
 Python float, an ``(N,)`` numpy array or an ``(N,)`` torch tensor; forces are 3-tuples.
 Everything here is plain arithmetic (``+ - * /`` and ``sqrt``), so the same code runs on each.
 Inside, the integrators work on local scalars (the cable split: centre of mass and cable
-vector) or on the flat components of :func:`~slungload_gym.bodies.flatten` (the generic RK4 of
+vector, with the thrust direction under the attitude lag) or on the flat components of :func:`~slungload_gym.bodies.flatten` (the generic RK4 of
 (5)/(21)). :mod:`slungload_gym.dynamics` is the public, batched API over it;
 :mod:`slungload_gym.functional` steps it.
 
@@ -398,8 +398,9 @@ def advance_taut(state: PhysicalState, force: Sequence[Any], physics: Physics, d
     attitude loop its acceleration (u + f_load)/(M + m) − g e3 is constant and integrated exactly.
     With the attitude loop (21) the delivered thrust (uᵀr)r depends only on r, and ṙ =
     k̄·Π(r)·u/|u| only on r: RK4 runs on (d, w, r) (:func:`lag_rk4_step`) and the centre of mass
-    takes the stage thrusts. This split is this module's one fast path (about 3× cheaper than
-    the generic RK4 of :func:`rk4_components` on floats).
+    takes the stage thrusts (as u − ṙ/g, :func:`_advance_lagged`; k̄ > 0). This split is this
+    module's one fast path (2–3× cheaper than the generic RK4 of :func:`rk4_components` on
+    floats, which stays the reference the tests compare it to).
 
     The external force on the quad (wind) is added to the thrust; the load's acts on the load.
     """
