@@ -128,7 +128,8 @@ class ArrayOps:
     def where(self, condition: Any, a: Any, b: Any) -> Any:
         if isinstance(condition, bool):  # a Python-level decision (e.g. a phase known for every row)
             return a if condition else b
-        if isinstance(a, float) and isinstance(b, float):  # two Python floats: keep this engine's dtype
+        if isinstance(b, float) and (isinstance(a, float) or getattr(a, "ndim", None) == 0):
+            # two numbers (a Python float or a 0-d array, a compiled step's input): this engine's dtype
             a = self.xp.asarray(a, dtype=self.dtype, device=self.device)
         return self.xp.where(condition, a, b)
 
@@ -158,8 +159,10 @@ class ArrayOps:
             self._constants[key] = (array, self.xp.asarray(np.asarray(array), dtype=self.dtype, device=self.device))
         return self._constants[key][1]
 
-    def take(self, column: np.ndarray, index: Any) -> Any:
-        return self.xp.take(self.constant(column), index, axis=0)
+    def take(self, column: Any, index: Any) -> Any:
+        """column[index]: a numpy column as this namespace's constant, an array of it as it is."""
+        table = self.constant(column) if isinstance(column, np.ndarray) else column
+        return self.xp.take(table, index, axis=0)
 
     def every(self, x: Any) -> bool:
         return bool(self.xp.all(x))

@@ -17,7 +17,7 @@ from __future__ import annotations
 import inspect
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -26,11 +26,11 @@ from ._ops import ARRAY_OPS
 from ._validate import CONTROL_PERIOD_RANGE, MASS_RANGE, MAX_POSITION, MAX_RATE, MAX_SPEED, MAX_SUBSTEPS, MAX_WEIGHT
 from ._validate import number as _number
 from .control import PaperController, PaperGains
-from .disturbances import Disturbances
+from .disturbances import DisturbanceNumbers, Disturbances
 from .dynamics import DEFAULT_SUBSTEPS, SlungLoadParams
 from .functional import TERMINATION_REASONS
 from .observation import parse_observation_dtype
-from .tasks import Task, make_task
+from .tasks import Task, make_task, reference_view
 
 __all__ = [
     "EnvConfig",
@@ -43,6 +43,7 @@ __all__ = [
     "TERMINATION_REASONS",
     "TERMINATION_CODES",
     "termination_name",
+    "StepConfig",
 ]
 
 CABLE_MODELS = ("taut", "hybrid")
@@ -373,3 +374,86 @@ class EnvConfig:
         if u.ndim == 0 or u.shape[-1] != 3:
             raise ValueError(f"force must have a last axis of size 3, got shape {u.shape}")
         return (u - np.asarray(self.force_box.offset)) / np.asarray(self.force_box.scale)
+
+
+# -- the step's numbers as data --------------------------------------------------------------------
+class _Gravity(NamedTuple):
+    gravity: Any
+
+
+class _ForceBoxNumbers(NamedTuple):
+    offset: tuple
+    scale: tuple
+    nominal_hover_force: Any
+
+
+class _RewardNumbers(NamedTuple):
+    position: Any
+    velocity: Any
+    swing: Any
+    effort: Any
+    alive_bonus: Any
+
+
+class _LimitNumbers(NamedTuple):
+    min_cable_cos: Any
+    max_position_error_sq: Any
+
+
+class StepConfig(NamedTuple):
+    """What :func:`~slungload_gym.functional.step` reads of an :class:`EnvConfig`, with its
+    numbers given as data (floats, or 0-d tensors that a compiled step takes as inputs): the
+    torch engine compiles one graph per :meth:`structure`, and every env of that structure, whatever
+    its numbers (dt, gains, weights, limits, wind, task sizes ...), runs it with
+    :meth:`numbers` as a 1-D tensor. Python-level choices of the step (attitude loop, cable model,
+    substeps, which disturbances are on, the task's kind) are the structure."""
+
+    dt: Any
+    substeps: int
+    lagged: bool
+    hybrid: bool
+    restitution: Any
+    terminate_on_slack: bool
+    params: _Gravity
+    force_box: _ForceBoxNumbers
+    reward: _RewardNumbers
+    termination: _LimitNumbers
+    disturbances: DisturbanceNumbers
+    load_force: tuple | None
+    quad_force: tuple | None
+    task: Any
+    inside_position_sq: Any
+    inside_velocity_sq: Any
+    nominal_hover_force: Any
+    alive_bonus: Any
+
+    @staticmethod
+    def structure(config: EnvConfig) -> tuple:
+        """The structure of `config`'s step (hashable): two configs with equal structures differ
+        only in :meth:`numbers`."""
+        return (config.lagged, config.hybrid, config.substeps, config.terminate_on_slack,
+                config.disturbances.step_structure(), config.task.step_structure())
+
+    @staticmethod
+    def numbers(config: EnvConfig) -> tuple[float, ...]:
+        """Every number the step reads of `config`, flat, in :meth:`view`'s order."""
+        box, reward, limits = config.force_box, config.reward, config.termination
+        return (config.dt, config.restitution, config.params.gravity, *box.offset, *box.scale, box.nominal_hover_force,
+                reward.position, reward.velocity, reward.swing, reward.effort, reward.alive_bonus,
+                limits.min_cable_cos, limits.max_position_error_sq, config.inside_position_sq,
+                config.inside_velocity_sq, *config.disturbances.step_numbers(), *config.task.step_numbers())
+
+    @classmethod
+    def view(cls, structure: tuple, numbers: Any) -> "StepConfig":
+        """The config of `structure` (:meth:`structure`) reading its numbers from `numbers` (a 1-D
+        array or tensor laid out as :meth:`numbers`)."""
+        lagged, hybrid, substeps, terminate_on_slack, disturbance_structure, task_structure = structure
+        box = _ForceBoxNumbers(tuple(numbers[3 + i] for i in range(3)), tuple(numbers[6 + i] for i in range(3)),
+                               numbers[9])
+        reward = _RewardNumbers(*(numbers[10 + i] for i in range(5)))
+        at = 19 + DisturbanceNumbers.count(disturbance_structure)
+        disturbances = DisturbanceNumbers.view(disturbance_structure, numbers[19:at])
+        return cls(numbers[0], substeps, lagged, hybrid, numbers[1], terminate_on_slack, _Gravity(numbers[2]), box,
+                   reward, _LimitNumbers(numbers[15], numbers[16]), disturbances, disturbances.load_force,
+                   disturbances.quad_force, reference_view(task_structure, numbers[at:]), numbers[17], numbers[18],
+                   box.nominal_hover_force, reward.alive_bonus)

@@ -18,14 +18,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
 from ._validate import MAX_FORCE, MAX_RATE, MAX_SPEED, vector3
 from ._validate import number as _number
 
-__all__ = ["Impulse", "parse_impulses", "Disturbances", "IMPULSE_TIME_TOLERANCE", "BODIES"]
+__all__ = ["Impulse", "parse_impulses", "Disturbances", "DisturbanceNumbers", "IMPULSE_TIME_TOLERANCE", "BODIES"]
 
 IMPULSE_TIME_TOLERANCE = 1e-9  # [s]
 BODIES = ("load", "quad")
@@ -85,6 +85,7 @@ class Disturbances:
         self.wind_force = _vec3(wind_force, "wind_force", MAX_FORCE)
         self.quad_wind_force = _vec3(quad_wind_force, "quad_wind_force", MAX_FORCE)
         self.battery_drain_rate = _number(battery_drain_rate, "battery_drain_rate", nonneg=True, maximum=MAX_RATE)
+        self.battery_drains = self.battery_drain_rate != 0.0  # structural: the step scales the force by η(t)
         self.min_thrust_efficiency = _number(min_thrust_efficiency, "min_thrust_efficiency", nonneg=True)
         if self.min_thrust_efficiency > 1.0:
             raise ValueError(f"min_thrust_efficiency must lie in [0, 1], got {min_thrust_efficiency!r}")
@@ -106,9 +107,25 @@ class Disturbances:
 
     def thrust_efficiency(self, t: Any, ops: Any) -> Any:
         """η(t) = max(exp(−rate·t), min_thrust_efficiency); exactly 1 when the rate is 0."""
-        if self.battery_drain_rate == 0.0:
+        if not self.battery_drains:
             return 1.0 + 0.0 * t
         return ops.maximum(ops.exp(-self.battery_drain_rate * t), self.min_thrust_efficiency)
+
+    # -- the step's numbers and structure (one compiled graph per structure, the numbers as data) --
+    def step_structure(self) -> tuple:
+        """What the step's code depends on: battery drain on or off, wind on either body or not,
+        the scheduled impulses' bodies."""
+        return (self.battery_drains, self.load_force is not None, self.quad_force is not None,
+                tuple(impulse.body for impulse in self.impulses))
+
+    def step_numbers(self) -> tuple[float, ...]:
+        """The numbers the step reads, flat, in :meth:`DisturbanceNumbers.view`'s order."""
+        numbers: tuple = (self.battery_drain_rate, self.min_thrust_efficiency)
+        for impulse in self.impulses:
+            numbers += (impulse.time,) + impulse.delta_velocity
+        for force in (self.load_force, self.quad_force):
+            numbers += () if force is None else force
+        return numbers
 
     def random_kick_probability(self, dt: float) -> float:
         """Probability of a random kick in one control period of dt seconds."""
@@ -138,3 +155,44 @@ class Disturbances:
         load_dv = np.where(on_load[:, None], dv, 0.0)
         quad_dv = np.where(on_load[:, None], 0.0, dv)
         return kicked, load_dv, quad_dv
+
+
+class _ImpulseNumbers(NamedTuple):
+    """An :class:`Impulse` whose time and Δv are numbers given as data (floats or 0-d tensors)."""
+
+    time: Any
+    body: str
+    delta_velocity: tuple
+
+
+class DisturbanceNumbers(NamedTuple):
+    """What the step reads of :class:`Disturbances` (with :meth:`Disturbances.step_structure`'s
+    structure), its numbers given as data: a compiled step takes them as inputs, so that envs
+    that differ only in these numbers share one graph."""
+
+    battery_drains: bool
+    battery_drain_rate: Any
+    min_thrust_efficiency: Any
+    impulses: tuple
+    load_force: tuple | None
+    quad_force: tuple | None
+
+    thrust_efficiency = Disturbances.thrust_efficiency
+
+    @classmethod
+    def view(cls, structure: tuple, numbers: Any) -> "DisturbanceNumbers":
+        """The view of `numbers` (a 1-D array or tensor, :meth:`Disturbances.step_numbers`'
+        layout first) for `structure`."""
+        drains, has_load_force, has_quad_force, bodies = structure
+        impulses = tuple(_ImpulseNumbers(numbers[2 + 4 * j], body, tuple(numbers[3 + 4 * j + i] for i in range(3)))
+                         for j, body in enumerate(bodies))
+        at = 2 + 4 * len(bodies)
+        load_force = tuple(numbers[at + i] for i in range(3)) if has_load_force else None
+        at += 3 if has_load_force else 0
+        quad_force = tuple(numbers[at + i] for i in range(3)) if has_quad_force else None
+        return cls(drains, numbers[0], numbers[1], impulses, load_force, quad_force)
+
+    @staticmethod
+    def count(structure: tuple) -> int:
+        """How many numbers a structure's view reads."""
+        return 2 + 4 * len(structure[3]) + 3 * structure[1] + 3 * structure[2]

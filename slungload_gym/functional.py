@@ -134,7 +134,7 @@ def advance(config: Any, bundle: Physics, x: PhysicalState, u: Sequence[Any], et
     """One control period: RK4 of (5) (or (21) with the lag) under the held force η·u, then the
     projection onto Ω_x. With the hybrid cable (``taut`` its phase) it returns (the state, the
     period's :class:`~slungload_gym.bodies.CablePhase`) of the event-driven integration."""
-    if config.disturbances.battery_drain_rate != 0.0:
+    if config.disturbances.battery_drains:
         u = (eta * u[0], eta * u[1], eta * u[2])
     if config.hybrid:
         return advance_hybrid(x, u, bundle, config.dt, config.substeps, taut, config.restitution, ops)
@@ -251,7 +251,7 @@ def _delivered_force(config: Any, x: PhysicalState, u: Sequence[Any], eta: Any) 
         rx, ry, rz = x.thrust_directions[0]
         along = eta * (u[0] * rx + u[1] * ry + u[2] * rz)
         delivered = (along * rx, along * ry, along * rz)  # (uᵀr)r of (21)
-    elif config.disturbances.battery_drain_rate != 0.0:
+    elif config.disturbances.battery_drains:
         delivered = (eta * u[0], eta * u[1], eta * u[2])
     else:
         delivered = u
@@ -378,7 +378,7 @@ def step(config: Any, state: EpisodeState, params: EpisodeParams, action: Sequen
 
 def _thrust_efficiency(config: Any, t: Any, ops: Any) -> Any:
     """η(t); a Python 1.0 without battery drain (no array work, a constant in compiled graphs)."""
-    return config.disturbances.thrust_efficiency(t, ops) if config.disturbances.battery_drain_rate != 0.0 else 1.0
+    return config.disturbances.thrust_efficiency(t, ops) if config.disturbances.battery_drains else 1.0
 
 
 def _pick(rows: Any, a: Any, b: Any, ops: Any) -> Any:

@@ -18,7 +18,7 @@ Tasks (``make_task(name, **task_kwargs)``):
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
@@ -39,6 +39,7 @@ __all__ = [
     "make_task",
     "SQUARE_WAYPOINTS",
     "TASK_UNIFORMS",
+    "reference_view",
 ]
 
 # Unit uniforms a task may use per episode in :meth:`Task.params_from_unit` (the counter-based draws).
@@ -108,6 +109,17 @@ class Task:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r})"
 
+    # The step's numbers and structure: a compiled step takes :meth:`step_numbers` as data, so
+    # that tasks equal in :meth:`step_structure` share one graph (:func:`reference_view`). A
+    # subclass that declares neither is its own structure (a graph per instance).
+    def step_structure(self) -> tuple:
+        """What :meth:`reference`'s code depends on besides :meth:`step_numbers`."""
+        return (self,)
+
+    def step_numbers(self) -> tuple[float, ...]:
+        """The numbers :meth:`reference` reads, flat."""
+        return ()
+
 
 class HoverTask(Task):
     """Hold the load at `target` [m]; with `target_range` > 0 the target is drawn uniformly in
@@ -137,6 +149,9 @@ class HoverTask(Task):
     def reference(self, t, q, ops):
         return (q[0], q[1], q[2]), (0.0 * t, 0.0 * t, 0.0 * t)
 
+    def step_structure(self) -> tuple:
+        return (_HoverNumbers,) if type(self) is HoverTask else (self,)  # reference reads no number
+
 
 SQUARE_WAYPOINTS = np.array([
     [0.0, 0.0, 0.5],
@@ -165,15 +180,21 @@ class SquareTask(Task):
         if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] < 1:
             raise ValueError(f"waypoints must be a finite (K, 3) array with K >= 1, got shape {points.shape}")
         self.waypoints = points
-        self._columns = tuple(np.ascontiguousarray(points[:, i]) for i in range(3))
+        self.waypoint_columns = tuple(np.ascontiguousarray(points[:, i]) for i in range(3))
         # At least 1 µs (the shortest control period): t/segment_duration stays an exact int64.
         self.segment_duration = _number(segment_duration, "segment_duration", positive=True,
                                         minimum=CONTROL_PERIOD_RANGE[0])
 
     def reference(self, t, q, ops):
-        index = ops.segment_index(t, self.segment_duration, len(self.waypoints))
-        p = tuple(ops.take(column, index) for column in self._columns)
+        index = ops.segment_index(t, self.segment_duration, len(self.waypoint_columns[0]))
+        p = tuple(ops.take(column, index) for column in self.waypoint_columns)
         return p, (0.0 * t, 0.0 * t, 0.0 * t)
+
+    def step_structure(self) -> tuple:
+        return (_SquareNumbers, len(self.waypoints)) if type(self) is SquareTask else (self,)
+
+    def step_numbers(self) -> tuple[float, ...]:
+        return tuple(float(c) for column in self.waypoint_columns for c in column) + (self.segment_duration,)
 
 
 class CircleTask(Task):
@@ -216,6 +237,12 @@ class CircleTask(Task):
         return ((q[0] + self.radius * c, q[1] + self.radius * s, q[2] + 0.0 * t),
                 (-speed * s, speed * c, 0.0 * t))
 
+    def step_structure(self) -> tuple:
+        return (_CircleNumbers,) if type(self) is CircleTask else (self,)
+
+    def step_numbers(self) -> tuple[float, ...]:
+        return (self.radius, self.angular_rate)
+
 
 class VelocityTask(Task):
     """Remark 1: p_ref(t) = origin + v_ref·t with a constant v_ref.
@@ -255,6 +282,49 @@ class VelocityTask(Task):
 
     def reference(self, t, q, ops):
         return ((q[0] + q[3] * t, q[1] + q[4] * t, q[2] + q[5] * t), (q[3] + 0.0 * t, q[4] + 0.0 * t, q[5] + 0.0 * t))
+
+    def step_structure(self) -> tuple:
+        return (_VelocityNumbers,) if type(self) is VelocityTask else (self,)  # reference reads no number
+
+
+# The tasks' references with their numbers given as data (a compiled step's inputs): each
+# view's ``view(structure, numbers)`` reads them from the 1-D `numbers` (Task.step_numbers' layout).
+class _HoverNumbers(NamedTuple):
+    reference = HoverTask.reference
+    view = classmethod(lambda cls, structure, numbers: cls())
+
+
+class _VelocityNumbers(NamedTuple):
+    reference = VelocityTask.reference
+    view = classmethod(lambda cls, structure, numbers: cls())
+
+
+class _SquareNumbers(NamedTuple):
+    waypoint_columns: tuple  # 3 columns of K
+    segment_duration: Any
+
+    reference = SquareTask.reference
+
+    @classmethod
+    def view(cls, structure: tuple, numbers: Any) -> "_SquareNumbers":
+        k = structure[1]
+        return cls(tuple(numbers[k * i:k * (i + 1)] for i in range(3)), numbers[3 * k])
+
+
+class _CircleNumbers(NamedTuple):
+    radius: Any
+    angular_rate: Any
+
+    reference = CircleTask.reference
+    view = classmethod(lambda cls, structure, numbers: cls(numbers[0], numbers[1]))
+
+
+def reference_view(structure: tuple, numbers: Any) -> Any:
+    """An object whose ``reference(t, q, ops)`` is that of the tasks of `structure`
+    (:meth:`Task.step_structure`) with `numbers` (a 1-D array or tensor laid out as
+    :meth:`Task.step_numbers`) in place of their numbers."""
+    owner = structure[0]
+    return owner.view(structure, numbers) if isinstance(owner, type) else owner  # else: the task itself
 
 
 TASKS: dict[str, type[Task]] = {

@@ -10,19 +10,21 @@ does not.
 What both batched engines share (options, seeding, reset masks, random kicks, rendering, the
 autoreset algorithm) is :class:`~slungload_gym._batched.BatchedEngine`; this engine adds its
 tensors: the device and dtype, the (D, N) state table, the step, reset-step and refresh kernels
-(compiled with ``compile=True``), autograd (:meth:`~TorchSlungLoadVectorEnv.set_episode_params`,
+(with ``compile=True`` compiled once per model variant and process, :class:`_Program`), autograd (:meth:`~TorchSlungLoadVectorEnv.set_episode_params`,
 :meth:`~TorchSlungLoadVectorEnv.detach`), pickling, and ``_TensorInfo``, its one conversion of
 the info values. :class:`NumpyView` shows it to numpy clients.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 import shutil
 import sys
 import time
 import types
 import warnings
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 import torch
@@ -35,12 +37,14 @@ from .bodies import flatten, unflatten
 from ._hybrid import MIN_LENGTH_RATIO
 from ._kernel import project_components
 from ._ops import torch_ops
-from .config import EnvConfig
+from .config import EnvConfig, StepConfig
 from .functional import EpisodeParams, EpisodeState, StepResult
 from .observation import observation_bounds
 
 _PARAMETER_KEYS = ("load_mass", "attitude_gain")  # info keys that are EpisodeParams fields
-_EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _TensorInfo.convert)
+_EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _InfoLayout.convert)
+_CONFIGURATION_KEYS = {"reward_alive": "alive_bonus"}  # info keys that are numbers of the configuration
+_CONFIGURATION_VALUE = "configuration value"  # marks them in a kernel's info (see _InfoLayout.convert)
 _PARAMETER_LIMITS = {"quad_mass": _validate.MASS_RANGE, "load_mass": _validate.MASS_RANGE,  # set_episode_params
                      "cable_length": _validate.CABLE_LENGTH_RANGE, "attitude_gain": (0.0, _validate.MAX_RATE)}
 
@@ -97,8 +101,13 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         device: torch device of every tensor ("cpu", "cuda", ...).
         dtype: torch.float64 (default) or torch.float32 for the physics. Observations use the
             env's ``observation_dtype`` (float32 by default) on ``device``.
-        compile: run the step under ``torch.compile`` (fixed shapes; the reset of ended sub-envs
-            runs outside the compiled graph, so masks never cause recompiles). On CPU without a
+        compile: run the step under ``torch.compile`` (the reset of ended sub-envs runs outside
+            the compiled graph, so masks never cause recompiles). A process compiles each model
+            variant once: the configuration's numbers (gains, weights, limits, masses, wind, dt,
+            task sizes, the episode length) and N (from 2) are the graph's data, so a further env
+            that differs only in them reuses it; structural options (attitude loop, cable model,
+            task kind, substeps, which disturbances are on, dtype, device) select another graph.
+            On CPU without a
             C++ compiler it warns and falls back to eager; with ``cable_model="hybrid"`` too (the
             event location is host-driven).
         differentiable: keep the autograd graph through the step (off by default: rollouts run
@@ -449,57 +458,8 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
     # -- step -----------------------------------------------------------------------------------------
     def _assemble(self, components: tuple, finite: torch.Tensor | None = None, old_obs: torch.Tensor | None = None
                   ) -> torch.Tensor:
-        """The (N, D) observation from its components, clamped to its Box bounds and cast; where
-        `finite` is False, `old_obs`'s row. Column by column, so that a compiled step writes the
-        observation in its main loop (no second pass, no mask stored)."""
-        n = self.num_envs
-        columns = []
-        for i, (c, low, high) in enumerate(zip(components, *self._obs_bounds)):
-            column = torch.clamp(torch.broadcast_to(c, (n,)), low, high).to(self.obs_dtype)
-            columns.append(column if finite is None else torch.where(finite, column, old_obs[:, i]))
-        return torch.stack(columns, dim=1)
-
-    def _step_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor, old_obs: torch.Tensor,
-                     random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
-        """The pure part of a step (what ``compile=True`` compiles): the step, the observation
-        (the old one where not finite), reward, flags and info values. `state` is packed (x the
-        (D, N) table), `action` is (3, N). `rows` (NEXT_STEP): the sub-envs just reset, which keep
-        their fresh state and report its first observation with reward 0 and flags False, in the
-        same single evaluation.
-
-        Row masks go in as 0/1 rows of the engine's dtype, and the flags (terminated, truncated,
-        done) come out as one (3, N) table of them, which :meth:`step` compares to bools:
-        inductor's CPU code loads, stores and combines bool tensors element by element (on AVX2
-        a bool output of N = 65536 took 0.9 ms, a float one 0.08 ms)."""
-        n = self.num_envs
-        state = state._replace(x=unflatten(state.x.unbind(0)))
-        fresh = None if rows is None else rows != 0.0
-        new_state, result = functional.step(self._cfg, state, params, tuple(action.unbind(0)), self.ops, random_kicks,
-                                            fresh=fresh)
-        obs = self._assemble(result.observation, result.finite, old_obs)
-        reward = torch.broadcast_to(result.reward, (n,)).to(self.dtype)
-        zero = torch.zeros_like(reward)
-        one = zero + 1.0
-        terminated = torch.where(torch.broadcast_to(result.termination != 0, (n,)), one, zero)
-        truncated = torch.where(new_state.step >= self.max_episode_steps, one, zero)
-        if fresh is not None:
-            reward, terminated, truncated = (torch.where(fresh, zero, v) for v in (reward, terminated, truncated))
-        flags = torch.stack([terminated, truncated, torch.maximum(terminated, truncated)])
-        info = self._infos.convert(result, params, self.ops)
-        return new_state._replace(x=torch.stack(flatten(new_state.x))), obs, reward, flags, info
-
-    def _step_reset_kernel(self, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
-                           old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor) -> tuple:
-        """:meth:`_step_kernel` with the rows just reset (compiled as its own graph)."""
-        return self._step_kernel(state, params, action, old_obs, random_kicks, rows)
-
-    def _refresh_kernel(self, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor, obs: torch.Tensor,
-                        info: dict) -> tuple:
-        """Observation and info of the fresh episodes in `rows` (0/1, `state` packed), merged into
-        obs and info (pure; compiled with ``compile=True``)."""
-        fresh = functional.observe(self._cfg, state._replace(x=unflatten(state.x.unbind(0))), params, self.ops)
-        obs = torch.where(rows[:, None] != 0.0, self._assemble(fresh.observation), obs)
-        return obs, self._infos.merge(rows, info, self._infos.convert(fresh, params, self.ops))
+        """The (N, D) observation from its components (:func:`_observation_table`)."""
+        return _observation_table(components, self._obs_bounds, self.obs_dtype, self.num_envs, finite, old_obs)
 
     def _transition(self, actions: torch.Tensor, kicks: tuple | None, fresh: torch.Tensor | None) -> tuple:
         if fresh is not None:
@@ -600,42 +560,78 @@ def _action_table(actions: Any, n: int, dtype: torch.dtype, device: torch.device
     return torch.stack(a.unbind(1))
 
 
-class _TensorInfo:
-    """The torch engine's info values, converted once by their ``INFO_SPEC`` kind: (N,) or
-    (N, k) tensors of the engine's dtype (int64 for kind "i").
+class _InfoLayout:
+    """The info values' kinds (``INFO_SPEC``) as a kernel converts them: (N,) or (N, k) tensors
+    of the engine's dtype (int64 for kind "i"). Structural (one per compiled model variant): the
+    configuration and N come with each call.
 
-    Inside a kernel (:meth:`convert`), values that are Python numbers for the configuration
-    (constants such as the alive bonus) stay numbers, so that a compiled step does not write
-    them out every step, and values that are the episode parameters themselves (the load mass,
-    the attitude gain) are ``_EPISODE_PARAMETER`` (a compiled step that returned its own input
-    would rebuild it as a view on every call); :meth:`publish` turns both into tensors."""
+    Values that are Python numbers for the configuration stay numbers, so that a compiled step
+    does not write them out every step; the episode parameters themselves (the load mass, the
+    attitude gain) are ``_EPISODE_PARAMETER`` (a compiled step that returned its own input would
+    rebuild it as a view on every call) and the configuration's own numbers (the alive bonus,
+    data in a compiled step) ``_CONFIGURATION_VALUE``: :meth:`_TensorInfo.publish` turns them
+    into tensors."""
 
-    def __init__(self, cfg: EnvConfig, n: int, dtype: torch.dtype, device: torch.device) -> None:
-        self.cfg, self.n, self.dtype, self.device = cfg, n, dtype, device
-        self.kinds = dict(functional.info_spec(cfg))
-        self._constant_rows: dict[tuple, torch.Tensor] = {}
+    def __init__(self, kinds: dict[str, str], dtype: torch.dtype, device: torch.device) -> None:
+        self.kinds, self.dtype, self.device = kinds, dtype, device
 
-    def _row(self, value: Any, dtype: torch.dtype) -> torch.Tensor:
+    def _row(self, value: Any, dtype: torch.dtype, n: Any) -> torch.Tensor:
         tensor = value.to(dtype) if isinstance(value, torch.Tensor) else torch.as_tensor(value, dtype=dtype,
                                                                                            device=self.device)
-        return torch.broadcast_to(tensor, (self.n,))
+        return torch.broadcast_to(tensor, (n,))
 
-    def convert(self, result: StepResult, params: EpisodeParams, ops: Any) -> dict[str, Any]:
+    def convert(self, config: Any, result: StepResult, params: EpisodeParams, ops: Any, n: Any) -> dict[str, Any]:
         """The info values of `result` (:func:`functional.info_values`) as the kernel's info (pure)."""
         info: dict[str, Any] = {}
-        for (key, kind), value in zip(self.kinds.items(), functional.info_values(self.cfg, params, result, ops)):
+        for (key, kind), value in zip(self.kinds.items(), functional.info_values(config, params, result, ops)):
             dtype = torch.int64 if kind == "i" else self.dtype
             parts = value if kind == "v" else (value,)
-            if key in _PARAMETER_KEYS and value is getattr(params, key) and value.dtype == dtype \
-                    and value.shape == (self.n,):
+            if key in _CONFIGURATION_KEYS:
+                info[key] = _CONFIGURATION_VALUE
+            elif key in _PARAMETER_KEYS and value is getattr(params, key) and value.dtype == dtype \
+                    and value.shape == (n,):
                 info[key] = _EPISODE_PARAMETER
             elif not any(isinstance(c, torch.Tensor) for c in parts):
                 info[key] = tuple(int(c) if kind == "i" else float(c) for c in parts) if kind == "v" \
                     else (int(value) if kind == "i" else float(value))
             else:
-                info[key] = torch.stack([self._row(c, dtype) for c in value], dim=1) if kind == "v" \
-                    else self._row(value, dtype)
+                info[key] = torch.stack([self._row(c, dtype, n) for c in value], dim=1) if kind == "v" \
+                    else self._row(value, dtype, n)
         return info
+
+    def merge(self, rows: torch.Tensor, info: dict[str, Any], fresh: dict[str, Any], n: Any) -> dict[str, Any]:
+        """The kernel info `info` with the rows `rows` (0/1) taken from `fresh` (pure)."""
+        merged = {}
+        for key, value in info.items():
+            new = fresh[key]
+            if not isinstance(value, torch.Tensor) and not isinstance(new, torch.Tensor) and new == value:
+                merged[key] = value
+                continue
+            kind = self.kinds[key]
+            value, new = (v if isinstance(v, torch.Tensor) else self._constant(kind, v, n) for v in (value, new))
+            merged[key] = torch.where(_row_mask(rows, value) != 0.0, new, value)
+        return merged
+
+    def _constant(self, kind: str, value: Any, n: Any) -> torch.Tensor:
+        """A number of the kernel's info as its (N,) or (N, k) rows."""
+        base = torch.as_tensor(value if kind == "v" else (value,), dtype=torch.int64 if kind == "i" else self.dtype,
+                               device=self.device)
+        return base.expand(n, len(base)) if kind == "v" else base.expand(n)
+
+
+class _TensorInfo:
+    """The torch engine's info values of one env: its kernels' info (:class:`_InfoLayout`), published
+    with the configuration's constants as cached expanded (stride-0, read-only) rows."""
+
+    def __init__(self, cfg: EnvConfig, n: int, dtype: torch.dtype, device: torch.device) -> None:
+        self.cfg, self.n, self.dtype, self.device = cfg, n, dtype, device
+        self.kinds = dict(functional.info_spec(cfg))
+        self.layout = _InfoLayout(self.kinds, dtype, device)
+        self._constant_rows: dict[tuple, torch.Tensor] = {}
+
+    def convert(self, result: StepResult, params: EpisodeParams, ops: Any) -> dict[str, Any]:
+        """The info values of `result` as a kernel's info (:meth:`_InfoLayout.convert`)."""
+        return self.layout.convert(self.cfg, result, params, ops, self.n)
 
     def publish(self, info: dict[str, Any], params: EpisodeParams) -> dict[str, torch.Tensor]:
         """`info` with its constant entries as cached expanded (stride-0, read-only) rows, and
@@ -644,6 +640,8 @@ class _TensorInfo:
                 if value is _EPISODE_PARAMETER else self.constant_row(key, value) for key, value in info.items()}
 
     def constant_row(self, key: str, value: Any) -> torch.Tensor:
+        if value is _CONFIGURATION_VALUE:
+            value = getattr(self.cfg, _CONFIGURATION_KEYS[key])
         cache_key = (key, value)
         if cache_key not in self._constant_rows:
             kind = self.kinds[key]
@@ -654,21 +652,144 @@ class _TensorInfo:
 
     def merge(self, rows: torch.Tensor, info: dict[str, Any], fresh: dict[str, Any]) -> dict[str, Any]:
         """The kernel info `info` with the rows `rows` (0/1) taken from `fresh` (pure)."""
-        merged = {}
-        for key, value in info.items():
-            new = fresh[key]
-            if not isinstance(value, torch.Tensor) and not isinstance(new, torch.Tensor) and new == value:
-                merged[key] = value
-                continue
-            value, new = (v if isinstance(v, torch.Tensor) else self.constant_row(key, v) for v in (value, new))
-            merged[key] = torch.where(_row_mask(rows, value) != 0.0, new, value)
-        return merged
+        return self.layout.merge(rows, info, fresh, self.n)
+
+
+def _observation_table(components: tuple, bounds: tuple, obs_dtype: torch.dtype, n: Any,
+                       finite: torch.Tensor | None = None, old_obs: torch.Tensor | None = None) -> torch.Tensor:
+    """The (N, D) observation from its components, clamped to its Box bounds (low and high per
+    column: floats, or 0-d tensors in a compiled kernel) and cast to `obs_dtype`; where `finite`
+    is False, `old_obs`'s row. Column by column, so that a compiled step writes the observation
+    in its main loop (no second pass, no mask stored)."""
+    columns = []
+    for i, (c, low, high) in enumerate(zip(components, *bounds)):
+        column = torch.clamp(torch.broadcast_to(c, (n,)), low, high).to(obs_dtype)
+        columns.append(column if finite is None else torch.where(finite, column, old_obs[:, i]))
+    return torch.stack(columns, dim=1)
+
+
+class _KernelArgs(NamedTuple):
+    """What a kernel reads besides its tensors: the step's configuration (an :class:`EnvConfig`,
+    or a :class:`~slungload_gym.config.StepConfig` of data in a compiled kernel), the info
+    layout, the observation's bounds and dtype, the episode length and the ops namespace."""
+
+    config: Any
+    layout: _InfoLayout
+    bounds: tuple
+    max_steps: Any
+    ops: Any
+    obs_dtype: torch.dtype
+
+
+def _step_rows(args: _KernelArgs, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
+               old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
+    """The pure part of a step (what ``compile=True`` compiles): the step, the observation
+    (the old one where not finite), reward, flags and info values. `state` is packed (x the
+    (D, N) table), `action` is (3, N). `rows` (NEXT_STEP): the sub-envs just reset, which keep
+    their fresh state and report its first observation with reward 0 and flags False, in the
+    same single evaluation.
+
+    Row masks go in as 0/1 rows of the engine's dtype, and the flags (terminated, truncated,
+    done) come out as one (3, N) table of them, which :meth:`step` compares to bools:
+    inductor's CPU code loads, stores and combines bool tensors element by element (on AVX2
+    a bool output of N = 65536 took 0.9 ms, a float one 0.08 ms)."""
+    n = state.x.shape[1]
+    state = state._replace(x=unflatten(state.x.unbind(0)))
+    fresh = None if rows is None else rows != 0.0
+    new_state, result = functional.step(args.config, state, params, tuple(action.unbind(0)), args.ops, random_kicks,
+                                        fresh=fresh)
+    obs = _observation_table(result.observation, args.bounds, args.obs_dtype, n, result.finite, old_obs)
+    reward = torch.broadcast_to(result.reward, (n,)).to(args.ops.dtype)
+    zero = torch.zeros_like(reward)
+    one = zero + 1.0
+    terminated = torch.where(torch.broadcast_to(result.termination != 0, (n,)), one, zero)
+    truncated = torch.where(new_state.step >= args.max_steps, one, zero)
+    if fresh is not None:
+        reward, terminated, truncated = (torch.where(fresh, zero, v) for v in (reward, terminated, truncated))
+    flags = torch.stack([terminated, truncated, torch.maximum(terminated, truncated)])
+    info = args.layout.convert(args.config, result, params, args.ops, n)
+    return new_state._replace(x=torch.stack(flatten(new_state.x))), obs, reward, flags, info
+
+
+def _refresh_rows(args: _KernelArgs, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor,
+                  obs: torch.Tensor, info: dict) -> tuple:
+    """Observation and info of the fresh episodes in `rows` (0/1, `state` packed), merged into
+    obs and info (pure; compiled with ``compile=True``)."""
+    n = state.x.shape[1]
+    fresh = functional.observe(args.config, state._replace(x=unflatten(state.x.unbind(0))), params, args.ops)
+    obs = torch.where(rows[:, None] != 0.0, _observation_table(fresh.observation, args.bounds, args.obs_dtype, n), obs)
+    return obs, args.layout.merge(rows, info, args.layout.convert(args.config, fresh, params, args.ops, n), n)
+
+
+_KERNELS = ("step", "step with resets", "reset observation")  # as _kernels returns them (after the env)
+
+
+class _Program:
+    """The compiled kernels of one model variant (:func:`_program_key`), shared by every env of
+    the process with that variant, whatever its numbers and N: each kernel takes the env's
+    numbers (the configuration's :class:`~slungload_gym.config.StepConfig` numbers, the
+    observation bounds, the episode length, M and L) as one 1-D float64 tensor, and N is a
+    dynamic dimension (N = 1 is a variant of its own: dynamo specialises sizes 0 and 1)."""
+
+    def __init__(self, structure: tuple, cfg: EnvConfig, dtype: torch.dtype, device: torch.device,
+                 obs_dtype: torch.dtype, static: bool) -> None:
+        self.structure, self.obs_dim, self.obs_dtype, self.static = structure, cfg.obs_dim, obs_dtype, static
+        self.ops = torch_ops(device, dtype)
+        self.layout = _InfoLayout(dict(functional.info_spec(cfg)), dtype, device)
+        # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
+        options = {"cpp_wrapper": True} if device.type == "cpu" else None
+        self.kernels = tuple(torch.compile(own_code(method), dynamic=False, options=options)
+                             for method in (self._step, self._step, self._refresh))  # own dynamo cache each
+        self.started = [False] * len(self.kernels)
+
+    def _args(self, numbers: torch.Tensor, params: EpisodeParams) -> tuple[_KernelArgs, EpisodeParams]:
+        """The kernel's arguments read from `numbers` (:func:`_env_numbers`' layout), and
+        `params` with M and L from them where None."""
+        d = self.obs_dim
+        bounds = (tuple(numbers[i] for i in range(d)), tuple(numbers[d + i] for i in range(d)))
+        max_steps, quad_mass, cable_length = numbers[2 * d], numbers[2 * d + 1], numbers[2 * d + 2]
+        config = StepConfig.view(self.structure, numbers[2 * d + 3:])
+        params = params._replace(quad_mass=quad_mass if params.quad_mass is None else params.quad_mass,
+                                 cable_length=cable_length if params.cable_length is None else params.cable_length)
+        return _KernelArgs(config, self.layout, bounds, max_steps, self.ops, self.obs_dtype), params
+
+    def _step(self, numbers: torch.Tensor, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
+              old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
+        args, params = self._args(numbers, params)
+        return _step_rows(args, state, params, action, old_obs, random_kicks, rows)
+
+    def _refresh(self, numbers: torch.Tensor, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor,
+                 obs: torch.Tensor, info: dict) -> tuple:
+        args, params = self._args(numbers, params)
+        return _refresh_rows(args, state, params, rows, obs, info)
+
+
+_PROGRAMS: dict[tuple, _Program] = {}  # the process's compiled model variants, by _program_key
+
+
+def _program_key(env: TorchSlungLoadVectorEnv) -> tuple:
+    """What selects a compiled graph: the step's structure, the engine's dtype and device, the
+    observation dtype, and N = 1 (a size dynamo specialises)."""
+    cfg = env._cfg
+    return (StepConfig.structure(cfg), env.dtype, env.device, env.obs_dtype, env.num_envs == 1)
+
+
+def _env_numbers(env: TorchSlungLoadVectorEnv, quad_mass: Any, cable_length: Any) -> torch.Tensor:
+    """`env`'s numbers as a compiled kernel reads them (:meth:`_Program._args`): the observation's
+    low and high bounds, the episode length, M and L (NaN where tensors of the episode), then
+    :meth:`StepConfig.numbers`."""
+    low, high = env._obs_bounds
+    own = tuple(value if type(value) is float else math.nan for value in (quad_mass, cable_length))
+    values = (*low, *high, float(env.max_episode_steps), *own, *StepConfig.numbers(env._cfg))
+    return torch.tensor(values, dtype=torch.float64, device=env.device)
 
 
 def _kernels(env: TorchSlungLoadVectorEnv, compile: bool) -> tuple:
-    """`env`'s step, refresh and reset-step kernels (its methods, or each compiled once, behind
-    :func:`announce_first_call`), and whether they are compiled."""
-    eager = (env._step_kernel, env._refresh_kernel, env._step_reset_kernel)
+    """`env`'s step, refresh and reset-step kernels (eager, or its model variant's compiled
+    kernels bound to its numbers, behind :func:`announce_first_call`), and whether they are compiled."""
+    args = _KernelArgs(env._cfg, env._infos.layout, env._obs_bounds, env.max_episode_steps, env.ops, env.obs_dtype)
+    eager = (functools.partial(_step_rows, args), functools.partial(_refresh_rows, args),
+             functools.partial(_step_rows, args))
     if compile and env._cfg.hybrid:
         warnings.warn("compile=True with cable_model='hybrid': locating slack and jerk events takes host-side "
                       "decisions (graph breaks, minute-long compiles); running eager", RuntimeWarning, stacklevel=3)
@@ -679,11 +800,66 @@ def _kernels(env: TorchSlungLoadVectorEnv, compile: bool) -> tuple:
         warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): running eager",
                       RuntimeWarning, stacklevel=3)
         return (*eager, False)
-    # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
-    options = {"cpp_wrapper": True} if env.device.type == "cpu" else None
-    names = (("_kernel", "step"), ("_refresh", "reset observation"), ("_reset_step", "step with resets"))
-    return (*(announce_first_call(env, attr, torch.compile(own_code(method), dynamic=False, options=options), label)
-              for method, (attr, label) in zip(eager, names)), True)
+    key = _program_key(env)
+    if key not in _PROGRAMS:
+        _PROGRAMS[key] = _Program(key[0], env._cfg, env.dtype, env.device, env.obs_dtype, key[-1])
+    program = _PROGRAMS[key]
+    bound = tuple(_bound_kernel(env, program, index) for index in range(3))
+    return bound[0], bound[2], bound[1], True
+
+
+def _bound_kernel(env: TorchSlungLoadVectorEnv, program: _Program, index: int) -> Any:
+    """The program's kernel `index` as `env` calls it, ``(state, params, *rest)``: with its numbers
+    (kept while M and L are the same objects), and M and L as None where they are floats (in the
+    numbers). Its first call marks N dynamic and says when it compiles (:func:`announce_first_call`)."""
+    compiled = program.kernels[index]
+    cache: list = [None, None, None]
+
+    def kernel(state: EpisodeState, params: EpisodeParams, *rest: Any) -> tuple:
+        quad_mass, cable_length = params.quad_mass, params.cable_length
+        if quad_mass is not cache[0] or cable_length is not cache[1]:
+            cache[:] = quad_mass, cable_length, _env_numbers(env, quad_mass, cable_length)
+        given = _new_params((None if type(quad_mass) is float else quad_mass, params.load_mass,
+                             None if type(cable_length) is float else cable_length, params.attitude_gain,
+                             params.task_params))
+        return compiled(cache[2], state, given, *rest)
+
+    attr = ("_kernel", "_reset_step", "_refresh")[index]
+
+    def first_call(state: EpisodeState, params: EpisodeParams, *rest: Any) -> tuple:
+        if not program.static:
+            _mark_batch_dynamic(state, params, rest, index)
+        if program.started[index]:
+            setattr(env, attr, kernel)
+            return kernel(state, params, *rest)
+        program.started[index] = True
+        return announce_first_call(env, attr, kernel, _KERNELS[index])(state, params, *rest)
+
+    return first_call
+
+
+def _new_params(fields: tuple) -> EpisodeParams:
+    return tuple.__new__(EpisodeParams, fields)
+
+
+def _mark_batch_dynamic(state: EpisodeState, params: EpisodeParams, rest: tuple, index: int) -> None:
+    """Mark the batch dimension N of a kernel's tensors dynamic (before a call that may compile):
+    the state table (D, N) and the actions (3, N) on their second, the observation (N, D) and
+    every (N,) row on their first."""
+    mark = torch._dynamo.mark_dynamic
+    mark(state.x, 1)
+    if index == 2:  # refresh: (rows, obs, info)
+        rows, obs = rest[0], rest[1]
+        leaves = [rows] + [v for v in rest[2].values() if isinstance(v, torch.Tensor)]
+        mark(obs, 0)
+    else:  # step: (action, old_obs, random_kicks[, rows])
+        mark(rest[0], 1)
+        mark(rest[1], 0)
+        leaves = list(torch.utils._pytree.tree_leaves(rest[2:]))
+    leaves += [state.step, state.impulse_pointer, state.cable_taut] + list(torch.utils._pytree.tree_leaves(params))
+    for leaf in leaves:
+        if isinstance(leaf, torch.Tensor) and leaf.dim() >= 1:
+            mark(leaf, 0)
 
 
 def announce_first_call(env: Any, attr: str, compiled: Any, label: str) -> Any:
@@ -704,8 +880,8 @@ def announce_first_call(env: Any, attr: str, compiled: Any, label: str) -> Any:
 
 def own_code(method: Any) -> Any:
     """`method` bound to a private copy of its code object. Dynamo keeps one cache per code
-    object and guards each entry on the instance's config, so without a copy the 9th compiled
-    env of a process would exceed its recompile limit (8) and silently run eager."""
+    object (and at most 8 entries in it): each compiled model variant (:class:`_Program`) and
+    each team env gets its own."""
     func = method.__func__
     copy = types.FunctionType(func.__code__.replace(), func.__globals__, func.__name__, func.__defaults__,
                               func.__closure__)

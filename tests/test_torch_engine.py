@@ -101,24 +101,13 @@ def test_torch_compiled_equals_numpy():
     assert ends >= n and worst <= TOL, worst
 
 
-def test_each_compiled_env_has_its_own_dynamo_cache():
-    # Dynamo caches per code object and guards on the env's configuration: were the kernels
-    # shared, a second env of another size would recompile them (and the 9th such env of a process
-    # would silently run eager, past dynamo's recompile limit of 8).
-    first, second = TorchSlungLoadVectorEnv(4, compile=True), TorchSlungLoadVectorEnv(5, compile=True)
-    if not first.compiled:
-        pytest.skip("no C++ compiler for torch.compile")
-    first.reset(seed=0)
-    first.step(torch.zeros(4, 3))
-    second.reset(seed=0)
-    with torch._dynamo.config.patch(error_on_recompile=True):
-        second.step(torch.zeros(5, 3))
-        first.step(torch.zeros(4, 3))
-
-
-def test_a_compile_prints_one_line_and_later_steps_print_nothing(capfd):
+def test_a_compile_prints_one_line_and_later_steps_print_nothing(capfd, monkeypatch):
     # A cold compile takes 30-60 s: the first call of each compiled kernel says so on stderr,
     # in one line, and then steps silently (the compiled function itself replaces the notice).
+    # (A process compiles each model variant once: a fresh table of them makes this env's the first.)
+    from slungload_gym import torch_env
+
+    monkeypatch.setattr(torch_env, "_PROGRAMS", {})
     env = TorchSlungLoadVectorEnv(4, compile=True)
     if not env.compiled:
         pytest.skip("no C++ compiler for torch.compile")
