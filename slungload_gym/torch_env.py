@@ -103,10 +103,12 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
             env's ``observation_dtype`` (float32 by default) on ``device``.
         compile: run the step under ``torch.compile`` (the reset of ended sub-envs runs outside
             the compiled graph, so masks never cause recompiles). A process compiles each model
-            variant once: the configuration's numbers (gains, weights, limits, masses, wind, dt,
-            task sizes, the episode length) and N (from 2) are the graph's data, so a further env
-            that differs only in them reuses it; structural options (attitude loop, cable model,
-            task kind, substeps, which disturbances are on, dtype, device) select another graph.
+            variant once per size regime: the configuration's numbers (gains, weights, limits,
+            masses, wind, dt, task sizes, the episode length) are the graph's data, so a further
+            env that differs only in them reuses it; the first N of a variant gets a graph of that
+            N (the fastest), a second N one graph for every further N. Structural options
+            (attitude loop, cable model, task kind, substeps, which disturbances are on, dtype,
+            device) select another graph.
             On CPU without a
             C++ compiler it warns and falls back to eager; with ``cable_model="hybrid"`` too (the
             event location is host-driven).
@@ -725,11 +727,11 @@ _KERNELS = ("step", "step with resets", "reset observation")  # as _kernels retu
 
 
 class _Program:
-    """The compiled kernels of one model variant (:func:`_program_key`), shared by every env of
-    the process with that variant, whatever its numbers and N: each kernel takes the env's
-    numbers (the configuration's :class:`~slungload_gym.config.StepConfig` numbers, the
-    observation bounds, the episode length, M and L) as one 1-D float64 tensor, and N is a
-    dynamic dimension (N = 1 is a variant of its own: dynamo specialises sizes 0 and 1)."""
+    """The compiled kernels of one model variant (:func:`_model_variant`) at one N, or at every N
+    (`static` False: N a dynamic dimension), shared by every env of the process with that variant,
+    whatever its numbers: each kernel takes the env's numbers (the configuration's
+    :class:`~slungload_gym.config.StepConfig` numbers, the observation bounds, the episode length,
+    M and L) as one 1-D float64 tensor (:func:`_program_key` says which program an env gets)."""
 
     def __init__(self, structure: tuple, cfg: EnvConfig, dtype: torch.dtype, device: torch.device,
                  obs_dtype: torch.dtype, static: bool) -> None:
@@ -737,18 +739,26 @@ class _Program:
         self.ops = torch_ops(device, dtype)
         self.layout = _InfoLayout(dict(functional.info_spec(cfg)), dtype, device)
         # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
-        options = {"cpp_wrapper": True} if device.type == "cpu" else None
+        # The numbers are loads where constants were: inductor's CPU heuristic would store an
+        # intermediate after 12 reads (50 ops), splitting the fused step into 7 loops through memory
+        # (kernel 1.4x slower at N = 4096); with these limits it stays in one loop as before.
+        options = {"cpp_wrapper": True, **_FUSION_LIMITS} if device.type == "cpu" else dict(_FUSION_LIMITS)
         self.kernels = tuple(torch.compile(own_code(method), dynamic=False, options=options)
                              for method in (self._step, self._step, self._refresh))  # own dynamo cache each
         self.started = [False] * len(self.kernels)
 
-    def _args(self, numbers: torch.Tensor, params: EpisodeParams) -> tuple[_KernelArgs, EpisodeParams]:
-        """The kernel's arguments read from `numbers` (:func:`_env_numbers`' layout), and
-        `params` with M and L from them where None."""
+    def _args(self, numbers: torch.Tensor, params: Any) -> tuple[_KernelArgs, EpisodeParams]:
+        """The kernel's arguments read from `numbers` (:func:`_env_numbers`' layout), and the
+        episode parameters: `params` with M and L from the numbers where None, or, `params` a
+        (P, N) table, its rows (m, k̄ with the lag, the task's)."""
         d = self.obs_dim
         bounds = (tuple(numbers[i] for i in range(d)), tuple(numbers[d + i] for i in range(d)))
         max_steps, quad_mass, cable_length = numbers[2 * d], numbers[2 * d + 1], numbers[2 * d + 2]
         config = StepConfig.view(self.structure, numbers[2 * d + 3:])
+        if isinstance(params, torch.Tensor):
+            rows = params.unbind(0)
+            first = 2 if config.lagged else 1
+            params = EpisodeParams(None, rows[0], None, rows[1] if config.lagged else None, tuple(rows[first:]))
         params = params._replace(quad_mass=quad_mass if params.quad_mass is None else params.quad_mass,
                                  cable_length=cable_length if params.cable_length is None else params.cable_length)
         return _KernelArgs(config, self.layout, bounds, max_steps, self.ops, self.obs_dtype), params
@@ -764,14 +774,25 @@ class _Program:
         return _refresh_rows(args, state, params, rows, obs, info)
 
 
+_FUSION_LIMITS = {"realize_acc_reads_threshold": 200, "realize_opcount_threshold": 200}
 _PROGRAMS: dict[tuple, _Program] = {}  # the process's compiled model variants, by _program_key
 
 
+def _model_variant(env: TorchSlungLoadVectorEnv) -> tuple:
+    """What selects a compiled graph besides N: the step's structure, the engine's dtype and
+    device, and the observation dtype."""
+    return (StepConfig.structure(env._cfg), env.dtype, env.device, env.obs_dtype)
+
+
 def _program_key(env: TorchSlungLoadVectorEnv) -> tuple:
-    """What selects a compiled graph: the step's structure, the engine's dtype and device, the
-    observation dtype, and N = 1 (a size dynamo specialises)."""
-    cfg = env._cfg
-    return (StepConfig.structure(cfg), env.dtype, env.device, env.obs_dtype, env.num_envs == 1)
+    """(model variant, N) for the first size of a variant in the process, and for N = 1 (a size
+    dynamo specialises): a graph of fixed N, the fastest (a graph of dynamic N keeps some
+    intermediates in memory: its step took 1.15-1.3x as long at N = 4096); (model variant, None),
+    N dynamic, for every further size: one more compile, then any N reuses it."""
+    variant, n = _model_variant(env), env.num_envs
+    if (variant, n) in _PROGRAMS or n == 1 or not any(key[0] == variant and key[1] != 1 for key in _PROGRAMS):
+        return variant, n
+    return variant, None
 
 
 def _env_numbers(env: TorchSlungLoadVectorEnv, quad_mass: Any, cable_length: Any) -> torch.Tensor:
@@ -802,7 +823,7 @@ def _kernels(env: TorchSlungLoadVectorEnv, compile: bool) -> tuple:
         return (*eager, False)
     key = _program_key(env)
     if key not in _PROGRAMS:
-        _PROGRAMS[key] = _Program(key[0], env._cfg, env.dtype, env.device, env.obs_dtype, key[-1])
+        _PROGRAMS[key] = _Program(key[0][0], env._cfg, env.dtype, env.device, env.obs_dtype, key[1] is not None)
     program = _PROGRAMS[key]
     bound = tuple(_bound_kernel(env, program, index) for index in range(3))
     return bound[0], bound[2], bound[1], True
@@ -819,16 +840,13 @@ def _bound_kernel(env: TorchSlungLoadVectorEnv, program: _Program, index: int) -
         quad_mass, cable_length = params.quad_mass, params.cable_length
         if quad_mass is not cache[0] or cable_length is not cache[1]:
             cache[:] = quad_mass, cable_length, _env_numbers(env, quad_mass, cable_length)
-        given = _new_params((None if type(quad_mass) is float else quad_mass, params.load_mass,
-                             None if type(cable_length) is float else cable_length, params.attitude_gain,
-                             params.task_params))
-        return compiled(cache[2], state, given, *rest)
+        return compiled(cache[2], state, _kernel_params(env, params), *rest)
 
     attr = ("_kernel", "_reset_step", "_refresh")[index]
 
     def first_call(state: EpisodeState, params: EpisodeParams, *rest: Any) -> tuple:
         if not program.static:
-            _mark_batch_dynamic(state, params, rest, index)
+            _mark_batch_dynamic(state, _kernel_params(env, params), rest, index)
         if program.started[index]:
             setattr(env, attr, kernel)
             return kernel(state, params, *rest)
@@ -838,16 +856,32 @@ def _bound_kernel(env: TorchSlungLoadVectorEnv, program: _Program, index: int) -
     return first_call
 
 
-def _new_params(fields: tuple) -> EpisodeParams:
-    return tuple.__new__(EpisodeParams, fields)
+def _kernel_params(env: TorchSlungLoadVectorEnv, params: EpisodeParams) -> Any:
+    """`params` as a compiled kernel takes them: the (P, N) table whose rows they are (one
+    input, and no storage offsets for dynamo to read on every call), else with M and L as None
+    where they are floats (the kernel reads them from its numbers)."""
+    quad_mass, cable_length = params.quad_mass, params.cable_length
+    floats = type(quad_mass) is float and type(cable_length) is float
+    cached = env._param_table
+    if floats and cached is not None:
+        gain = params.attitude_gain
+        fields = (params.load_mass,) + (() if gain is None else (gain,)) + params.task_params
+        if len(fields) == len(cached[1]) and all(a is b for a, b in zip(fields, cached[1])):
+            return cached[0]
+    return tuple.__new__(EpisodeParams, (None if type(quad_mass) is float else quad_mass, params.load_mass,
+                                         None if type(cable_length) is float else cable_length,
+                                         params.attitude_gain, params.task_params))
 
 
-def _mark_batch_dynamic(state: EpisodeState, params: EpisodeParams, rest: tuple, index: int) -> None:
+def _mark_batch_dynamic(state: EpisodeState, params: Any, rest: tuple, index: int) -> None:
     """Mark the batch dimension N of a kernel's tensors dynamic (before a call that may compile):
-    the state table (D, N) and the actions (3, N) on their second, the observation (N, D) and
-    every (N,) row on their first."""
-    mark = torch._dynamo.mark_dynamic
+    the state table (D, N), the parameter table (P, N) and the actions (3, N) on their second,
+    the observation (N, D) and every (N,) row on their first."""
+    mark = torch._dynamo.maybe_mark_dynamic
     mark(state.x, 1)
+    if isinstance(params, torch.Tensor):
+        mark(params, 1)
+        params = ()
     if index == 2:  # refresh: (rows, obs, info)
         rows, obs = rest[0], rest[1]
         leaves = [rows] + [v for v in rest[2].values() if isinstance(v, torch.Tensor)]
