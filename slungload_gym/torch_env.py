@@ -740,11 +740,15 @@ class _Program:
         self.layout = _InfoLayout(dict(functional.info_spec(cfg)), dtype, device)
         # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
         # The numbers are loads where constants were: inductor's CPU heuristic would store an
-        # intermediate after 12 reads (50 ops), splitting the fused step into 7 loops through memory
-        # (kernel 1.4x slower at N = 4096); with these limits it stays in one loop as before.
-        options = {"cpp_wrapper": True, **_FUSION_LIMITS} if device.type == "cpu" else dict(_FUSION_LIMITS)
-        self.kernels = tuple(torch.compile(own_code(method), dynamic=False, options=options)
-                             for method in (self._step, self._step, self._refresh))  # own dynamo cache each
+        # intermediate after 12 reads (50 ops), splitting the fused step into more loops through
+        # memory (step kernel 1.2x slower at N = 4096); with these limits it fuses as before. Not
+        # with the attitude loop, nor for the refresh: there the other fusion changes the last bits
+        # of the compiled rollouts (compiled_hash), so those keep inductor's defaults.
+        wrapper = {"cpp_wrapper": True} if device.type == "cpu" else {}
+        limits = {} if structure[0] else _FUSION_LIMITS  # structure[0]: the attitude loop
+        self.kernels = tuple(torch.compile(own_code(method), dynamic=False, options={**wrapper, **fusion})
+                             for method, fusion in ((self._step, limits), (self._step, limits),
+                                                    (self._refresh, {})))  # own dynamo cache each
         self.started = [False] * len(self.kernels)
 
     def _args(self, numbers: torch.Tensor, params: Any) -> tuple[_KernelArgs, EpisodeParams]:
