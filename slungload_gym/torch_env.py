@@ -772,11 +772,11 @@ class _Program:
         # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
         # The numbers are loads where constants were: inductor's CPU heuristic would store an
         # intermediate after 12 reads (50 ops), splitting the fused step into more loops through
-        # memory (step kernel 1.2x slower at N = 4096); with these limits it fuses as before. Not
-        # with the attitude loop, nor for the refresh: there the other fusion changes the last bits
-        # of the compiled rollouts (compiled_hash), so those keep inductor's defaults.
+        # memory (step kernel 1.2x slower at N = 4096); with these limits it fuses as before (with
+        # the attitude loop: lag kernel 1.96 -> 1.77 ms at N = 4096). Not for the refresh: there
+        # they change the last bits of the compiled rollouts (compiled_hash).
         wrapper = {"cpp_wrapper": True} if device.type == "cpu" else {}
-        limits = {} if structure[0] else _FUSION_LIMITS  # structure[0]: the attitude loop
+        limits = _FUSION_LIMITS
         self.kernels = tuple(torch.compile(own_code(method), dynamic=False, options={**wrapper, **fusion})
                              for method, fusion in ((self._step, limits), (self._step, limits),
                                                     (self._refresh, {})))  # own dynamo cache each
@@ -899,6 +899,8 @@ def _kernel_params(env: TorchSlungLoadVectorEnv, params: EpisodeParams) -> Any:
     floats = type(quad_mass) is float and type(cable_length) is float
     cached = env._param_table
     if floats and cached is not None:
+        if cached[2] is params:  # the EpisodeParams _reset_parameter_rows made last: its table's rows
+            return cached[0]
         gain = params.attitude_gain
         fields = (params.load_mass,) + (() if gain is None else (gain,)) + params.task_params
         if len(fields) == len(cached[1]) and all(a is b for a, b in zip(fields, cached[1])):
