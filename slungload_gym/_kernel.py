@@ -328,50 +328,51 @@ def external_relative_acceleration(physics, M, m, total):
     return cable_inputs_of((0.0, 0.0, 0.0), M, m, total, physics)[0]
 
 
-def lag_stage(dx, dy, dz, wx, wy, wz, rx, ry, rz, ux, uy, uz, gux, guy, guz, gain_over_norm, inv_M, offset, inv_L2):
-    """(21) on the lag split's state (d, w, r) under the held command u: (d̈, ṙ) as 6 components.
+def lag_stage(dx, dy, dz, wx, wy, wz, rx, ry, rz, ux, uy, uz, inv_M, offset, inv_L2):
+    """(21) on the lag split's state (d, w, r) under the held command u: d̈ and the withheld
+    thrust W = u − (uᵀr)r = Π(r)u, 6 components (ṙ = k̄·Π(r)·u/|u| = g·W, g = k̄/|u|).
 
-    ṙ = k̄·Π(r)·u/|u| = g·u − g·(uᵀr)·r (``gain_over_norm`` g = k̄/|u|, ``gux…`` = g·u), and the
-    cable law (:func:`cable_law`, E1) under the relative acceleration a = (uᵀr)r/M + ``offset``
-    (f_quad/M − f_load/m; None for 0), written with d in place of n = d/L (one fewer product):
-    d̈ = a − k·n = a − ((aᵀd + |w|²)/L²)·d (``inv_L2`` = 1/L²)."""
+    The cable law (:func:`cable_law`, E1) runs under the relative acceleration a = (uᵀr)r/M +
+    ``offset`` (f_quad/M − f_load/m; None for 0), written with d in place of n = d/L (one fewer
+    product): d̈ = a − k·n = a − ((aᵀd + |w|²)/L²)·d (``inv_L2`` = 1/L²)."""
     along = ux * rx + uy * ry + uz * rz
-    alpha, turn = along * inv_M, along * gain_over_norm
+    alpha = along * inv_M
     ax, ay, az = alpha * rx, alpha * ry, alpha * rz
     if offset is not None:
         ax, ay, az = ax + offset[0], ay + offset[1], az + offset[2]
     k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L2
-    return ax - k * dx, ay - k * dy, az - k * dz, gux - turn * rx, guy - turn * ry, guz - turn * rz
+    return ax - k * dx, ay - k * dy, az - k * dz, ux - along * rx, uy - along * ry, uz - along * rz
 
 
 def lag_rk4_step(command, z, h, gain_over_norm, inv_M, offset, inv_L, steps=1):
     """`steps` RK4 steps of length h of the lag split's z = (d, w, r) under the held command u
-    (:func:`lag_stage`). Returns z and (ρ, Δ): Δ = r − r₀ and ρ, RK4's integral of r − r₀ over
-    the steps (ρ += h·Δ + h²/6·(ṙ₁ + ṙ₂ + ṙ₃), the same update as a position under the
-    accelerations ṙᵢ), each 3 components, accumulated apart from r₀ so that they keep their own
-    digits. The same RK4 as :func:`rk4_step` on (21), written out on local scalars."""
+    (:func:`lag_stage`; ṙ = g·W, g = ``gain_over_norm``). Returns z and (ρ, Δ): Δ, RK4's integral
+    of the withheld thrust W over the steps (so r = r₀ + g·Δ), and ρ, RK4's double integral of
+    W (ρ += h·Δ + h²/6·(W₁ + W₂ + W₃), the same update as a position under the accelerations
+    Wᵢ), each 3 components. The same RK4 as :func:`rk4_step` on (21), to rounding, written out on
+    local scalars; no division by g, so any k̄ ≥ 0 (also one that underflows g to 0) is exact."""
     ux, uy, uz = command
     g = gain_over_norm
-    gux, guy, guz = g * ux, g * uy, g * uz
     inv_L2 = inv_L * inv_L
     dx, dy, dz, wx, wy, wz, r0x, r0y, r0z = z
     rx, ry, rz = r0x, r0y, r0z
     Dx = Dy = Dz = Px = Py = Pz = 0.0
     half, sixth, h2_sixth = 0.5 * h, h / 6.0, h * h / 6.0
-    constants = (ux, uy, uz, gux, guy, guz, g, inv_M, offset, inv_L2)
+    half_g, h_g = half * g, h * g  # r's stage offsets: (h/2)·ṙ = (h/2)·g·W
+    constants = (ux, uy, uz, inv_M, offset, inv_L2)
     stage = lag_stage
     for _ in range(steps):
         a1x, a1y, a1z, q1x, q1y, q1z = stage(dx, dy, dz, wx, wy, wz, rx, ry, rz, *constants)
         w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
         a2x, a2y, a2z, q2x, q2y, q2z = stage(dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
-                                             rx + half * q1x, ry + half * q1y, rz + half * q1z, *constants)
+                                             rx + half_g * q1x, ry + half_g * q1y, rz + half_g * q1z, *constants)
         w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
         a3x, a3y, a3z, q3x, q3y, q3z = stage(dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y, w3z,
-                                             rx + half * q2x, ry + half * q2y, rz + half * q2z, *constants)
+                                             rx + half_g * q2x, ry + half_g * q2y, rz + half_g * q2z, *constants)
         w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
         a4x, a4y, a4z, q4x, q4y, q4z = stage(dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z,
-                                             rx + h * q3x, ry + h * q3y, rz + h * q3z, *constants)
-        # per axis: (d, w) as in rk4_step, then (ρ, Δ), a position and velocity under ṙ
+                                             rx + h_g * q3x, ry + h_g * q3y, rz + h_g * q3z, *constants)
+        # per axis: (d, w) as in rk4_step, then (ρ, Δ), a position and velocity under W
         dx, wx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x), wx + sixth * (a1x + 2.0 * (a2x + a3x) + a4x)
         dy, wy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y), wy + sixth * (a1y + 2.0 * (a2y + a3y) + a4y)
         dz, wz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z), wz + sixth * (a1z + 2.0 * (a2z + a3z) + a4z)
@@ -379,7 +380,7 @@ def lag_rk4_step(command, z, h, gain_over_norm, inv_M, offset, inv_L, steps=1):
         Px, Dx = Px + h * Dx + h2_sixth * (q1x + sx), Dx + sixth * (q1x + 2.0 * sx + q4x)
         Py, Dy = Py + h * Dy + h2_sixth * (q1y + sy), Dy + sixth * (q1y + 2.0 * sy + q4y)
         Pz, Dz = Pz + h * Dz + h2_sixth * (q1z + sz), Dz + sixth * (q1z + 2.0 * sz + q4z)
-        rx, ry, rz = r0x + Dx, r0y + Dy, r0z + Dz
+        rx, ry, rz = r0x + g * Dx, r0y + g * Dy, r0z + g * Dz
     return (dx, dy, dz, wx, wy, wz, rx, ry, rz), (Px, Py, Pz, Dx, Dy, Dz)
 
 
@@ -398,7 +399,7 @@ def advance_taut(state: PhysicalState, force: Sequence[Any], physics: Physics, d
     attitude loop its acceleration (u + f_load)/(M + m) − g e3 is constant and integrated exactly.
     With the attitude loop (21) the delivered thrust (uᵀr)r depends only on r, and ṙ =
     k̄·Π(r)·u/|u| only on r: RK4 runs on (d, w, r) (:func:`lag_rk4_step`) and the centre of mass
-    takes the stage thrusts (as u − ṙ/g, :func:`_advance_lagged`; k̄ > 0). This split is this
+    takes the stage thrusts (as u − W, the withheld thrust, :func:`_advance_lagged`). This split is this
     module's one fast path (2–3× cheaper than the generic RK4 of :func:`rk4_components` on
     floats, which stays the reference the tests compare it to).
 
@@ -421,10 +422,10 @@ def advance_taut(state: PhysicalState, force: Sequence[Any], physics: Physics, d
 
 def _advance_lagged(state, command, physics, dt, substeps, projected, centre_of_mass, centre_velocity, cable, sizes):
     """:func:`advance_taut` with the attitude loop (21). The delivered thrust is (uᵀr)r =
-    u − ṙ/g (g = k̄/|u|), so the centre of mass moves as without the lag (exactly, under
-    (u + f_quad + f_load)/(M + m) − g e3) less the withheld thrust's part: its velocity less
-    Δ/(g(M + m)) and its position less ρ/(g(M + m)), with Δ, ρ from :func:`lag_rk4_step` (RK4 is
-    linear in the stages' ṙ, so this is its centre of mass update to rounding). Needs k̄ > 0."""
+    u − W (W = Π(r)u, the withheld thrust), so the centre of mass moves as without the lag
+    (exactly, under (u + f_quad + f_load)/(M + m) − g e3) less the withheld thrust's part: its
+    velocity less Δ/(M + m) and its position less ρ/(M + m), with Δ, ρ from :func:`lag_rk4_step`
+    (RK4 is linear in the stages' W, so this is its centre of mass update to rounding)."""
     M, m, L, total, quad_share, load_share = sizes
     ux, uy, uz = command
     _, centre_acceleration = cable_inputs_of(command, M, m, total, physics)
@@ -433,9 +434,9 @@ def _advance_lagged(state, command, physics, dt, substeps, projected, centre_of_
                                                 gain_over_norm, 1.0 / M, external_relative_acceleration(
                                                     physics, M, m, total), 1.0 / L, substeps)
     (cx, cy, cz), (vx, vy, vz) = advance_centre_of_mass(centre_of_mass, centre_velocity, centre_acceleration, dt)
-    withheld = 1.0 / (gain_over_norm * total)
-    centre_of_mass = (cx - Px * withheld, cy - Py * withheld, cz - Pz * withheld)
-    centre_velocity = (vx - Dx * withheld, vy - Dy * withheld, vz - Dz * withheld)
+    inv_total = 1.0 / total
+    centre_of_mass = (cx - Px * inv_total, cy - Py * inv_total, cz - Pz * inv_total)
+    centre_velocity = (vx - Dx * inv_total, vy - Dy * inv_total, vz - Dz * inv_total)
     return bodies_from_cable(centre_of_mass, centre_velocity, z[0:3], z[3:6], z[6:9], quad_share, load_share, L,
                              projected)
 

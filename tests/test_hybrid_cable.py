@@ -256,9 +256,14 @@ def test_hybrid_that_never_slackens_is_identical_to_taut():
             o1, r1, t1, _, i1 = taut_env.step(a)
             o2, r2, t2, _, i2 = hybrid_env.step(a)
             assert i2["cable_taut"] == 1 and i2["slack_events"] == 0
-            np.testing.assert_array_equal(taut_env.state, hybrid_env.state)
-            np.testing.assert_array_equal(o1, o2[:-1])
-            assert o2[-1] == 1.0 and r1 == r2 and i1["tension"] == i2["tension"]
+            if lag is None:  # the same split RK4 on both: bitwise
+                np.testing.assert_array_equal(taut_env.state, hybrid_env.state)
+                np.testing.assert_array_equal(o1, o2[:-1])
+                assert o2[-1] == 1.0 and r1 == r2 and i1["tension"] == i2["tension"]
+            else:  # taut: the lag split (_kernel.advance_taut); hybrid: the generic RK4 of (21), equal to rounding
+                np.testing.assert_allclose(taut_env.state, hybrid_env.state, rtol=0, atol=1e-12)
+                np.testing.assert_allclose(o1, o2[:-1], rtol=1e-6, atol=1e-6)  # float32 observations: an ulp
+                assert o2[-1] == 1.0 and abs(r1 - r2) < 1e-12 and abs(i1["tension"] - i2["tension"]) < 1e-10
             if t1:
                 break
 
