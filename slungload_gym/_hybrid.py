@@ -49,9 +49,9 @@ from typing import Any
 
 import numpy as np
 
-from ._kernel import (advance_centre_of_mass, bodies_from_cable, cable_coordinates, cable_inputs, cable_inputs_of,
-                      cable_of_bodies, cable_rk4_step, from_cable_coordinates,
-                      fxbar_components, project, rk4_step, sqrt)
+from ._kernel import (advance_centre_of_mass, advance_lagged_centre_of_mass, bodies_from_cable, cable_coordinates,
+                      cable_inputs_of, cable_of_bodies, cable_rk4_step, from_cable_coordinates, lag_inputs,
+                      lag_rk4_step, sqrt)
 from ._ops import FLOAT_OPS
 from .bodies import CablePhase, Physics, PhysicalState, flatten, unflatten
 
@@ -157,6 +157,15 @@ class _CableModel:
         k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L
         return k, (3.0 * (ax * wx + ay * wy + az * wz) - 2.0 * k * (dx * wx + dy * wy + dz * wz) * inv_L) * inv_L
 
+    def centre_of_mass(self, start, centre_acceleration, t, z, inv_total):
+        """The centre of mass and its velocity at time t of the period: exact under constant
+        acceleration from `start` (z, the state then, does not enter)."""
+        return advance_centre_of_mass(start[0], start[1], centre_acceleration, t)
+
+    def direction(self, z):
+        """The thrust direction r: none without the attitude loop."""
+        return None
+
 
 def _slack_rk4_step(ax, ay, az, z, h):
     """:func:`~slungload_gym._kernel.cable_rk4_step` with ``on = 0`` (slack, d̈ = a) on Python
@@ -172,32 +181,87 @@ def _slack_rk4_step(ax, ay, az, z, h):
             wy + sixth * (ay + 2.0 * (ay + ay) + ay), wz + sixth * (az + 2.0 * (az + az) + az))
 
 
-class _StateModel:
-    """The whole state as the generic RK4's flat components z = (p, v, P, V[, r]) of
-    :func:`~slungload_gym.bodies.flatten`; with a force it steps (21), where the relative
-    acceleration a = ((uᵀr)r + f_quad)/M − f_load/m changes with r."""
+class _LagModel:
+    """With the attitude loop (21): z = (d, w, r, ρ, Δ), the cable vector, its rate, the thrust
+    direction and the withheld thrust's integrals of :func:`~slungload_gym._kernel.lag_rk4_step`
+    since the period's start (r = r₀ + g·Δ, r₀ the period's first r). The taut model's split:
+    the centre of mass is advanced in closed form outside, less ρ/(M + m) and Δ/(M + m), in both
+    phases (the cable's tension is internal; the slack phase steps the same RK4 with ``on = 0``)."""
 
-    exact_slack = False
-    float_rows_scale = 1
+    exact_slack = False  # ḋ's acceleration (uᵀr)r/M turns with r: G is no quartic
+    float_rows_scale = 4  # rows resolved on floats: up to FLOAT_ROWS times this
 
-    def __init__(self, physics: Physics, lagged: bool, force=None):
-        self.physics, self.lagged, self.force = physics, lagged, force
-        self.L = physics.cable_lengths[0]
+    def __init__(self, command, gain_over_norm, inv_M, offset, L, start_direction):
+        self.command, self.gain_over_norm, self.inv_M, self.offset = command, gain_over_norm, inv_M, offset
+        self.L, self.inv_L, self.start_direction = L, 1.0 / L, start_direction
 
     def inputs(self):
         """What the model is built from (:meth:`rebuilt` takes it back), per row or shared."""
-        return self.physics, self.lagged, self.force
+        return self.command, self.gain_over_norm, self.inv_M, self.offset, self.L, self.start_direction
 
     @classmethod
     def rebuilt(cls, inputs):
         return cls(*inputs)
 
     def step(self, z, h, on):
-        return rk4_step(z, h, fxbar_components, (self.force, self.physics, on))
+        """One RK4 step of length h: the taut model's :func:`~slungload_gym._kernel.lag_rk4_step`
+        from (d, w, r), its (ρ, Δ) of the step added to z's as its own later steps add them
+        (ρ ← ρ + h·Δ + ρ_step, Δ ← Δ + Δ_step, r = r₀ + g·Δ): the taut model's substeps, bit for bit."""
+        g = self.gain_over_norm
+        cable, (Px, Py, Pz, Dx, Dy, Dz) = lag_rk4_step(self.command, z[0:9], h, g, self.inv_M, self.offset,
+                                                       self.inv_L, 1, None if type(on) is float and on == 1.0
+                                                       else on)
+        rho_x, rho_y, rho_z, delta_x, delta_y, delta_z = z[9:15]
+        delta_x, delta_y, delta_z = delta_x + Dx, delta_y + Dy, delta_z + Dz
+        r0x, r0y, r0z = self.start_direction
+        return (*cable[0:6], r0x + g * delta_x, r0y + g * delta_y, r0z + g * delta_z,
+                rho_x + h * z[12] + Px, rho_y + h * z[13] + Py, rho_z + h * z[14] + Pz, delta_x, delta_y, delta_z)
 
     def stepper(self, z, h_max, on):
         """:meth:`step` (one function for every h: see :meth:`_CableModel.stepper`)."""
         return self.step
+
+    def parts(self, z):
+        """(d, w): the cable vector P − p and its rate V − v."""
+        return z[0:3], z[3:6]
+
+    def with_parts(self, z, d, w):
+        return (d[0], d[1], d[2], w[0], w[1], w[2], *z[6:15])
+
+    def taut_values(self, z):
+        """(k, k̇) on the taut cable, as :meth:`_CableModel.taut_values` plus ȧᵀd/L: the relative
+        acceleration a = (uᵀr)r/M + f_quad/M − f_load/m turns with ṙ = g·Π(r)u of (21)."""
+        ux, uy, uz = self.command
+        inv_M, inv_L, g, offset = self.inv_M, self.inv_L, self.gain_over_norm, self.offset
+        dx, dy, dz, wx, wy, wz, rx, ry, rz = z[0:9]
+        along = ux * rx + uy * ry + uz * rz
+        alpha = along * inv_M
+        ax, ay, az = alpha * rx, alpha * ry, alpha * rz
+        if offset is not None:
+            ax, ay, az = ax + offset[0], ay + offset[1], az + offset[2]
+        rdx, rdy, rdz = g * (ux - along * rx), g * (uy - along * ry), g * (uz - along * rz)
+        along_dot = ux * rdx + uy * rdy + uz * rdz
+        a_dot_d = ((along_dot * rx + along * rdx) * dx + (along_dot * ry + along * rdy) * dy
+                   + (along_dot * rz + along * rdz) * dz) * inv_M
+        k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L
+        return k, (3.0 * (ax * wx + ay * wy + az * wz) - 2.0 * k * (dx * wx + dy * wy + dz * wz) * inv_L
+                   + a_dot_d) * inv_L
+
+    def centre_of_mass(self, start, centre_acceleration, t, z, inv_total):
+        """The centre of mass and its velocity at time t of the period (z the state then)."""
+        return advance_lagged_centre_of_mass(start[0], start[1], centre_acceleration, t, z[9:15], inv_total)
+
+    def direction(self, z):
+        return z[6:9]
+
+
+class _StateModel:
+    """The whole state as the flat components z = (p, v, P, V[, r]) of
+    :func:`~slungload_gym.bodies.flatten`, for the instant kicks of :func:`relative_kick`."""
+
+    def __init__(self, physics: Physics, lagged: bool):
+        self.physics, self.lagged = physics, lagged
+        self.L = physics.cable_lengths[0]
 
     def parts(self, z):
         px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz = z[0:12]
@@ -208,32 +272,6 @@ class _StateModel:
         centre_of_mass, centre_velocity, _, _ = cable_coordinates(state, self.physics)
         r = state.thrust_directions[0] if self.lagged else None
         return flatten(from_cable_coordinates(centre_of_mass, centre_velocity, d, w, r, self.physics, False))
-
-    def taut_values(self, z):
-        """(k, k̇) on the taut cable, as :meth:`_CableModel.taut_values` plus ȧᵀd/L: the thrust
-        (uᵀr)r turns with ṙ of (21)."""
-        ux, uy, uz = self.force
-        physics = self.physics
-        M, m, inv_L = physics.quad_masses[0], physics.load_mass, 1.0 / self.L
-        f_load = physics.load_force
-        f_quad = None if physics.quad_forces is None else physics.quad_forces[0]
-        px, py, pz, vx, vy, vz, Px, Py, Pz, Vx, Vy, Vz, rx, ry, rz = z
-        dx, dy, dz = Px - px, Py - py, Pz - pz
-        wx, wy, wz = Vx - vx, Vy - vy, Vz - vz
-        along = ux * rx + uy * ry + uz * rz
-        ax, ay, az = along * rx / M, along * ry / M, along * rz / M
-        if f_quad is not None:
-            ax, ay, az = ax + f_quad[0] / M, ay + f_quad[1] / M, az + f_quad[2] / M
-        if f_load is not None:
-            ax, ay, az = ax - f_load[0] / m, ay - f_load[1] / m, az - f_load[2] / m
-        scale = physics.attitude_gains[0] / sqrt(ux * ux + uy * uy + uz * uz)
-        rdx, rdy, rdz = scale * (ux - along * rx), scale * (uy - along * ry), scale * (uz - along * rz)
-        along_dot = ux * rdx + uy * rdy + uz * rdz
-        a_dot_d = ((along_dot * rx + along * rdx) * dx + (along_dot * ry + along * rdy) * dy
-                   + (along_dot * rz + along * rdz) * dz) / M
-        k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L
-        return k, (3.0 * (ax * wx + ay * wy + az * wz) - 2.0 * k * (dx * wx + dy * wy + dz * wz) * inv_L
-                   + a_dot_d) * inv_L
 
 
 def _event_values(model, z, taut, inv_L, ops):
@@ -714,36 +752,45 @@ def _taut_floats(model, z, step, substeps, h):
     return z
 
 
-def _lagged_end(physics, z, taut, log):
-    """The state at the period's end with the attitude loop (z the flat components): projected
-    where taut, r renormalised where slack; and the event log with named states."""
-    state = unflatten(z, 1, True)
-    projected = project(state, physics) if taut is not False else None
-    free = None
-    if taut is not True:
-        r = state.thrust_directions[0]
+def _named(model, physics, z, t, start, centre_acceleration, projected, unit_direction=False):
+    """The named state of z at time t of the period: the centre of mass from `start` (its position
+    and velocity) by the model's closed form, the cable vector and thrust direction from z;
+    ``projected`` onto Ω_x, else r renormalised where ``unit_direction``."""
+    M, m = physics.quad_masses[0], physics.load_mass
+    total = M + m
+    centre_of_mass, centre_velocity = model.centre_of_mass(start, centre_acceleration, t, z, 1.0 / total)
+    r = model.direction(z)
+    if r is not None and unit_direction and not projected:
         r_norm = sqrt(_dot(r, r))
-        free = state._replace(thrust_directions=(tuple(r[i] / r_norm for i in range(3)),))
-    events = [dict(event, **{key: unflatten(event[key], 1, True) for key in ("before", "after")}) for event in log or []]
+        r = tuple(r[i] / r_norm for i in range(3))
+    return bodies_from_cable(centre_of_mass, centre_velocity, z[0:3], z[3:6], r, m / total, M / total,
+                             physics.cable_lengths[0], projected)
+
+
+def _period_end(model, physics, z, taut, start, centre_acceleration, dt, log):
+    """The state at the period's end (projected where taut; r renormalised where slack), and the
+    event log with named states (the centre of mass in closed form at each event, too)."""
+    projected = _named(model, physics, z, dt, start, centre_acceleration, True) if taut is not False else None
+    free = _named(model, physics, z, dt, start, centre_acceleration, False, True) if taut is not True else None
+    events = [dict(event, **{key: _named(model, physics, event[key], event["time"], start, centre_acceleration, False)
+                             for key in ("before", "after")}) for event in log or []]
     return projected, free, events
 
 
-def _cable_end(physics, z, taut, start, centre_acceleration, dt, log):
-    """The state at the period's end without the attitude loop: the centre of mass in closed form
-    from `start` (its position and velocity), the cable vector z = (d, w); and the event log with
-    named states (the centre of mass is closed-form at each event, too)."""
-    centre_of_mass, centre_velocity = advance_centre_of_mass(start[0], start[1], centre_acceleration, dt)
-    d, w = z[0:3], z[3:6]
-    projected = from_cable_coordinates(centre_of_mass, centre_velocity, d, w, None, physics, True) \
-        if taut is not False else None
-    free = from_cable_coordinates(centre_of_mass, centre_velocity, d, w, None, physics, False) \
-        if taut is not True else None
-    events = []
-    for event in log or []:
-        at = advance_centre_of_mass(start[0], start[1], centre_acceleration, event["time"])
-        events.append(dict(event, **{key: from_cable_coordinates(at[0], at[1], event[key][0:3], event[key][3:6], None,
-                                                                 physics, False) for key in ("before", "after")}))
-    return projected, free, events
+def _model_of(state, force, physics):
+    """The period's model (:class:`_LagModel` with the attitude loop, else :class:`_CableModel`),
+    its z at the start, the centre of mass's (position, velocity) and its acceleration under the
+    held force alone (the taut model's split, :func:`~slungload_gym._kernel.advance_taut`)."""
+    M, m, L = physics.quad_masses[0], physics.load_mass, physics.cable_lengths[0]
+    total = M + m
+    cable_acceleration, centre_acceleration = cable_inputs_of(force, M, m, total, physics)
+    centre_of_mass, centre_velocity, d, w = cable_of_bodies(state.load, state.quads[0], m / total, M / total)
+    if physics.attitude_gains is None:
+        return _CableModel(cable_acceleration, L), d + w, (centre_of_mass, centre_velocity), centre_acceleration
+    r = state.thrust_directions[0]
+    zero = 0.0 if type(d[0]) is float else d[0] * 0.0 + 0.0  # +0.0 (ρ, Δ at the start; NaN where d is)
+    model = _LagModel(force, *lag_inputs(force, physics, M, m, total), L, r)
+    return model, d + w + tuple(r) + (zero,) * 6, (centre_of_mass, centre_velocity), centre_acceleration
 
 
 def advance_hybrid(state: PhysicalState, force: Any, physics: Physics, dt: Any, substeps: int, taut: Any,
@@ -757,30 +804,15 @@ def advance_hybrid(state: PhysicalState, force: Any, physics: Physics, dt: Any, 
     period, ``kind`` ("slack" or "jerk"), the states ``before`` and ``after`` (PhysicalState),
     ``energy_loss`` [J].
     """
-    L = physics.cable_lengths[0]
-    inv_L = 1.0 / L
+    inv_L = 1.0 / physics.cable_lengths[0]
     h = dt / substeps
-    lagged = physics.attitude_gains is not None
-    M, m = physics.quad_masses[0], physics.load_mass
-    total = M + m
-    if lagged:
-        model = _StateModel(physics, True, force)
-        z = flatten(state)
-    else:
-        cable_acceleration, centre_acceleration = cable_inputs_of(force, M, m, total, physics)
-        centre_of_mass, centre_velocity, d, w = cable_of_bodies(state.load, state.quads[0], m / total, M / total)
-        model = _CableModel(cable_acceleration, L)
-        z = d + w
+    model, z, start, centre_acceleration = _model_of(state, force, physics)
     if taut is True and log is None and isinstance(z[0], float):
         end = _taut_floats(model, z, model.step, substeps, h)
         if end is not None:
-            if lagged:
-                return project(unflatten(end, 1, True), physics), _TAUT_PERIOD
-            centre_of_mass, centre_velocity = advance_centre_of_mass(centre_of_mass, centre_velocity,
-                                                                     centre_acceleration, dt)
-            return bodies_from_cable(centre_of_mass, centre_velocity, end[0:3], end[3:6], None, m / total, M / total,
-                                     L, True), _TAUT_PERIOD
-    mu = M * m / total
+            return _named(model, physics, end, dt, start, centre_acceleration, True), _TAUT_PERIOD
+    M, m = physics.quad_masses[0], physics.load_mass
+    mu = M * m / (M + m)
     if not isinstance(taut, bool):  # one phase for every row: the cheaper Python-level branches
         taut = True if ops.every(taut) else False if not ops.any(taut) else taut
     tally = _Tally(None if log is None else [])
@@ -798,11 +830,7 @@ def advance_hybrid(state: PhysicalState, force: Any, physics: Physics, dt: Any, 
         cached = (G0, dG0)
     for i in range(first, substeps):
         z, taut, cached = _substep(model, z, taut, h, restitution, mu, inv_L, tally, ops, i * h, cached)
-    if lagged:
-        projected, free, events = _lagged_end(physics, z, taut, tally.log)
-    else:
-        projected, free, events = _cable_end(physics, z, taut, (centre_of_mass, centre_velocity), centre_acceleration,
-                                             dt, tally.log)
+    projected, free, events = _period_end(model, physics, z, taut, start, centre_acceleration, dt, tally.log)
     if log is not None:
         log.extend(events)
     return (_select_state(ops, taut, projected, free),

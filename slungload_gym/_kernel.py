@@ -36,7 +36,7 @@ __all__ = ["sqrt", "cable_law", "tension", "cable_angles", "fx_components",
            "fxbar_components", "rk4_step", "rk4_components", "cable_inputs", "advance_centre_of_mass", "cable_rk4_step",
            "from_cable_coordinates", "bodies_from_cable", "cable_coordinates", "cable_of_bodies", "cable_inputs_of",
            "cable_vector", "project", "project_components", "external_relative_acceleration", "lag_stage",
-           "lag_rk4_step", "advance_taut",
+           "lag_inputs", "lag_rk4_step", "advance_lagged_centre_of_mass", "advance_taut",
            "split", "join"]
 
 
@@ -328,25 +328,46 @@ def external_relative_acceleration(physics, M, m, total):
     return cable_inputs_of((0.0, 0.0, 0.0), M, m, total, physics)[0]
 
 
-def lag_stage(dx, dy, dz, wx, wy, wz, rx, ry, rz, ux, uy, uz, inv_M, offset, inv_L2):
+def lag_stage(dx, dy, dz, wx, wy, wz, rx, ry, rz, ux, uy, uz, inv_M, offset, inv_L2, on=None):
     """(21) on the lag split's state (d, w, r) under the held command u: d̈ and the withheld
     thrust W = u − (uᵀr)r = Π(r)u, 6 components (ṙ = k̄·Π(r)·u/|u| = g·W, g = k̄/|u|).
 
     The cable law (:func:`cable_law`, E1) runs under the relative acceleration a = (uᵀr)r/M +
     ``offset`` (f_quad/M − f_load/m; None for 0), written with d in place of n = d/L (one fewer
-    product): d̈ = a − k·n = a − ((aᵀd + |w|²)/L²)·d (``inv_L2`` = 1/L²)."""
+    product): d̈ = a − k·n = a − ((aᵀd + |w|²)/L²)·d (``inv_L2`` = 1/L²). ``on`` (hybrid cable)
+    multiplies k as in :func:`cable_law` (0.0: slack, d̈ = a)."""
     along = ux * rx + uy * ry + uz * rz
     alpha = along * inv_M
     ax, ay, az = alpha * rx, alpha * ry, alpha * rz
     if offset is not None:
         ax, ay, az = ax + offset[0], ay + offset[1], az + offset[2]
     k = (ax * dx + ay * dy + az * dz + wx * wx + wy * wy + wz * wz) * inv_L2
+    if on is not None:
+        k = k * on
     return ax - k * dx, ay - k * dy, az - k * dz, ux - along * rx, uy - along * ry, uz - along * rz
 
 
-def lag_rk4_step(command, z, h, gain_over_norm, inv_M, offset, inv_L, steps=1):
+def lag_inputs(command, physics, M, m, total):
+    """The held command's constants of :func:`lag_rk4_step` (after ``command`` and the state):
+    (g = k̄/|u| of ṙ = g·Π(r)u (21), 1/M, f_quad/M − f_load/m or None)."""
+    ux, uy, uz = command
+    return (physics.attitude_gains[0] / sqrt(ux * ux + uy * uy + uz * uz), 1.0 / M,
+            external_relative_acceleration(physics, M, m, total))
+
+
+def advance_lagged_centre_of_mass(centre, velocity, acceleration, t, integrals, inv_total):
+    """:func:`advance_centre_of_mass` with the attitude loop (21): the delivered thrust is u − W,
+    so the centre of mass lags the one under u by the withheld thrust's integrals
+    (ρ, Δ) = ``integrals`` (:func:`lag_rk4_step`) over the total mass (``inv_total`` = 1/(M + m))."""
+    (cx, cy, cz), (vx, vy, vz) = advance_centre_of_mass(centre, velocity, acceleration, t)
+    Px, Py, Pz, Dx, Dy, Dz = integrals
+    return ((cx - Px * inv_total, cy - Py * inv_total, cz - Pz * inv_total),
+            (vx - Dx * inv_total, vy - Dy * inv_total, vz - Dz * inv_total))
+
+
+def lag_rk4_step(command, z, h, gain_over_norm, inv_M, offset, inv_L, steps=1, on=None):
     """`steps` RK4 steps of length h of the lag split's z = (d, w, r) under the held command u
-    (:func:`lag_stage`; ṙ = g·W, g = ``gain_over_norm``). Returns z and (ρ, Δ): Δ, RK4's integral
+    (:func:`lag_stage`; ṙ = g·W, g = ``gain_over_norm``; ``on`` as in :func:`cable_law`). Returns z and (ρ, Δ): Δ, RK4's integral
     of the withheld thrust W over the steps (so r = r₀ + g·Δ), and ρ, RK4's double integral of
     W (ρ += h·Δ + h²/6·(W₁ + W₂ + W₃), the same update as a position under the accelerations
     Wᵢ), each 3 components. The same RK4 as :func:`rk4_step` on (21), to rounding, written out on
@@ -359,7 +380,7 @@ def lag_rk4_step(command, z, h, gain_over_norm, inv_M, offset, inv_L, steps=1):
     Dx = Dy = Dz = Px = Py = Pz = 0.0
     half, sixth, h2_sixth = 0.5 * h, h / 6.0, h * h / 6.0
     half_g, h_g = half * g, h * g  # r's stage offsets: (h/2)·ṙ = (h/2)·g·W
-    constants = (ux, uy, uz, inv_M, offset, inv_L2)
+    constants = (ux, uy, uz, inv_M, offset, inv_L2, on)
     stage = lag_stage
     for _ in range(steps):
         a1x, a1y, a1z, q1x, q1y, q1z = stage(dx, dy, dz, wx, wy, wz, rx, ry, rz, *constants)
@@ -427,16 +448,12 @@ def _advance_lagged(state, command, physics, dt, substeps, projected, centre_of_
     velocity less Δ/(M + m) and its position less ρ/(M + m), with Δ, ρ from :func:`lag_rk4_step`
     (RK4 is linear in the stages' W, so this is its centre of mass update to rounding)."""
     M, m, L, total, quad_share, load_share = sizes
-    ux, uy, uz = command
     _, centre_acceleration = cable_inputs_of(command, M, m, total, physics)
-    gain_over_norm = physics.attitude_gains[0] / sqrt(ux * ux + uy * uy + uz * uz)
-    z, (Px, Py, Pz, Dx, Dy, Dz) = lag_rk4_step(command, cable + state.thrust_directions[0], dt / substeps,
-                                                gain_over_norm, 1.0 / M, external_relative_acceleration(
-                                                    physics, M, m, total), 1.0 / L, substeps)
-    (cx, cy, cz), (vx, vy, vz) = advance_centre_of_mass(centre_of_mass, centre_velocity, centre_acceleration, dt)
-    inv_total = 1.0 / total
-    centre_of_mass = (cx - Px * inv_total, cy - Py * inv_total, cz - Pz * inv_total)
-    centre_velocity = (vx - Dx * inv_total, vy - Dy * inv_total, vz - Dz * inv_total)
+    gain_over_norm, inv_M, offset = lag_inputs(command, physics, M, m, total)
+    z, integrals = lag_rk4_step(command, cable + state.thrust_directions[0], dt / substeps, gain_over_norm, inv_M,
+                                offset, 1.0 / L, substeps)
+    centre_of_mass, centre_velocity = advance_lagged_centre_of_mass(centre_of_mass, centre_velocity,
+                                                                    centre_acceleration, dt, integrals, 1.0 / total)
     return bodies_from_cable(centre_of_mass, centre_velocity, z[0:3], z[3:6], z[6:9], quad_share, load_share, L,
                              projected)
 

@@ -37,14 +37,23 @@ def _accelerations(y, u, f_load, f_quad, taut):
     return constrained_accelerations(y, u + f_quad, P, f_load)
 
 
-def _rhs(taut, u, f_load, f_quad):
+def _thrust(y, u, gain):
+    """The force on the quad: u, or with the attitude loop (21) (gain k̄) its part along r, (uᵀr)r."""
+    return u if gain is None else (u @ y[12:15]) * y[12:15]
+
+
+def _rhs(taut, u, f_load, f_quad, gain=None):
     def f(t, y):
-        a, A, _ = _accelerations(y, u, f_load, f_quad, taut)
-        return np.concatenate([y[3:6], a, y[9:12], A])
+        thrust = _thrust(y, u, gain)
+        a, A, _ = _accelerations(y, thrust, f_load, f_quad, taut)
+        rates = [y[3:6], a, y[9:12], A]
+        if gain is not None:  # ṙ = k̄(u − (uᵀr)r)/|u|
+            rates.append(gain * (u - thrust) / np.linalg.norm(u))
+        return np.concatenate(rates)
     return f
 
 
-def _reference_jerk(y, e, u, f_load, f_quad):
+def _reference_jerk(y, e, u, f_load, f_quad, gain=None):
     p, v, Pq, V = y[0:3], y[3:6], y[6:9], y[9:12]
     n = (Pq - p) / np.linalg.norm(Pq - p)
     w_r = n @ (V - v)
@@ -56,20 +65,21 @@ def _reference_jerk(y, e, u, f_load, f_quad):
     if e_used > 0.0:  # start the rebound 1e-13 m inside |d| = L so that solve_ivp does not re-find it
         c = (m * y[0:3] + M * y[6:9]) / (M + m)
         y[0:3], y[6:9] = c - M / (M + m) * (L - 1e-13) * n, c + m / (M + m) * (L - 1e-13) * n
-    taut = e_used == 0.0 and _accelerations(y, u, f_load, f_quad, True)[2] > 0.0
+    taut = e_used == 0.0 and _accelerations(y, _thrust(y, u, gain), f_load, f_quad, True)[2] > 0.0
     return y, taut
 
 
-def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(3)):
-    """One control period of the hybrid cable by solve_ivp: (state, phase, [(time, kind)])."""
+def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(3), gain=None):
+    """One control period of the hybrid cable by solve_ivp: (state, phase, [(time, kind)]); with
+    ``gain`` the attitude loop (21) (y has r last)."""
     t, events = 0.0, []
     for _ in range(50):
-        if taut and _accelerations(y, u, f_load, f_quad, True)[2] <= 0.0:  # released at once
+        if taut and _accelerations(y, _thrust(y, u, gain), f_load, f_quad, True)[2] <= 0.0:  # released at once
             events.append((t, "slack"))
             taut = False
         if taut:
             def ev(t, y):
-                return _accelerations(y, u, f_load, f_quad, True)[2]
+                return _accelerations(y, _thrust(y, u, gain), f_load, f_quad, True)[2]
             ev.direction = -1
         else:
             def ev(t, y):
@@ -78,7 +88,7 @@ def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(
         ev.terminal = True
         # solve_ivp looks for sign changes between its steps: max_step keeps it from stepping over a
         # dip of the tension shorter than a step.
-        sol = solve_ivp(_rhs(taut, u, f_load, f_quad), (t, dt), y, method="DOP853", rtol=1e-12, atol=1e-13,
+        sol = solve_ivp(_rhs(taut, u, f_load, f_quad, gain), (t, dt), y, method="DOP853", rtol=1e-12, atol=1e-13,
                         events=ev, max_step=5e-4)
         if sol.status != 1:
             return sol.y[:, -1], taut, events
@@ -88,13 +98,13 @@ def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(
             taut = False
         else:
             events.append((t, "jerk"))
-            y, taut = _reference_jerk(y, e, u, f_load, f_quad)
+            y, taut = _reference_jerk(y, e, u, f_load, f_quad, gain)
         if dt - t < 1e-13:
             return y, taut, events
     raise AssertionError("too many events")
 
 
-def _run_both(x0, forces, dt=0.02, e=0.0, wind=np.zeros(3), quad_wind=np.zeros(3), substeps=3):
+def _run_both(x0, forces, dt=0.02, e=0.0, wind=np.zeros(3), quad_wind=np.zeros(3), substeps=3, gain=None):
     """Both integrators over the force sequence: max state error, event-time errors, and kinds."""
     x_ours, taut_ours = np.array(x0, dtype=float), True
     x_ref, taut_ref = np.array(x0, dtype=float), True
@@ -102,8 +112,9 @@ def _run_both(x0, forces, dt=0.02, e=0.0, wind=np.zeros(3), quad_wind=np.zeros(3
     for k, u in enumerate(forces):
         u = np.asarray(u, dtype=float)
         x_ours, taut_ours, ev_ours = integrate_hybrid(x_ours, u, dt, P, taut=taut_ours, restitution=e,
-                                                      substeps=substeps, load_force=wind, quad_force=quad_wind)
-        x_ref, taut_ref, ev_ref = reference_period(x_ref, taut_ref, u, dt, e, wind, quad_wind)
+                                                      substeps=substeps, load_force=wind, quad_force=quad_wind,
+                                                      attitude_gain=gain)
+        x_ref, taut_ref, ev_ref = reference_period(x_ref, taut_ref, u, dt, e, wind, quad_wind, gain)
         # The initial taut → slack release at t = 0 is an instant transition in both.
         ours = [(ev.time, ev.kind) for ev in ev_ours]
         assert [kind for _, kind in ours] == [kind for _, kind in ev_ref], (k, ours, ev_ref)
@@ -167,6 +178,35 @@ def test_swing_over_with_restitution_and_bounce_sequence_match_reference():
     jerks = [t for t, kind in kinds if kind == "jerk"]
     assert len(jerks) >= 3, kinds
     assert worst < 1e-6 and max(times) < 1e-6
+
+
+def _lag_cases(gain, substeps=3):
+    """(name, _run_both's result) of the attitude loop (21) with gain k̄: tilted drops and pulls
+    under wind on both bodies from a tilted r, and a vertical bounce sequence with e = 0.3."""
+    rng = np.random.default_rng(3)
+    W = (M + m) * g
+    forces = []
+    for _ in range(6):
+        forces += [rng.normal(0.0, 2.0, 3) + (0.0, 0.0, -0.6 * W)] * 6
+        forces += [rng.normal(0.0, 2.0, 3) + (0.0, 0.0, 1.6 * W)] * 9
+    r0 = np.array([0.15, -0.1, 1.0]) / np.linalg.norm([0.15, -0.1, 1.0])
+    yield "cycles", _run_both(np.concatenate([_hanging(swing=0.3, rate=0.5), r0]), forces, gain=gain,
+                              substeps=substeps, wind=np.array([0.6, -0.4, 0.3]), quad_wind=np.array([-0.5, 0.2, 0.0]))
+    forces = [(0.3, 0.0, -0.3 * W)] * 4 + [(0.0, 0.2, 1.5 * W)] * 30
+    yield "bounces", _run_both(np.concatenate([_hanging(), (0.0, 0.0, 1.0)]), forces, e=0.3, gain=gain,
+                               substeps=substeps)
+
+
+@pytest.mark.parametrize("gain, substeps", [(3.0, 3), (8.0, 6)])
+def test_slack_taut_cycles_with_the_attitude_lag_match_reference(gain, substeps):
+    """With the attitude loop both phases step the lag split (the taut model's RK4 on (d, w, r),
+    the centre of mass in closed form less the withheld thrust's integrals): against solve_ivp
+    (DOP853) of Newton's laws with ṙ = k̄Π(r)u/|u|, the same events at the same times (the faster
+    r of k̄ = 8 on 6 substeps)."""
+    for name, (worst, times, kinds) in _lag_cases(gain, substeps):
+        assert sum(kind == "jerk" for _, kind in kinds) >= 3, name
+        assert sum(kind == "slack" for _, kind in kinds) >= 1, name
+        assert worst < 1e-6 and max(times) < 1e-6, (name, worst, max(times))
 
 
 def test_tension_dip_within_one_substep_is_not_missed():
@@ -243,29 +283,54 @@ def test_elastic_cable_conserves_energy_across_jerks():
     assert abs(energy(x) - e0) < 1e-7 * abs(e0) + 1e-7
 
 
-def test_hybrid_that_never_slackens_is_identical_to_taut():
-    kwargs = dict(attitude_gain=None, random_impulse_rate=0.0)
-    for lag in (None, 8.0):
-        taut_env = SlungLoadEnv(attitude_gain=lag, **{k: v for k, v in kwargs.items() if k != "attitude_gain"})
-        hybrid_env = SlungLoadEnv(attitude_gain=lag, cable_model="hybrid")
-        o1, _ = taut_env.reset(seed=5)
-        o2, i2 = hybrid_env.reset(seed=5)
-        rng = np.random.default_rng(0)
-        for _ in range(200):
-            a = rng.uniform(-0.3, 0.3, 3).astype(np.float32)
-            o1, r1, t1, _, i1 = taut_env.step(a)
-            o2, r2, t2, _, i2 = hybrid_env.step(a)
-            assert i2["cable_taut"] == 1 and i2["slack_events"] == 0
-            if lag is None:  # the same split RK4 on both: bitwise
-                np.testing.assert_array_equal(taut_env.state, hybrid_env.state)
-                np.testing.assert_array_equal(o1, o2[:-1])
-                assert o2[-1] == 1.0 and r1 == r2 and i1["tension"] == i2["tension"]
-            else:  # taut: the lag split (_kernel.advance_taut); hybrid: the generic RK4 of (21), equal to rounding
-                np.testing.assert_allclose(taut_env.state, hybrid_env.state, rtol=0, atol=1e-12)
-                np.testing.assert_allclose(o1, o2[:-1], rtol=1e-6, atol=1e-6)  # float32 observations: an ulp
-                assert o2[-1] == 1.0 and abs(r1 - r2) < 1e-12 and abs(i1["tension"] - i2["tension"]) < 1e-10
-            if t1:
-                break
+@pytest.mark.parametrize("lag", [None, 8.0])
+def test_hybrid_that_never_slackens_is_identical_to_taut(lag):
+    """The hybrid's taut phase is the taut model's split RK4 (with the lag: _kernel.lag_rk4_step
+    on (d, w, r), the centre of mass less the withheld thrust's integrals), substep by substep:
+    a cable that never slackens gives the taut model's rollout bit for bit."""
+    taut_env = SlungLoadEnv(attitude_gain=lag)
+    hybrid_env = SlungLoadEnv(attitude_gain=lag, cable_model="hybrid")
+    o1, _ = taut_env.reset(seed=5)
+    o2, i2 = hybrid_env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a = rng.uniform(-0.3, 0.3, 3).astype(np.float32)
+        o1, r1, t1, _, i1 = taut_env.step(a)
+        o2, r2, t2, _, i2 = hybrid_env.step(a)
+        assert i2["cable_taut"] == 1 and i2["slack_events"] == 0
+        np.testing.assert_array_equal(taut_env.state, hybrid_env.state)
+        np.testing.assert_array_equal(o1, o2[:-1])
+        assert o2[-1] == 1.0 and r1 == r2 and i1["tension"] == i2["tension"] and t1 == t2
+        if t1:
+            break
+
+
+@pytest.mark.parametrize("lag", [None, 8.0])
+@pytest.mark.parametrize("engine", ["numpy", "torch"])
+def test_hybrid_that_never_slackens_is_identical_to_taut_on_the_vector_engines(engine, lag):
+    """As above on a batch (the inline all-taut substeps, and rows whose tension's Hermite bound
+    makes them resolved apart): the numpy vector env and the eager torch engine."""
+    n = 8
+    if engine == "torch":
+        torch = pytest.importorskip("torch")
+        from slungload_gym.torch_env import TorchSlungLoadVectorEnv
+
+        envs = [TorchSlungLoadVectorEnv(n, dtype=torch.float64, attitude_gain=lag, **kw)
+                for kw in ({}, {"cable_model": "hybrid"})]
+    else:
+        envs = [SlungLoadVectorEnv(n, attitude_gain=lag, **kw) for kw in ({}, {"cable_model": "hybrid"})]
+    for env in envs:
+        env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        action = rng.uniform(-0.3, 0.3, (n, 3))
+        (o1, r1, t1, _, _), (o2, r2, t2, _, i2) = [env.step(action if engine == "numpy" else torch.as_tensor(action))
+                                                  for env in envs]
+        assert np.all(np.asarray(i2["cable_taut"]) == 1) and not np.any(np.asarray(i2["slack_events"]))
+        np.testing.assert_array_equal(np.asarray(envs[0].state), np.asarray(envs[1].state))
+        np.testing.assert_array_equal(np.asarray(o1), np.asarray(o2)[:, :-1])
+        np.testing.assert_array_equal(np.asarray(r1), np.asarray(r2))
+        np.testing.assert_array_equal(np.asarray(t1), np.asarray(t2))
 
 
 def _random_hybrid_kwargs(attitude_gain=None):
