@@ -9,6 +9,13 @@ Phases (``cable_model="hybrid"``):
   load), the quad moves under its thrust (and the attitude loop (21) when it is on), so the
   cable vector obeys d̈ = a.
 
+**Integrator.** Both phases step the taut model's split (:func:`slungload_gym._kernel.advance_taut`):
+RK4 on the cable vector d and its rate w (:func:`~slungload_gym._kernel.cable_rk4_step`), with
+the attitude loop on (d, w, r) (:func:`~slungload_gym._kernel.lag_rk4_step`), the slack phase
+with the tension multiplied by 0; the centre of mass, on which the cable's tension does not act,
+in closed form (with the loop, less the withheld thrust's integrals). A period without events is
+the taut model's period, bit for bit.
+
 Events, located inside each RK4 substep:
 
 * **taut → slack** when k (so T) falls to 0;
@@ -189,7 +196,7 @@ class _LagModel:
     phases (the cable's tension is internal; the slack phase steps the same RK4 with ``on = 0``)."""
 
     exact_slack = False  # ḋ's acceleration (uᵀr)r/M turns with r: G is no quartic
-    float_rows_scale = 4  # rows resolved on floats: up to FLOAT_ROWS times this
+    float_rows_scale = 1  # rows resolved on floats: up to FLOAT_ROWS times this (4 and 16 measured no faster)
 
     def __init__(self, command, gain_over_norm, inv_M, offset, L, start_direction):
         self.command, self.gain_over_norm, self.inv_M, self.offset = command, gain_over_norm, inv_M, offset

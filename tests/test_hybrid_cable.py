@@ -283,11 +283,28 @@ def test_elastic_cable_conserves_energy_across_jerks():
     assert abs(energy(x) - e0) < 1e-7 * abs(e0) + 1e-7
 
 
+def _locate_every_substep(monkeypatch, float_rows=None):
+    """Every substep of every row through event location: the Hermite test flags each one
+    (on a batch the rows are then gathered and resolved apart, on floats or, with
+    ``float_rows = 0``, as arrays), and its dip at the middle is checked on the integrator (no
+    event where the tension stays positive)."""
+    from slungload_gym import _hybrid
+
+    if float_rows is not None:
+        monkeypatch.setattr(_hybrid, "FLOAT_ROWS", float_rows)
+    monkeypatch.setattr(_hybrid, "_HERMITE_BOUND", 1e9)
+    monkeypatch.setattr(_hybrid, "_hermite_dip", lambda G0, dG0, G1, dG1, h, margin, ops: (G0 == G0, 0.5 + 0.0 * G0))
+
+
+@pytest.mark.parametrize("located", [False, True])
 @pytest.mark.parametrize("lag", [None, 8.0])
-def test_hybrid_that_never_slackens_is_identical_to_taut(lag):
+def test_hybrid_that_never_slackens_is_identical_to_taut(lag, located, monkeypatch):
     """The hybrid's taut phase is the taut model's split RK4 (with the lag: _kernel.lag_rk4_step
     on (d, w, r), the centre of mass less the withheld thrust's integrals), substep by substep:
-    a cable that never slackens gives the taut model's rollout bit for bit."""
+    a cable that never slackens gives the taut model's rollout bit for bit (``located``: also
+    where every substep goes through event location)."""
+    if located:
+        _locate_every_substep(monkeypatch)
     taut_env = SlungLoadEnv(attitude_gain=lag)
     hybrid_env = SlungLoadEnv(attitude_gain=lag, cable_model="hybrid")
     o1, _ = taut_env.reset(seed=5)
@@ -305,12 +322,16 @@ def test_hybrid_that_never_slackens_is_identical_to_taut(lag):
             break
 
 
+@pytest.mark.parametrize("located", [None, "floats", "arrays"])
 @pytest.mark.parametrize("lag", [None, 8.0])
 @pytest.mark.parametrize("engine", ["numpy", "torch"])
-def test_hybrid_that_never_slackens_is_identical_to_taut_on_the_vector_engines(engine, lag):
-    """As above on a batch (the inline all-taut substeps, and rows whose tension's Hermite bound
-    makes them resolved apart): the numpy vector env and the eager torch engine."""
-    n = 8
+def test_hybrid_that_never_slackens_is_identical_to_taut_on_the_vector_engines(engine, lag, located, monkeypatch):
+    """As above on a batch (24 rows: the numpy engine's arrays, not its row-by-row floats) on the
+    numpy vector env and the eager torch engine: the all-taut substeps inline, or (``located``)
+    every row's substeps resolved apart, on floats or as arrays."""
+    n = 24
+    if located is not None:
+        _locate_every_substep(monkeypatch, {"floats": None, "arrays": 0}[located])
     if engine == "torch":
         torch = pytest.importorskip("torch")
         from slungload_gym.torch_env import TorchSlungLoadVectorEnv
