@@ -15,7 +15,8 @@ interleaved. Compile times: "cold" compiles into an empty inductor cache in a fr
 ``--baseline DIR`` instead compares this tree with an older one in the same process (issue 20's
 "speed no worse"): DIR holds that tree's package renamed ``slungload_gym_old`` (its imports are
 relative), e.g. ``git worktree add --detach /tmp/base ba27d1e && mkdir /tmp/old && cp -r
-/tmp/base/slungload_gym /tmp/old/slungload_gym_old``. Each engine and size runs three envs (old,
+/tmp/base/slungload_gym /tmp/old/slungload_gym_old``, or is a checkout (see
+``benchmarks/_interleave.py``). Each engine and size runs three envs (old,
 new, new again) in rotating order; the paired ratio new/new is the run's noise floor.
 
 ``--clock cpu`` times the blocks in this process's CPU time (``time.process_time``) instead of
@@ -29,16 +30,21 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import statistics
 import os
 import platform
 import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
+
+if __package__:
+    from . import _interleave
+else:  # run as a script: python benchmarks/engines.py
+    import _interleave
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -48,7 +54,7 @@ def _actions(n: int, count: int = 8) -> list[np.ndarray]:
     return [rng.uniform(-1.0, 1.0, (n, 3)) for _ in range(count)]
 
 
-CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+CLOCKS = _interleave.CLOCKS
 
 
 def _time_envs(cases: dict, seconds: float, repeats: int, clock=time.perf_counter) -> dict:
@@ -56,25 +62,15 @@ def _time_envs(cases: dict, seconds: float, repeats: int, clock=time.perf_counte
     envs (one block of each per repeat), so that a machine whose speed drifts within the run
     slows every engine alike."""
     for env, actions in cases.values():
-        env.reset(seed=0)
-        for a in actions[:3]:
-            env.step(a)
-    best = dict.fromkeys(cases, 0.0)
-    for _ in range(repeats):
-        for name, (env, actions) in cases.items():
-            best[name] = max(best[name], timed_block(env, actions, seconds, clock))
-    return best
+        _interleave.warm_up(env, actions)
+    return _interleave.best(_interleave.interleaved(
+        {name: partial(timed_block, env, actions, seconds, clock) for name, (env, actions) in cases.items()}, repeats))
 
 
 def timed_block(env, actions: list, seconds: float, clock=time.perf_counter) -> float:
-    """env-steps/s of one timed block of at least `seconds` (and 3 steps) on `clock`, `actions` cycled."""
-    steps, start = 0, clock()
-    while True:
-        env.step(actions[steps % len(actions)])
-        steps += 1
-        elapsed = clock() - start
-        if elapsed >= seconds and steps >= 3:
-            return env.num_envs * steps / elapsed
+    """env-steps/s of one timed block of at least `seconds` (and 3 steps) on `clock`, `actions`
+    cycled (a single env resets where its episode ends, inside the block)."""
+    return _interleave.env_steps_per_second(env, actions, seconds, clock)
 
 
 def measure(sizes, threads, device: str, seconds: float, repeats: int, engines, dtypes=("float64",)) -> list[dict]:
@@ -109,25 +105,6 @@ def measure(sizes, threads, device: str, seconds: float, repeats: int, engines, 
     return rows
 
 
-class _SingleAutoreset:
-    """A single env as :func:`timed_block` steps a vector env of one: reset where an episode
-    ends (the reset counts in the time, as the vector envs' autoresets do)."""
-
-    num_envs = 1
-
-    def __init__(self, env) -> None:
-        self.env = env
-
-    def reset(self, seed=None):
-        return self.env.reset(seed=seed)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        if terminated or truncated:
-            self.env.reset()
-        return obs, reward, terminated, truncated, info
-
-
 def against_baseline(directory: str, sizes, engines, seconds: float, repeats: int, clock_name: str = "wall"
                      ) -> list[dict]:
     """Per engine ("numpy", "compiled"; "single": the single env, once, N = 1) and N: best
@@ -139,13 +116,12 @@ def against_baseline(directory: str, sizes, engines, seconds: float, repeats: in
     from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv
     from slungload_gym.torch_env import TorchSlungLoadVectorEnv
 
-    sys.path.insert(0, directory)
-    old_single = importlib.import_module("slungload_gym_old.env").SlungLoadEnv
-    old = {"numpy": importlib.import_module("slungload_gym_old.vector_env").SlungLoadVectorEnv,
-           "compiled": importlib.import_module("slungload_gym_old.torch_env").TorchSlungLoadVectorEnv,
-           "single": lambda n: _SingleAutoreset(old_single())}
-    new = {"numpy": SlungLoadVectorEnv, "compiled": TorchSlungLoadVectorEnv,
-           "single": lambda n: _SingleAutoreset(SlungLoadEnv())}
+    package = _interleave.import_baseline(directory)
+    old_single = importlib.import_module(f"{package}.env").SlungLoadEnv
+    old = {"numpy": importlib.import_module(f"{package}.vector_env").SlungLoadVectorEnv,
+           "compiled": importlib.import_module(f"{package}.torch_env").TorchSlungLoadVectorEnv,
+           "single": lambda n: old_single()}  # a single env resets where its episode ends, in the block
+    new = {"numpy": SlungLoadVectorEnv, "compiled": TorchSlungLoadVectorEnv, "single": lambda n: SlungLoadEnv()}
     torch.set_num_threads(1)
     rows = []
     for engine, n in [(e, n) for e in engines if e in new for n in ([1] if e == "single" else sizes)]:
@@ -154,16 +130,13 @@ def against_baseline(directory: str, sizes, engines, seconds: float, repeats: in
             else [torch.as_tensor(a) for a in _actions(n)]
         envs = {"old": old[engine](n, **kwargs), "new": new[engine](n, **kwargs), "new_again": new[engine](n, **kwargs)}
         _time_envs({name: (env, actions) for name, env in envs.items()}, seconds, 1, clock)  # warm-up, compiles
-        names, rates = list(envs), {name: [] for name in envs}
-        for r in range(repeats):
-            for name in names[r % 3:] + names[:r % 3]:
-                rates[name].append(timed_block(envs[name], actions, seconds, clock))
-        def paired(a, b):
-            return statistics.median(x / y for x, y in zip(rates[a], rates[b]))
+        rates = _interleave.interleaved({name: partial(timed_block, env, actions, seconds, clock)
+                                         for name, env in envs.items()}, repeats, rotate=True)
         rows.append({"engine": engine, "N": n, "clock": clock_name, "load": round(os.getloadavg()[0], 2),
-                     **{f"{name}_best": max(v) for name, v in rates.items()},
-                     "new / old": paired("new", "old"), "new_again / old": paired("new_again", "old"),
-                     "new_again / new (noise)": paired("new_again", "new")})
+                     **{f"{name}_best": rate for name, rate in _interleave.best(rates).items()},
+                     **{label: _interleave.paired_ratio(rates, a, b) for label, a, b in
+                        (("new / old", "new", "old"), ("new_again / old", "new_again", "old"),
+                         ("new_again / new (noise)", "new_again", "new"))}})
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
@@ -272,13 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     import torch
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    machine = {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+    machine = {"cpu": _interleave.cpu_name(), "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
                "torch": torch.__version__,
                "device": torch.cuda.get_device_name() if args.device.startswith("cuda") else "CPU"}
     results = {"machine": machine, "rows": measure(args.sizes, args.threads, args.device, args.seconds,

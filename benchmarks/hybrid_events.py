@@ -26,9 +26,15 @@ import json
 import os
 import platform
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
+
+if __package__:
+    from . import _interleave
+else:  # run as a script: python benchmarks/hybrid_events.py
+    import _interleave
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,8 +68,17 @@ def _action_blocks(engine: str, n: int, count: int = 16) -> list:
     return [torch.as_tensor(a, dtype=torch.float64) for a in actions]
 
 
-def _events(info: dict) -> tuple[int, int]:
-    return int(np.asarray(info["jerks"]).sum()), int(np.asarray(info["slack_events"]).sum())
+class _EventCount:
+    """The jerks and slack events of the steps it observes (a step's result), and their env-steps."""
+
+    def __init__(self) -> None:
+        self.env_steps = self.jerks = self.slack_events = 0
+
+    def __call__(self, result: tuple) -> None:
+        info = result[4]
+        self.env_steps += np.asarray(info["jerks"]).size
+        self.jerks += int(np.asarray(info["jerks"]).sum())
+        self.slack_events += int(np.asarray(info["slack_events"]).sum())
 
 
 def _time_pair(envs: dict, actions: list, seconds: float, repeats: int, clock=time.perf_counter,
@@ -74,29 +89,13 @@ def _time_pair(envs: dict, actions: list, seconds: float, repeats: int, clock=ti
     setup = setup or {}
     for name, env in envs.items():
         setup.get(name, lambda: None)()
-        env.reset(seed=0)
-        for a in actions[:3]:
-            env.step(a)
-    best = dict.fromkeys(envs, 0.0)
-    steps_total, jerks, slacks = 0, 0, 0
-    for _ in range(repeats):
-        for name, env in envs.items():
-            setup.get(name, lambda: None)()
-            steps, start = 0, clock()
-            while True:
-                info = env.step(actions[steps % len(actions)])[4]
-                steps += 1
-                if name == "hybrid":
-                    j, s = _events(info)
-                    jerks, slacks = jerks + j, slacks + s
-                elapsed = clock() - start
-                if elapsed >= seconds and steps >= 2:
-                    break
-            if name == "hybrid":
-                steps_total += steps * env.num_envs
-            best[name] = max(best[name], env.num_envs * steps / elapsed)
-    best["jerks_per_1k_env_steps"] = 1e3 * jerks / max(steps_total, 1)
-    best["slack_events_per_1k_env_steps"] = 1e3 * slacks / max(steps_total, 1)
+        _interleave.warm_up(env, actions)
+    events = _EventCount()
+    blocks = {name: partial(_interleave.env_steps_per_second, env, actions, seconds, clock, 2,
+                            events if name == "hybrid" else None) for name, env in envs.items()}
+    best = _interleave.best(_interleave.interleaved(blocks, repeats, setup=setup))
+    best["jerks_per_1k_env_steps"] = 1e3 * events.jerks / max(events.env_steps, 1)
+    best["slack_events_per_1k_env_steps"] = 1e3 * events.slack_events / max(events.env_steps, 1)
     return best
 
 
@@ -119,13 +118,9 @@ def measure_ab(sizes, engines, seconds: float, repeats: int, clock, before_hybri
     """As :func:`measure`, with a third env in the same interleaved blocks: the hybrid cable run by
     the module file `before_hybrid` (an earlier ``slungload_gym/_hybrid.py``) in place of the
     package's own (functional.advance_hybrid and relative_kick swapped before each block)."""
-    import importlib.util
-
     from slungload_gym import _hybrid, functional
 
-    spec = importlib.util.spec_from_file_location("slungload_gym._hybrid_before", before_hybrid)
-    before = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(before)
+    before = _interleave.load_module_file(before_hybrid, "slungload_gym._hybrid_before")
 
     def use(module):
         return lambda: setattr(functional, "advance_hybrid", module.advance_hybrid) or setattr(
@@ -200,10 +195,7 @@ def _before_cell(row: dict | None, this: dict) -> str:
 
 
 def _machine(torch_version: str) -> dict:
-    cpuinfo = Path("/proc/cpuinfo")
-    names = [line.partition(":")[2].strip() for line in cpuinfo.read_text().splitlines()
-             if line.startswith("model name")] if cpuinfo.exists() else []
-    return {"cpu": names[0] if names else platform.machine(), "cores": os.cpu_count(),
+    return {"cpu": _interleave.cpu_name(), "cores": os.cpu_count(),
             "python": platform.python_version(), "numpy": np.__version__, "torch": torch_version}
 
 
@@ -215,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=6, help="timed blocks per env, interleaved")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "hybrid_events.json"))
     parser.add_argument("--before", help="a JSON of this script run on an earlier version, shown alongside")
-    parser.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+    parser.add_argument("--clock", choices=list(_interleave.CLOCKS), default="wall",
                         help="cpu: this process's CPU time (time.process_time), steadier on a shared machine")
     parser.add_argument("--ab-before", metavar="HYBRID_PY",
                         help="also time an earlier slungload_gym/_hybrid.py in the same blocks (before/after A/B)")
@@ -230,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    clock = time.process_time if args.clock == "cpu" else time.perf_counter
+    clock = _interleave.CLOCKS[args.clock]
     rows = measure(args.sizes, args.engines, args.seconds, args.repeats, clock) if not args.ab_before else \
         measure_ab(args.sizes, args.engines, args.seconds, args.repeats, clock, args.ab_before)
     results = {"machine": _machine(torch.__version__), "clock": args.clock, "rows": rows}

@@ -7,7 +7,8 @@ older one, in one run on one machine (issue 21 item 3: lag ≥ 0.8× no-lag at e
 
 DIR holds the older tree's package renamed ``slungload_gym_old`` (its imports are relative), e.g.
 ``mkdir /tmp/old && git archive main slungload_gym | tar -x -C /tmp/old && mv
-/tmp/old/slungload_gym /tmp/old/slungload_gym_old``. Uniform random actions in [−1, 1]³ with
+/tmp/old/slungload_gym /tmp/old/slungload_gym_old``, or is a checkout (see
+``benchmarks/_interleave.py``). Uniform random actions in [−1, 1]³ with
 autoresets (episodes end every few dozen steps; the single env resets by hand), float64, 1
 thread, 0.02 s period, 3 substeps, attitude gain k̄ = 3. For each engine and N the four envs
 (before / after × no-lag / lag) run short timed blocks in rotating order; each figure is the best
@@ -19,12 +20,15 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import statistics
-import sys
-import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
+
+if __package__:
+    from . import _interleave
+else:  # run as a script: python benchmarks/lag.py
+    import _interleave
 
 ROOT = Path(__file__).resolve().parents[1]
 LAG_TARGET = 0.8  # lag / no-lag env-steps/s (issue 21)
@@ -35,22 +39,6 @@ def random_actions(shape: tuple, count: int = 8) -> list[np.ndarray]:
     rng = np.random.default_rng(0)
     return [rng.uniform(-1.0, 1.0, shape).astype(np.float32 if len(shape) == 1 else np.float64)
             for _ in range(count)]
-
-
-def block_rate(env, actions: list, seconds: float) -> float:
-    """env-steps/s of one block of at least `seconds` (and 3 steps), `actions` cycled; a single
-    env (no ``num_envs``) is reset whenever its episode ends."""
-    single = not hasattr(env, "num_envs")
-    width = 1 if single else env.num_envs
-    steps, start = 0, time.perf_counter()
-    while True:
-        result = env.step(actions[steps % len(actions)])
-        if single and (result[2] or result[3]):
-            env.reset()
-        steps += 1
-        elapsed = time.perf_counter() - start
-        if elapsed >= seconds and steps >= 3:
-            return width * steps / elapsed
 
 
 def factories(package: str) -> dict:
@@ -88,17 +76,14 @@ def measure_case(engine: str, n: int, makers: dict, seconds: float, repeats: int
 
         actions = [torch.as_tensor(a) for a in random_actions((n, 3))]
     for env in envs.values():  # warm-up (and the compiles)
-        env.reset(seed=0)
-        block_rate(env, actions, 0.0)
-    keys, rates = list(envs), {key: [] for key in envs}
-    for r in range(repeats):
-        for key in keys[r % len(keys):] + keys[:r % len(keys)]:
-            rates[key].append(block_rate(envs[key], actions, seconds))
+        _interleave.warm_up(env, actions)
+    rates = _interleave.interleaved({key: partial(_interleave.env_steps_per_second, env, actions, seconds)
+                                     for key, env in envs.items()}, repeats, rotate=True)  # wall clock
+    fastest = _interleave.best(rates)
     row = {"engine": engine, "N": 1 if engine == "single" else n}
     for tree in makers:
-        no_lag, lag = rates[(tree, False)], rates[(tree, True)]
-        row[f"{tree}_no_lag"], row[f"{tree}_lag"] = max(no_lag), max(lag)
-        row[f"{tree}_ratio"] = statistics.median(a / b for a, b in zip(lag, no_lag))
+        row[f"{tree}_no_lag"], row[f"{tree}_lag"] = fastest[(tree, False)], fastest[(tree, True)]
+        row[f"{tree}_ratio"] = _interleave.paired_ratio(rates, (tree, True), (tree, False))
     print(json.dumps(row), flush=True)
     return row
 
@@ -143,8 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         import torch._inductor.config
 
         torch._inductor.config.max_fusion_size = args.max_fusion_size
-    sys.path.insert(0, args.baseline)
-    makers = {"old": factories("slungload_gym_old"), "new": factories("slungload_gym")}
+    makers = {"old": factories(_interleave.import_baseline(args.baseline)), "new": factories("slungload_gym")}
     cases = [(engine, n) for engine in args.engines for n in ([1] if engine == "single" else args.sizes)]
     rows = [measure_case(engine, n, makers, args.seconds, args.repeats) for engine, n in cases]
     results = {"machine": f"CPU ({platform_line()})", "baseline_label": args.baseline_label, "rows": rows,

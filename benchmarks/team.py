@@ -19,10 +19,8 @@ import argparse
 import importlib
 import json
 import platform
-import shutil
-import sys
-import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import gymnasium as gym
@@ -30,14 +28,17 @@ import numpy as np
 
 import slungload_gym  # noqa: F401  (registers the ids)
 
+if __package__:
+    from . import _interleave
+else:  # run as a script: python benchmarks/team.py
+    import _interleave
+
 
 def _baseline_engines(checkout: str, N: int, torch) -> dict:
     """The team numpy and compiled torch engines of another checkout's package (copied as
     ``slungload_gym_baseline``: its imports are relative, so both packages load side by side)."""
-    folder = Path(tempfile.mkdtemp(prefix="team_baseline_"))
-    shutil.copytree(Path(checkout) / "slungload_gym", folder / "slungload_gym_baseline")
-    sys.path.insert(0, str(folder))
-    make = importlib.import_module("slungload_gym_baseline.team.vector_env").make_team_vector_env
+    package = _interleave.import_baseline(checkout, "slungload_gym_baseline")
+    make = importlib.import_module(f"{package}.team.vector_env").make_team_vector_env
     return {"baseline_team_numpy": (make(num_envs=N, max_episode_steps=500), np.zeros((N, 3, 3), np.float32)),
             "baseline_team_torch_compiled": (make(num_envs=N, max_episode_steps=500, backend="torch", compile=True),
                                              torch.zeros(N, 3, 3, dtype=torch.float64))}
@@ -67,17 +68,11 @@ def main() -> None:
     first_steps = {}  # the compiled engines' include the compile (or the cache's load)
     for name, (env, action) in engines.items():
         start = time.perf_counter()
-        env.reset(seed=0)
-        env.step(action)
+        _interleave.warm_up(env, [action], 1)
         first_steps[name] = round(time.perf_counter() - start, 1)
-    best = {name: float("inf") for name in engines}
-    for _ in range(args.blocks):
-        for name, (env, action) in engines.items():
-            t = time.process_time()
-            for _ in range(10):
-                env.step(action)
-            best[name] = min(best[name], (time.process_time() - t) / 10)
-    rates = {name: N / seconds for name, seconds in best.items()}
+    blocks = {name: partial(_interleave.env_steps_per_second, env, [action], 0.0, _interleave.CLOCKS["cpu"], 10)
+              for name, (env, action) in engines.items()}  # exactly 10 steps, in CPU time
+    rates = _interleave.best(_interleave.interleaved(blocks, args.blocks))
     result = {
         "num_envs": N, "num_quads": 3, "threads": args.threads, "torch": torch.__version__, "numpy": np.__version__,
         "python": platform.python_version(), "machine": platform.processor() or platform.machine(),
