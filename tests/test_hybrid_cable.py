@@ -70,12 +70,13 @@ def _reference_jerk(y, e, u, f_load, f_quad, gain=None):
 
 
 def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(3), gain=None):
-    """One control period of the hybrid cable by solve_ivp: (state, phase, [(time, kind)]); with
+    """One control period of the hybrid cable by solve_ivp: (state, phase, [(time, kind, state
+    just before)]); with
     ``gain`` the attitude loop (21) (y has r last)."""
     t, events = 0.0, []
     for _ in range(50):
         if taut and _accelerations(y, _thrust(y, u, gain), f_load, f_quad, True)[2] <= 0.0:  # released at once
-            events.append((t, "slack"))
+            events.append((t, "slack", y))
             taut = False
         if taut:
             def ev(t, y):
@@ -94,10 +95,10 @@ def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(
             return sol.y[:, -1], taut, events
         t, y = sol.t_events[0][0], sol.y_events[0][0]
         if taut:
-            events.append((t, "slack"))
+            events.append((t, "slack", y))
             taut = False
         else:
-            events.append((t, "jerk"))
+            events.append((t, "jerk", y))
             y, taut = _reference_jerk(y, e, u, f_load, f_quad, gain)
         if dt - t < 1e-13:
             return y, taut, events
@@ -105,7 +106,8 @@ def reference_period(y, taut, u, dt, e=0.0, f_load=np.zeros(3), f_quad=np.zeros(
 
 
 def _run_both(x0, forces, dt=0.02, e=0.0, wind=np.zeros(3), quad_wind=np.zeros(3), substeps=3, gain=None):
-    """Both integrators over the force sequence: max state error, event-time errors, and kinds."""
+    """Both integrators over the force sequence: max state error (at the periods' ends and just
+    before each event), event-time errors, and kinds."""
     x_ours, taut_ours = np.array(x0, dtype=float), True
     x_ref, taut_ref = np.array(x0, dtype=float), True
     worst, times, kinds = 0.0, [], []
@@ -117,10 +119,11 @@ def _run_both(x0, forces, dt=0.02, e=0.0, wind=np.zeros(3), quad_wind=np.zeros(3
         x_ref, taut_ref, ev_ref = reference_period(x_ref, taut_ref, u, dt, e, wind, quad_wind, gain)
         # The initial taut → slack release at t = 0 is an instant transition in both.
         ours = [(ev.time, ev.kind) for ev in ev_ours]
-        assert [kind for _, kind in ours] == [kind for _, kind in ev_ref], (k, ours, ev_ref)
-        for (t_ours, _), (t_ref, kind) in zip(ours, ev_ref):
-            times.append(abs(t_ours - t_ref))
+        assert [kind for _, kind in ours] == [kind for _, kind, _ in ev_ref], (k, ours, ev_ref)
+        for ev, (t_ref, kind, y_ref) in zip(ev_ours, ev_ref):
+            times.append(abs(ev.time - t_ref))
             kinds.append((k * dt + t_ref, kind))
+            worst = max(worst, float(np.max(np.abs(ev.before - y_ref))))
         assert taut_ours == taut_ref, k
         worst = max(worst, float(np.max(np.abs(x_ours - x_ref))))
     return worst, times, kinds
@@ -229,6 +232,7 @@ def test_tension_dip_within_one_substep_is_not_missed():
     x_ours, taut_ours, events = integrate_hybrid(x_start, u, 0.02, P, taut=True)
     x_ref, taut_ref, events_ref = reference_period(x_start, True, u, 0.02)
     assert [ev.kind for ev in events][:1] == ["slack"] and events_ref[0][1] == "slack"
+    assert np.max(np.abs(events[0].before - events_ref[0][2])) < 1e-6
     assert abs(events[0].time - events_ref[0][0]) < 1e-6
     assert abs(events[0].time - (below[0] - t_start)) < 2e-5  # and where the dense grid sees it
     assert np.max(np.abs(x_ours - x_ref)) < 1e-6 and taut_ours == taut_ref
