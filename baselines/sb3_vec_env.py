@@ -34,6 +34,7 @@ Conventions (those of SB3's ``DummyVecEnv``):
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -69,15 +70,14 @@ class InfoColumns:
             return
         index_array = np.asarray(indices, dtype=np.intp)
         presence: dict[int, Any] = {}  # id(mask) -> its rows at indices (masks are often one shared array)
-        for key, value in info.items():
-            if key in skip or (key[:1] == "_" and key[1:] in info):
-                continue  # skipped, or a mask
-            if select == "scalars":
-                if isinstance(value, dict) or (isinstance(value, np.ndarray) and value.ndim != 1):
-                    continue
-            elif select != "all" and key not in select:
+        scalars = select == "scalars"
+        if not isinstance(skip, frozenset) or not isinstance(select, (str, frozenset)):  # (hashable for the plan)
+            skip, select = frozenset(skip), select if isinstance(select, str) else frozenset(select)
+        for key, mask_key in _entry_plan(tuple(info), skip, select):
+            value = info[key]
+            if scalars and (isinstance(value, dict) or (isinstance(value, np.ndarray) and value.ndim != 1)):
                 continue
-            mask = info.get("_" + key)
+            mask = None if mask_key is None else info[mask_key]
             present = None
             if mask is not None:
                 present = presence.get(id(mask), False)
@@ -114,6 +114,22 @@ class InfoColumns:
                 if here:
                     row[key] = item
         return rows
+
+
+@functools.lru_cache(maxsize=64)
+def _entry_plan(keys: tuple[str, ...], skip: frozenset[str], select: str | frozenset[str]) -> tuple:
+    """(key, its ``_key`` mask's key or None) for the keys of an info dict that are neither masks nor in
+    ``skip`` and that ``select`` names ("all" and "scalars": every key; the scalars' test needs the
+    values). Worked out once per key set: a vector env gives the same keys at every step."""
+    present = frozenset(keys)
+    plan = []
+    for key in keys:
+        if key in skip or (key[:1] == "_" and key[1:] in present):
+            continue  # skipped, or a mask
+        if select != "all" and select != "scalars" and key not in select:
+            continue
+        plan.append((key, "_" + key if "_" + key in present else None))
+    return tuple(plan)
 
 
 def vector_info_rows(info: dict[str, Any], indices: Sequence[int], skip: frozenset[str] = frozenset()) -> list[dict[str, Any]]:

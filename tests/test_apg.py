@@ -119,6 +119,25 @@ def test_detach_cuts_the_graph_between_windows():
     loss.backward()
 
 
+def test_warmup_compiles_every_graph_that_training_uses():
+    """After ``warmup()`` the compiled engine never compiles again in training, also once episodes
+    end inside a window (the engine then takes its parameters as one table: a second graph, which
+    the warm-up used to leave to the first early termination, costing seconds of training time).
+    hover-lag's own settings (N = 64), so that the on-disk compile cache of training is reused."""
+    from slungload_train.apg import load_config
+
+    trainer = APGTrainer(get_scenario("hover-lag"), False, 0, load_config("hover-lag", False))
+    try:
+        trainer.warmup()
+        assert trainer.num_timesteps == 0 and not trainer.finished  # the warm-up left no trace
+        with torch._dynamo.config.patch(error_on_recompile=True):  # a recompile raises
+            for _ in range(16):  # seed 0 first ends episodes mid-window in iteration 10
+                trainer.iteration()
+        assert len(trainer.finished) > 0
+    finally:
+        trainer.close()
+
+
 def test_reference_law_on_torch_equals_numpy():
     """One law: PaperController.force / integral_rate on torch tensors (with autograd) give the
     numpy values, and TorchReference's features equal the residual wrapper's."""

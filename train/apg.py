@@ -479,6 +479,11 @@ class APGTrainer:
             action = self._act(self.obs, self.xi) * 0.0 + push
             obs, reward, terminated, truncated, _ = self.env.step(action)
             if bool((terminated | truncated).any()):
+                # One more step in the same graph: after an autoreset inside a window the engine
+                # hands its compiled step the episode parameters as one (P, N) table (after a
+                # detach, as separate rows), a second graph that training would otherwise compile
+                # at its first early termination (5 s from the warm cache on a loaded machine).
+                obs, reward, _, _, _ = self.env.step(self._act(obs, self.xi) * 0.0 + push)
                 (reward.sum() + obs.sum()).backward(inputs=self._parameters)  # AOT autograd compiles backwards lazily
                 break
         self.policy.zero_grad(set_to_none=True)
