@@ -453,8 +453,9 @@ class APGTrainer:
 
     def warmup(self) -> float:
         """Untimed steps that compile (or load from the on-disk cache) every graph a window
-        uses: the first step of a window (state without grad) and later ones (with grad), and
-        their backward. The state they leave is discarded by a fresh reset. Returns seconds."""
+        uses: the first step of a window (state without grad) and later ones (with grad), a step
+        after an autoreset inside a window, and their backward. The state they leave is
+        discarded by a fresh reset. Returns seconds."""
         t0 = time.perf_counter()
         steps = int(self.config.warmup_steps)
         with warnings.catch_warnings():
@@ -465,8 +466,8 @@ class APGTrainer:
         return time.perf_counter() - t0
 
     def _compile_everything(self, steps: int) -> None:
-        """Warm-up body: a short window with its backward, then one autoreset with its backward;
-        afterwards a fresh reset (same seed) and empty episode statistics."""
+        """Warm-up body: a short window with its backward, then one autoreset and a step after it
+        with their backward; afterwards a fresh reset (same seed) and empty episode statistics."""
         loss, _ = self.rollout_loss(horizon=steps)
         loss.backward(inputs=self._parameters)
         self.detach()
