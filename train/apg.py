@@ -453,8 +453,9 @@ class APGTrainer:
 
     def warmup(self) -> float:
         """Untimed steps that compile (or load from the on-disk cache) every graph a window
-        uses: the first step of a window (state without grad) and later ones (with grad), and
-        their backward. The state they leave is discarded by a fresh reset. Returns seconds."""
+        uses: the first step of a window (state without grad) and later ones (with grad), a step
+        after an autoreset inside a window, and their backward. The state they leave is
+        discarded by a fresh reset. Returns seconds."""
         t0 = time.perf_counter()
         steps = int(self.config.warmup_steps)
         with warnings.catch_warnings():
@@ -465,8 +466,8 @@ class APGTrainer:
         return time.perf_counter() - t0
 
     def _compile_everything(self, steps: int) -> None:
-        """Warm-up body: a short window with its backward, then one autoreset with its backward;
-        afterwards a fresh reset (same seed) and empty episode statistics."""
+        """Warm-up body: a short window with its backward, then one autoreset and a step after it
+        with their backward; afterwards a fresh reset (same seed) and empty episode statistics."""
         loss, _ = self.rollout_loss(horizon=steps)
         loss.backward(inputs=self._parameters)
         self.detach()
@@ -479,6 +480,11 @@ class APGTrainer:
             action = self._act(self.obs, self.xi) * 0.0 + push
             obs, reward, terminated, truncated, _ = self.env.step(action)
             if bool((terminated | truncated).any()):
+                # One more step in the same graph: after an autoreset inside a window the engine
+                # hands its compiled step the episode parameters as one (P, N) table (after a
+                # detach, as separate rows), a second graph that training would otherwise compile
+                # at its first early termination (5 s from the warm cache on a loaded machine).
+                obs, reward, _, _, _ = self.env.step(self._act(obs, self.xi) * 0.0 + push)
                 (reward.sum() + obs.sum()).backward(inputs=self._parameters)  # AOT autograd compiles backwards lazily
                 break
         self.policy.zero_grad(set_to_none=True)
