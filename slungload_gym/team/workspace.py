@@ -1,9 +1,16 @@
-"""The numpy team engine's RK4 of the cable vectors on stacked (n, 3, N) arrays, in buffers it
-keeps (:class:`CableWorkspace`): the same operations, in the same order on every element, as
-:func:`slungload_gym.team.model.advance`'s component loop (``rk4_step`` over
-``_relative_field``), so the result is bitwise the same; it makes ~3× fewer numpy calls per
-stage and allocates no (n, 3, N) temporary (those, above glibc's mmap threshold at N = 4096,
-cost page faults every step when allocated afresh).
+"""The numpy team engine's RK4 of the cable vectors on stacked (n, 3, N) arrays, as a recorded
+program of ufunc calls into buffers it keeps (:class:`CableWorkspace`): the same operations, in
+the same order on every element, as :func:`slungload_gym.team.model.advance`'s component loop
+(``rk4_step`` over ``_relative_field``), so the result is bitwise the same.
+
+The period's calls (per substep 4 field evaluations and the stage combinations, ~210 calls for
+n = 3) are built once per step size and float constants, as a list of ufunc calls with their
+operands and ``out`` buffers bound (``functools.partial``), and replayed: no temporary is
+allocated and no Python code runs between the calls but the loop (at N = 64, where the calls'
+overhead is all, 0.43 against 0.8 ms per period). The LDLᵀ solve of the tension system is
+recorded by running :func:`~slungload_gym.team.linalg.solve_spd` itself on symbolic rows
+(:class:`_RecordedRow`), its temporaries assigned to a few reused rows, so it stays the
+single env's solve.
 
 The vector env (:class:`~slungload_gym.team.vector_env.TeamVectorEnv`) owns one and passes it
 through :class:`~slungload_gym.team.step.TeamParams`; the single env and the torch engine keep
@@ -12,6 +19,7 @@ the component code.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, Sequence
 
 import numpy as np
@@ -20,88 +28,188 @@ from .linalg import solve_spd
 
 __all__ = ["CableWorkspace"]
 
-_STAGE_BUFFERS = ("d_stage", "w2", "w3", "w4", "a1", "a2", "a3", "scratch")
+_VECTOR_BUFFERS = ("D", "W", "Q", "d_stage", "w2", "w3", "w4", "a1", "a2", "a3", "scratch")
+
+
+class _RecordedRow:
+    """A row of the recorded solve: arithmetic on it appends ``(ufunc, a, b, result)`` to the
+    recording (operands: recorded rows or Python floats) and returns the result's row (only
+    ``+ − × /``: what :func:`solve_spd` does)."""
+
+    __slots__ = ("calls",)
+
+    def __init__(self, calls: list) -> None:
+        self.calls = calls
+
+    def _record(self, ufunc: Any, a: Any, b: Any) -> "_RecordedRow":
+        result = _RecordedRow(self.calls)
+        self.calls.append((ufunc, a, b, result))
+        return result
+
+    def __add__(self, other: Any) -> "_RecordedRow":
+        return self._record(np.add, self, other)
+
+    def __radd__(self, other: Any) -> "_RecordedRow":
+        return self._record(np.add, other, self)
+
+    def __sub__(self, other: Any) -> "_RecordedRow":
+        return self._record(np.subtract, self, other)
+
+    def __rsub__(self, other: Any) -> "_RecordedRow":
+        return self._record(np.subtract, other, self)
+
+    def __mul__(self, other: Any) -> "_RecordedRow":
+        return self._record(np.multiply, self, other)
+
+    def __rmul__(self, other: Any) -> "_RecordedRow":
+        return self._record(np.multiply, other, self)
+
+    def __truediv__(self, other: Any) -> "_RecordedRow":
+        return self._record(np.divide, self, other)
+
+    def __rtruediv__(self, other: Any) -> "_RecordedRow":
+        return self._record(np.divide, other, self)
+
+
+def _solve_calls(lower: Sequence[Sequence[Any]], rhs: Sequence[np.ndarray], out: Sequence[np.ndarray]) -> list:
+    """The calls of ``solve_spd(lower, rhs)`` as ``(ufunc, a, b, result)``, x_i written into
+    ``out[i]`` (``lower``: floats and (R,) rows, ``rhs``: (R,) rows). The solve runs once on
+    recorded rows; each temporary then takes an (R,) row that is free again after its last use
+    (a few rows in all)."""
+    calls: list = []
+    arrays = {}  # id of a recorded row -> the array it stands for
+    symbols = {}  # id of an input array -> its recorded row
+    for value in [v for row in lower for v in row] + list(rhs):
+        if isinstance(value, np.ndarray) and id(value) not in symbols:
+            symbols[id(value)] = row = _RecordedRow(calls)
+            arrays[id(row)] = value
+    inputs = set(arrays)
+    x = solve_spd([[symbols.get(id(v), v) for v in row] for row in lower], [symbols[id(b)] for b in rhs])
+    results = {id(xi): out[i] for i, xi in enumerate(x)}
+    last_use = {}
+    for k, (_, a, b, _) in enumerate(calls):
+        last_use.update({id(v): k for v in (a, b) if isinstance(v, _RecordedRow)})
+    free: list = []
+    replay = []
+    for k, (ufunc, a, b, result) in enumerate(calls):
+        operands = [arrays[id(v)] if isinstance(v, _RecordedRow) else v for v in (a, b)]
+        target = results.get(id(result))
+        if target is None:
+            target = free.pop() if free else np.empty(rhs[0].shape)
+        for key in {id(v) for v in (a, b) if isinstance(v, _RecordedRow)}:
+            if last_use[key] == k and key not in inputs and key not in results:
+                free.append(arrays[key])
+        arrays[id(result)] = target
+        replay.append((ufunc, *operands, target))
+    return replay
 
 
 class CableWorkspace:
-    """Buffers for ``substeps`` RK4 steps of the n cable vectors (d_i, w_i) of N rows."""
+    """Buffers and the recorded calls for ``substeps`` RK4 steps of the n cable vectors
+    (d_i, w_i) of N rows."""
 
     def __init__(self, num_quads: int, rows: int) -> None:
-        self.shape = (num_quads, 3, rows)
-        self.d, self.w, self.q = np.empty(self.shape), np.empty(self.shape), np.empty(self.shape)
-        self._buffers = {name: np.empty(self.shape) for name in _STAGE_BUFFERS}
+        n = num_quads
+        self.shape = (n, 3, rows)
+        self._buffers = {name: np.empty(self.shape) for name in _VECTOR_BUFFERS}
+        pairs = max(n * (n - 1) // 2, 1)
+        self._buffers.update(b=np.empty((n, rows)), b_rate=np.empty((n, rows)), sigma=np.empty((n, 1, rows)),
+                             scaled=np.empty((n, 1, rows)), pull=np.empty((3, rows)), ratio=np.empty((n, 1, rows)),
+                             diagonal=np.empty((n, rows)), pair_products=np.empty((pairs, 3, rows)),
+                             gram=np.empty((pairs, rows)))
+        self._programs: dict = {}
 
     def rk4(self, d: Sequence[tuple], w: Sequence[tuple], q: Sequence[tuple], c: Any, h: float,
             substeps: int) -> tuple[list, list]:
         """(d_i, w_i) after ``substeps`` RK4 steps of length h under the constant inputs q_i
         (components in; rows out, views of this workspace's buffers, valid until its next call)."""
-        n = c.num_quads
-        D, W, Q = self.d, self.w, self.q
+        buffers, n = self._buffers, c.num_quads
+        for name, vectors in (("D", d), ("W", w), ("Q", q)):
+            stack = buffers[name]
+            for i in range(n):
+                for k in range(3):
+                    stack[i, k] = vectors[i][k]
+        diagonal = tuple(float(v) if np.ndim(v) == 0 else None for v in c.scaled_diagonal)
+        ratio = tuple(float(v) for v in c.mass_ratios) if all(np.ndim(v) == 0 for v in c.mass_ratios) else None
         for i in range(n):
-            for k in range(3):
-                D[i, k], W[i, k], Q[i, k] = d[i][k], w[i][k], q[i][k]
-        ratio = _column(c.mass_ratios, self.shape[2])
-        for _ in range(substeps):
-            self._step(Q, ratio, c.scaled_diagonal, h)
-        return _rows(D), _rows(W)
+            if diagonal[i] is None:
+                buffers["diagonal"][i] = c.scaled_diagonal[i]
+            if ratio is None:
+                buffers["ratio"][i, 0] = c.mass_ratios[i]
+        for call in self._program(float(h), substeps, diagonal, ratio):
+            call()
+        return _rows(buffers["D"]), _rows(buffers["W"])
 
-    def _step(self, Q: np.ndarray, ratio: np.ndarray, diagonal: tuple, h: float) -> None:
+    def _program(self, h: float, substeps: int, diagonal: tuple, ratio: tuple | None) -> list:
+        """The period's calls, recorded once per (h, substeps, float constants)."""
+        key = (h, substeps, diagonal, ratio)
+        calls = self._programs.get(key)
+        if calls is None:
+            if len(self._programs) >= 16:  # float constants that keep changing: start afresh
+                self._programs.clear()
+            b = self._buffers
+            ratio_column = b["ratio"] if ratio is None else np.array(ratio).reshape(-1, 1, 1)
+            lower, o = [], 0
+            for i in range(self.shape[0]):
+                lower.append([b["gram"][o + j] for j in range(i)]
+                             + [b["diagonal"][i] if diagonal[i] is None else diagonal[i]])
+                o += i
+            solve = _solve_calls(lower, list(b["b"]), [b["sigma"][i, 0] for i in range(self.shape[0])])
+            calls = []
+            for _ in range(substeps):
+                self._step_calls(calls, ratio_column, solve, h)
+            calls = self._programs[key] = [partial(ufunc, *operands) for ufunc, *operands in calls]
+        return calls
+
+    def _step_calls(self, calls: list, ratio: np.ndarray, solve: list, h: float) -> None:
         """One RK4 step of (d, w), in place: rk4_step's stages (ḋ = w, ẇ of the field), its
-        sums k2 + k3 formed as soon as k3 is known (so 8 buffers, not 14)."""
+        sums k2 + k3 formed as soon as k3 is known (so a4 takes a3's buffer)."""
         b = self._buffers
-        D, W, scratch, d_stage = self.d, self.w, b["scratch"], b["d_stage"]
+        D, W, scratch, d_stage = b["D"], b["W"], b["scratch"], b["d_stage"]
         half, sixth = 0.5 * h, h / 6.0
-        _field(D, W, Q, ratio, diagonal, b["a1"], scratch)
+        self._field_calls(calls, D, W, ratio, solve, b["a1"])
         stages = ((half, b["w2"], b["a1"], b["a2"]), (half, b["w3"], b["a2"], b["a3"]), (h, b["w4"], b["a3"], b["a3"]))
         w_previous = W
         for step, w_stage, a_previous, a_out in stages:  # z + (h/2 or h)·k, then k of it
-            np.add(D, np.multiply(step, w_previous, out=scratch), out=d_stage)
-            np.add(W, np.multiply(step, a_previous, out=scratch), out=w_stage)
+            calls += [(np.multiply, step, w_previous, scratch), (np.add, D, scratch, d_stage),
+                      (np.multiply, step, a_previous, scratch), (np.add, W, scratch, w_stage)]
             if w_stage is b["w4"]:  # k2 + k3 (d: w2 + w3, w: a2 + a3), before a4 takes a3's buffer
-                np.add(b["w2"], b["w3"], out=b["w2"])
-                np.add(b["a2"], b["a3"], out=b["a2"])
-            _field(d_stage, w_stage, Q, ratio, diagonal, a_out, scratch)
+                calls += [(np.add, b["w2"], b["w3"], b["w2"]), (np.add, b["a2"], b["a3"], b["a2"])]
+            self._field_calls(calls, d_stage, w_stage, ratio, solve, a_out)
             w_previous = w_stage
         for base, k1, k23, k4 in ((D, W, b["w2"], b["w4"]), (W, b["a1"], b["a2"], b["a3"])):
             # a + sixth·(b1 + 2·(b2 + b3) + b4)
-            np.multiply(2.0, k23, out=scratch)
-            np.add(k1, scratch, out=scratch)
-            np.add(scratch, k4, out=scratch)
-            np.multiply(sixth, scratch, out=scratch)
-            np.add(base, scratch, out=base)
+            calls += [(np.multiply, 2.0, k23, scratch), (np.add, k1, scratch, scratch),
+                      (np.add, scratch, k4, scratch), (np.multiply, sixth, scratch, scratch),
+                      (np.add, base, scratch, base)]
 
-
-def _column(values: tuple, rows: int) -> np.ndarray:
-    """(n,) floats or (N,) rows -> an (n, 1, 1) or (n, 1, N) array."""
-    if all(np.ndim(v) == 0 for v in values):
-        return np.array(values, dtype=np.float64).reshape(-1, 1, 1)
-    return np.stack([np.broadcast_to(v, (rows,)) for v in values])[:, None, :]
-
-
-def _field(D: np.ndarray, W: np.ndarray, Q: np.ndarray, ratio: np.ndarray, diagonal: tuple, out: np.ndarray,
-           scratch: np.ndarray) -> None:
-    """ẇ_i = q_i − σ_i(m/M_i)d_i − Σ_j σ_j d_j into ``out`` (model._accelerations on stacks)."""
-    n = D.shape[0]
-    b = Q[:, 0] * D[:, 0] + Q[:, 1] * D[:, 1] + Q[:, 2] * D[:, 2] + (W[:, 0] * W[:, 0] + W[:, 1] * W[:, 1]
-                                                                      + W[:, 2] * W[:, 2])
-    sigma = np.stack(solve_spd(_gram(D, diagonal), list(b)))
-    pull = np.multiply(sigma[:, None, :], D, out=scratch)  # σ_j d_j, then Σ_j in order
-    Fm = pull[0] + pull[1] if n > 1 else pull[0].copy()
-    for j in range(2, n):
-        Fm += pull[j]
-    np.multiply((sigma[:, None, :] * ratio), D, out=scratch)
-    np.subtract(Q, scratch, out=out)
-    np.subtract(out, Fm, out=out)
+    def _field_calls(self, calls: list, D: np.ndarray, W: np.ndarray, ratio: np.ndarray, solve: list,
+                     out: np.ndarray) -> None:
+        """ẇ_i = q_i − σ_i(m/M_i)d_i − Σ_j σ_j d_j into ``out`` (model._accelerations on stacks:
+        b_i = q_iᵀd_i + |w_i|², the Gram entries d_iᵀd_j (j < i), σ by the recorded solve)."""
+        b = self._buffers
+        n, products, rhs, rate = D.shape[0], b["scratch"], b["b"], b["b_rate"]  # scratch: free during a field
+        calls += [(np.multiply, b["Q"], D, products), (np.add, products[:, 0], products[:, 1], rhs),
+                  (np.add, rhs, products[:, 2], rhs), (np.multiply, W, W, products),
+                  (np.add, products[:, 0], products[:, 1], rate), (np.add, rate, products[:, 2], rate),
+                  (np.add, rhs, rate, rhs)]
+        pairs, gram, o = b["pair_products"], b["gram"], 0
+        for i in range(1, n):  # d_iᵀd_j, j < i: the rows of the lower triangle in order
+            calls.append((np.multiply, D[:i], D[i], pairs[o:o + i]))
+            o += i
+        if n > 1:
+            calls += [(np.add, pairs[:, 0], pairs[:, 1], gram), (np.add, gram, pairs[:, 2], gram)]
+        calls += solve
+        sigma, pull = b["sigma"], b["pull"]
+        calls.append((np.multiply, sigma, D, products))  # σ_j d_j, then Σ_j in order
+        if n > 1:
+            calls.append((np.add, products[0], products[1], pull))
+            calls += [(np.add, pull, products[j], pull) for j in range(2, n)]
+        else:
+            calls.append((np.multiply, products[0], 1.0, pull))  # an exact copy
+        calls += [(np.multiply, sigma, ratio, b["scaled"]), (np.multiply, b["scaled"], D, products),
+                  (np.subtract, b["Q"], products, out), (np.subtract, out, pull, out)]
 
 
 def _rows(stack: np.ndarray) -> list:
     return [tuple(stack[i, k] for k in range(3)) for i in range(stack.shape[0])]
-
-
-def _gram(U: np.ndarray, diagonal: tuple) -> list:
-    """The lower triangle [u_iᵀu_j for j < i] + [diagonal_i] of the stacked (n, 3, R) vectors."""
-    rows = [[diagonal[0]]]
-    for i in range(1, U.shape[0]):
-        t = U[:i] * U[i]
-        rows.append(list(t[:, 0] + t[:, 1] + t[:, 2]) + [diagonal[i]])
-    return rows
