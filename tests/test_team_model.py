@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 from slungload_gym import _kernel as K
 from slungload_gym.bodies import Physics, flatten, unflatten
 from slungload_gym.team import model
+from slungload_gym.team.workspace import CableWorkspace
 
 G = 9.81
 E3 = np.array([0.0, 0.0, 1.0])
@@ -261,6 +262,29 @@ def test_projection_keeps_momentum_and_reaches_the_manifold(n):
     assert np.allclose(com(y), com(x), atol=1e-14)
     z = start_state(rng, n)  # a state on Ω is a fixed point
     assert np.max(np.abs(np.array(model.project(tuple(z), c)) - z)) <= 1e-14
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+@pytest.mark.parametrize("per_row_mass", [False, True])
+def test_numpy_workspace_rk4_is_the_component_rk4_bitwise(n, per_row_mass):
+    """The vector env's recorded RK4 (team.workspace.CableWorkspace) runs the component code's
+    operations in its order: the periods agree bit for bit, with wind, per-row load masses
+    (rows of constants) and states off Ω."""
+    rng = np.random.default_rng(60 + n)
+    rows = 7
+    masses, lengths, m = TEAMS[n]
+    load_mass = m * (1.0 + 0.5 * rng.uniform(size=rows)) if per_row_mass else m
+    c = model.constants(Physics(load_mass, masses, lengths, G, None, (0.2, -0.1, 0.05),
+                                tuple((0.1 * i, 0.0, -0.05) for i in range(n))))
+    x = np.stack([start_state(rng, n) + 1e-3 * rng.normal(size=6 + 6 * n) for _ in range(rows)], axis=1)
+    u = hover_forces(rng, n, rows).transpose(1, 2, 0)  # (n, 3, rows)
+    forces = tuple(tuple(u[i, k] for k in range(3)) for i in range(n))
+    workspace = CableWorkspace(n, rows)
+    for substeps in (3, 1, 3):  # a second recorded program, then the first one replayed
+        expected = np.array(model.advance(tuple(x), forces, c, 0.02, substeps))
+        got = np.array(model.advance(tuple(x), forces, c, 0.02, substeps, workspace=workspace))
+        np.testing.assert_array_equal(got, expected)
+        x = expected
 
 
 def test_solve_spd_matches_numpy():

@@ -31,6 +31,16 @@ __all__ = ["CableWorkspace"]
 _VECTOR_BUFFERS = ("D", "W", "Q", "d_stage", "w2", "w3", "w4", "a1", "a2", "a3", "scratch")
 
 
+def _recording(ufunc: Any, reflected: bool = False) -> Any:
+    """The arithmetic method of :class:`_RecordedRow` that records ``ufunc`` (``reflected``: the
+    row is the right operand)."""
+    def method(self: "_RecordedRow", other: Any) -> "_RecordedRow":
+        result = _RecordedRow(self.calls)
+        self.calls.append((ufunc, other, self, result) if reflected else (ufunc, self, other, result))
+        return result
+    return method
+
+
 class _RecordedRow:
     """A row of the recorded solve: arithmetic on it appends ``(ufunc, a, b, result)`` to the
     recording (operands: recorded rows or Python floats) and returns the result's row (only
@@ -41,34 +51,10 @@ class _RecordedRow:
     def __init__(self, calls: list) -> None:
         self.calls = calls
 
-    def _record(self, ufunc: Any, a: Any, b: Any) -> "_RecordedRow":
-        result = _RecordedRow(self.calls)
-        self.calls.append((ufunc, a, b, result))
-        return result
-
-    def __add__(self, other: Any) -> "_RecordedRow":
-        return self._record(np.add, self, other)
-
-    def __radd__(self, other: Any) -> "_RecordedRow":
-        return self._record(np.add, other, self)
-
-    def __sub__(self, other: Any) -> "_RecordedRow":
-        return self._record(np.subtract, self, other)
-
-    def __rsub__(self, other: Any) -> "_RecordedRow":
-        return self._record(np.subtract, other, self)
-
-    def __mul__(self, other: Any) -> "_RecordedRow":
-        return self._record(np.multiply, self, other)
-
-    def __rmul__(self, other: Any) -> "_RecordedRow":
-        return self._record(np.multiply, other, self)
-
-    def __truediv__(self, other: Any) -> "_RecordedRow":
-        return self._record(np.divide, self, other)
-
-    def __rtruediv__(self, other: Any) -> "_RecordedRow":
-        return self._record(np.divide, other, self)
+    __add__, __radd__ = _recording(np.add), _recording(np.add, True)
+    __sub__, __rsub__ = _recording(np.subtract), _recording(np.subtract, True)
+    __mul__, __rmul__ = _recording(np.multiply), _recording(np.multiply, True)
+    __truediv__, __rtruediv__ = _recording(np.divide), _recording(np.divide, True)
 
 
 def _solve_calls(lower: Sequence[Sequence[Any]], rhs: Sequence[np.ndarray], out: Sequence[np.ndarray]) -> list:
