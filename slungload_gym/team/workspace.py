@@ -28,7 +28,7 @@ from .linalg import solve_spd
 
 __all__ = ["CableWorkspace"]
 
-_VECTOR_BUFFERS = ("D", "W", "Q", "d_stage", "w2", "w3", "w4", "a1", "a2", "a3", "scratch")
+_VECTOR_BUFFERS = ("D", "W", "Q", "d_stage", "w2", "w3", "w4", "a1", "a2", "a3", "products")
 
 
 def _recording(ufunc: Any, reflected: bool = False) -> Any:
@@ -151,30 +151,30 @@ class CableWorkspace:
         """One RK4 step of (d, w), in place: rk4_step's stages (ḋ = w, ẇ of the field), its
         sums k2 + k3 formed as soon as k3 is known (so a4 takes a3's buffer)."""
         b = self._buffers
-        D, W, scratch, d_stage = b["D"], b["W"], b["scratch"], b["d_stage"]
+        D, W, d_stage = b["D"], b["W"], b["d_stage"]
         half, sixth = 0.5 * h, h / 6.0
         self._field_calls(calls, D, W, ratio, solve, b["a1"])
         stages = ((half, b["w2"], b["a1"], b["a2"]), (half, b["w3"], b["a2"], b["a3"]), (h, b["w4"], b["a3"], b["a3"]))
         w_previous = W
-        for step, w_stage, a_previous, a_out in stages:  # z + (h/2 or h)·k, then k of it
-            calls += [(np.multiply, step, w_previous, scratch), (np.add, D, scratch, d_stage),
-                      (np.multiply, step, a_previous, scratch), (np.add, W, scratch, w_stage)]
+        for step, w_stage, a_previous, a_out in stages:  # z + (h/2 or h)·k (as (h/2 or h)·k + z), then k of it
+            calls += [(np.multiply, step, w_previous, d_stage), (np.add, d_stage, D, d_stage),
+                      (np.multiply, step, a_previous, w_stage), (np.add, w_stage, W, w_stage)]
             if w_stage is b["w4"]:  # k2 + k3 (d: w2 + w3, w: a2 + a3), before a4 takes a3's buffer
                 calls += [(np.add, b["w2"], b["w3"], b["w2"]), (np.add, b["a2"], b["a3"], b["a2"])]
             self._field_calls(calls, d_stage, w_stage, ratio, solve, a_out)
             w_previous = w_stage
         for base, k1, k23, k4 in ((D, W, b["w2"], b["w4"]), (W, b["a1"], b["a2"], b["a3"])):
-            # a + sixth·(b1 + 2·(b2 + b3) + b4)
-            calls += [(np.multiply, 2.0, k23, scratch), (np.add, k1, scratch, scratch),
-                      (np.add, scratch, k4, scratch), (np.multiply, sixth, scratch, scratch),
-                      (np.add, base, scratch, base)]
+            # a + sixth·(b1 + 2·(b2 + b3) + b4), in the buffer of b2 + b3 (each write in place:
+            # no buffer is written that was not just read)
+            calls += [(np.multiply, 2.0, k23, k23), (np.add, k1, k23, k23), (np.add, k23, k4, k23),
+                      (np.multiply, sixth, k23, k23), (np.add, base, k23, base)]
 
     def _field_calls(self, calls: list, D: np.ndarray, W: np.ndarray, ratio: np.ndarray, solve: list,
                      out: np.ndarray) -> None:
         """ẇ_i = q_i − σ_i(m/M_i)d_i − Σ_j σ_j d_j into ``out`` (model._accelerations on stacks:
         b_i = q_iᵀd_i + |w_i|², the Gram entries d_iᵀd_j (j < i), σ by the recorded solve)."""
         b = self._buffers
-        n, products, rhs, rate = D.shape[0], b["scratch"], b["b"], b["b_rate"]  # scratch: free during a field
+        n, products, rhs, rate = D.shape[0], b["products"], b["b"], b["b_rate"]
         calls += [(np.multiply, b["Q"], D, products), (np.add, products[:, 0], products[:, 1], rhs),
                   (np.add, rhs, products[:, 2], rhs), (np.multiply, W, W, products),
                   (np.add, products[:, 0], products[:, 1], rate), (np.add, rate, products[:, 2], rate),
