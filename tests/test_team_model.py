@@ -266,10 +266,10 @@ def test_projection_keeps_momentum_and_reaches_the_manifold(n):
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
 @pytest.mark.parametrize("per_row_mass", [False, True])
-def test_numpy_workspace_rk4_is_the_component_rk4_bitwise(n, per_row_mass):
-    """The vector env's recorded RK4 (team.workspace.CableWorkspace) runs the component code's
-    operations in its order: the periods agree bit for bit, with wind, per-row load masses
-    (rows of constants) and states off Ω."""
+def test_numpy_workspace_replays_the_component_code_bitwise(n, per_row_mass):
+    """The vector env's recorded calls (team.workspace.CableWorkspace: the RK4, the projection,
+    the tensions) are the component code's operations in its order: the periods and tensions
+    agree bit for bit, with wind, per-row load masses (rows of constants) and states off Ω."""
     rng = np.random.default_rng(60 + n)
     rows = 7
     masses, lengths, m = TEAMS[n]
@@ -284,6 +284,8 @@ def test_numpy_workspace_rk4_is_the_component_rk4_bitwise(n, per_row_mass):
         expected = np.array(model.advance(tuple(x), forces, c, 0.02, substeps))
         got = np.array(model.advance(tuple(x), forces, c, 0.02, substeps, workspace=workspace))
         np.testing.assert_array_equal(got, expected)
+        np.testing.assert_array_equal(workspace.replay(model.tensions, tuple(x), forces, c),
+                                      model.tensions(tuple(x), forces, c))  # the observation's tensions
         x = expected
 
 

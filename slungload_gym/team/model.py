@@ -184,11 +184,8 @@ def delivered_thrusts(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, et
 
 def _relative_field(z: Sequence[Any], q: Sequence[tuple], c: TeamConstants) -> tuple:
     """ż of the cable vectors z = (d_1 … d_n, w_1 … w_n) under the constant inputs q_i."""
-    n = c.num_quads
-    d = [tuple(z[3 * i:3 * i + 3]) for i in range(n)]
-    w = [tuple(z[3 * n + 3 * i:3 * n + 3 * i + 3]) for i in range(n)]
-    acc = _accelerations(q, d, w, c)[0]
-    return tuple(z[3 * n:]) + tuple(a for ai in acc for a in ai)
+    acc = _accelerations(q, *_split_cables(z, c.num_quads), c)[0]
+    return tuple(z[3 * c.num_quads:]) + tuple(a for ai in acc for a in ai)
 
 
 def field(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants) -> tuple:
@@ -321,7 +318,7 @@ def advance(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, dt: float, s
     """One control period under the held commands u_i (delivered as η·u_i): ``substeps`` RK4
     steps, then :func:`project` (see the module docstring). ``workspace``: a
     :class:`~slungload_gym.team.workspace.CableWorkspace` of the rows' shape (numpy rows only),
-    which runs the cable vectors' RK4 on its stacked buffers."""
+    which replays the cable vectors' RK4 and the projection as recorded calls on its buffers."""
     n = c.num_quads
     if len(x) != state_size(n, c.attitude_gains is not None):
         raise ValueError(f"state must have {state_size(n, c.attitude_gains is not None)} components, got {len(x)}")
@@ -342,17 +339,23 @@ def advance(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, dt: float, s
     com_acc = (total_force[0] * inv_total, total_force[1] * inv_total, total_force[2] * inv_total - c.gravity)
     com, com_v, d, w = to_relative(x, c)
     com, com_v = advance_centre_of_mass(com, com_v, com_acc, dt)  # exact under constant acceleration
-    if workspace is not None:  # the numpy engine: the same RK4 on stacked buffers (bitwise equal)
+    if workspace is not None:  # the numpy engine: the same calls, replayed on its buffers (bitwise equal)
         d, w = workspace.rk4(d, w, q, c, h, substeps)
+        z = workspace.replay(_project_relative, d, w, c) if project_back else [a for v in d + w for a in v]
     else:
         z = tuple(a for di in d for a in di) + tuple(a for wi in w for a in wi)
         for _ in range(substeps):
             z = rk4_step(z, h, _relative_field, (q, c))
-        d = [tuple(z[3 * i:3 * i + 3]) for i in range(n)]
-        w = [tuple(z[3 * n + 3 * i:3 * n + 3 * i + 3]) for i in range(n)]
-    if project_back:
-        d, w = _project_relative(d, w, c)
+        if project_back:
+            z = [a for v in _project_relative(*_split_cables(z, n), c) for vector in v for a in vector]
+    d, w = _split_cables(z, n)
     return from_relative(com, com_v, d, w, c)
+
+
+def _split_cables(z: Sequence[Any], n: int) -> tuple[list, list]:
+    """(d_i, w_i) of the flat cable vectors z = (d_1 … d_n, w_1 … w_n)."""
+    return ([tuple(z[3 * i:3 * i + 3]) for i in range(n)], [tuple(z[3 * n + 3 * i:3 * n + 3 * i + 3])
+                                                             for i in range(n)])
 
 
 def formation_directions(num_quads: int, angle: float) -> tuple:

@@ -150,7 +150,11 @@ def evaluate(config: Any, params: TeamParams, x: Sequence[Any], u: Sequence[tupl
     e_v = (x[3] - v_ref[0], x[4] - v_ref[1], x[5] - v_ref[2])
     obs, directions, rates = _observation(config, x, e_p, e_v)
     c = params.constants
-    T = model.tensions(x, model.delivered_thrusts(x, u, c, eta), c)
+    thrusts = model.delivered_thrusts(x, u, c, eta)
+    if params.workspace is None:
+        T = model.tensions(x, thrusts, c)
+    else:  # numpy rows: the same calls, replayed on the workspace's rows (bitwise equal, no temporaries)
+        T = tuple(params.workspace.replay(model.tensions, x, thrusts, c))
     ep2 = e_p[0] * e_p[0] + e_p[1] * e_p[1] + e_p[2] * e_p[2]
     ev2 = e_v[0] * e_v[0] + e_v[1] * e_v[1] + e_v[2] * e_v[2]
     inside = (ep2 <= config.inside_position_sq) & (ev2 <= config.inside_velocity_sq)

@@ -43,8 +43,8 @@ def _recording(ufunc: Any, reflected: bool = False) -> Any:
 
 class _RecordedRow:
     """A row of the recorded solve: arithmetic on it appends ``(ufunc, a, b, result)`` to the
-    recording (operands: recorded rows or Python floats) and returns the result's row (only
-    ``+ − × /``: what :func:`solve_spd` does)."""
+    recording (operands: recorded rows or Python floats) and returns the result's row
+    (``+ − × /``, unary ``−`` and ``** 0.5``: the model's arithmetic)."""
 
     __slots__ = ("calls",)
 
@@ -56,38 +56,74 @@ class _RecordedRow:
     __mul__, __rmul__ = _recording(np.multiply), _recording(np.multiply, True)
     __truediv__, __rtruediv__ = _recording(np.divide), _recording(np.divide, True)
 
+    def __neg__(self) -> "_RecordedRow":
+        result = _RecordedRow(self.calls)
+        self.calls.append((np.negative, self, None, result))
+        return result
 
-def _solve_calls(lower: Sequence[Sequence[Any]], rhs: Sequence[np.ndarray], out: Sequence[np.ndarray]) -> list:
-    """The calls of ``solve_spd(lower, rhs)`` as ``(ufunc, a, b, result)``, x_i written into
-    ``out[i]`` (``lower``: floats and (R,) rows, ``rhs``: (R,) rows). The solve runs once on
-    recorded rows; each temporary then takes an (R,) row that is free again after its last use
-    (a few rows in all)."""
+    def __pow__(self, exponent: Any) -> "_RecordedRow":  # _kernel.sqrt's ``v ** 0.5``: numpy's sqrt
+        if exponent != 0.5:
+            raise NotImplementedError("a recorded row takes only ** 0.5")
+        result = _RecordedRow(self.calls)
+        self.calls.append((np.sqrt, self, None, result))
+        return result
+
+
+def _record(function: Any, inputs: Sequence[np.ndarray], output: Any = None) -> tuple[list, list]:
+    """(calls, results) of ``function(*rows)`` run once on recorded rows standing for the (R,)
+    arrays ``inputs``: the calls as ``(ufunc, operands…, out)``, each temporary on an (R,) row
+    that is free again after its last use (a few rows in all), and the flattened results (the
+    k-th, when computed, written into ``output(k)``, a new row by default)."""
     calls: list = []
-    arrays = {}  # id of a recorded row -> the array it stands for
-    symbols = {}  # id of an input array -> its recorded row
-    for value in [v for row in lower for v in row] + list(rhs):
-        if isinstance(value, np.ndarray) and id(value) not in symbols:
-            symbols[id(value)] = row = _RecordedRow(calls)
-            arrays[id(row)] = value
-    inputs = set(arrays)
-    x = solve_spd([[symbols.get(id(v), v) for v in row] for row in lower], [symbols[id(b)] for b in rhs])
-    results = {id(xi): out[i] for i, xi in enumerate(x)}
+    symbols = [_RecordedRow(calls) for _ in inputs]
+    arrays = {id(sym): value for sym, value in zip(symbols, inputs)}  # recorded row -> its array
+    flat = _leaves(function(*symbols))
+    new_row = (lambda _: np.empty(np.shape(inputs[0]))) if output is None else output
+    kept = {id(r): new_row(k) for k, r in enumerate(flat) if isinstance(r, _RecordedRow) and id(r) not in arrays}
     last_use = {}
-    for k, (_, a, b, _) in enumerate(calls):
-        last_use.update({id(v): k for v in (a, b) if isinstance(v, _RecordedRow)})
+    for k, call in enumerate(calls):
+        last_use.update({id(v): k for v in call[1:3] if isinstance(v, _RecordedRow)})
     free: list = []
     replay = []
     for k, (ufunc, a, b, result) in enumerate(calls):
-        operands = [arrays[id(v)] if isinstance(v, _RecordedRow) else v for v in (a, b)]
-        target = results.get(id(result))
+        operands = [arrays[id(v)] if isinstance(v, _RecordedRow) else v for v in (a, b) if v is not None]
+        target = kept.get(id(result))
         if target is None:
-            target = free.pop() if free else np.empty(rhs[0].shape)
+            target = free.pop() if free else np.empty(np.shape(inputs[0]))
         for key in {id(v) for v in (a, b) if isinstance(v, _RecordedRow)}:
-            if last_use[key] == k and key not in inputs and key not in results:
+            if last_use[key] == k and key not in kept and all(key != id(sym) for sym in symbols):
                 free.append(arrays[key])
         arrays[id(result)] = target
         replay.append((ufunc, *operands, target))
-    return replay
+    return replay, [arrays[id(r)] if isinstance(r, _RecordedRow) else r for r in flat]
+
+
+def _leaves(value: Any) -> list:
+    if isinstance(value, (tuple, list)):
+        return [leaf for v in value for leaf in _leaves(v)]
+    return [value]
+
+
+def _rebuilt(value: Any, leaves: Any) -> Any:
+    """``value``'s nesting (tuples, lists, NamedTuples) with its leaves taken from the iterator
+    ``leaves`` in order."""
+    if isinstance(value, (tuple, list)):
+        parts = [_rebuilt(v, leaves) for v in value]
+        return type(value)._make(parts) if hasattr(type(value), "_make") else type(value)(parts)
+    return next(leaves)
+
+
+def _solve_calls(lower: Sequence[Sequence[Any]], rhs: Sequence[np.ndarray], out: Sequence[np.ndarray]) -> list:
+    """The calls of ``solve_spd(lower, rhs)``, x_i written into ``out[i]`` (``lower``: floats
+    and (R,) rows, ``rhs``: (R,) rows)."""
+    rows = [v for row in lower for v in row if isinstance(v, np.ndarray)]
+
+    def solve(*symbols: Any) -> tuple:
+        given = iter(symbols)
+        return solve_spd([[next(given) if isinstance(v, np.ndarray) else v for v in row] for row in lower],
+                         list(given))
+
+    return _record(solve, rows + list(rhs), lambda k: out[k])[0]
 
 
 class CableWorkspace:
@@ -104,6 +140,7 @@ class CableWorkspace:
                              diagonal=np.empty((n, rows)), pair_products=np.empty((pairs, 3, rows)),
                              gram=np.empty((pairs, rows)))
         self._programs: dict = {}
+        self._cable_rows = (_rows(self._buffers["D"]), _rows(self._buffers["W"]))  # what rk4 returns
 
     def rk4(self, d: Sequence[tuple], w: Sequence[tuple], q: Sequence[tuple], c: Any, h: float,
             substeps: int) -> tuple[list, list]:
@@ -124,28 +161,68 @@ class CableWorkspace:
                 buffers["ratio"][i, 0] = c.mass_ratios[i]
         for call in self._program(float(h), substeps, diagonal, ratio):
             call()
-        return _rows(buffers["D"]), _rows(buffers["W"])
+        return self._cable_rows
+
+    def replay(self, function: Any, *args: Any) -> Any:
+        """``function(*args)`` (arithmetic on (N,) rows and floats, nested in tuples, lists and
+        NamedTuples such as the model's constants) from its calls, recorded once per function
+        and float leaves, on rows this workspace keeps: no array is allocated (the numpy
+        engine's component code allocates ~50 (N,) temporaries in a tension solve, and the
+        heap's regrowth after glibc trims it costs page faults every step). The rows of
+        ``args`` are copied in (the cable vectors :meth:`rk4` returned are read where they
+        are). Returns ``function``'s results flattened, valid until this function's next replay."""
+        leaves = _leaves(args)
+        key = (function, tuple(None if type(v) is np.ndarray else v for v in leaves))
+        program = self._programs.get(key)
+        if program is None:
+            program = self._new_program(key, lambda: self._record_replay(function, args, leaves))
+        calls, results, bound = program
+        for target, value in zip(bound, [v for v in leaves if type(v) is np.ndarray]):
+            if target is not None and target is not value:
+                np.copyto(target, value)
+        for call in calls:
+            call()
+        return results
+
+    def _record_replay(self, function: Any, args: tuple, leaves: list) -> tuple:
+        own = {id(row) for row in _leaves(self._cable_rows)}
+        bound = [v if id(v) in own else np.empty(self.shape[2]) for v in leaves if type(v) is np.ndarray]
+
+        def lifted(*symbols: Any) -> Any:
+            given = iter(symbols)
+            return function(*_rebuilt(args, (next(given) if type(v) is np.ndarray else v for v in leaves)))
+
+        calls, results = _record(lifted, bound)
+        read = {id(a) for call in calls for a in call[1:]}
+        return ([partial(ufunc, *operands) for ufunc, *operands in calls], results,
+                [v if id(v) in read and id(v) not in own else None for v in bound])  # None: nothing to copy
+
+    def _new_program(self, key: Any, record: Any) -> Any:
+        if len(self._programs) >= 16:  # float constants that keep changing: start afresh
+            self._programs.clear()
+        self._programs[key] = program = record()
+        return program
 
     def _program(self, h: float, substeps: int, diagonal: tuple, ratio: tuple | None) -> list:
         """The period's calls, recorded once per (h, substeps, float constants)."""
         key = (h, substeps, diagonal, ratio)
         calls = self._programs.get(key)
-        if calls is None:
-            if len(self._programs) >= 16:  # float constants that keep changing: start afresh
-                self._programs.clear()
-            b = self._buffers
-            ratio_column = b["ratio"] if ratio is None else np.array(ratio).reshape(-1, 1, 1)
-            lower, o = [], 0
-            for i in range(self.shape[0]):
-                lower.append([b["gram"][o + j] for j in range(i)]
-                             + [b["diagonal"][i] if diagonal[i] is None else diagonal[i]])
-                o += i
-            solve = _solve_calls(lower, list(b["b"]), [b["sigma"][i, 0] for i in range(self.shape[0])])
-            calls = []
-            for _ in range(substeps):
-                self._step_calls(calls, ratio_column, solve, h)
-            calls = self._programs[key] = [partial(ufunc, *operands) for ufunc, *operands in calls]
-        return calls
+        return self._new_program(key, lambda: self._record_period(h, substeps, diagonal, ratio)) \
+            if calls is None else calls
+
+    def _record_period(self, h: float, substeps: int, diagonal: tuple, ratio: tuple | None) -> list:
+        b = self._buffers
+        ratio_column = b["ratio"] if ratio is None else np.array(ratio).reshape(-1, 1, 1)
+        lower, o = [], 0
+        for i in range(self.shape[0]):
+            lower.append([b["gram"][o + j] for j in range(i)]
+                         + [b["diagonal"][i] if diagonal[i] is None else diagonal[i]])
+            o += i
+        solve = _solve_calls(lower, list(b["b"]), [b["sigma"][i, 0] for i in range(self.shape[0])])
+        calls: list = []
+        for _ in range(substeps):
+            self._step_calls(calls, ratio_column, solve, h)
+        return [partial(ufunc, *operands) for ufunc, *operands in calls]
 
     def _step_calls(self, calls: list, ratio: np.ndarray, solve: list, h: float) -> None:
         """One RK4 step of (d, w), in place: rk4_step's stages (ḋ = w, ẇ of the field), its
