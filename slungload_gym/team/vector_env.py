@@ -144,10 +144,11 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
             result = team_step.observe(self._cfg, state, params, ARRAY_OPS)
         return self._assemble(result.observation, idx.size), self._info(result, params, idx.size)
 
-    def _assemble(self, obs_c: tuple, rows: int) -> np.ndarray:
+    def _assemble(self, obs_c: tuple, rows: int, out: np.ndarray | None = None) -> np.ndarray:
         """The (rows, D) observations: each component clipped in float64 (no overflow in the
-        cast) straight into its column of the observation dtype (one pass per component)."""
-        out = np.empty((rows, len(obs_c)), dtype=self._cfg.observation_dtype)
+        cast) straight into its column of the observation dtype (one pass per component), into
+        ``out`` if given."""
+        out = np.empty((rows, len(obs_c)), dtype=self._cfg.observation_dtype) if out is None else out
         for j, (component, low, high) in enumerate(zip(obs_c, self._obs_low, self._obs_high)):
             np.clip(component, low, high, out=out[:, j])
         return out
@@ -172,7 +173,7 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
     def _action_rows(self, actions: Any) -> tuple:
         N, n = self.num_envs, self._cfg.num_quads
         if type(actions) is np.ndarray and actions.dtype in (np.float32, np.float64):
-            a = actions.astype(np.float64)
+            a = actions  # cast row by row below (exact), without an (N, n, 3) float64 copy
         else:
             a = _validate.real_array(actions, "actions")
         if a.shape != (N, n, 3):
@@ -180,7 +181,7 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a).reshape(N, -1).all(axis=1))
             raise ValueError(f"actions must be finite (NaN or inf in sub-env(s) {bad.tolist()})")
-        return tuple(tuple(np.ascontiguousarray(a[:, i, k]) for k in range(3)) for i in range(n))
+        return tuple(tuple(np.ascontiguousarray(a[:, i, k], dtype=np.float64) for k in range(3)) for i in range(n))
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         with np.errstate(over="ignore", invalid="ignore"):
@@ -200,13 +201,13 @@ class TeamVectorEnv(SubEnvAttributes, ConfigAccessors, VectorEnv):
         if mode == AutoresetMode.NEXT_STEP and pending.any():
             self._reset_rows(np.flatnonzero(pending), {})
             fresh = pending
-        old_obs = self._obs
         self._state, result = team_step.step(self._cfg, self._state, self._kicked_params(fresh), a, ARRAY_OPS, fresh)
         self._state = self._state._replace(x=tuple(_own_row(c, N) for c in self._state.x))
-        obs = self._assemble(result.observation, N)
         finite = np.broadcast_to(result.finite, (N,))
-        if not finite.all():
-            obs[~finite] = old_obs[~finite]
+        kept = None if finite.all() else self._obs[~finite]  # rows whose integration overflowed keep theirs
+        obs = self._assemble(result.observation, N, out=self._obs)  # in place: one new (N, D) array a step
+        if kept is not None:
+            obs[~finite] = kept
         terminated = np.broadcast_to(result.termination != 0, (N,)).copy()
         truncated = self._state.step >= self.max_episode_steps
         info = self._info(result, self._params, N)
