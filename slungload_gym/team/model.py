@@ -341,14 +341,15 @@ def advance(x: Sequence[Any], u: Sequence[tuple], c: TeamConstants, dt: float, s
     com, com_v = advance_centre_of_mass(com, com_v, com_acc, dt)  # exact under constant acceleration
     if workspace is not None:  # the numpy engine: the same calls, replayed on its buffers (bitwise equal)
         d, w = workspace.rk4(d, w, q, c, h, substeps)
-        z = workspace.replay(_project_relative, d, w, c) if project_back else [a for v in d + w for a in v]
-    else:
-        z = tuple(a for di in d for a in di) + tuple(a for wi in w for a in wi)
-        for _ in range(substeps):
-            z = rk4_step(z, h, _relative_field, (q, c))
-        if project_back:
-            z = [a for v in _project_relative(*_split_cables(z, n), c) for vector in v for a in vector]
+        if project_back:  # the projection's calls replayed too (no temporaries)
+            d, w = _split_cables(workspace.replay(_project_relative, d, w, c), n)
+        return from_relative(com, com_v, d, w, c)
+    z = tuple(a for di in d for a in di) + tuple(a for wi in w for a in wi)
+    for _ in range(substeps):
+        z = rk4_step(z, h, _relative_field, (q, c))
     d, w = _split_cables(z, n)
+    if project_back:
+        d, w = _project_relative(d, w, c)
     return from_relative(com, com_v, d, w, c)
 
 
