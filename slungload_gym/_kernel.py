@@ -295,22 +295,37 @@ def advance_centre_of_mass(centre, velocity, acceleration, t):
 def cable_rk4_step(cable_acceleration, z, h, inv_L, on=None, steps=1):
     """`steps` RK4 steps of length h of the cable vector z = (d, w) under d̈ = a − k·n (the cable
     law, a = ``cable_acceleration`` the relative acceleration; ``on`` as in :func:`cable_law`). The
-    same RK4 as :func:`rk4_step` on (5), written out on local scalars for the single env's speed."""
+    same RK4 as :func:`rk4_step` on (5), written out on local scalars for the single env's speed:
+    each stage evaluates :func:`cable_law` inline (n = e/L at the stage's cable vector e, k =
+    aᵀn + |w|²/L [·on], d̈ = a − k·n), the same operations in the same order, so the result is
+    bitwise that of calling it (a call per stage cost about 60 ns, 12 per default step)."""
     ax, ay, az = cable_acceleration
     dx, dy, dz, wx, wy, wz = z
     half, sixth = 0.5 * h, h / 6.0
-    law = cable_law
     for _ in range(steps):
-        a1x, a1y, a1z, _, _, _, _ = law(ax, ay, az, dx, dy, dz, wx, wy, wz, inv_L, on)
+        nx, ny, nz = dx * inv_L, dy * inv_L, dz * inv_L  # stage 1 at (d, w)
+        k = ax * nx + ay * ny + az * nz + (wx * wx + wy * wy + wz * wz) * inv_L
+        if on is not None:
+            k = k * on
+        a1x, a1y, a1z = ax - k * nx, ay - k * ny, az - k * nz
         w2x, w2y, w2z = wx + half * a1x, wy + half * a1y, wz + half * a1z
-        a2x, a2y, a2z, _, _, _, _ = law(ax, ay, az, dx + half * wx, dy + half * wy, dz + half * wz, w2x, w2y, w2z,
-                                       inv_L, on)
+        nx, ny, nz = (dx + half * wx) * inv_L, (dy + half * wy) * inv_L, (dz + half * wz) * inv_L  # stage 2
+        k = ax * nx + ay * ny + az * nz + (w2x * w2x + w2y * w2y + w2z * w2z) * inv_L
+        if on is not None:
+            k = k * on
+        a2x, a2y, a2z = ax - k * nx, ay - k * ny, az - k * nz
         w3x, w3y, w3z = wx + half * a2x, wy + half * a2y, wz + half * a2z
-        a3x, a3y, a3z, _, _, _, _ = law(ax, ay, az, dx + half * w2x, dy + half * w2y, dz + half * w2z, w3x, w3y,
-                                       w3z, inv_L, on)
+        nx, ny, nz = (dx + half * w2x) * inv_L, (dy + half * w2y) * inv_L, (dz + half * w2z) * inv_L  # stage 3
+        k = ax * nx + ay * ny + az * nz + (w3x * w3x + w3y * w3y + w3z * w3z) * inv_L
+        if on is not None:
+            k = k * on
+        a3x, a3y, a3z = ax - k * nx, ay - k * ny, az - k * nz
         w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
-        a4x, a4y, a4z, _, _, _, _ = law(ax, ay, az, dx + h * w3x, dy + h * w3y, dz + h * w3z, w4x, w4y, w4z, inv_L,
-                                       on)
+        nx, ny, nz = (dx + h * w3x) * inv_L, (dy + h * w3y) * inv_L, (dz + h * w3z) * inv_L  # stage 4
+        k = ax * nx + ay * ny + az * nz + (w4x * w4x + w4y * w4y + w4z * w4z) * inv_L
+        if on is not None:
+            k = k * on
+        a4x, a4y, a4z = ax - k * nx, ay - k * ny, az - k * nz
         dx = dx + sixth * (wx + 2.0 * (w2x + w3x) + w4x)
         dy = dy + sixth * (wy + 2.0 * (w2y + w3y) + w4y)
         dz = dz + sixth * (wz + 2.0 * (w2z + w3z) + w4z)

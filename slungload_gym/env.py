@@ -363,7 +363,9 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
             if a.shape != (3,):
                 raise ValueError(f"action must have shape (3,), got shape {a.shape}")
             a = a.tolist()
-        if not (math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])):
+        # a finite sum has finite terms (one call); else (also a sum that overflowed) test each
+        if not math.isfinite(a[0] + a[1] + a[2]) and not (math.isfinite(a[0]) and math.isfinite(a[1])
+                                                          and math.isfinite(a[2])):
             raise ValueError(f"action must be finite, got {a} (NaN or inf)")
         cfg = self._cfg
         random_kicks = None
@@ -376,7 +378,7 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
             self._last_obs = obs
         else:
             obs = self._last_obs.copy()
-        info = self._info(result)
+        info = self._info_of(functional.info_values(cfg, self._params, result, FLOAT_OPS))  # as _info, inline
         if self.render_mode is not None:
             self._trail.append(self._state.x.load.position)
             self._drawn_force = result.force

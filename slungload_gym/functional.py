@@ -46,6 +46,9 @@ MANIFOLD_TOLERANCE = 1e-9
 TERMINATION_REASONS = ("", "non_finite", "out_of_chart", "slack_cable", "cable_angle", "position_error",
                        "load_contact")
 NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION, LOAD_CONTACT = 1, 2, 3, 4, 5, 6
+# The codes _termination_code's conditions stand for, in their order (one constant each).
+_TAUT_CODES = (NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION)
+_HYBRID_CODES = (NON_FINITE, LOAD_CONTACT, OUT_OF_CHART, SLACK, ANGLE, POSITION)
 SLACK_RATIO_MAX = 1.0 - 2.0 ** -24  # the observed |P − p|/L of a slack cable is at most this
 
 
@@ -98,9 +101,14 @@ def command(config: Any, action: Sequence[Any], ops: Any) -> tuple[Any, Any, Any
     """Commanded force components u = offset + scale·clip(a, −1, 1) [N] from action components;
     the package's one action map (``EnvConfig.force_from_action`` batches it)."""
     off, sc = config.force_box.offset, config.force_box.scale
-    return (off[0] + sc[0] * ops.clip(action[0], -1.0, 1.0),
-            off[1] + sc[1] * ops.clip(action[1], -1.0, 1.0),
-            off[2] + sc[2] * ops.clip(action[2], -1.0, 1.0))
+    ax, ay, az = action
+    if ops.scalar:  # FloatOps.clip written inline (three calls fewer on the single env's hot path)
+        ax = -1.0 if ax < -1.0 else 1.0 if ax > 1.0 else ax
+        ay = -1.0 if ay < -1.0 else 1.0 if ay > 1.0 else ay
+        az = -1.0 if az < -1.0 else 1.0 if az > 1.0 else az
+    else:
+        ax, ay, az = ops.clip(ax, -1.0, 1.0), ops.clip(ay, -1.0, 1.0), ops.clip(az, -1.0, 1.0)
+    return off[0] + sc[0] * ax, off[1] + sc[1] * ay, off[2] + sc[2] * az
 
 
 # NamedTuple construction without its Python-level __new__ (one C call; every field given): the
@@ -282,13 +290,13 @@ def _termination_code(config: Any, finite: Any, nz: Any, tension: Any, ep2: Any,
         return ops.select(
             [finite == False, nz <= 0.0, tension <= 0.0, nz < limits.min_cable_cos,  # noqa: E712
              ep2 > limits.max_position_error_sq],
-            [NON_FINITE, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+            _TAUT_CODES)
     went_slack = (cable.slack_events > 0) | (cable.taut == False)  # noqa: E712
     slack = went_slack if config.terminate_on_slack else went_slack & False
     return ops.select(
         [finite == False, length < MIN_LENGTH_RATIO * L, nz <= 0.0, slack,  # noqa: E712
          nz < limits.min_cable_cos, ep2 > limits.max_position_error_sq],
-        [NON_FINITE, LOAD_CONTACT, OUT_OF_CHART, SLACK, ANGLE, POSITION])
+        _HYBRID_CODES)
 
 
 def evaluate(config: Any, params: EpisodeParams, bundle: Physics, x: PhysicalState, u: Sequence[Any], eta: Any,
@@ -325,11 +333,11 @@ def evaluate(config: Any, params: EpisodeParams, bundle: Physics, x: PhysicalSta
     inside = (ep2 <= config.inside_position_sq) & (ev2 <= config.inside_velocity_sq) & (w2 <= config.inside_velocity_sq)
     reward, terms = _reward(config, ep2, ev2, nz, u, ops)
     code = _termination_code(config, finite, nz, cable_tension, ep2, length, L, cable, ops)
-    reward = ops.where(finite, reward, 0.0)
-    # Far outside normal operation (|w| > 50 m/s, ...) squares can overflow: keep info and reward
-    # free of inf/NaN (NaN -> 0, ±inf -> ±max float). Floats test first; arrays always clamp (no
-    # host sync).
+    # Not finite: no reward. Far outside normal operation (|w| > 50 m/s, ...) squares can overflow:
+    # keep info and reward free of inf/NaN (NaN -> 0, ±inf -> ±max float). Floats test first (no
+    # call when inside and finite, the hot path); arrays always clamp (no host sync).
     if not ops.scalar or not (inside and finite):
+        reward = ops.where(finite, reward, 0.0)
         clamp = ops.clamp_finite
         reward, cable_tension = clamp(reward), clamp(cable_tension)
         terms = tuple(clamp(term) for term in terms)
@@ -398,7 +406,8 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
     bundle = physics(config, params) if bundle is None else bundle
     dt = config.dt
     u = command(config, action, ops)
-    eta = _thrust_efficiency(config, state.step * dt, ops)
+    disturbances = config.disturbances  # η(t) as _thrust_efficiency, inline (no call on the hot path)
+    eta = disturbances.thrust_efficiency(state.step * dt, ops) if disturbances.battery_drains else 1.0
     taut = state.cable_taut
     if config.hybrid:
         x, period = advance(config, bundle, state.x, u, eta, taut, ops)
@@ -409,14 +418,14 @@ def transition(config: Any, state: EpisodeState, params: EpisodeParams, action: 
     t = k * dt
     pointer = state.impulse_pointer
     kicks = None
-    if config.disturbances.impulses or random_kicks is not None:
+    if disturbances.impulses or random_kicks is not None:
         x, pointer, kicks = _apply_kicks(config, bundle, x, t, pointer, random_kicks, ops, taut)
     finite = _all_finite(x, ops)
     if not ops.scalar:
         x = _restore(finite, x, state.x, ops)
     elif not finite:  # floats: one decision, no call (the hot path)
         x = state.x
-    eta_next = _thrust_efficiency(config, t, ops)
+    eta_next = disturbances.thrust_efficiency(t, ops) if disturbances.battery_drains else 1.0
     cable = None
     if config.hybrid:
         slack_events, jerks, loss = period.slack_events, period.jerks, period.energy_loss
@@ -518,7 +527,8 @@ def info_values(config: Any, params: EpisodeParams, result: StepResult, ops: Any
     gain = params.attitude_gain
     values = (result.tension, cable_angles(obs_c[6], obs_c[7], obs_c[8], ops), params.load_mass,
               0.0 if gain is None else gain, result.thrust_efficiency, result.time, result.reference_position,
-              result.reference_velocity, config.alive_bonus, terms[0], terms[1], terms[2], terms[3], result.termination)
+              result.reference_velocity, config.reward.alive_bonus, terms[0], terms[1], terms[2], terms[3],
+              result.termination)
     if not config.hybrid:
         return values
     return values + (ops.where(result.cable_taut, 1, 0), result.slack_events, result.jerks,
