@@ -29,6 +29,11 @@ __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "spli
            "observation_slices"]
 
 
+# HOST_FLOAT_DTYPES as a set: a float64 action's dtype is found by its hash (34 ns) where the
+# tuple compared it with float32 first (128 ns); other dtypes take the validating path as before.
+_FAST_ACTION_DTYPES = frozenset(HOST_FLOAT_DTYPES)
+
+
 def _info_converter(spec: tuple[tuple[str, str], ...]) -> Any:
     """The single env's info from :func:`functional.info_values`' raw values: each named by
     `spec` and converted by its kind (f: np.float64, v: np.array, i: np.int64), written as one
@@ -356,7 +361,7 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        if type(action) is np.ndarray and action.shape == (3,) and action.dtype in HOST_FLOAT_DTYPES:
+        if type(action) is np.ndarray and action.shape == (3,) and action.dtype in _FAST_ACTION_DTYPES:
             a = action.tolist()  # fast path; float32 -> float is exact
         else:
             a = real_array(action, "action")  # float64; refuses bools, strings, complex, masked entries
