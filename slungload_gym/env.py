@@ -40,7 +40,18 @@ def _info_converter(spec: tuple[tuple[str, str], ...]) -> Any:
     dict display generated from `spec` (a loop over the entries cost 5 % more instructions per
     step under callgrind; this display about 1 %)."""
     entries = ", ".join(f"{key!r}: {kind}(raw[{i}])" for i, (key, kind) in enumerate(spec))
-    return eval(f"lambda raw: {{{entries}}}", {"f": np.float64, "v": np.array, "i": np.int64})  # noqa: S307
+    return eval(f"lambda raw: {{{entries}}}", {"f": np.float64, "v": np.array, "i": _int64})  # noqa: S307
+
+
+# np.int64 of the small integers (termination codes, cable phase, event counts): np.int64(int)
+# costs 161 ns, a lookup about 60 (the same immutable values).
+_SMALL_INT64 = {i: np.int64(i) for i in range(64)}
+
+
+def _int64(value: Any, _small: dict = _SMALL_INT64) -> np.int64:
+    """np.int64(value), from the table for 0 … 63."""
+    found = _small.get(value)
+    return np.int64(value) if found is None else found
 
 
 class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):

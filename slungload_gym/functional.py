@@ -124,10 +124,10 @@ def physics(config: Any, params: EpisodeParams) -> Physics:
 
     On Python floats (the single env) the last bundle is kept and returned again for the same
     (immutable) config and params, so the hot path builds it once per episode, not per step."""
-    floats = type(params.load_mass) is float  # arrays and tensors (compiled graphs) never touch the memo
     last = _LAST_PHYSICS
-    if floats and params is last[1] and config is last[0]:
+    if params is last[1] and config is last[0]:  # only float params are kept, so a hit is floats
         return last[2]
+    floats = type(params.load_mass) is float  # arrays and tensors (compiled graphs) never touch the memo
     quad_force = config.quad_force
     bundle = Physics(params.load_mass, (params.quad_mass,), (params.cable_length,), config.params.gravity,
                      (params.attitude_gain,) if config.lagged else None, config.load_force,
