@@ -49,7 +49,8 @@ __all__ = ["sqrt", "cable_law", "tension", "cable_angles", "fx_components",
 
 
 def cable_law(ax, ay, az, dx, dy, dz, wx, wy, wz, inv_L, on=None):
-    """The cable law of (5)–(6) (E1), written once, on scalar components (the RK4 hot loop): with
+    """The cable law of (5)–(6) (E1) on scalar components (the tension (6) reads it;
+    :func:`cable_rk4_step` writes the same operations out at each RK4 stage): with
     n = d/L for the cable vector d = P − p, its rate w = ḋ and the relative acceleration
     a = u/M − f_load/m that the forces alone give d, the constraint |d| = L forces
 
