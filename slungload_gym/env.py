@@ -29,13 +29,29 @@ __all__ = ["SlungLoadEnv", "OBSERVATION_SLICES", "OBSERVATION_SLICES_LAG", "spli
            "observation_slices"]
 
 
+# HOST_FLOAT_DTYPES as a set: a float64 action's dtype is found by its hash (34 ns) where the
+# tuple compared it with float32 first (128 ns); other dtypes take the validating path as before.
+_FAST_ACTION_DTYPES = frozenset(HOST_FLOAT_DTYPES)
+
+
 def _info_converter(spec: tuple[tuple[str, str], ...]) -> Any:
     """The single env's info from :func:`functional.info_values`' raw values: each named by
     `spec` and converted by its kind (f: np.float64, v: np.array, i: np.int64), written as one
     dict display generated from `spec` (a loop over the entries cost 5 % more instructions per
     step under callgrind; this display about 1 %)."""
     entries = ", ".join(f"{key!r}: {kind}(raw[{i}])" for i, (key, kind) in enumerate(spec))
-    return eval(f"lambda raw: {{{entries}}}", {"f": np.float64, "v": np.array, "i": np.int64})  # noqa: S307
+    return eval(f"lambda raw: {{{entries}}}", {"f": np.float64, "v": np.array, "i": _int64})  # noqa: S307
+
+
+# np.int64 of the small integers (termination codes, cable phase, event counts): np.int64(int)
+# costs 161 ns, a lookup about 60 (the same immutable values).
+_SMALL_INT64 = {i: np.int64(i) for i in range(64)}
+
+
+def _int64(value: Any, _small: dict = _SMALL_INT64) -> np.int64:
+    """np.int64(value), from the table for 0 … 63."""
+    found = _small.get(value)
+    return np.int64(value) if found is None else found
 
 
 class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
@@ -356,14 +372,16 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        if type(action) is np.ndarray and action.shape == (3,) and action.dtype in HOST_FLOAT_DTYPES:
+        if type(action) is np.ndarray and action.shape == (3,) and action.dtype in _FAST_ACTION_DTYPES:
             a = action.tolist()  # fast path; float32 -> float is exact
         else:
             a = real_array(action, "action")  # float64; refuses bools, strings, complex, masked entries
             if a.shape != (3,):
                 raise ValueError(f"action must have shape (3,), got shape {a.shape}")
             a = a.tolist()
-        if not (math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])):
+        # a finite sum has finite terms (one call); else (also a sum that overflowed) test each
+        if not math.isfinite(a[0] + a[1] + a[2]) and not (math.isfinite(a[0]) and math.isfinite(a[1])
+                                                          and math.isfinite(a[2])):
             raise ValueError(f"action must be finite, got {a} (NaN or inf)")
         cfg = self._cfg
         random_kicks = None
@@ -376,7 +394,7 @@ class SlungLoadEnv(SingleReference, ConfigAccessors, gym.Env):
             self._last_obs = obs
         else:
             obs = self._last_obs.copy()
-        info = self._info(result)
+        info = self._info_of(functional.info_values(cfg, self._params, result, FLOAT_OPS))  # as _info, inline
         if self.render_mode is not None:
             self._trail.append(self._state.x.load.position)
             self._drawn_force = result.force
