@@ -44,5 +44,6 @@ fi
 # temporary folder and saves the browser's screenshots under outputs/docs-screenshots/.
 # The suite runs on every core (pytest-xdist, at most 4 workers): --dist loadfile runs each test file
 # whole on one worker, so a file's module and session fixtures (the docs build) are made once;
-# tests/conftest.py hands out the longest files first. Arguments are passed on (`-n 0`: one process).
+# tests/conftest.py hands out the longest files first (on a cold inductor cache: the compile-heavy files;
+# it turns off xdist's re-sorting by number of tests). Arguments are passed on (`-n 0`: one process).
 MPLBACKEND=Agg "$VENV/bin/python" -m pytest -q -n auto --maxprocesses 4 --dist loadfile "$@"

@@ -7,6 +7,12 @@ out in collection order. Handing out the longest files first (longest-processing
 keeps the last worker from starting a long file when the others are nearly done; the rest
 follow in their usual (alphabetical) order. The order only moves whole files: each test file's
 tests keep their order, and a plain ``pytest`` (one process) runs the same tests.
+
+pytest-xdist re-sorts loadfile's files by their number of tests, most first, unless told not to
+(``--no-loadscope-reorder``, since pytest-xdist 3.8): that put the compile-heavy files, which have
+few tests, last (on a cold inductor cache test_no_recompile.py alone takes 4-6 minutes), so
+:func:`pytest_configure` turns the re-sorting off. At the end of a run of several files, the longest files are listed
+with their summed test durations, to keep :data:`LONGEST_FIRST` up to date.
 """
 
 from __future__ import annotations
@@ -15,18 +21,21 @@ from pathlib import Path
 
 import pytest
 
-# The longest files, longest first (measured: pytest --durations on a 2-core machine; a file
-# missing from this list just runs after these, in alphabetical order).
+# The longest files, longest first, as measured on a cold inductor cache (a fresh clone: each
+# compiled graph compiles from scratch) on the loaded 2-core machine, pytest --durations, one file
+# at a time; a file missing from this list just runs after these, in alphabetical order.
 LONGEST_FIRST = (
-    "test_team_torch.py",  # a cold torch.compile of the team step (estimated, not yet measured in CI)
+    "test_torch_engine.py",  # 395 s cold: 4 compiled graphs of the single engine (lag-disturbed step and refresh, default step twice) + a 1000-step eager sweep
+    "test_no_recompile.py",  # 250-370 s cold: one compile of the lag variant with N dynamic (reused by every size and number)
+    "test_counter_draws.py",  # 220 s alone on the loaded 2-core machine (15 cases of 1000 steps on two engines)
     "test_train_smoke.py",
-    "test_torch_engine.py",
-    "test_docs.py",
+    "test_docs.py",  # 174 s: the strict docs build with its tutorials executed
+    "test_team_disturbances.py",  # 126 s cold: the suite's one compiled team step
     "test_sweep.py",
     "test_bad_input.py",
     "test_hardening.py",
-    "test_counter_draws.py",  # 220 s alone on the loaded 2-core machine (15 cases of 1000 steps on two engines)
-    "test_sb3_adapter.py",
+    "test_sb3_adapter.py",  # test_bench_quick_smoke: 120 s
+    "test_counter_rng.py",  # 93 s cold: a compiled draw (about 50 s of it the compile)
     "test_suite_evaluate.py",
     "test_model_based.py",
     "test_analysis.py",
@@ -36,15 +45,39 @@ LONGEST_FIRST = (
     "test_apg.py",
     "test_packaging.py",
     "test_team_control.py",
-    "test_counter_rng.py",
+    "test_team_torch.py",
     "test_team_baselines.py",
 )
+
+
+def pytest_configure(config):
+    # Keep LONGEST_FIRST's order under --dist loadfile: pytest-xdist would re-sort the files by
+    # their number of tests (the switch exists since 3.8, which pyproject's dev extra requires).
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
 
 
 def pytest_collection_modifyitems(session, config, items):
     rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
     # sorted() is stable: within a file, and among unlisted files, the collection order stays.
     items[:] = sorted(items, key=lambda item: rank.get(Path(str(item.fspath)).name, len(rank)))
+
+
+_FILE_SECONDS: dict[str, float] = {}  # test file -> summed setup, call and teardown durations
+
+
+def pytest_runtest_logreport(report):
+    file = report.nodeid.split("::", 1)[0]
+    _FILE_SECONDS[file] = _FILE_SECONDS.get(file, 0.0) + report.duration
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    if len(_FILE_SECONDS) < 2 or hasattr(config, "workerinput"):  # one file, or an xdist worker
+        return
+    longest = sorted(_FILE_SECONDS.items(), key=lambda item: -item[1])[:15]
+    terminalreporter.write_sep("=", "longest test files (summed test durations; conftest.LONGEST_FIRST)")
+    for file, seconds in longest:
+        terminalreporter.write_line(f"{seconds:8.1f} s  {file}")
 
 
 @pytest.fixture

@@ -101,6 +101,13 @@ def test_torch_compiled_equals_numpy():
     assert ends >= n and worst <= TOL, worst
 
 
+# The compiled env of the next test and of test_set_episode_params_survive_autoresets_of_other_rows:
+# one variant and N, so that they share a graph (the step after a reset, parameters as the engine's
+# table), compiled once in the suite (inductor's on-disk cache serves the second: a cold compile
+# takes 30-60 s).
+LOAD_RANGE_N, LOAD_RANGE = 64, dict(load_mass=(0.1, 0.3))
+
+
 def test_a_compile_prints_one_line_and_later_steps_print_nothing(capfd, monkeypatch):
     # A cold compile takes 30-60 s: the first call of each compiled kernel says so on stderr,
     # in one line, and then steps silently (the compiled function itself replaces the notice).
@@ -108,16 +115,16 @@ def test_a_compile_prints_one_line_and_later_steps_print_nothing(capfd, monkeypa
     from slungload_gym import torch_env
 
     monkeypatch.setattr(torch_env, "_PROGRAMS", {})
-    env = TorchSlungLoadVectorEnv(4, compile=True)
+    env = TorchSlungLoadVectorEnv(LOAD_RANGE_N, compile=True, **LOAD_RANGE)
     if not env.compiled:
         pytest.skip("no C++ compiler for torch.compile")
     env.reset(seed=0)
     capfd.readouterr()
-    env.step(torch.zeros(4, 3))
+    env.step(torch.zeros(LOAD_RANGE_N, 3))
     lines = capfd.readouterr().err.splitlines()
     notices = [line for line in lines if line.startswith("slungload_gym: compiling the torch step")]
     assert len(notices) == 1 and " done in " in notices[0], lines
-    env.step(torch.zeros(4, 3))
+    env.step(torch.zeros(LOAD_RANGE_N, 3))
     assert "compiling" not in capfd.readouterr().err
 
 
@@ -173,8 +180,8 @@ def test_set_episode_params_survive_autoresets_of_other_rows(compile):
     """Rows that do not reset keep the load mass set on them (the engine keeps its parameter
     table between autoresets: a stale table would put back the previous draws); reset rows draw
     from the range; the info reports the mass that the physics uses."""
-    n = 64
-    env = TorchSlungLoadVectorEnv(n, load_mass=(0.1, 0.3), compile=compile)
+    n = LOAD_RANGE_N
+    env = TorchSlungLoadVectorEnv(n, compile=compile, **LOAD_RANGE)
     env.reset(seed=3)
     set_mass = torch.full((n,), 0.5, dtype=torch.float64)  # outside the range: never drawn
     env.set_episode_params(load_mass=set_mass)
