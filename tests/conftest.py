@@ -21,30 +21,33 @@ from pathlib import Path
 
 import pytest
 
-# The longest files, longest first, as measured on a cold inductor cache (a fresh clone: each
-# compiled graph compiles from scratch) on the loaded 2-core machine, pytest --durations, one file
-# at a time; a file missing from this list just runs after these, in alphabetical order.
+# The longest files, longest first: their summed test durations in a fresh-clone CI run (cold
+# inductor cache: each compiled graph compiles from scratch) on the 2-core machine while other jobs
+# kept its load at 6-8 (about 3x the idle machine's times), as this file's summary prints them;
+# below 51 s in the order they had. A file missing from this list just runs after these, in
+# alphabetical order.
 LONGEST_FIRST = (
-    "test_torch_engine.py",  # 395 s cold: 4 compiled graphs of the single engine (lag-disturbed step and refresh, default step twice) + a 1000-step eager sweep
-    "test_no_recompile.py",  # 250-370 s cold: one compile of the lag variant with N dynamic (reused by every size and number)
-    "test_counter_draws.py",  # 220 s alone on the loaded 2-core machine (15 cases of 1000 steps on two engines)
-    "test_train_smoke.py",
-    "test_docs.py",  # 174 s: the strict docs build with its tutorials executed
-    "test_team_disturbances.py",  # 126 s cold: the suite's one compiled team step
-    "test_sweep.py",
+    "test_torch_engine.py",  # 1146 s: 4 cold compiled graphs (lag-disturbed step and refresh, default step twice), a 1000-step eager sweep
+    "test_no_recompile.py",  # 707 s: one cold compile of the lag variant with N dynamic (reused by every size and number)
+    "test_counter_draws.py",  # 525 s: 15 cases of up to 1000 steps on two engines
+    "test_train_smoke.py",  # 425 s
+    "test_docs.py",  # 290 s: the strict docs build with its tutorials executed
+    "test_analysis.py",  # 145 s
+    "test_team_disturbances.py",  # 102 s: the suite's one compiled team step
+    "test_counter_rng.py",  # 99 s: a compiled draw
+    "test_sb3_adapter.py",  # 87 s
+    "test_team_control.py",  # 73 s
+    "test_vector_env.py",  # 70 s
+    "test_suite_evaluate.py",  # 65 s
+    "test_clients.py",  # 58 s
+    "test_sweep.py",  # 56 s
+    "test_cli_hardening.py",  # 51 s
     "test_bad_input.py",
     "test_hardening.py",
-    "test_sb3_adapter.py",  # test_bench_quick_smoke: 120 s
-    "test_counter_rng.py",  # 93 s cold: a compiled draw (about 50 s of it the compile)
-    "test_suite_evaluate.py",
     "test_model_based.py",
-    "test_analysis.py",
-    "test_clients.py",
     "test_hybrid_cable.py",
-    "test_cli_hardening.py",
     "test_apg.py",
     "test_packaging.py",
-    "test_team_control.py",
     "test_team_torch.py",
     "test_team_baselines.py",
 )
