@@ -376,6 +376,7 @@ class CounterDraws:
         zeros = xp.zeros(n, dtype=xp.int64, device=device)
         self.key, self.sub_env, self.episode, self.seeded = (zeros, zeros), zeros, zeros - 1, False
         self._window: tuple | None = None  # (first step, kicks) of the single env's current window
+        self._word_table: Any = None  # word_table()'s
 
     def _bind(self) -> None:
         if self.device is None:
@@ -413,7 +414,18 @@ class CounterDraws:
         self.key = tuple(xp.where(rows, new, old) for new, old in zip(key, self.key))
         self.sub_env = xp.where(rows, sub_env, self.sub_env)
         self.episode = xp.where(rows, -1, self.episode)  # the reset that follows draws episode 0
-        self.seeded, self._window = True, None
+        self.seeded, self._window, self._word_table = True, None, None
+
+    def word_table(self) -> Any:
+        """The rows' key words and sub-env indices as one (3, n) int64 table (kept until the next
+        seeding): what a compiled one-graph step takes (:mod:`slungload_gym.torch_program`)."""
+        if self._word_table is None:
+            self._word_table = self.ops.xp.stack([*self.key, self.sub_env])
+        return self._word_table
+
+    def advance(self, episode: Any) -> None:
+        """Make `episode` (n,) the rows' episode indices (a one-graph step drew the next episodes)."""
+        self.episode, self._window = episode, None
 
     def episodes(self, np_random: np.random.Generator, mask: np.ndarray, overrides: Mapping[str, np.ndarray]
                  ) -> dict[str, Any]:

@@ -10,21 +10,14 @@ does not.
 What both batched engines share (options, seeding, reset masks, random kicks, rendering, the
 autoreset algorithm) is :class:`~slungload_gym._batched.BatchedEngine`; this engine adds its
 tensors: the device and dtype, the (D, N) state table, the step, reset-step and refresh kernels
-(with ``compile=True`` compiled once per model variant and process, :class:`_Program`), autograd (:meth:`~TorchSlungLoadVectorEnv.set_episode_params`,
+(with ``compile=True`` compiled once per model variant and process, :class:`Program`), autograd (:meth:`~TorchSlungLoadVectorEnv.set_episode_params`,
 :meth:`~TorchSlungLoadVectorEnv.detach`), pickling, and ``_TensorInfo``, its one conversion of
 the info values. :class:`NumpyView` shows it to numpy clients.
 """
 
 from __future__ import annotations
 
-import functools
-import math
-import shutil
-import sys
-import time
-import types
-import warnings
-from typing import Any, Mapping, NamedTuple
+from typing import Any, Mapping
 
 import numpy as np
 import torch
@@ -37,14 +30,12 @@ from .bodies import flatten, unflatten
 from ._hybrid import MIN_LENGTH_RATIO
 from ._kernel import project_components
 from ._ops import torch_ops
-from .config import EnvConfig, StepConfig
-from .functional import EpisodeParams, EpisodeState, StepResult
+from .config import EnvConfig
+from .functional import EpisodeParams, EpisodeState
 from .observation import observation_bounds
+from .torch_program import (CONFIGURATION_KEYS, CONFIGURATION_VALUE, EPISODE_PARAMETER, InfoLayout, bind_one_graph,
+                            constant_rows, kernels, observation_table)
 
-_PARAMETER_KEYS = ("load_mass", "attitude_gain")  # info keys that are EpisodeParams fields
-_EPISODE_PARAMETER = "episode parameter"  # marks them in a kernel's info (see _InfoLayout.convert)
-_CONFIGURATION_KEYS = {"reward_alive": "alive_bonus"}  # info keys that are numbers of the configuration
-_CONFIGURATION_VALUE = "configuration value"  # marks them in a kernel's info (see _InfoLayout.convert)
 _PARAMETER_LIMITS = {"quad_mass": _validate.MASS_RANGE, "load_mass": _validate.MASS_RANGE,  # set_episode_params
                      "cable_length": _validate.CABLE_LENGTH_RANGE, "attitude_gain": (0.0, _validate.MAX_RATE)}
 
@@ -87,9 +78,6 @@ def _host_tensor(rows: np.ndarray, dtype: torch.dtype, device: torch.device) -> 
     tensor = torch.from_numpy(rows)
     return tensor if device.type == "cpu" else tensor.to(device)
 
-
-def _have_cpp_compiler() -> bool:
-    return any(shutil.which(name) for name in ("c++", "g++", "clang++"))
 
 
 def _detached(value: Any) -> Any:
@@ -188,11 +176,14 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         return self.device  # the counter-based draws run on the device, with torch ops
 
     def _bind_kernels(self, compile: bool) -> None:
-        """The step, refresh and reset-step kernels: this class's methods, or compiled (once)."""
-        self._kernel, self._refresh, self._reset_step, self.compiled = _kernels(self, compile)
+        """The step, refresh and reset-step kernels: this class's methods, or compiled (once);
+        compiled with ``episode_draws="counter"``, the one-graph step too."""
+        self._kernel, self._refresh, self._reset_step, self.compiled, program = kernels(self, compile)
+        counter = isinstance(self._draws, episode_start.CounterDraws)
+        self._one_graph = bind_one_graph(self, program) if program is not None and counter else None
 
     # -- copies: pickle and deepcopy rebuild the ops namespace and the kernels -------------------------
-    _UNPICKLED = ("ops", "_kernel", "_refresh", "_reset_step", "_renderer")
+    _UNPICKLED = ("ops", "_kernel", "_refresh", "_reset_step", "_one_graph", "_renderer")
 
     def __getstate__(self) -> dict[str, Any]:
         state = {key: value for key, value in self.__dict__.items() if key not in self._UNPICKLED}
@@ -346,7 +337,7 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         result = functional.observe(cfg, self._rows_state(), self._params, self.ops)
         obs = self._assemble(result.observation)
         self._obs = obs if self._obs is None else torch.where(keep[:, None], obs, self._obs)
-        info = self._infos.publish(self._infos.convert(result, self._params, self.ops), self._params)
+        info = self._infos.publish(self._infos.layout.convert(cfg, result, self._params, self.ops, n), self._params)
         return self._obs, self._with_masks(info, keep)
 
     def _allocate(self) -> None:
@@ -418,10 +409,14 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
             if cached is None or len(cached[1]) != len(old) or any(a is not b for a, b in zip(cached[1], old)):
                 n = self.num_envs
                 cached = (torch.stack([torch.broadcast_to(c, (n,)) for c in old]), (), None)
-        table = self._scatter_rows(cached[0], values, idx, keep)
-        fresh = table.unbind(0)
-        self._params = params._replace(load_mass=fresh[0], attitude_gain=None if gain is None else fresh[1],
-                                       task_params=tuple(fresh[1 if gain is None else 2:]))
+        self._set_parameter_table(self._scatter_rows(cached[0], values, idx, keep))
+
+    def _set_parameter_table(self, table: torch.Tensor) -> None:
+        """Make the rows of `table` (P, N) the episode parameters (m, k̄ with the lag, the task's),
+        the table kept with them."""
+        fresh, gain = table.unbind(0), self._params.attitude_gain
+        self._params = self._params._replace(load_mass=fresh[0], attitude_gain=None if gain is None else fresh[1],
+                                             task_params=tuple(fresh[1 if gain is None else 2:]))
         self._param_table = (table, fresh, self._params)
 
     def _reset_state_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor,
@@ -483,8 +478,8 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
     # -- step -----------------------------------------------------------------------------------------
     def _assemble(self, components: tuple, finite: torch.Tensor | None = None, old_obs: torch.Tensor | None = None
                   ) -> torch.Tensor:
-        """The (N, D) observation from its components (:func:`_observation_table`)."""
-        return _observation_table(components, self._obs_bounds, self.obs_dtype, self.num_envs, finite, old_obs)
+        """The (N, D) observation from its components (:func:`observation_table`)."""
+        return observation_table(components, self._obs_bounds, self.obs_dtype, self.num_envs, finite, old_obs)
 
     def _transition(self, actions: torch.Tensor, kicks: tuple | None, fresh: torch.Tensor | None) -> tuple:
         if fresh is not None:
@@ -508,6 +503,60 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
 
     def _action_rows(self, actions: Any) -> torch.Tensor:
         return _action_table(actions, self.num_envs, self.dtype, self.device)
+
+    # -- one compiled call per step (compile=True, episode_draws="counter") ------------------------------
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """One control period of every sub-env, with Gymnasium's autoreset (``autoreset_mode``).
+
+        Compiled with ``episode_draws="counter"`` (the v2 ids), the whole step (action map,
+        kicks, RK4, projection, evaluation, the autoreset's Philox draws and their ``where``
+        into the done rows, info) is one compiled call in every autoreset mode
+        (:class:`~slungload_gym.torch_program.OneGraphStep`); outside it only the actions are
+        validated, the info is published and, with DISABLED, the ended rows refused (SAME_STEP:
+        ``final_obs`` and ``final_info`` are added where a row ended, read after the call). Eager,
+        with the legacy ``np_random`` draws, a differentiable env, a render mode or tensor-valued
+        M or L (:meth:`set_episode_params`): the host autoreset of
+        :meth:`~slungload_gym._batched.BatchedEngine.step` (the compiled kernel, then host draws
+        and scatters)."""
+        params = self._params
+        if self._one_graph is None or self.render_mode is not None or self.differentiable or params is None \
+                or type(params.quad_mass) is not float or type(params.cable_length) is not float:
+            return super().step(actions)
+        a = self._action_rows(actions)
+        mode = self.autoreset_mode
+        if mode == AutoresetMode.DISABLED and bool(self._needs_reset.any()):
+            super().step(actions)  # raises: an ended sub-env cannot step with autoreset DISABLED
+        tensors = (self._state, self._parameter_table(), (self._draws.word_table(), self._draws.episode), a, self._obs)
+        with torch.no_grad():
+            if mode == AutoresetMode.DISABLED:
+                out = (None, None) + self._one_graph(*tensors)
+            else:
+                out = self._one_graph(*tensors, *((self._needs_reset,) if mode == AutoresetMode.NEXT_STEP else ()))
+        table, episode, state, obs, reward, flags, info = out[:7]
+        terminated, truncated, done = (flags != 0.0).unbind(0)
+        final = None
+        if mode == AutoresetMode.SAME_STEP and bool(done.any()):  # with the ended episodes' parameters
+            final = self._final_info(out[7], out[8], done)
+        if table is not None:
+            self._set_parameter_table(table)
+            self._draws.advance(episode)
+        self._state, self._leaves, self._obs = state, None, obs
+        if mode != AutoresetMode.SAME_STEP:
+            self._needs_reset = done
+        info = self._with_masks(self._publish_info(info), self._all_rows)
+        if final is not None:
+            info.update(final)
+        return obs, reward, terminated, truncated, info
+
+    def _parameter_table(self) -> torch.Tensor:
+        """The episode parameters as one (P, N) table (the kept one while they are its rows)."""
+        cached, params = self._param_table, self._params
+        if cached is not None and cached[2] is params:
+            return cached[0]
+        gain, n = params.attitude_gain, self.num_envs
+        rows = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
+        self._set_parameter_table(torch.stack([torch.broadcast_to(c, (n,)) for c in rows]))
+        return self._param_table[0]
 
 
 
@@ -585,87 +634,24 @@ def _action_table(actions: Any, n: int, dtype: torch.dtype, device: torch.device
     return torch.stack(a.unbind(1))
 
 
-class _InfoLayout:
-    """The info values' kinds (``INFO_SPEC``) as a kernel converts them: (N,) or (N, k) tensors
-    of the engine's dtype (int64 for kind "i"). Structural (one per compiled model variant): the
-    configuration and N come with each call.
-
-    Values that are Python numbers for the configuration stay numbers, so that a compiled step
-    does not write them out every step; the episode parameters themselves (the load mass, the
-    attitude gain) are ``_EPISODE_PARAMETER`` (a compiled step that returned its own input would
-    rebuild it as a view on every call) and the configuration's own numbers (the alive bonus,
-    data in a compiled step) ``_CONFIGURATION_VALUE``: :meth:`_TensorInfo.publish` turns them
-    into tensors."""
-
-    def __init__(self, kinds: dict[str, str], dtype: torch.dtype, device: torch.device) -> None:
-        self.kinds, self.dtype, self.device = kinds, dtype, device
-
-    def _row(self, value: Any, dtype: torch.dtype, n: Any) -> torch.Tensor:
-        tensor = value.to(dtype) if isinstance(value, torch.Tensor) else torch.as_tensor(value, dtype=dtype,
-                                                                                           device=self.device)
-        return torch.broadcast_to(tensor, (n,))
-
-    def convert(self, config: Any, result: StepResult, params: EpisodeParams, ops: Any, n: Any) -> dict[str, Any]:
-        """The info values of `result` (:func:`functional.info_values`) as the kernel's info (pure)."""
-        info: dict[str, Any] = {}
-        for (key, kind), value in zip(self.kinds.items(), functional.info_values(config, params, result, ops)):
-            dtype = torch.int64 if kind == "i" else self.dtype
-            parts = value if kind == "v" else (value,)
-            if key in _CONFIGURATION_KEYS:
-                info[key] = _CONFIGURATION_VALUE
-            elif key in _PARAMETER_KEYS and value is getattr(params, key) and value.dtype == dtype \
-                    and value.shape == (n,):
-                info[key] = _EPISODE_PARAMETER
-            elif not any(isinstance(c, torch.Tensor) for c in parts):
-                info[key] = tuple(int(c) if kind == "i" else float(c) for c in parts) if kind == "v" \
-                    else (int(value) if kind == "i" else float(value))
-            else:
-                info[key] = torch.stack([self._row(c, dtype, n) for c in value], dim=1) if kind == "v" \
-                    else self._row(value, dtype, n)
-        return info
-
-    def merge(self, rows: torch.Tensor, info: dict[str, Any], fresh: dict[str, Any], n: Any) -> dict[str, Any]:
-        """The kernel info `info` with the rows `rows` (0/1) taken from `fresh` (pure)."""
-        merged = {}
-        for key, value in info.items():
-            new = fresh[key]
-            if not isinstance(value, torch.Tensor) and not isinstance(new, torch.Tensor) and new == value:
-                merged[key] = value
-                continue
-            kind = self.kinds[key]
-            value, new = (v if isinstance(v, torch.Tensor) else self._constant(kind, v, n) for v in (value, new))
-            merged[key] = torch.where(_row_mask(rows, value) != 0.0, new, value)
-        return merged
-
-    def _constant(self, kind: str, value: Any, n: Any) -> torch.Tensor:
-        """A number of the kernel's info as its (N,) or (N, k) rows."""
-        base = torch.as_tensor(value if kind == "v" else (value,), dtype=torch.int64 if kind == "i" else self.dtype,
-                               device=self.device)
-        return base.expand(n, len(base)) if kind == "v" else base.expand(n)
-
-
 class _TensorInfo:
-    """The torch engine's info values of one env: its kernels' info (:class:`_InfoLayout`), published
+    """The torch engine's info values of one env: its kernels' info (:class:`InfoLayout`), published
     with the configuration's constants as cached expanded (stride-0, read-only) rows."""
 
     def __init__(self, cfg: EnvConfig, n: int, dtype: torch.dtype, device: torch.device) -> None:
         self.cfg, self.n, self.dtype, self.device = cfg, n, dtype, device
         self.kinds = dict(functional.info_spec(cfg))
-        self.layout = _InfoLayout(self.kinds, dtype, device)
+        self.layout = InfoLayout(self.kinds, dtype, device)
         self._constant_rows: dict[tuple, torch.Tensor] = {}
-
-    def convert(self, result: StepResult, params: EpisodeParams, ops: Any) -> dict[str, Any]:
-        """The info values of `result` as a kernel's info (:meth:`_InfoLayout.convert`)."""
-        return self.layout.convert(self.cfg, result, params, ops, self.n)
 
     def publish(self, info: dict[str, Any], params: EpisodeParams) -> dict[str, torch.Tensor]:
         """`info` with its constant entries as cached expanded (stride-0, read-only) rows, and
-        the episode parameters `params` in place of ``_EPISODE_PARAMETER``."""
+        the episode parameters `params` in place of ``EPISODE_PARAMETER``."""
         published, rows = {}, self._constant_rows
         for key, value in info.items():  # (a loop: one lookup per constant, no call, when cached)
             if isinstance(value, torch.Tensor):
                 published[key] = value
-            elif value is _EPISODE_PARAMETER:
+            elif value is EPISODE_PARAMETER:
                 published[key] = getattr(params, key)
             else:
                 row = rows.get((key, value))
@@ -673,291 +659,14 @@ class _TensorInfo:
         return published
 
     def constant_row(self, key: str, value: Any) -> torch.Tensor:
-        if value is _CONFIGURATION_VALUE:
-            value = getattr(self.cfg, _CONFIGURATION_KEYS[key])
+        """The info's constant `value` of `key` (``CONFIGURATION_VALUE``: the configuration's
+        number) as cached (N,) or (N, k) expanded rows (:func:`constant_rows`)."""
+        if value is CONFIGURATION_VALUE:
+            value = getattr(self.cfg, CONFIGURATION_KEYS[key])
         cache_key = (key, value)
         if cache_key not in self._constant_rows:
-            kind = self.kinds[key]
-            base = torch.as_tensor(value if kind == "v" else (value,), dtype=torch.int64 if kind == "i" else self.dtype,
-                                   device=self.device)
-            self._constant_rows[cache_key] = base.expand(self.n, len(base)) if kind == "v" else base.expand(self.n)
+            self._constant_rows[cache_key] = constant_rows(self.kinds[key], value, self.n, self.dtype, self.device)
         return self._constant_rows[cache_key]
-
-    def merge(self, rows: torch.Tensor, info: dict[str, Any], fresh: dict[str, Any]) -> dict[str, Any]:
-        """The kernel info `info` with the rows `rows` (0/1) taken from `fresh` (pure)."""
-        return self.layout.merge(rows, info, fresh, self.n)
-
-
-def _observation_table(components: tuple, bounds: tuple, obs_dtype: torch.dtype, n: Any,
-                       finite: torch.Tensor | None = None, old_obs: torch.Tensor | None = None) -> torch.Tensor:
-    """The (N, D) observation from its components, clamped to its Box bounds (low and high per
-    column: floats, or 0-d tensors in a compiled kernel) and cast to `obs_dtype`; where `finite`
-    is False, `old_obs`'s row. Column by column, so that a compiled step writes the observation
-    in its main loop (no second pass, no mask stored)."""
-    columns = []
-    for i, (c, low, high) in enumerate(zip(components, *bounds)):
-        column = torch.clamp(torch.broadcast_to(c, (n,)), low, high).to(obs_dtype)
-        columns.append(column if finite is None else torch.where(finite, column, old_obs[:, i]))
-    return torch.stack(columns, dim=1)
-
-
-class _KernelArgs(NamedTuple):
-    """What a kernel reads besides its tensors: the step's configuration (an :class:`EnvConfig`,
-    or a :class:`~slungload_gym.config.StepConfig` of data in a compiled kernel), the info
-    layout, the observation's bounds and dtype, the episode length and the ops namespace."""
-
-    config: Any
-    layout: _InfoLayout
-    bounds: tuple
-    max_steps: Any
-    ops: Any
-    obs_dtype: torch.dtype
-
-
-def _step_rows(args: _KernelArgs, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
-               old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
-    """The pure part of a step (what ``compile=True`` compiles): the step, the observation
-    (the old one where not finite), reward, flags and info values. `state` is packed (x the
-    (D, N) table), `action` is (3, N). `rows` (NEXT_STEP): the sub-envs just reset, which keep
-    their fresh state and report its first observation with reward 0 and flags False, in the
-    same single evaluation.
-
-    Row masks go in as 0/1 rows of the engine's dtype, and the flags (terminated, truncated,
-    done) come out as one (3, N) table of them, which :meth:`step` compares to bools:
-    inductor's CPU code loads, stores and combines bool tensors element by element (on AVX2
-    a bool output of N = 65536 took 0.9 ms, a float one 0.08 ms)."""
-    n = state.x.shape[1]
-    state = state._replace(x=unflatten(state.x.unbind(0)))
-    fresh = None if rows is None else rows != 0.0
-    new_state, result = functional.step(args.config, state, params, tuple(action.unbind(0)), args.ops, random_kicks,
-                                        fresh=fresh)
-    obs = _observation_table(result.observation, args.bounds, args.obs_dtype, n, result.finite, old_obs)
-    reward = torch.broadcast_to(result.reward, (n,)).to(args.ops.dtype)
-    zero = torch.zeros_like(reward)
-    one = zero + 1.0
-    terminated = torch.where(torch.broadcast_to(result.termination != 0, (n,)), one, zero)
-    truncated = torch.where(new_state.step >= args.max_steps, one, zero)
-    if fresh is not None:
-        reward, terminated, truncated = (torch.where(fresh, zero, v) for v in (reward, terminated, truncated))
-    flags = torch.stack([terminated, truncated, torch.maximum(terminated, truncated)])
-    info = args.layout.convert(args.config, result, params, args.ops, n)
-    return new_state._replace(x=torch.stack(flatten(new_state.x))), obs, reward, flags, info
-
-
-def _refresh_rows(args: _KernelArgs, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor,
-                  obs: torch.Tensor, info: dict) -> tuple:
-    """Observation and info of the fresh episodes in `rows` (0/1, `state` packed), merged into
-    obs and info (pure; compiled with ``compile=True``)."""
-    n = state.x.shape[1]
-    fresh = functional.observe(args.config, state._replace(x=unflatten(state.x.unbind(0))), params, args.ops)
-    obs = torch.where(rows[:, None] != 0.0, _observation_table(fresh.observation, args.bounds, args.obs_dtype, n), obs)
-    return obs, args.layout.merge(rows, info, args.layout.convert(args.config, fresh, params, args.ops, n), n)
-
-
-_KERNELS = ("step", "step with resets", "reset observation")  # as _kernels returns them (after the env)
-
-
-class _Program:
-    """The compiled kernels of one model variant (:func:`_model_variant`) at one N, or at every N
-    (`static` False: N a dynamic dimension), shared by every env of the process with that variant,
-    whatever its numbers: each kernel takes the env's numbers (the configuration's
-    :class:`~slungload_gym.config.StepConfig` numbers, the observation bounds, the episode length,
-    M and L) as one 1-D float64 tensor (:func:`_program_key` says which program an env gets)."""
-
-    def __init__(self, structure: tuple, cfg: EnvConfig, dtype: torch.dtype, device: torch.device,
-                 obs_dtype: torch.dtype, static: bool) -> None:
-        self.structure, self.obs_dim, self.obs_dtype, self.static = structure, cfg.obs_dim, obs_dtype, static
-        self.ops = torch_ops(device, dtype)
-        self.layout = _InfoLayout(dict(functional.info_spec(cfg)), dtype, device)
-        # On CPU the C++ wrapper saves about 10 µs of Python per call (N = 256), same compile time.
-        # The numbers are loads where constants were: inductor's CPU heuristic would store an
-        # intermediate after 12 reads (50 ops), splitting the fused step into more loops through
-        # memory (step kernel 1.2x slower at N = 4096); with these limits it fuses as before (with
-        # the attitude loop: lag kernel 1.96 -> 1.77 ms at N = 4096). Not for the refresh: there
-        # they change the last bits of the compiled rollouts (compiled_hash).
-        wrapper = {"cpp_wrapper": True} if device.type == "cpu" else {}
-        limits = _FUSION_LIMITS
-        self.kernels = tuple(torch.compile(own_code(method), dynamic=False, options={**wrapper, **fusion})
-                             for method, fusion in ((self._step, limits), (self._step, limits),
-                                                    (self._refresh, {})))  # own dynamo cache each
-        self.started = [False] * len(self.kernels)
-
-    def _args(self, numbers: torch.Tensor, params: Any) -> tuple[_KernelArgs, EpisodeParams]:
-        """The kernel's arguments read from `numbers` (:func:`_env_numbers`' layout), and the
-        episode parameters: `params` with M and L from the numbers where None, or, `params` a
-        (P, N) table, its rows (m, k̄ with the lag, the task's)."""
-        d = self.obs_dim
-        bounds = (tuple(numbers[i] for i in range(d)), tuple(numbers[d + i] for i in range(d)))
-        max_steps, quad_mass, cable_length = numbers[2 * d], numbers[2 * d + 1], numbers[2 * d + 2]
-        config = StepConfig.view(self.structure, numbers[2 * d + 3:])
-        if isinstance(params, torch.Tensor):
-            rows = params.unbind(0)
-            first = 2 if config.lagged else 1
-            params = EpisodeParams(None, rows[0], None, rows[1] if config.lagged else None, tuple(rows[first:]))
-        params = params._replace(quad_mass=quad_mass if params.quad_mass is None else params.quad_mass,
-                                 cable_length=cable_length if params.cable_length is None else params.cable_length)
-        return _KernelArgs(config, self.layout, bounds, max_steps, self.ops, self.obs_dtype), params
-
-    def _step(self, numbers: torch.Tensor, state: EpisodeState, params: EpisodeParams, action: torch.Tensor,
-              old_obs: torch.Tensor, random_kicks: Any, rows: torch.Tensor | None = None) -> tuple:
-        args, params = self._args(numbers, params)
-        return _step_rows(args, state, params, action, old_obs, random_kicks, rows)
-
-    def _refresh(self, numbers: torch.Tensor, state: EpisodeState, params: EpisodeParams, rows: torch.Tensor,
-                 obs: torch.Tensor, info: dict) -> tuple:
-        args, params = self._args(numbers, params)
-        return _refresh_rows(args, state, params, rows, obs, info)
-
-
-_FUSION_LIMITS = {"realize_acc_reads_threshold": 200, "realize_opcount_threshold": 200}
-_PROGRAMS: dict[tuple, _Program] = {}  # the process's compiled model variants, by _program_key
-
-
-def _model_variant(env: TorchSlungLoadVectorEnv) -> tuple:
-    """What selects a compiled graph besides N: the step's structure, the engine's dtype and
-    device, and the observation dtype."""
-    return (StepConfig.structure(env._cfg), env.dtype, env.device, env.obs_dtype)
-
-
-def _program_key(env: TorchSlungLoadVectorEnv) -> tuple:
-    """(model variant, N) for the first size of a variant in the process, and for N = 1 (a size
-    dynamo specialises): a graph of fixed N, the fastest (a graph of dynamic N keeps some
-    intermediates in memory: its step took 1.15-1.3x as long at N = 4096); (model variant, None),
-    N dynamic, for every further size: one more compile, then any N reuses it."""
-    variant, n = _model_variant(env), env.num_envs
-    if (variant, n) in _PROGRAMS or n == 1 or not any(key[0] == variant and key[1] != 1 for key in _PROGRAMS):
-        return variant, n
-    return variant, None
-
-
-def _env_numbers(env: TorchSlungLoadVectorEnv, quad_mass: Any, cable_length: Any) -> torch.Tensor:
-    """`env`'s numbers as a compiled kernel reads them (:meth:`_Program._args`): the observation's
-    low and high bounds, the episode length, M and L (NaN where tensors of the episode), then
-    :meth:`StepConfig.numbers`."""
-    low, high = env._obs_bounds
-    own = tuple(value if type(value) is float else math.nan for value in (quad_mass, cable_length))
-    values = (*low, *high, float(env.max_episode_steps), *own, *StepConfig.numbers(env._cfg))
-    return torch.tensor(values, dtype=torch.float64, device=env.device)
-
-
-def _kernels(env: TorchSlungLoadVectorEnv, compile: bool) -> tuple:
-    """`env`'s step, refresh and reset-step kernels (eager, or its model variant's compiled
-    kernels bound to its numbers, behind :func:`announce_first_call`), and whether they are compiled."""
-    args = _KernelArgs(env._cfg, env._infos.layout, env._obs_bounds, env.max_episode_steps, env.ops, env.obs_dtype)
-    eager = (functools.partial(_step_rows, args), functools.partial(_refresh_rows, args),
-             functools.partial(_step_rows, args))
-    if compile and env._cfg.hybrid:
-        warnings.warn("compile=True with cable_model='hybrid': locating slack and jerk events takes host-side "
-                      "decisions (graph breaks, minute-long compiles); running eager", RuntimeWarning, stacklevel=3)
-        return (*eager, False)
-    if not compile:
-        return (*eager, False)
-    if env.device.type == "cpu" and not _have_cpp_compiler():
-        warnings.warn("compile=True needs a C++ compiler for torch.compile on CPU (none found): running eager",
-                      RuntimeWarning, stacklevel=3)
-        return (*eager, False)
-    key = _program_key(env)
-    if key not in _PROGRAMS:
-        _PROGRAMS[key] = _Program(key[0][0], env._cfg, env.dtype, env.device, env.obs_dtype, key[1] is not None)
-    program = _PROGRAMS[key]
-    bound = tuple(_bound_kernel(env, program, index) for index in range(3))
-    return bound[0], bound[2], bound[1], True
-
-
-def _bound_kernel(env: TorchSlungLoadVectorEnv, program: _Program, index: int) -> Any:
-    """The program's kernel `index` as `env` calls it, ``(state, params, *rest)``: with its numbers
-    (kept while M and L are the same objects), and M and L as None where they are floats (in the
-    numbers). Its first call marks N dynamic and says when it compiles (:func:`announce_first_call`)."""
-    compiled = program.kernels[index]
-    cache: list = [None, None, None]
-
-    def kernel(state: EpisodeState, params: EpisodeParams, *rest: Any) -> tuple:
-        quad_mass, cable_length = params.quad_mass, params.cable_length
-        if quad_mass is not cache[0] or cable_length is not cache[1]:
-            cache[:] = quad_mass, cable_length, _env_numbers(env, quad_mass, cable_length)
-        return compiled(cache[2], state, _kernel_params(env, params), *rest)
-
-    attr = ("_kernel", "_reset_step", "_refresh")[index]
-
-    def first_call(state: EpisodeState, params: EpisodeParams, *rest: Any) -> tuple:
-        if not program.static:
-            _mark_batch_dynamic(state, _kernel_params(env, params), rest, index)
-        if program.started[index]:
-            setattr(env, attr, kernel)
-            return kernel(state, params, *rest)
-        program.started[index] = True
-        return announce_first_call(env, attr, kernel, _KERNELS[index])(state, params, *rest)
-
-    return first_call
-
-
-def _kernel_params(env: TorchSlungLoadVectorEnv, params: EpisodeParams) -> Any:
-    """`params` as a compiled kernel takes them: the (P, N) table whose rows they are (one
-    input, and no storage offsets for dynamo to read on every call), else with M and L as None
-    where they are floats (the kernel reads them from its numbers)."""
-    quad_mass, cable_length = params.quad_mass, params.cable_length
-    floats = type(quad_mass) is float and type(cable_length) is float
-    cached = env._param_table
-    if floats and cached is not None:
-        if cached[2] is params:  # the EpisodeParams _reset_parameter_rows made last: its table's rows
-            return cached[0]
-        gain = params.attitude_gain
-        fields = (params.load_mass,) + (() if gain is None else (gain,)) + params.task_params
-        if len(fields) == len(cached[1]) and all(a is b for a, b in zip(fields, cached[1])):
-            return cached[0]
-    return tuple.__new__(EpisodeParams, (None if type(quad_mass) is float else quad_mass, params.load_mass,
-                                         None if type(cable_length) is float else cable_length,
-                                         params.attitude_gain, params.task_params))
-
-
-def _mark_batch_dynamic(state: EpisodeState, params: Any, rest: tuple, index: int) -> None:
-    """Mark the batch dimension N of a kernel's tensors dynamic (before a call that may compile):
-    the state table (D, N), the parameter table (P, N) and the actions (3, N) on their second,
-    the observation (N, D) and every (N,) row on their first."""
-    mark = torch._dynamo.maybe_mark_dynamic
-    mark(state.x, 1)
-    if isinstance(params, torch.Tensor):
-        mark(params, 1)
-        params = ()
-    if index == 2:  # refresh: (rows, obs, info)
-        rows, obs = rest[0], rest[1]
-        leaves = [rows] + [v for v in rest[2].values() if isinstance(v, torch.Tensor)]
-        mark(obs, 0)
-    else:  # step: (action, old_obs, random_kicks[, rows])
-        mark(rest[0], 1)
-        mark(rest[1], 0)
-        leaves = list(torch.utils._pytree.tree_leaves(rest[2:]))
-    leaves += [state.step, state.impulse_pointer, state.cable_taut] + list(torch.utils._pytree.tree_leaves(params))
-    for leaf in leaves:
-        if isinstance(leaf, torch.Tensor) and leaf.dim() >= 1:
-            mark(leaf, 0)
-
-
-def announce_first_call(env: Any, attr: str, compiled: Any, label: str) -> Any:
-    """`compiled` behind a first call that prints one line to stderr while torch.compile works
-    (a cold compile takes a minute or more; the on-disk cache makes it seconds), then puts
-    `compiled` itself on ``env.<attr>``, so later steps pay nothing."""
-    def first_call(*args: Any, **kwargs: Any) -> Any:
-        print(f"slungload_gym: compiling the torch {label} (N = {env.num_envs}, {str(env.dtype)[6:]}, "
-              f"{env.device.type}; about a minute or more cold, seconds from the on-disk cache) ...",
-              end="", file=sys.stderr, flush=True)
-        start = time.perf_counter()
-        result = compiled(*args, **kwargs)
-        print(f" done in {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
-        setattr(env, attr, compiled)
-        return result
-    return first_call
-
-
-def own_code(method: Any) -> Any:
-    """`method` bound to a private copy of its code object. Dynamo keeps one cache per code
-    object (and at most 8 entries in it): each compiled model variant (:class:`_Program`) and
-    each team env gets its own."""
-    func = method.__func__
-    copy = types.FunctionType(func.__code__.replace(), func.__globals__, func.__name__, func.__defaults__,
-                              func.__closure__)
-    copy.__kwdefaults__, copy.__qualname__ = func.__kwdefaults__, func.__qualname__
-    return types.MethodType(copy, method.__self__)
 
 
 def _numpy(tensor: torch.Tensor, memo: dict) -> np.ndarray:
@@ -972,10 +681,6 @@ def _numpy(tensor: torch.Tensor, memo: dict) -> np.ndarray:
         memo[id(tensor)] = array
     return array
 
-
-def _row_mask(rows: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
-    """The (N,) row mask shaped to broadcast against an (N, ...) value."""
-    return rows.reshape(rows.shape + (1,) * (value.dim() - 1))
 
 
 class NumpyView(VectorWrapper):

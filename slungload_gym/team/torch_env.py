@@ -15,7 +15,7 @@ from .._ops import torch_ops
 from ..bodies import Physics
 from .._batched import SubEnvAttributes, parse_autoreset_mode, pop_reset_mask
 from .._shell import ConfigAccessors
-from ..torch_env import announce_first_call, own_code
+from ..torch_program import announce_first_call, own_code
 from ..functional import EpisodeState, manifold_tolerance
 from . import kicks, model, step as team_step
 from .config import TeamConfig, configure_vector_env
