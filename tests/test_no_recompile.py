@@ -14,7 +14,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from slungload_gym import torch_env  # noqa: E402
+from slungload_gym import torch_program  # noqa: E402
 from slungload_gym.torch_env import TorchSlungLoadVectorEnv  # noqa: E402
 
 TOL = 1e-12
@@ -77,12 +77,12 @@ def test_other_numbers_and_sizes_reuse_the_compiled_graph_and_a_structural_optio
         for n, options in zip((13, 32, 5), OTHER_NUMBERS[2:] + OTHER_NUMBERS[:1]):
             assert _rollout_difference(n, options) <= TOL, (n, options)
     assert _graphs() == graphs
-    variant = torch_env._model_variant(TorchSlungLoadVectorEnv(4, compile=True, **BASE))
+    variant = torch_program.model_variant(TorchSlungLoadVectorEnv(4, compile=True, **BASE))
     # Structural options select another graph (not compiled here: a cold compile each).
     for structural in (dict(attitude_gain=None), dict(wind_force=(0.0, 0.0, 0.0)), dict(task="circle"),
                        dict(battery_drain_rate=0.01), dict(substeps=2)):
-        assert torch_env._model_variant(TorchSlungLoadVectorEnv(4, compile=True, **BASE | structural)) != variant
-    assert torch_env._model_variant(TorchSlungLoadVectorEnv(4, compile=True, dtype=torch.float32, **BASE)) != variant
+        assert torch_program.model_variant(TorchSlungLoadVectorEnv(4, compile=True, **BASE | structural)) != variant
+    assert torch_program.model_variant(TorchSlungLoadVectorEnv(4, compile=True, dtype=torch.float32, **BASE)) != variant
 
 
 # Every number the step reads away from its default: the view must carry each of them.

@@ -105,9 +105,9 @@ def test_a_compile_prints_one_line_and_later_steps_print_nothing(capfd, monkeypa
     # A cold compile takes 30-60 s: the first call of each compiled kernel says so on stderr,
     # in one line, and then steps silently (the compiled function itself replaces the notice).
     # (A process compiles each model variant once: a fresh table of them makes this env's the first.)
-    from slungload_gym import torch_env
+    from slungload_gym import torch_program
 
-    monkeypatch.setattr(torch_env, "_PROGRAMS", {})
+    monkeypatch.setattr(torch_program, "PROGRAMS", {})
     env = TorchSlungLoadVectorEnv(4, compile=True)
     if not env.compiled:
         pytest.skip("no C++ compiler for torch.compile")
