@@ -60,9 +60,10 @@ took 5.8 s on the loaded development machine).
 * Random kicks of control period t: one :func:`uniform_and_normal` call (2 uniforms, 3
   normals) from block ``3·t`` (``stream=STREAM_KICKS``,
   :func:`~slungload_gym.episode_start.counter_kicks`). ``STREAM_PARAMETERS`` is not used yet.
-* The torch engine draws on its device with torch ops, eagerly (outside its compiled step):
-  the rows that reset are gathered by index; a later compiled step can draw for all N rows and
-  select with ``where(done, new, old)`` instead (no host draw, no scatter, one graph).
+* The torch engine draws on its device with torch ops: eagerly for the rows that reset
+  (gathered by index), or, compiled, inside its one-graph step for all N rows, selected with
+  ``where(done, new, old)`` (no host draw, no scatter, one graph:
+  :class:`~slungload_gym.torch_program.OneGraphStep`).
   ``sub_env`` is for callers that share one key over rows (the unseeded first reset above, or
   the quads of a team).
 * Pass ``backend=torch_words(device)`` (or let it be inferred from a tensor argument: that too

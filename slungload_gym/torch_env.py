@@ -10,7 +10,8 @@ does not.
 What both batched engines share (options, seeding, reset masks, random kicks, rendering, the
 autoreset algorithm) is :class:`~slungload_gym._batched.BatchedEngine`; this engine adds its
 tensors: the device and dtype, the (D, N) state table, the step, reset-step and refresh kernels
-(with ``compile=True`` compiled once per model variant and process, :class:`Program`), autograd (:meth:`~TorchSlungLoadVectorEnv.set_episode_params`,
+and the one-graph step (with ``compile=True`` compiled once per model variant and process:
+:class:`~slungload_gym.torch_program.Program`), autograd (:meth:`~TorchSlungLoadVectorEnv.set_episode_params`,
 :meth:`~TorchSlungLoadVectorEnv.detach`), pickling, and ``_TensorInfo``, its one conversion of
 the info values. :class:`NumpyView` shows it to numpy clients.
 """
@@ -99,8 +100,11 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         device: torch device of every tensor ("cpu", "cuda", ...).
         dtype: torch.float64 (default) or torch.float32 for the physics. Observations use the
             env's ``observation_dtype`` (float32 by default) on ``device``.
-        compile: run the step under ``torch.compile`` (the reset of ended sub-envs runs outside
-            the compiled graph, so masks never cause recompiles). A process compiles each model
+        compile: run the step under ``torch.compile``. With ``episode_draws="counter"`` (the v2
+            ids) each :meth:`step` is one compiled call in every autoreset mode, the autoreset's
+            draws and writes included (:class:`~slungload_gym.torch_program.OneGraphStep`); with
+            the legacy draws the reset of ended sub-envs runs on the host, outside the compiled
+            kernel. Masks never cause recompiles. A process compiles each model
             variant once per size regime: the configuration's numbers (gains, weights, limits,
             masses, wind, dt, task sizes, the episode length) are the graph's data, so a further
             env that differs only in them reuses it; the first N of a variant gets a graph of that
@@ -130,7 +134,8 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
     rollouts (to rounding), autoresets included. With ``episode_draws="legacy"`` (v1) episodes and
     kicks are drawn on the host by the same numpy code and generator as the numpy engine, then
     moved to the device; with ``episode_draws="counter"`` (v2) by Philox on the device with torch
-    ops (eager, outside a compiled step).
+    ops: eagerly for the rows that reset, or, compiled, inside the one-graph step for every row,
+    selected with ``where`` (the same values: each draw is a pure function of its counter).
     """
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, render_mode: str | None = None,

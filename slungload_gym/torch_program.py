@@ -556,6 +556,9 @@ class OneGraphStep:
         device = program.ops.device
         self.draw = (counter_rng.torch_words(device, check_values=False), torch_ops(device))  # float64, as CounterDraws
         self.function = own_code(getattr(self, "_" + mode))  # (uncompiled: torch._dynamo.explain takes it)
+        # Not with the step kernels' fusion limits (_FUSION_LIMITS): with them inductor inlines the
+        # Philox words into each of their many readers, and the cold compile of the NEXT_STEP
+        # graph ran past 15 min (N = 8, loaded machine); without them 122 s.
         self.compiled = torch.compile(self.function, fullgraph=True, dynamic=False, options=program.wrapper)
         self.started = False
 

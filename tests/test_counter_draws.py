@@ -116,14 +116,24 @@ def test_single_env_seeded_s_plus_i_equals_sub_env_i(name, engine):
         venv = SlungLoadVectorEnv(n, max_episode_steps=limit, autoreset_mode="same_step", **kwargs)
     else:
         venv = TorchSlungLoadVectorEnv(n, max_episode_steps=limit, autoreset_mode="same_step", **kwargs)
+    episodes = single_envs_follow_sub_envs(venv, kwargs, seed, limit, numpy_actions=engine == "numpy")
+    assert episodes >= 2 * n, episodes
+
+
+def single_envs_follow_sub_envs(venv, kwargs: dict, seed: int, limit: int, numpy_actions: bool,
+                                steps: int = 300, scale: float = 1.0) -> int:
+    """Step the SAME_STEP vector env `venv` seeded `seed` and n single envs built with `kwargs`
+    (seeded seed + i, TimeLimit `limit`, reset without a seed after each episode) with the same
+    random actions; assert rewards, observations and states equal to 1e-12; return the episodes."""
+    n = venv.num_envs
     singles = [gym.wrappers.TimeLimit(SlungLoadEnv(**kwargs), limit) for _ in range(n)]
     obs = _numpy(venv.reset(seed=seed)[0])
     for i, env in enumerate(singles):
         np.testing.assert_allclose(env.reset(seed=seed + i)[0], obs[i], rtol=0, atol=TOL)
     rng, episodes = np.random.default_rng(2), 0
-    for _ in range(300):
-        action = _actions(rng, n)
-        obs, reward, *_ = (_numpy(v) for v in venv.step(action if engine == "numpy" else torch.as_tensor(action)))
+    for _ in range(steps):
+        action = scale * _actions(rng, n)
+        obs, reward, *_ = (_numpy(v) for v in venv.step(action if numpy_actions else torch.as_tensor(action)))
         for i, env in enumerate(singles):
             single_obs, single_reward, terminated, truncated, _ = env.step(action[i])
             np.testing.assert_allclose(single_reward, reward[i], rtol=0, atol=TOL)
@@ -132,7 +142,7 @@ def test_single_env_seeded_s_plus_i_equals_sub_env_i(name, engine):
                 episodes += 1
             np.testing.assert_allclose(single_obs, obs[i], rtol=0, atol=TOL)
             np.testing.assert_allclose(env.unwrapped.state, _numpy(venv.state)[i], rtol=0, atol=TOL)
-    assert episodes >= 2 * n, episodes
+    return episodes
 
 
 def test_hybrid_cable_draws_alike_on_every_engine():

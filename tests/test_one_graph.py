@@ -14,15 +14,15 @@ nine graphs (one per option set and mode)."""
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
-from slungload_gym import SlungLoadEnv, SlungLoadVectorEnv
+from slungload_gym import SlungLoadVectorEnv
 
 torch = pytest.importorskip("torch")
 from slungload_gym import torch_program  # noqa: E402
 from slungload_gym.torch_env import TorchSlungLoadVectorEnv  # noqa: E402
+from test_counter_draws import CONFIGS as COUNTER_CONFIGS, single_envs_follow_sub_envs  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -30,18 +30,13 @@ TOL = 1e-12
 N = 6
 STEPS = 300
 MODES = ("next_step", "same_step", "disabled")
-# Every disturbance with the attitude lag: drawn gains and masses, battery drain, wind on both
-# bodies, scheduled kicks (one at t = 0: applied at every reset) and random kicks.
-LAG_DISTURBED = dict(attitude_gain=(2.0, 6.0), load_mass=(0.1, 0.3), battery_drain_rate=0.02,
-                     min_thrust_efficiency=0.5, wind_force=(0.3, -0.2, 0.1), quad_wind_force=(0.1, 0.0, -0.2),
-                     impulses=[{"time": 0.0, "body": "load", "delta_velocity": (0.3, 0.0, 0.1)},
-                               {"time": 0.3, "body": "quad", "delta_velocity": (0.0, -0.4, 0.0)}],
-                     random_impulse_rate=2.0, random_impulse_scale=0.4)
-CONFIGS = {
-    "hover": dict(task_kwargs={"target_range": 0.5}),
-    "lag-disturbed": LAG_DISTURBED,
-    "square": dict(task="square", initial_position_range=0.3, initial_swing_range=0.2, initial_velocity_range=0.1),
-}
+# Hover with drawn targets, the lag with every disturbance (drawn gains and masses, battery drain,
+# wind on both bodies, scheduled and random kicks) and the square: test_counter_draws' options,
+# the first scheduled kick moved to t = 0, so that every reset applies it.
+CONFIGS = {name: COUNTER_CONFIGS[name] for name in ("hover", "lag-disturbed", "square")}
+CONFIGS["lag-disturbed"] = dict(CONFIGS["lag-disturbed"], impulses=[
+    {"time": 0.0, "body": "load", "delta_velocity": (0.3, 0.0, 0.1)},
+    {"time": 0.3, "body": "quad", "delta_velocity": (0.0, -0.4, 0.0)}])
 LIMIT = 40  # episode length: truncations every 40 steps besides the terminations
 
 
@@ -134,22 +129,7 @@ def test_a_single_env_seeded_s_plus_i_equals_sub_env_i_of_the_one_graph_step():
     venv, seed = _compiled("lag-disturbed", "same_step"), 20
     kwargs = {k: v for k, v in _options("lag-disturbed", "same_step").items()
               if k not in ("max_episode_steps", "autoreset_mode")}
-    singles = [gym.wrappers.TimeLimit(SlungLoadEnv(**kwargs), LIMIT) for _ in range(N)]
-    obs = _numpy(venv.reset(seed=seed)[0])
-    for i, env in enumerate(singles):
-        np.testing.assert_allclose(env.reset(seed=seed + i)[0], obs[i], rtol=0, atol=TOL)
-    rng, episodes = np.random.default_rng(2), 0
-    for _ in range(STEPS):
-        action = 0.6 * rng.uniform(-1.0, 1.0, (N, 3))
-        obs, reward, *_ = (_numpy(v) for v in venv.step(torch.as_tensor(action)))
-        for i, env in enumerate(singles):
-            single_obs, single_reward, terminated, truncated, _ = env.step(action[i])
-            np.testing.assert_allclose(single_reward, reward[i], rtol=0, atol=TOL)
-            if terminated or truncated:
-                single_obs, _ = env.reset()
-                episodes += 1
-            np.testing.assert_allclose(single_obs, obs[i], rtol=0, atol=TOL)
-            np.testing.assert_allclose(env.unwrapped.state, _numpy(venv.state)[i], rtol=0, atol=TOL)
+    episodes = single_envs_follow_sub_envs(venv, kwargs, seed, LIMIT, numpy_actions=False, steps=STEPS, scale=0.6)
     assert episodes >= 2 * N, episodes
 
 
