@@ -502,24 +502,21 @@ def table_params(config: Any, table: torch.Tensor, quad_mass: Any, cable_length:
     return EpisodeParams(quad_mass, rows[0], cable_length, rows[1] if config.lagged else None, tuple(rows[first:]))
 
 
-def draw_fresh_rows(args: KernelArgs, start: StartConfig, draw: tuple, state: EpisodeState, table: torch.Tensor,
-                    draws: tuple, rows: torch.Tensor, params: EpisodeParams) -> tuple:
+def draw_fresh_rows(args: KernelArgs, start: tuple, draw: tuple, state: EpisodeState, table: torch.Tensor,
+                    draws: tuple, rows: torch.Tensor, params: EpisodeParams, capacity: int | None = None) -> tuple:
     """The rows `rows` (bool (N,)) replaced by their next episodes, drawn for every row by Philox
     (:func:`~slungload_gym.episode_start.counter_episodes`, `draw` = (words, ops)) and selected
     with ``where`` (no host decision, no scatter): the state table, the parameter `table`, the step
     counter and impulse pointer at 0, the scheduled impulses with time <= 0 applied, as the host
     reset (:meth:`~slungload_gym.torch_env.TorchSlungLoadVectorEnv._reset_rows`) writes them.
-    `draws` is ((3, N) int64 key words and sub-env index, (N,) episode index). Returns (state,
-    table, params, episode)."""
-    key0, key1, sub_env = draws[0].unbind(0)
+    `draws` is ((3, N) int64 key words and sub-env index, (N,) episode index); `start` is
+    (a function of the two number tensors that makes the :class:`StartConfig`, the two tensors).
+    With a `capacity` (< N) only that many rows draw while at most that many reset
+    (:func:`_drawn_into_rows`). Returns (state, table, params, episode)."""
     episode = torch.where(rows, draws[1] + 1, draws[1])
-    drawn = episode_start.counter_episodes(start, (key0, key1), sub_env, episode, {}, *draw)
-    columns = [drawn["load_mass"][None]] + ([drawn["attitude_gain"][None]] if start.lagged else []) \
-        + [drawn["task_params"].T, drawn["state"].T]
-    fresh = torch.cat(columns, 0).to(table.dtype)
     count = table.shape[0]
-    table = torch.where(rows[None, :], fresh[:count], table)
-    x = torch.where(rows[None, :], fresh[count:], state.x)
+    merged = _drawn_into_rows(start, draw, draws[0], episode, rows, torch.cat([table, state.x], 0), capacity)
+    table, x = merged[:count], merged[count:]
     params = table_params(args.config, table, params.quad_mass, params.cable_length)
     pointer = state.impulse_pointer
     if args.config.disturbances.impulses:
@@ -532,6 +529,44 @@ def draw_fresh_rows(args: KernelArgs, start: StartConfig, draw: tuple, state: Ep
     return state._replace(x=x, step=step, impulse_pointer=pointer), table, params, episode
 
 
+def _drawn_columns(start: StartConfig, draw: tuple, words: torch.Tensor, episode: torch.Tensor, dtype: torch.dtype
+                   ) -> torch.Tensor:
+    """The episodes `episode` of the rows of `words` ((3, n) key words and sub-env index) as one
+    (P + D, n) table of `dtype`: m, k̄ with the lag, the task's q, then the initial state."""
+    key0, key1, sub_env = words.unbind(0)
+    drawn = episode_start.counter_episodes(start, (key0, key1), sub_env, episode, {}, *draw)
+    columns = [drawn["load_mass"][None]] + ([drawn["attitude_gain"][None]] if start.lagged else []) \
+        + [drawn["task_params"].T, drawn["state"].T]
+    return torch.cat(columns, 0).to(dtype)
+
+
+def _drawn_into_rows(start: tuple, draw: tuple, words: torch.Tensor, episode: torch.Tensor, rows: torch.Tensor,
+                     old: torch.Tensor, capacity: int | None) -> torch.Tensor:
+    """`old` (P + D, N) with the rows `rows` replaced by their episodes `episode`, drawn for every
+    row and selected with ``where``; with a `capacity`, while at most that many rows reset (a
+    ``torch.cond`` on their count, inside the graph), only the first `capacity` rows in the order
+    rows-that-reset-first draw, written back with ``index_copy`` (the same values: each draw is a
+    pure function of its counter). The branches rebuild the :class:`StartConfig` from the number
+    tensors (`start`): a branch may not take views of the graph's inputs."""
+    make, numbers, start_numbers = start
+
+    def every_row(old: torch.Tensor, rows: torch.Tensor, episode: torch.Tensor, words: torch.Tensor,
+                  numbers: torch.Tensor, start_numbers: torch.Tensor) -> torch.Tensor:
+        fresh = _drawn_columns(make(numbers, start_numbers), draw, words, episode, old.dtype)
+        return torch.where(rows[None, :], fresh, old)
+
+    if capacity is None:
+        return every_row(old, rows, episode, words, numbers, start_numbers)
+
+    def compacted(old: torch.Tensor, rows: torch.Tensor, episode: torch.Tensor, words: torch.Tensor,
+                  numbers: torch.Tensor, start_numbers: torch.Tensor) -> torch.Tensor:
+        index = torch.argsort(rows.to(torch.int32), descending=True, stable=True)[:capacity]
+        fresh = _drawn_columns(make(numbers, start_numbers), draw, words[:, index], episode[index], old.dtype)
+        return old.index_copy(1, index, torch.where(rows[index][None, :], fresh, old[:, index]))
+
+    return torch.cond(rows.sum() > capacity, every_row, compacted, (old, rows, episode, words, numbers, start_numbers))
+
+
 def kick_rows(start: StartConfig, draw: tuple, state: EpisodeState, draws: tuple, episode: torch.Tensor,
               stepping: torch.Tensor | None, dtype: torch.dtype) -> tuple:
     """This control period's random kicks of every row (none where `stepping` is False), drawn
@@ -541,6 +576,9 @@ def kick_rows(start: StartConfig, draw: tuple, state: EpisodeState, draws: tuple
     kicked, load, quad = episode_start.counter_kicks(start, (key0, key1), sub_env, episode, state.step.to(torch.int64),
                                                      *draw, stepping, compact=False)
     return kicked, tuple(load[:, i].to(dtype) for i in range(3)), tuple(quad[:, i].to(dtype) for i in range(3))
+
+
+COMPACT_FRACTION = 8  # a one-graph step draws episodes for N // 8 rows while no more reset
 
 
 class OneGraphStep:
@@ -566,6 +604,18 @@ class OneGraphStep:
         args, params = self.program._args(numbers, table)
         return args, params, StartConfig.view(self.start, start_numbers, args.config.task)
 
+    def _start_config(self, numbers: torch.Tensor, start_numbers: torch.Tensor) -> StartConfig:
+        return StartConfig.view(self.start, start_numbers, self.program._args(numbers, EpisodeParams(
+            None, None, None, None, ()))[0].config.task)
+
+    def _capacity(self, state: EpisodeState) -> int | None:
+        """How many rows draw new episodes while no more reset: N // COMPACT_FRACTION (at least
+        8) in a graph of fixed N (at N = 4096 with random actions about 100 rows reset per step);
+        None (every row draws) in a graph of dynamic N or where that is not fewer than N."""
+        n = state.x.shape[1]
+        capacity = max(8, n // COMPACT_FRACTION) if self.program.static else None
+        return capacity if capacity is not None and capacity < n else None
+
     def _kicks(self, start: StartConfig, state: EpisodeState, draws: tuple, episode: torch.Tensor,
                stepping: torch.Tensor | None) -> tuple | None:
         return kick_rows(start, self.draw, state, draws, episode, stepping, self.program.ops.dtype) \
@@ -577,7 +627,8 @@ class OneGraphStep:
         """NEXT_STEP: the rows `pending` (ended at the previous step) start their next episode,
         then every other row steps; returns (table, episode, state, obs, reward, flags, info)."""
         args, params, start = self._arguments(numbers, start_numbers, table)
-        state, table, params, episode = draw_fresh_rows(args, start, self.draw, state, table, draws, pending, params)
+        state, table, params, episode = draw_fresh_rows(args, (self._start_config, numbers, start_numbers), self.draw,
+                                                        state, table, draws, pending, params, self._capacity(state))
         kicks = self._kicks(start, state, draws, episode, ~pending)
         return (table, episode) + step_rows(args, state, params, action, old_obs, kicks, pending.to(args.ops.dtype))
 
@@ -589,8 +640,9 @@ class OneGraphStep:
         args, params, start = self._arguments(numbers, start_numbers, table)
         kicks = self._kicks(start, state, draws, draws[1], None)
         state, obs, reward, flags, info = step_rows(args, state, params, action, old_obs, kicks)
-        state, table, fresh_params, episode = draw_fresh_rows(args, start, self.draw, state, table, draws,
-                                                              flags[2] != 0.0, params)
+        state, table, fresh_params, episode = draw_fresh_rows(args, (self._start_config, numbers, start_numbers),
+                                                              self.draw, state, table, draws, flags[2] != 0.0,
+                                                              params, self._capacity(state))
         new_obs, new_info = refresh_rows(args, state, fresh_params, flags[2], obs, info)
         return table, episode, state, new_obs, reward, flags, new_info, obs, info
 

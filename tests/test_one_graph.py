@@ -9,8 +9,8 @@ and the eager torch engine (host autoreset, draws gathered by index); a single e
 must equal sub-env i. A reset that wrote the wrong rows, drew another episode index or kick
 counter, or skipped the scheduled impulses at t <= 0 differs by far more than 1e-12.
 
-Every compiled env here has N = 6 and one of three option sets, so the module compiles at most
-nine graphs (one per option set and mode)."""
+Every compiled env here has N = 6 and one of three option sets, so the module compiles nine
+graphs (one per option set and mode), and one more at N = 64 for the compacted draws."""
 
 from __future__ import annotations
 
@@ -48,14 +48,14 @@ def _options(name: str, mode: str) -> dict:
 _COMPILED: dict = {}
 
 
-def _compiled(name: str, mode: str) -> TorchSlungLoadVectorEnv:
-    """The process's compiled env of `name` and `mode` (one per option set: each compiles a graph)."""
-    if (name, mode) not in _COMPILED:
-        env = TorchSlungLoadVectorEnv(N, compile=True, **_options(name, mode))
+def _compiled(name: str, mode: str, n: int = N) -> TorchSlungLoadVectorEnv:
+    """The process's compiled env of `name`, `mode` and `n` (one per option set: each compiles a graph)."""
+    if (name, mode, n) not in _COMPILED:
+        env = TorchSlungLoadVectorEnv(n, compile=True, **_options(name, mode))
         if not env.compiled:
             pytest.skip("no C++ compiler for torch.compile")
-        _COMPILED[name, mode] = env
-    return _COMPILED[name, mode]
+        _COMPILED[name, mode, n] = env
+    return _COMPILED[name, mode, n]
 
 
 def _numpy(value):
@@ -105,13 +105,24 @@ def _step_difference(results: list, envs: list, mode: str) -> float:
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_one_graph_equals_the_numpy_and_the_eager_engines_through_autoresets(name, mode):
-    compiled = _compiled(name, mode)
-    envs = [compiled, SlungLoadVectorEnv(N, **_options(name, mode)), TorchSlungLoadVectorEnv(N, **_options(name, mode))]
+    _assert_engines_agree(name, mode, N)
+
+
+def test_the_compacted_draws_equal_the_numpy_and_the_eager_engines():
+    """At N = 64 a one-graph step draws fresh episodes for only N // 8 = 8 rows while no more
+    than 8 rows reset (a torch.cond inside the graph; all 64 at the truncations, where every row
+    ends at once): both branches, through 300 steps."""
+    _assert_engines_agree("lag-disturbed", "next_step", 64)
+
+
+def _assert_engines_agree(name: str, mode: str, n: int) -> None:
+    compiled = _compiled(name, mode, n)
+    envs = [compiled, SlungLoadVectorEnv(n, **_options(name, mode)), TorchSlungLoadVectorEnv(n, **_options(name, mode))]
     resets = [env.reset(seed=11) for env in envs]
     worst = max(float(np.abs(_numpy(resets[0][0]) - _numpy(r[0])).max()) for r in resets[1:])
     rng, ends = np.random.default_rng(4), 0
     for _ in range(STEPS):
-        action = 0.6 * rng.uniform(-1.0, 1.0, (N, 3))
+        action = 0.6 * rng.uniform(-1.0, 1.0, (n, 3))
         results = [envs[0].step(torch.as_tensor(action)), envs[1].step(action), envs[2].step(torch.as_tensor(action))]
         worst = max(worst, _step_difference(results, envs, mode))
         done = _numpy(results[1][2]) | _numpy(results[1][3])
@@ -120,7 +131,7 @@ def test_one_graph_equals_the_numpy_and_the_eager_engines_through_autoresets(nam
             resets = [env.reset(options={"reset_mask": done if i == 1 else torch.as_tensor(done)})
                       for i, env in enumerate(envs)]
             worst = max(worst, *(float(np.abs(_numpy(resets[0][0]) - _numpy(r[0])).max()) for r in resets[1:]))
-    assert ends >= 3 * N, ends  # several autoresets of every row (terminations and truncations)
+    assert ends >= 3 * n, ends  # several autoresets of every row (terminations and truncations)
     assert worst <= TOL, worst
 
 
