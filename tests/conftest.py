@@ -27,6 +27,7 @@ import pytest
 # below 51 s in the order they had. A file missing from this list just runs after these, in
 # alphabetical order.
 LONGEST_FIRST = (
+    "test_one_graph.py",  # not yet timed in CI: 5 cold one-graph compiles (1.5-4 min each on a loaded machine)
     "test_torch_engine.py",  # 1146 s: 4 cold compiled graphs (lag-disturbed step and refresh, default step twice), a 1000-step eager sweep
     "test_no_recompile.py",  # 707 s: one cold compile of the lag variant with N dynamic (reused by every size and number)
     "test_counter_draws.py",  # 525 s: 15 cases of up to 1000 steps on two engines
