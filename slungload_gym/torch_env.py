@@ -82,9 +82,11 @@ def _host_tensor(rows: np.ndarray, dtype: torch.dtype, device: torch.device) -> 
 
 
 def _detached(value: Any) -> Any:
-    """`value` with every tensor in it (through tuples and named tuples) detached from its graph."""
+    """`value` with every tensor in it (through tuples and named tuples) detached from its graph;
+    a tensor outside any graph is returned itself, so that the parameter table kept for the
+    compiled step still recognises its rows after :meth:`detach` (else the step recompiles)."""
     if isinstance(value, torch.Tensor):
-        return value.detach()
+        return value.detach() if value.requires_grad else value
     if isinstance(value, tuple):
         items = [_detached(item) for item in value]
         return type(value)(*items) if hasattr(value, "_fields") else tuple(items)
