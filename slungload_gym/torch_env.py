@@ -405,18 +405,8 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
     def _reset_parameter_rows(self, idx: torch.Tensor, keep: torch.Tensor, values: torch.Tensor) -> None:
         """The episode parameters (m, k̄ with the lag, the task's) of the rows `idx` from `values`
         (P, count), as :meth:`_reset_rows` draws them."""
-        params = self._params
-        gain = params.attitude_gain
-        # Out of place: info values may alias the episode parameters. Their (P, N) table is kept
-        # between resets while the parameters are its rows (surely so while _params is the
-        # EpisodeParams this method made last).
-        cached = self._param_table
-        if cached is None or cached[2] is not params:
-            old = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
-            if cached is None or len(cached[1]) != len(old) or any(a is not b for a, b in zip(cached[1], old)):
-                n = self.num_envs
-                cached = (torch.stack([torch.broadcast_to(c, (n,)) for c in old]), (), None)
-        self._set_parameter_table(self._scatter_rows(cached[0], values, idx, keep))
+        # Out of place: info values may alias the episode parameters.
+        self._set_parameter_table(self._scatter_rows(self._parameter_table(), values, idx, keep))
 
     def _set_parameter_table(self, table: torch.Tensor) -> None:
         """Make the rows of `table` (P, N) the episode parameters (m, k̄ with the lag, the task's),
@@ -535,10 +525,7 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
             super().step(actions)  # raises: an ended sub-env cannot step with autoreset DISABLED
         tensors = (self._state, self._parameter_table(), (self._draws.word_table(), self._draws.episode), a, self._obs)
         with torch.no_grad():
-            if mode == AutoresetMode.DISABLED:
-                out = (None, None) + self._one_graph(*tensors)
-            else:
-                out = self._one_graph(*tensors, *((self._needs_reset,) if mode == AutoresetMode.NEXT_STEP else ()))
+            out = self._one_graph(*tensors, self._needs_reset)
         table, episode, state, obs, reward, flags, info = out[:7]
         terminated, truncated, done = (flags != 0.0).unbind(0)
         final = None
@@ -556,13 +543,16 @@ class TorchSlungLoadVectorEnv(BatchedEngine):
         return obs, reward, terminated, truncated, info
 
     def _parameter_table(self) -> torch.Tensor:
-        """The episode parameters as one (P, N) table (the kept one while they are its rows)."""
+        """The episode parameters (m, k̄ with the lag, the task's) as one (P, N) table: the kept
+        one while they are its rows (surely so while ``_params`` is the EpisodeParams made with
+        it), else a new one, kept from now on."""
         cached, params = self._param_table, self._params
         if cached is not None and cached[2] is params:
             return cached[0]
-        gain, n = params.attitude_gain, self.num_envs
+        gain = params.attitude_gain
         rows = (params.load_mass,) + (() if gain is None else (gain,)) + tuple(params.task_params)
-        self._set_parameter_table(torch.stack([torch.broadcast_to(c, (n,)) for c in rows]))
+        if cached is None or len(cached[1]) != len(rows) or any(a is not b for a, b in zip(cached[1], rows)):
+            self._set_parameter_table(torch.stack([torch.broadcast_to(c, (self.num_envs,)) for c in rows]))
         return self._param_table[0]
 
 

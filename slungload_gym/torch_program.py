@@ -654,23 +654,30 @@ class OneGraphStep:
 
 
 def bind_one_graph(env: Any, program: Program) -> Any:
-    """`env`'s one-graph step, ``(state, table, draws, action, old_obs[, pending])``: its model
-    variant's :class:`OneGraphStep` for its autoreset mode with its numbers (:func:`env_numbers`,
-    M and L the configuration's, and :meth:`StartConfig.numbers`). Its first call marks N dynamic
-    (a program of dynamic N) and says when it compiles (:func:`announce_first_call`)."""
+    """`env`'s one-graph step, ``(state, table, draws, action, old_obs, pending)`` (`pending`: the
+    rows NEXT_STEP resets now, unused in the other modes): its model variant's
+    :class:`OneGraphStep` for its autoreset mode with its numbers (:func:`env_numbers`, M and L
+    the configuration's, and :meth:`StartConfig.numbers`), returning the graph's outputs (in
+    DISABLED after two Nones for the table and episode counters it does not advance). Its first
+    call marks N dynamic (a program of dynamic N) and says when it compiles
+    (:func:`announce_first_call`)."""
     cfg = env._cfg
-    graph = program.one_graph(env.autoreset_mode.name.lower(), cfg.disturbances.random_impulse_rate > 0.0,
-                              StartConfig.structure(cfg))
+    mode = env.autoreset_mode.name.lower()
+    graph = program.one_graph(mode, cfg.disturbances.random_impulse_rate > 0.0, StartConfig.structure(cfg))
     numbers = env_numbers(env, cfg.params.quad_mass, cfg.params.cable_length)
     start_numbers = torch.tensor(StartConfig.numbers(cfg), dtype=torch.float64, device=env.device)
     compiled = graph.compiled
 
     def step(*tensors: Any) -> tuple:
-        return compiled(numbers, start_numbers, *tensors)
+        *inputs, pending = tensors
+        if mode == "next_step":
+            return compiled(numbers, start_numbers, *inputs, pending)
+        out = compiled(numbers, start_numbers, *inputs)
+        return (None, None) + out if mode == "disabled" else out
 
     def first_call(*tensors: Any) -> tuple:
         if not program.static:
-            _mark_one_graph_dynamic(*tensors)
+            _mark_one_graph_dynamic(*(tensors if mode == "next_step" else tensors[:-1]))
         if graph.started:
             env._one_graph = step
             return step(*tensors)

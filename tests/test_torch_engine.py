@@ -379,9 +379,9 @@ def test_closed_loop_jacobian_by_autograd_matches_finite_differences(attitude_ga
 
 
 def test_compile_without_a_cpp_compiler_warns_and_runs_eager(monkeypatch):
-    import slungload_gym.torch_env as torch_env
+    import slungload_gym.torch_program as torch_program
 
-    monkeypatch.setattr(torch_env.shutil, "which", lambda name: None)
+    monkeypatch.setattr(torch_program.shutil, "which", lambda name: None)
     with pytest.warns(RuntimeWarning, match="C\\+\\+ compiler"):
         env = TorchSlungLoadVectorEnv(2, compile=True)
     assert not env.compiled
