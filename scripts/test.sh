@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${VENV:-.venv}"
 echo "scripts/test.sh: setting up $VENV (CPU torch, SB3, every extra) and running the whole test suite:" \
-     "about 10 minutes or less on a 2-core machine (installs, then the tests on two workers: about 7.5 CPU minutes each)" >&2
+     "about 20 minutes on a 2-core machine with an empty torch.compile cache (installs, then the tests on two workers, mostly cold compiles)" >&2
 python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip install -q -c constraints.txt torch==2.13.0

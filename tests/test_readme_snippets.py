@@ -82,7 +82,7 @@ def test_the_rl_zoo3_line_pins_torch_to_one_thread():
 def test_quick_start_says_how_long_command_2_takes_and_that_it_may_install_postgresql():
     quick = README.split("## Quick start", 1)[1].split("## Examples", 1)[0]  # the block and the note after it
     assert "bash scripts/test.sh" in quick
-    assert "about 10 minutes" in quick and "apt-get installs" in quick and "postgresql" in quick
+    assert "about 20 minutes" in quick and "apt-get installs" in quick and "postgresql" in quick
 
 
 def test_test_sh_says_so_before_it_starts():
@@ -90,4 +90,4 @@ def test_test_sh_says_so_before_it_starts():
     notice = script.find('echo "scripts/test.sh: starting a throwaway PostgreSQL')
     assert notice >= 0, "scripts/test.sh must say, before starting PostgreSQL, that it may apt-get install it"
     assert notice < script.find("apt-get install postgresql", notice) < script.index("scripts/postgres.sh start")
-    assert "about 10 minutes" in script[:script.index("python3 -m venv")]
+    assert "about 20 minutes" in script[:script.index("python3 -m venv")]
